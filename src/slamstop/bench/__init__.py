@@ -1,0 +1,1 @@
+"""slamstop.bench (see DESIGN.md)."""

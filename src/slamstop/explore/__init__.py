@@ -1,0 +1,1 @@
+"""slamstop.explore (see DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""slamstop.sim (see DESIGN.md)."""

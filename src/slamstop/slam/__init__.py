@@ -1,0 +1,1 @@
+"""slamstop.slam (see DESIGN.md)."""

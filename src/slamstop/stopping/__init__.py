@@ -1,0 +1,1 @@
+"""slamstop.stopping (see DESIGN.md)."""
