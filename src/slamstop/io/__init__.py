@@ -1,0 +1,1 @@
+"""slamstop.io: file formats (see DESIGN.md). Submodules: steplog (JSON Lines step logs), ..."""
