@@ -28,7 +28,44 @@ def _run_dopt(args: argparse.Namespace) -> int:
     raise SlamstopError("not implemented yet")
 
 
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt]
+def _add_replay(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="replay stopping criteria on a steps.jsonl log",
+                       description="Print when each stopping criterion fires on a recorded run "
+                       "(the steps.jsonl of `slamstop explore` or `slamstop slam`).")
+    p.add_argument("steps", help="step log (JSON Lines, one step record per line)")
+    p.add_argument("--criterion", "-c", dest="criteria", action="extend", nargs="+",
+                   metavar="SPEC", help="criterion spec, e.g. gamma:threshold=2,window=3 "
+                   "(repeatable; default: gamma)")
+    p.add_argument("--json", action="store_true",
+                   help='print a JSON list of {"criterion", "step", "time_s"} (null: never fired)')
+    p.set_defaults(func=_run_replay)
+
+
+def _run_replay(args: argparse.Namespace) -> int:
+    import json
+
+    from .io.steplog import read_steps
+    from .stopping import Monitor, StepRecord, replay
+
+    specs = [s.strip() for s in (args.criteria or ["gamma"])]
+    Monitor(specs)  # parse and check every spec before reading the log
+    records = read_steps(args.steps, StepRecord.from_dict)
+    triggers = replay(records, specs)
+    if args.json:
+        print(json.dumps([{"criterion": t.criterion, "step": t.step, "time_s": t.time_s}
+                          for t in triggers]))
+        return 0
+    width = max(len(t.criterion) for t in triggers)
+    for t in triggers:
+        if t.fired:
+            print(f"{t.criterion:<{width}}  step {t.step} at {t.time_s:.1f} s: {t.reason}")
+        else:
+            last = f"last step {records[-1].step} at {records[-1].time_s:.1f} s" if records else "empty log"
+            print(f"{t.criterion:<{width}}  never fired ({len(records)} records, {last})")
+    return 0
+
+
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay]
 
 
 def build_parser() -> argparse.ArgumentParser:

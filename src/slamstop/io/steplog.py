@@ -1,0 +1,176 @@
+"""JSON Lines step logs (``steps.jsonl``): one JSON object per line, one line per step.
+
+This module knows JSON Lines, not step records: it reads and writes plain dicts and never
+imports :mod:`slamstop.stopping` (which in turn never imports io). Typed records come from
+passing a converter, which is called on every object and whose errors are reported with the
+file and line::
+
+    from slamstop.io.steplog import read_steps
+    from slamstop.stopping import StepRecord
+    records = read_steps("run/steps.jsonl", StepRecord.from_dict)
+
+Format rules: UTF-8; blank lines are skipped; every other line must be one JSON object.
+The reader accepts the non-standard ``NaN``/``Infinity`` tokens some writers produce; the
+writer produces strict JSON and refuses non-finite numbers. :class:`StepLogWriter` flushes
+after every record, so an interrupted run keeps all the steps it finished.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Protocol, TypeVar, overload
+
+from ..errors import FormatError, SlamstopError
+
+__all__ = ["read_steps", "iter_steps", "write_steps", "StepLogWriter", "SupportsToDict"]
+
+T = TypeVar("T")
+PathLike = str | os.PathLike[str]
+
+
+class SupportsToDict(Protocol):
+    """Anything with a ``to_dict()`` returning a JSON-able mapping (e.g. a StepRecord)."""
+
+    def to_dict(self) -> Mapping[str, Any]: ...
+
+
+def _convert_error(exc: SlamstopError) -> str:
+    return exc.detail if isinstance(exc, FormatError) else str(exc)
+
+
+@overload
+def iter_steps(path: PathLike) -> Iterator[dict[str, Any]]: ...
+@overload
+def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], T]) -> Iterator[T]: ...
+
+
+def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None = None) -> Iterator[Any]:
+    """Yield the objects of a step log one by one (converted if ``convert`` is given).
+
+    Raises :class:`FormatError` ``path:line: ...`` on an unreadable file, a line that is not a
+    JSON object, or an error the converter raises (any :class:`SlamstopError`).
+    """
+    try:
+        handle = open(path, encoding="utf-8")
+    except OSError as exc:
+        raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
+    with handle:
+        lineno = 0
+        while True:
+            try:
+                line = handle.readline()
+            except UnicodeDecodeError:
+                raise FormatError("not UTF-8 text", path, lineno + 1) from None
+            except OSError as exc:
+                raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
+            if not line:
+                return
+            lineno += 1
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise FormatError(f"invalid JSON: {exc.msg} (column {exc.colno})", path, lineno) from None
+            if not isinstance(obj, dict):
+                raise FormatError(f"expected a JSON object, got {type(obj).__name__}", path, lineno)
+            if convert is None:
+                yield obj
+                continue
+            try:
+                item = convert(obj)
+            except SlamstopError as exc:
+                raise FormatError(_convert_error(exc), path, lineno) from None
+            yield item
+
+
+@overload
+def read_steps(path: PathLike) -> list[dict[str, Any]]: ...
+@overload
+def read_steps(path: PathLike, convert: Callable[[dict[str, Any]], T]) -> list[T]: ...
+
+
+def read_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None = None) -> list[Any]:
+    """All objects of a step log, as dicts or converted (``read_steps(p, StepRecord.from_dict)``)."""
+    return list(iter_steps(path, convert))
+
+
+def _to_line(record: Mapping[str, Any] | SupportsToDict) -> str:
+    if isinstance(record, Mapping):
+        data: Any = dict(record)
+    elif callable(getattr(record, "to_dict", None)):
+        data = record.to_dict()
+    else:
+        raise FormatError(f"cannot write {type(record).__name__} to a step log: "
+                          "need a mapping or an object with to_dict()")
+    try:
+        return json.dumps(data, allow_nan=False, ensure_ascii=False, separators=(", ", ": ")) + "\n"
+    except ValueError:
+        step = data.get("step") if isinstance(data, Mapping) else None
+        raise FormatError(f"step record {step!r} has a NaN or infinite value; "
+                          "step logs are strict JSON") from None
+    except TypeError as exc:
+        raise FormatError(f"step record is not JSON data: {exc}") from None
+
+
+class StepLogWriter:
+    """Write a step log record by record, flushing after each one.
+
+    Use as a context manager. ``append=True`` continues an existing log. A record that cannot
+    be serialised raises :class:`FormatError` before anything of it is written.
+    """
+
+    def __init__(self, path: PathLike, *, append: bool = False) -> None:
+        self.path = Path(path)
+        try:
+            self._handle: IO[str] | None = open(self.path, "a" if append else "w", encoding="utf-8")
+        except OSError as exc:
+            raise FormatError(f"cannot write step log: {exc.strerror or exc}", self.path) from None
+        self.count = 0
+
+    def write(self, record: Mapping[str, Any] | SupportsToDict) -> None:
+        """Append one record (a mapping or an object with ``to_dict()``) and flush."""
+        if self._handle is None:
+            raise FormatError("step log is closed", self.path)
+        try:
+            line = _to_line(record)
+        except FormatError as exc:
+            raise FormatError(exc.detail, self.path) from None
+        self._handle.write(line)
+        self._handle.flush()
+        self.count += 1
+
+    def close(self) -> None:
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
+
+    def __enter__(self) -> StepLogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def write_steps(path: PathLike, records: Iterable[Mapping[str, Any] | SupportsToDict]) -> None:
+    """Write a whole step log at once, atomically: on any error no file is left behind."""
+    path = Path(path)
+    lines: list[str] = []
+    for record in records:
+        try:
+            lines.append(_to_line(record))
+        except FormatError as exc:
+            raise FormatError(exc.detail, path) from None
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as handle:
+            handle.writelines(lines)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise FormatError(f"cannot write step log: {exc.strerror or exc}", path) from None

@@ -1,0 +1,131 @@
+"""The step record: what an active-SLAM step (or a `slamstop slam` checkpoint) reports.
+
+A :class:`StepRecord` is plain data. Its JSON form is one object per line of ``steps.jsonl``
+with exactly the keys of :data:`REQUIRED_KEYS` plus, optionally, those of
+:data:`OPTIONAL_KEYS`. Records written by ``slamstop slam`` have no ``frontiers`` /
+``best_utility``; only simulated runs carry ``truth``.
+
+Parsing lives here (:meth:`StepRecord.from_dict`), not in :mod:`slamstop.io.steplog`: the io
+module reads and writes JSON Lines of plain dicts and never imports :mod:`slamstop.stopping`;
+callers join the two with ``read_steps(path, StepRecord.from_dict)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..errors import FormatError
+
+__all__ = ["StepRecord", "REQUIRED_KEYS", "OPTIONAL_KEYS"]
+
+_INT_KEYS = ("step", "nodes", "edges", "loop_closures", "optimizations")
+_FLOAT_KEYS = ("time_s", "distance_m", "log_spanning_trees", "d_opt", "known_area_m2", "entropy")
+
+#: Keys every record has, in their canonical order.
+REQUIRED_KEYS: tuple[str, ...] = (
+    "step", "time_s", "distance_m", "nodes", "edges", "loop_closures", "optimizations",
+    "log_spanning_trees", "d_opt", "known_area_m2", "entropy",
+)
+#: Keys only some records have (explorer logs; simulation).
+OPTIONAL_KEYS: tuple[str, ...] = ("frontiers", "best_utility", "truth")
+
+
+def _type_name(value: object) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _as_int(key: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise FormatError(f"key {key!r} must be an integer, got {_type_name(value)} {value!r}")
+    if value < 0:
+        raise FormatError(f"key {key!r} must be >= 0, got {value}")
+    return int(value)
+
+
+def _as_float(key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise FormatError(f"key {key!r} must be a number, got {_type_name(value)} {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """The metrics of one active-SLAM step, as the stopping criteria see them.
+
+    Attributes:
+        step: step index (0-based, strictly increasing along a run).
+        time_s: time since the start of the run (simulated or log time), seconds.
+        distance_m: distance travelled since the start, metres.
+        nodes: number of pose-graph nodes n.
+        edges: number of pose-graph edges.
+        loop_closures: number of loop-closure edges so far.
+        optimizations: number of back-end optimisations so far.
+        log_spanning_trees: log t(G), the log weighted number of spanning trees.
+        d_opt: graph D-optimality U = (n t(G))^(1/n) (see DESIGN.md).
+        known_area_m2: known (free + occupied) map area A, square metres.
+        entropy: map entropy (in the unit of the map code; bits for slamstop.slam).
+        frontiers: number of frontier clusters left (explorer logs only, else ``None``).
+        best_utility: utility of the chosen candidate (explorer logs only, else ``None``).
+        truth: ground-truth metrics (``coverage`` as a fraction in [0, 1], ``ate_rmse_m``,
+            ...), only in simulation, else ``None``. Treat it as read-only.
+    """
+
+    step: int
+    time_s: float
+    distance_m: float
+    nodes: int
+    edges: int
+    loop_closures: int
+    optimizations: int
+    log_spanning_trees: float
+    d_opt: float
+    known_area_m2: float
+    entropy: float
+    frontiers: int | None = None
+    best_utility: float | None = None
+    truth: dict[str, Any] | None = field(default=None, hash=False)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> StepRecord:
+        """Build a record from its JSON object; extra keys are ignored.
+
+        Optional keys may be absent or ``null``. Raises :class:`FormatError` naming the key
+        that is missing or has the wrong type (the step-log reader adds file and line).
+        """
+        if not isinstance(data, Mapping):
+            raise FormatError(f"a step record must be a JSON object, got {_type_name(data)}")
+        missing = [k for k in REQUIRED_KEYS if k not in data]
+        if missing:
+            raise FormatError("step record lacks key(s) " + ", ".join(repr(k) for k in missing))
+        values: dict[str, Any] = {}
+        for key in _INT_KEYS:
+            values[key] = _as_int(key, data[key])
+        for key in _FLOAT_KEYS:
+            values[key] = _as_float(key, data[key])
+        frontiers = data.get("frontiers")
+        values["frontiers"] = None if frontiers is None else _as_int("frontiers", frontiers)
+        best = data.get("best_utility")
+        values["best_utility"] = None if best is None else _as_float("best_utility", best)
+        truth = data.get("truth")
+        if truth is not None:
+            if not isinstance(truth, Mapping):
+                raise FormatError(f"key 'truth' must be an object, got {_type_name(truth)}")
+            bad = [k for k in truth if not isinstance(k, str)]
+            if bad:
+                raise FormatError(f"key 'truth' has non-string keys {bad!r}")
+            truth = dict(truth)
+        values["truth"] = truth
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of this record; optional keys that are ``None`` are left out."""
+        out: dict[str, Any] = {key: getattr(self, key) for key in REQUIRED_KEYS}
+        if self.frontiers is not None:
+            out["frontiers"] = self.frontiers
+        if self.best_utility is not None:
+            out["best_utility"] = self.best_utility
+        if self.truth is not None:
+            out["truth"] = dict(self.truth)
+        return out
