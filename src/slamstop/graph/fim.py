@@ -1,9 +1,10 @@
 """The exact Fisher information matrix of an SE(2) pose graph and its D-optimality.
 
 Each edge (i, j) with measurement z and information Φ has the residual
-``r = Local(z, T_i^-1 T_j)``; linearised at the current poses with right (body) perturbations
+``e = Log(z^-1 T_i^-1 T_j)``; linearised at the current poses with right (body) perturbations
 of each pose, as GTSAM's ``BetweenFactor<Pose2>`` does, its Jacobians are
-``H_i = -Ad((T_i^-1 T_j)^-1)`` and ``H_j = I``. The FIM is ``Y = Σ H^T Φ H`` (3n x 3n); node 0 is
+``H_j = Jr^-1(e)`` and ``H_i = -Jr^-1(e) Ad((T_i^-1 T_j)^-1)`` (Jr the right Jacobian of the
+SE(2) exponential; at a zero residual Jr = I). The FIM is ``Y = Σ H^T Φ H`` (3n x 3n); node 0 is
 the anchor (its block removed), and ``D(Y) = exp(logdet(Y) / (3(n-1)))``.
 """
 
@@ -15,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .posegraph import PoseGraph
-from .se2 import adjoint, between, inverse
+from .se2 import adjoint, between, inverse, log_map, right_jacobian
 from .sparse import Cholesky, check_connected
 
 __all__ = ["fisher_information", "fim_log_det", "fim_d_optimality"]
@@ -27,12 +28,13 @@ def fisher_information(graph: PoseGraph, upper: bool = False) -> sp.csc_matrix:
     ei, ej = graph.edge_i, graph.edge_j
     poses = graph.poses
     rel = between(poses[ei], poses[ej])  # T_i^-1 T_j
-    h_i = -adjoint(inverse(rel))  # (m, 3, 3)
-    info = graph.information
-    # blocks: ii = Hi^T Φ Hi, jj = Φ, ij = Hi^T Φ
-    b_ij = np.einsum("mki,mkl->mil", h_i, info)
-    b_ii = np.einsum("mil,mlj->mij", b_ij, h_i)
-    b_jj = info
+    h_j = np.linalg.inv(right_jacobian(log_map(between(graph.measurements, rel))))
+    info_j = np.einsum("mki,mkl,mlj->mij", h_j, graph.information, h_j)  # Hj^T Φ Hj
+    # with Hi = -Hj Ad: ii = Ad^T (Hj^T Φ Hj) Ad, ij = Hi^T Φ Hj, jj = Hj^T Φ Hj
+    ad = adjoint(inverse(rel))
+    b_ij = -np.einsum("mki,mkl->mil", ad, info_j)
+    b_ii = -np.einsum("mil,mlj->mij", b_ij, ad)
+    b_jj = info_j
 
     def block_coo(rb: np.ndarray, cb: np.ndarray, blocks: np.ndarray) -> tuple[np.ndarray, ...]:
         r = (3 * (rb - 1))[:, None, None] + np.arange(3)[None, :, None]

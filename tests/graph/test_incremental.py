@@ -1,0 +1,161 @@
+import math
+
+import numpy as np
+import pytest
+
+from slamstop import Candidate, GraphError, PoseGraph, SpanningTreeTracker, evaluate_candidates
+from slamstop.graph import manhattan_graph
+
+from _graphs import dense_log_t, random_connected, random_info
+
+
+def _grow(tracker, rng, steps, n_existing):
+    """Random growth: new leaves (sometimes from the anchor) and loop closures (some repeated,
+    some to the anchor); returns the edge list of everything added."""
+    edges = []
+    for _ in range(steps):
+        n = tracker.n_nodes
+        if rng.random() < 0.6 or n < 3:
+            parent = int(rng.integers(0, n)) if rng.random() < 0.3 else n - 1
+            w = float(rng.uniform(0.5, 50.0))
+            v = tracker.add_node(parent, w)
+            edges.append((parent, v, w))
+        else:
+            i, j = (int(x) for x in rng.choice(n, size=2, replace=False))
+            if rng.random() < 0.2:
+                i = 0
+                j = max(j, 1)
+            w = float(rng.uniform(0.5, 50.0))
+            tracker.add_edge(i, j, w)
+            edges.append((i, j, w))
+    return edges
+
+
+@pytest.mark.parametrize("refactor_every,max_active", [(256, 160), (7, 5), (1000, 4)])
+def test_tracker_matches_dense_recompute(refactor_every, max_active):
+    rng = np.random.default_rng(refactor_every)
+    t = SpanningTreeTracker(refactor_every=refactor_every, max_active=max_active)
+    edges = []
+    for _ in range(20):
+        edges += _grow(t, rng, 10, t.n_nodes)
+        ei, ej, w = (np.array(x) for x in zip(*edges))
+        expected = dense_log_t(t.n_nodes, ei, ej, w)
+        assert t.log_t == pytest.approx(expected, rel=1e-9)
+    assert t.full_log_t() == pytest.approx(t.log_t, rel=1e-9)
+    if refactor_every == 7:
+        assert t.refactorizations > 5
+
+
+def test_tracker_from_graph_then_grow():
+    rng = np.random.default_rng(4)
+    g = random_connected(80, 40, rng)
+    t = SpanningTreeTracker.from_graph(g, refactor_every=50, max_active=30)
+    assert t.log_t == pytest.approx(dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights), rel=1e-10)
+    edges = list(zip(g.edge_i.tolist(), g.edge_j.tolist(), g.weights.tolist()))
+    edges += _grow(t, rng, 150, t.n_nodes)
+    ei, ej, w = (np.array(x) for x in zip(*edges))
+    assert t.log_t == pytest.approx(dense_log_t(t.n_nodes, ei, ej, w), rel=1e-9)
+    n = t.n_nodes
+    assert t.d_opt == pytest.approx(math.exp((math.log(n) + t.log_t) / n), rel=1e-12)
+
+
+def test_tracker_leaf_is_exactly_log_w():
+    t = SpanningTreeTracker()
+    t.add_node(0, 3.0)
+    before = t.log_t
+    t.add_node(1, 4.5)
+    assert t.log_t - before == pytest.approx(math.log(4.5), abs=1e-15)
+
+
+def test_tracker_accepts_information_matrices():
+    info = random_info(np.random.default_rng(0))
+    t = SpanningTreeTracker()
+    t.add_node(0, info)
+    from slamstop import d_optimality
+
+    assert t.log_t == pytest.approx(math.log(d_optimality(info)), rel=1e-12)
+
+
+def test_tracker_follows_a_manhattan_graph():
+    g = manhattan_graph(600, seed=2, loop_probability=0.5)
+    t = SpanningTreeTracker(refactor_every=100, max_active=60)
+    for k in range(g.n_edges):  # edges come in node order: odometry then that node's closures
+        i, j, w = int(g.edge_i[k]), int(g.edge_j[k]), float(g.weights[k])
+        if j == t.n_nodes:
+            t.add_node(i, w)
+        else:
+            t.add_edge(i, j, w)
+    assert t.log_t == pytest.approx(dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights), rel=1e-9)
+
+
+def test_tracker_errors():
+    t = SpanningTreeTracker()
+    with pytest.raises(GraphError, match="node 3 does not exist"):
+        t.add_node(3, 1.0)
+    t.add_node(0, 1.0)
+    with pytest.raises(GraphError, match="itself"):
+        t.add_edge(1, 1, 1.0)
+    with pytest.raises(GraphError, match="positive number"):
+        t.add_edge(0, 1, -2.0)
+    with pytest.raises(GraphError, match="refactor_every"):
+        SpanningTreeTracker(refactor_every=0)
+
+
+def _rebuilt_log_t(g: PoseGraph, c: Candidate) -> float:
+    n = g.n_nodes
+    ei, ej, w = list(g.edge_i), list(g.edge_j), list(g.weights)
+    prev = c.attach
+    for k, x in enumerate(c.weights):
+        ei.append(prev)
+        ej.append(n + k)
+        w.append(x)
+        prev = n + k
+    for k, target, x in c.loop_closures:
+        ei.append(n + k)
+        ej.append(target)
+        w.append(x)
+    return dense_log_t(n + c.n_new, ei, ej, w)
+
+
+def _random_candidates(g, rng, count):
+    out = []
+    for _ in range(count):
+        k = int(rng.integers(1, 21))
+        attach = int(rng.integers(0, g.n_nodes))
+        lcs = [
+            (int(rng.integers(0, k)), int(rng.integers(0, g.n_nodes)), float(rng.uniform(1, 100)))
+            for _ in range(int(rng.integers(0, 4)))
+        ]
+        out.append(Candidate(attach, rng.uniform(1, 100, k).tolist(), lcs))
+    out.append(Candidate(0, [5.0], [(0, 0, 2.0)]))  # touches only the anchor
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_candidates_equal_rebuilt_graphs(seed):
+    rng = np.random.default_rng(seed)
+    g = random_connected(int(rng.integers(30, 200)), int(rng.integers(5, 60)), rng)
+    cands = _random_candidates(g, rng, 15)
+    got = evaluate_candidates(g, cands)
+    for c, u in zip(cands, got):
+        n = g.n_nodes + c.n_new
+        expected = math.exp((math.log(n) + _rebuilt_log_t(g, c)) / n)
+        assert u == pytest.approx(expected, rel=1e-9)
+
+
+def test_candidate_closing_a_loop_beats_open_chain():
+    g = manhattan_graph(200, seed=1)
+    open_chain = Candidate(g.n_nodes - 1, [100.0] * 10)
+    closing = Candidate(g.n_nodes - 1, [100.0] * 10, [(9, 50, 100.0)])
+    u_open, u_close = evaluate_candidates(g, [open_chain, closing])
+    assert u_close > u_open
+
+
+def test_candidate_errors():
+    g = random_connected(5, 0, np.random.default_rng(0))
+    with pytest.raises(GraphError, match="node 9"):
+        evaluate_candidates(g, [Candidate(9, [1.0])])
+    with pytest.raises(GraphError, match="chain has 1 nodes"):
+        evaluate_candidates(g, [Candidate(1, [1.0], [(3, 2, 1.0)])])
+    with pytest.raises(GraphError, match="positive"):
+        evaluate_candidates(g, [Candidate(1, [0.0])])
