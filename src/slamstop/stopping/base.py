@@ -88,7 +88,8 @@ class Param:
                 raise ConfigError(f"{where} must be one of {', '.join(self.choices)}; got {text!r}")
             return text
         if isinstance(value, bool):
-            raise ConfigError(f"{where} must be a number, got {value!r}")
+            kind = "an integer" if self.kind is int else "a number"
+            raise ConfigError(f"{where} must be {kind}, got {value!r}")
         if self.kind is int:
             if isinstance(value, str):
                 try:
