@@ -25,7 +25,18 @@ def _add_dopt(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_dopt(args: argparse.Namespace) -> int:
-    raise SlamstopError("not implemented yet")
+    import json
+
+    from .graph.report import example_graph, format_report, optimality_report
+
+    if (args.file is None) == (not args.example):
+        raise SlamstopError("give a pose graph FILE or --example (not both)")
+    report = optimality_report(example_graph() if args.example else args.file, exact=args.exact)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(format_report(report))
+    return 0
 
 
 def _add_replay(sub: argparse._SubParsersAction) -> None:
