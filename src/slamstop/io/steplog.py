@@ -55,21 +55,23 @@ def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None =
     JSON object, or an error the converter raises (any :class:`SlamstopError`).
     """
     try:
-        handle = open(path, encoding="utf-8")
+        handle = open(path, "rb")
     except OSError as exc:
         raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
     with handle:
         lineno = 0
         while True:
             try:
-                line = handle.readline()
-            except UnicodeDecodeError:
-                raise FormatError("not UTF-8 text", path, lineno + 1) from None
+                raw = handle.readline()
             except OSError as exc:
                 raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
-            if not line:
+            if not raw:
                 return
             lineno += 1
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raise FormatError("not UTF-8 text", path, lineno) from None
             if not line.strip():
                 continue
             try:
