@@ -15,6 +15,7 @@ from .graph import (
     read_graph,
     write_graph,
 )
+from .stopping import Monitor, StepRecord, format_criterion, parse_criterion
 
 __version__ = "0.1.0"
 
@@ -24,4 +25,5 @@ __all__ = [
     "d_optimality", "a_optimality", "e_optimality",
     "log_spanning_trees", "graph_d_optimality", "fim_d_optimality",
     "SpanningTreeTracker", "Candidate", "evaluate_candidates",
+    "StepRecord", "Monitor", "parse_criterion", "format_criterion",
 ]
