@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 from typing import Any
 
+import numpy as np
 import pytest
 
 from slamstop.errors import FormatError
-from slamstop.stopping import OPTIONAL_KEYS, REQUIRED_KEYS, StepRecord
+from slamstop.stopping import OPTIONAL_KEYS, REQUIRED_KEYS, Gamma, StepRecord
 
 SLAM_LINE = {
     "step": 3, "time_s": 120.5, "distance_m": 15.0, "nodes": 40, "edges": 45,
@@ -77,3 +78,19 @@ def test_missing_keys_are_named() -> None:
         StepRecord.from_dict(line)
     with pytest.raises(FormatError, match=r"a step record must be a JSON object, got list"):
         StepRecord.from_dict([1, 2])  # type: ignore[arg-type]
+
+
+def test_direct_construction_normalises_numpy_scalars() -> None:
+    r = StepRecord(step=np.int64(2), time_s=np.float32(1.5), distance_m=0, nodes=np.int32(3),
+                   edges=2, loop_closures=0, optimizations=0, log_spanning_trees=np.float64(0.5),
+                   d_opt=7, known_area_m2=1.0, entropy=2.0, frontiers=np.int64(4),
+                   truth={"coverage": np.float32(0.5), "cells": np.int64(9)})
+    assert type(r.step) is int and type(r.time_s) is float and type(r.d_opt) is float
+    assert type(r.frontiers) is int and type(r.truth["cells"]) is int  # type: ignore[index]
+    assert StepRecord.from_dict(json.loads(json.dumps(r.to_dict()))) == r
+    with pytest.raises(FormatError, match=r"key 'nodes' must be an integer, got float 3.5"):
+        StepRecord(**{**SLAM_LINE, "nodes": 3.5})
+
+
+def test_criterion_parameters_accept_numpy_numbers() -> None:
+    assert Gamma(threshold=np.float32(1.5), window=np.int64(4)) == Gamma(1.5, 4)

@@ -10,6 +10,7 @@ it on another run. A verdict says whether the stopping condition *holds at this 
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, Union, runtime_checkable
@@ -96,7 +97,7 @@ class Param:
                     return int(value.strip())
                 except ValueError:
                     raise ConfigError(f"{where} must be an integer, got {value!r}") from None
-            if isinstance(value, int):
+            if isinstance(value, numbers.Integral):
                 return int(value)
             raise ConfigError(f"{where} must be an integer, got {value!r}")
         # float
@@ -105,7 +106,7 @@ class Param:
                 number = float(value.strip())
             except ValueError:
                 raise ConfigError(f"{where} must be a number, got {value!r}") from None
-        elif isinstance(value, (int, float)):
+        elif isinstance(value, numbers.Real):
             number = float(value)
         else:
             raise ConfigError(f"{where} must be a number, got {value!r}")

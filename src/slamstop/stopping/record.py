@@ -12,6 +12,7 @@ callers join the two with ``read_steps(path, StepRecord.from_dict)``.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,17 +38,29 @@ def _type_name(value: object) -> str:
 
 
 def _as_int(key: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise FormatError(f"key {key!r} must be an integer, got {_type_name(value)} {value!r}")
-    if value < 0:
-        raise FormatError(f"key {key!r} must be >= 0, got {value}")
-    return int(value)
+    number = int(value)
+    if number < 0:
+        raise FormatError(f"key {key!r} must be >= 0, got {number}")
+    return number
 
 
 def _as_float(key: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise FormatError(f"key {key!r} must be a number, got {_type_name(value)} {value!r}")
     return float(value)
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars (and other numbers) as Python int/float so the truth is JSON data."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    return value
 
 
 @dataclass(frozen=True)
@@ -87,6 +100,26 @@ class StepRecord:
     best_utility: float | None = None
     truth: dict[str, Any] | None = field(default=None, hash=False)
 
+    def __post_init__(self) -> None:
+        # Normalise and check every field, whoever built the record (numpy scalars become
+        # Python numbers, so the record is always JSON data).
+        for key in _INT_KEYS:
+            object.__setattr__(self, key, _as_int(key, getattr(self, key)))
+        for key in _FLOAT_KEYS:
+            object.__setattr__(self, key, _as_float(key, getattr(self, key)))
+        if self.frontiers is not None:
+            object.__setattr__(self, "frontiers", _as_int("frontiers", self.frontiers))
+        if self.best_utility is not None:
+            object.__setattr__(self, "best_utility", _as_float("best_utility", self.best_utility))
+        truth = self.truth
+        if truth is not None:
+            if not isinstance(truth, Mapping):
+                raise FormatError(f"key 'truth' must be an object, got {_type_name(truth)}")
+            bad = [k for k in truth if not isinstance(k, str)]
+            if bad:
+                raise FormatError(f"key 'truth' has non-string keys {bad!r}")
+            object.__setattr__(self, "truth", {k: _plain(v) for k, v in truth.items()})
+
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> StepRecord:
         """Build a record from its JSON object; extra keys are ignored.
@@ -99,24 +132,9 @@ class StepRecord:
         missing = [k for k in REQUIRED_KEYS if k not in data]
         if missing:
             raise FormatError("step record lacks key(s) " + ", ".join(repr(k) for k in missing))
-        values: dict[str, Any] = {}
-        for key in _INT_KEYS:
-            values[key] = _as_int(key, data[key])
-        for key in _FLOAT_KEYS:
-            values[key] = _as_float(key, data[key])
-        frontiers = data.get("frontiers")
-        values["frontiers"] = None if frontiers is None else _as_int("frontiers", frontiers)
-        best = data.get("best_utility")
-        values["best_utility"] = None if best is None else _as_float("best_utility", best)
-        truth = data.get("truth")
-        if truth is not None:
-            if not isinstance(truth, Mapping):
-                raise FormatError(f"key 'truth' must be an object, got {_type_name(truth)}")
-            bad = [k for k in truth if not isinstance(k, str)]
-            if bad:
-                raise FormatError(f"key 'truth' has non-string keys {bad!r}")
-            truth = dict(truth)
-        values["truth"] = truth
+        values = {k: data[k] for k in REQUIRED_KEYS}
+        for key in OPTIONAL_KEYS:
+            values[key] = data.get(key)
         return cls(**values)
 
     def to_dict(self) -> dict[str, Any]:
