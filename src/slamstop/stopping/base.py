@@ -127,19 +127,20 @@ class BaseCriterion:
     requires_truth: ClassVar[bool] = False
 
     def _init_params(self, **values: object) -> None:
+        self._values: dict[str, ParamValue] = {}
         for param in self.PARAMS:
             value = values[param.name]
             if value is None:
                 raise ConfigError(f"{self.name}: missing parameter {param.name} ({param.doc})")
-            setattr(self, "_p_" + param.name, param.coerce(self.name, value))
+            self._values[param.name] = param.coerce(self.name, value)
 
     @property
     def params(self) -> dict[str, ParamValue]:
-        return {p.name: getattr(self, "_p_" + p.name) for p in self.PARAMS}
+        return dict(self._values)
 
     def _require(self, ok: bool, param: str, rule: str) -> None:
         if not ok:
-            value = getattr(self, "_p_" + param)
+            value = self._values[param]
             raise ConfigError(f"{self.name}: parameter {param} must be {rule}, got {value!r}")
 
     def update(self, record: StepRecord) -> Verdict:  # pragma: no cover - abstract

@@ -96,7 +96,7 @@ class Temporal(BaseCriterion):
 
     @property
     def limit_s(self) -> float:
-        return float(self._p_limit_s)  # type: ignore[attr-defined]
+        return float(self._values["limit_s"])
 
     def reset(self) -> None:
         pass
@@ -124,7 +124,7 @@ class Coverage(BaseCriterion):
 
     @property
     def fraction(self) -> float:
-        return float(self._p_fraction)  # type: ignore[attr-defined]
+        return float(self._values["fraction"])
 
     def reset(self) -> None:
         pass
@@ -201,11 +201,11 @@ class Entropy(_StreakBelow):
 
     @property
     def threshold(self) -> float:
-        return float(self._p_threshold)  # type: ignore[attr-defined]
+        return float(self._values["threshold"])
 
     @property
     def window(self) -> int:
-        return int(self._p_window)  # type: ignore[attr-defined]
+        return int(self._values["window"])
 
     def reset(self) -> None:
         self._prev: float | None = None
@@ -246,11 +246,11 @@ class Gain(BaseCriterion):
 
     @property
     def threshold(self) -> float:
-        return float(self._p_threshold)  # type: ignore[attr-defined]
+        return float(self._values["threshold"])
 
     @property
     def mode(self) -> str:
-        return str(self._p_mode)  # type: ignore[attr-defined]
+        return str(self._values["mode"])
 
     def reset(self) -> None:
         pass
@@ -297,15 +297,15 @@ class Gamma(BaseCriterion):
 
     @property
     def threshold(self) -> float:
-        return float(self._p_threshold)  # type: ignore[attr-defined]
+        return float(self._values["threshold"])
 
     @property
     def window(self) -> int:
-        return int(self._p_window)  # type: ignore[attr-defined]
+        return int(self._values["window"])
 
     @property
     def mode(self) -> str:
-        return str(self._p_mode)  # type: ignore[attr-defined]
+        return str(self._values["mode"])
 
     def reset(self) -> None:
         self._prev: StepRecord | None = None
@@ -347,7 +347,7 @@ class DOpt(BaseCriterion):
 
     @property
     def target(self) -> float:
-        return float(self._p_target)  # type: ignore[attr-defined]
+        return float(self._values["target"])
 
     def reset(self) -> None:
         pass
@@ -389,7 +389,7 @@ class Sigma(BaseCriterion):
 
     @property
     def target_m(self) -> float:
-        return float(self._p_target_m)  # type: ignore[attr-defined]
+        return float(self._values["target_m"])
 
     def reset(self) -> None:
         pass
