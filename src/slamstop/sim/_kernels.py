@@ -8,10 +8,11 @@ The ray walk is Amanatides & Woo's: from the cell holding the sensor, step to wh
 boundary (vertical or horizontal) the ray meets first; the range is the ray parameter at which
 it enters the first obstacle cell, so it is exact up to floating point for cell-aligned walls.
 To go fast through open space the walk may jump ahead using ``skip``: ``skip[row, col]`` is a
-number of cells ``k`` such that no obstacle cell lies within Chebyshev distance ``k - 1`` of
-the cell (the chessboard distance to the nearest obstacle), so the ray can safely advance
-``k - 1.5`` cells of travel before resuming the exact walk (a jump never passes an obstacle,
-hence the result is the plain walk's up to rounding).
+distance (in cells) that any point of the cell can travel in any direction without touching an
+obstacle square: the Euclidean distance between the cell's centre and the nearest obstacle
+cell's centre, minus 1.5 (> sqrt(2), half a diagonal at each end). The ray jumps that far and
+resumes the exact walk; a jump never passes an obstacle, hence the result is the plain walk's
+up to rounding.
 """
 
 from __future__ import annotations
@@ -42,10 +43,10 @@ def _ray(occ, skip, gx, gy, c, s, max_cells):
     t_my = _INF
     fresh = True
     while True:
-        k = skip[iy, ix]
-        if k >= 4:
-            # no obstacle within Chebyshev distance k - 1: jump k - 1.5 cells of travel
-            t += k - 1.5
+        jump = skip[iy, ix]
+        if jump >= 2.0:
+            # no obstacle square within ``jump`` cells of any point of this cell
+            t += jump
             if t >= max_cells:
                 return -1.0
             ix = int(math.floor(gx + c * t))
@@ -85,14 +86,18 @@ def _ray(occ, skip, gx, gy, c, s, max_cells):
 
 
 @nb.njit(cache=True, nogil=True)
-def cast_scan(occ, skip, ox, oy, res, px, py, theta, angles, max_range, out):
-    """Fill ``out[i]`` with the range of the beam at ``theta + angles[i]`` (max_range if none)."""
+def cast_scan(occ, skip, ox, oy, res, px, py, theta, cos_a, sin_a, max_range, out):
+    """Fill ``out[i]`` with the range of the beam at ``theta + a_i`` (max_range if none),
+    given ``cos_a[i] = cos(a_i)`` and ``sin_a[i] = sin(a_i)`` of the beam angles."""
     max_cells = max_range / res
     gx = (px - ox) / res
     gy = (py - oy) / res
-    for i in range(angles.shape[0]):
-        a = theta + angles[i]
-        t = _ray(occ, skip, gx, gy, math.cos(a), math.sin(a), max_cells)
+    ct = math.cos(theta)
+    st = math.sin(theta)
+    for i in range(cos_a.shape[0]):
+        c = ct * cos_a[i] - st * sin_a[i]
+        s = st * cos_a[i] + ct * sin_a[i]
+        t = _ray(occ, skip, gx, gy, c, s, max_cells)
         if t < 0.0:
             out[i] = max_range
         else:
@@ -229,3 +234,62 @@ def disk_hits(occ, ox, oy, res, x, y, r):
                 if occ[iy, ix]:
                     return True
     return False
+
+
+@nb.njit(cache=True, nogil=True)
+def add_range_noise(out, noise, sigma, max_range):
+    """``out[i] += sigma * noise[i]`` for beams that hit (< max_range), clipped to [0, max]."""
+    for i in range(out.shape[0]):
+        r = out[i]
+        if r < max_range:
+            r += sigma * noise[i]
+            if r < 0.0:
+                r = 0.0
+            elif r > max_range:
+                r = max_range
+            out[i] = r
+
+
+@nb.njit(cache=True, nogil=True)
+def _arc(x, y, th, v, w, t):
+    """Exact unicycle motion for time t (heading not wrapped)."""
+    dth = w * t
+    if abs(dth) < 1e-9:
+        mid = th + 0.5 * dth
+        return x + v * t * math.cos(mid), y + v * t * math.sin(mid), th + dth
+    rad = v / w
+    return (x + rad * (math.sin(th + dth) - math.sin(th)),
+            y - rad * (math.cos(th + dth) - math.cos(th)), th + dth)
+
+
+@nb.njit(cache=True, nogil=True)
+def move_disk(occ, ox, oy, res, x, y, th, v, w, dt, radius):
+    """Drive (v, w) for dt from (x, y, th) as a disk of ``radius``; stop before obstacles.
+
+    Sub-steps of at most a quarter cell are checked; the first colliding one is refined by
+    bisection to 1e-6 m of arc. Returns ``(x, y, th, collided)`` (heading not wrapped).
+    """
+    length = abs(v) * dt
+    if length == 0.0:
+        nx, ny, nth = _arc(x, y, th, v, w, dt)
+        return nx, ny, nth, False
+    n = max(1, int(math.ceil(length / (0.25 * res))))
+    prev = 0.0
+    for k in range(1, n + 1):
+        f = k / n
+        qx, qy, _ = _arc(x, y, th, v, w, f * dt)
+        if disk_hits(occ, ox, oy, res, qx, qy, radius):
+            lo = prev
+            hi = f
+            while (hi - lo) * length > 1e-6:
+                mid = 0.5 * (lo + hi)
+                mx, my, _ = _arc(x, y, th, v, w, mid * dt)
+                if disk_hits(occ, ox, oy, res, mx, my, radius):
+                    hi = mid
+                else:
+                    lo = mid
+            nx, ny, nth = _arc(x, y, th, v, w, lo * dt)
+            return nx, ny, nth, True
+        prev = f
+    nx, ny, nth = _arc(x, y, th, v, w, dt)
+    return nx, ny, nth, False

@@ -53,6 +53,8 @@ class Laser:
             angles = np.linspace(-half, half, self.beams)
         angles.setflags(write=False)
         self._angles = angles
+        self._cos = np.cos(angles)
+        self._sin = np.sin(angles)
 
     @property
     def angles(self) -> np.ndarray:
@@ -73,8 +75,8 @@ class Laser:
         """Ranges (m) of one scan from ``pose = (x, y, theta)`` in ``world``.
 
         ``rng=None`` gives the exact, noiseless ranges; with a Generator, Gaussian noise of
-        ``noise_std`` is added to every beam that hit something (one ``rng.normal`` draw of
-        ``beams`` values per scan, whatever hit). A pose inside an obstacle reads 0 on every
+        ``noise_std`` is added to every beam that hit something (one ``rng.standard_normal``
+        draw of ``beams`` values per scan, whatever hit). A pose inside an obstacle reads 0 on every
         beam.
         """
         p = np.asarray(pose, dtype=float).reshape(-1)
@@ -83,11 +85,10 @@ class Laser:
         out = np.empty(self.beams)
         ox, oy = world.origin
         _kernels.cast_scan(world.occupied, world._skip, ox, oy, world.resolution,
-                           p[0], p[1], p[2], self._angles, self.max_range, out)
+                           p[0], p[1], p[2], self._cos, self._sin, self.max_range, out)
         if rng is not None and self.noise_std > 0:
-            noise = rng.normal(0.0, self.noise_std, self.beams)
-            hit = out < self.max_range
-            out[hit] = np.clip(out[hit] + noise[hit], 0.0, self.max_range)
+            _kernels.add_range_noise(out, rng.standard_normal(self.beams), self.noise_std,
+                                     self.max_range)
         return out
 
     def endpoints(self, pose: Sequence[float] | np.ndarray, ranges: np.ndarray,

@@ -17,15 +17,17 @@ obstacle) and every free region large enough for the robot is connected to the s
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import ConfigError
 from .world import World
 
-__all__ = ["WorldPreset", "PRESETS", "make_world", "bookstore", "house", "room"]
+__all__ = ["WorldPreset", "PRESETS", "make_world", "load_world", "bookstore", "house", "room"]
 
 
 class _Canvas:
@@ -222,3 +224,26 @@ def make_world(name: str, seed: int = 0) -> World:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"world seed must be an integer >= 0, got {seed!r}")
     return PRESETS[name].build(int(seed))
+
+
+def load_world(spec: str | os.PathLike[str], seed: int = 0, *, close_gaps: float = 0.5,
+               border: int = 1) -> World:
+    """A world from a preset name (built with ``seed``) or a map_server YAML path.
+
+    For a YAML map, ``close_gaps`` and ``border`` are passed to :meth:`World.from_map_yaml`
+    (the default 0.5 m closes the AWS bookstore's wall gaps); presets ignore them.
+
+    Raises:
+        ConfigError: neither a preset nor an existing ``.yaml``/``.yml`` file.
+        FormatError: the map files are invalid.
+    """
+    text = os.fspath(spec)
+    if text in PRESETS:
+        return make_world(text, seed)
+    path = Path(text)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        if not path.is_file():
+            raise ConfigError(f"map YAML file not found: {path}")
+        return World.from_map_yaml(path, close_gaps=close_gaps, border=border)
+    raise ConfigError(f"unknown world {text!r}: give a preset ({', '.join(PRESETS)}) or a "
+                      f"map_server .yaml file")

@@ -87,9 +87,10 @@ class World:
         self._origin = (org[0], org[1])
         self.name = str(name)
         self._cache: dict[tuple, object] = {}
-        skip = ndimage.distance_transform_cdt(
-            np.pad(~occ, 1, constant_values=False), metric="chessboard")[1:-1, 1:-1]
-        self._skip = np.minimum(skip, 255).astype(np.uint8)
+        # raycasting acceleration (see _kernels): safe travel from any point of a cell
+        dist = ndimage.distance_transform_edt(np.pad(~occ, 1, constant_values=False))
+        self._skip = np.maximum(dist[1:-1, 1:-1] - 1.5, 0.0)
+        self._skip.setflags(write=False)
         if start is None:
             start = self._auto_start()
         st = np.array(start, dtype=float).reshape(-1)
