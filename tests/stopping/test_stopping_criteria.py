@@ -66,16 +66,25 @@ def test_frontiers_without_counts_is_a_clear_error() -> None:
         parse_criterion("frontiers:n=1")
 
 
-def test_entropy_reduction_below_threshold_over_window() -> None:
+def test_entropy_change_below_threshold_over_window() -> None:
     h = [1000.0, 900.0, 850.0, 845.0, 843.0, 842.0, 800.0]
-    # reductions: 100, 50, 5, 2, 1, 42 -> below 10 at steps 3, 4, 5
+    # changes: 100, 50, 5, 2, 1, 42 -> below 10 at steps 3, 4, 5
     recs = [record(k, entropy=e) for k, e in enumerate(h)]
     assert first_stop(Entropy(threshold=10, window=3), recs) == 5
     assert first_stop(Entropy(threshold=10, window=1), recs) == 3
     assert first_stop(Entropy(threshold=10, window=4), recs) is None
-    # growth (negative reduction) counts as below: reductions -50, -10
-    grow = [record(k, entropy=e) for k, e in enumerate([100.0, 150.0, 160.0])]
-    assert first_stop(Entropy(threshold=1, window=2), grow) == 2
+    assert first_stop(Entropy(threshold=10, window=3, mode="reduction"), recs) == 5
+
+
+def test_entropy_growth_is_activity_in_change_mode_only() -> None:
+    # a growing grid: H 100 -> 150 -> 160 -> 161 -> 161.5 ; changes +50, +10, +1, +0.5
+    recs = [record(k, entropy=e) for k, e in enumerate([100.0, 150.0, 160.0, 161.0, 161.5])]
+    # change: |ΔH| = 50, 10, 1, 0.5 -> below 2 at steps 3, 4 -> window 2 fires at step 4
+    assert first_stop(Entropy(threshold=2, window=2), recs) == 4
+    # reduction: -50, -10, -1, -0.5 are all below 2 -> window 2 fires at step 2
+    assert first_stop(Entropy(threshold=2, window=2, mode="reduction"), recs) == 2
+    v = Entropy(threshold=2, mode="reduction")
+    assert [v.update(r).value for r in recs] == [None, -50.0, -10.0, -1.0, -0.5]
 
 
 def test_entropy_needs_a_threshold() -> None:

@@ -23,7 +23,7 @@ SAMPLES: dict[str, dict[str, object]] = {
     "temporal": {"limit_s": 600.0},
     "coverage": {"fraction": 0.9},
     "frontiers": {},
-    "entropy": {"threshold": 0.25, "window": 4},
+    "entropy": {"threshold": 0.25, "window": 4, "mode": "reduction"},
     "gain": {"threshold": 1.5, "mode": "relative"},
     "gamma": {"threshold": 1.5, "window": 5, "mode": "mean"},
     "dopt": {"target": 3000.0},

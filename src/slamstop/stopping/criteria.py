@@ -181,21 +181,28 @@ class _StreakBelow(BaseCriterion):
 
 
 class Entropy(_StreakBelow):
-    """Information-theoretic: stop when the map entropy reduction per step, ``H_{k-1} - H_k``,
-    has been below ``threshold`` for ``window`` consecutive steps.
+    """Information-theoretic: stop when the map entropy has changed by less than ``threshold``
+    per step for ``window`` consecutive steps.
 
-    The threshold is in the unit of the records' ``entropy`` (bits for slamstop.slam); the first
-    record has no reduction. Entropy growth (negative reduction) counts as below threshold.
+    ``mode=change`` (default) thresholds ``|H_{k-1} - H_k|``; ``mode=reduction`` thresholds the
+    signed reduction ``H_{k-1} - H_k``, for which entropy growth counts as below threshold.
+    Use ``reduction`` only for maps of fixed extent: slamstop.slam's grid grows as scans
+    arrive, and each new unknown cell adds one bit, so its entropy rises while the robot
+    discovers new space (and moves either way when the map is rebuilt after an optimisation);
+    ``change`` treats both as activity, as Γ treats |ΔA|. The threshold is in the unit of the
+    records' ``entropy`` (bits for slamstop.slam); the first record has no change.
     """
 
     name = "entropy"
     PARAMS = (
-        Param("threshold", float, None, "minimum entropy reduction per step (record's unit)"),
+        Param("threshold", float, None, "minimum entropy change per step (record's unit)"),
         Param("window", int, 3, "number of consecutive steps (>= 1)"),
+        Param("mode", str, "change", "change: |H_{k-1} - H_k|; reduction: H_{k-1} - H_k",
+              choices=("change", "reduction")),
     )
 
-    def __init__(self, threshold: float, window: int = 3) -> None:
-        self._init_params(threshold=threshold, window=window)
+    def __init__(self, threshold: float, window: int = 3, mode: str = "change") -> None:
+        self._init_params(threshold=threshold, window=window, mode=mode)
         self._require(self.window >= 1, "window", "an integer >= 1")
         self.reset()
 
@@ -207,6 +214,10 @@ class Entropy(_StreakBelow):
     def window(self) -> int:
         return int(self._values["window"])
 
+    @property
+    def mode(self) -> str:
+        return str(self._values["mode"])
+
     def reset(self) -> None:
         self._prev: float | None = None
         self._init_streak()
@@ -216,11 +227,14 @@ class Entropy(_StreakBelow):
             raise FormatError(f"step {record.step}: entropy must be finite, got {record.entropy}")
         prev, self._prev = self._prev, record.entropy
         if prev is None:
-            return Verdict(False, None, "first record: no entropy reduction yet")
-        reduction = prev - record.entropy
-        stop = self._advance(reduction, self.threshold, self.window)
-        return Verdict(stop, reduction, f"entropy reduction {_fmt(reduction)} "
-                       f"{'<' if reduction < self.threshold else '>='} {_fmt(self.threshold)}, "
+            return Verdict(False, None, "first record: no entropy change yet")
+        signal = prev - record.entropy
+        what = "entropy reduction"
+        if self.mode == "change":
+            signal, what = abs(signal), "entropy change"
+        stop = self._advance(signal, self.threshold, self.window)
+        return Verdict(stop, signal, f"{what} {_fmt(signal)} "
+                       f"{'<' if signal < self.threshold else '>='} {_fmt(self.threshold)}, "
                        f"{self._streak}/{self.window} consecutive step(s) below")
 
 
