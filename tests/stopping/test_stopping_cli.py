@@ -72,3 +72,15 @@ def test_replay_bad_spec_and_missing_truth(log: Path, capsys: pytest.CaptureFixt
     # a bad spec is reported even when the file is missing too (specs are checked first)
     assert main(["replay", "/nonexistent/steps.jsonl", "-c", "nope"]) == 2
     assert "unknown criterion 'nope'" in _error(capsys)
+
+
+def test_replay_empty_log_never_fires(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    empty = tmp_path / "steps.jsonl"
+    empty.write_text("")
+    assert main(["replay", str(empty), "-c", "gamma", "temporal:limit_s=1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == [
+        {"criterion": "gamma", "step": None, "time_s": None},
+        {"criterion": "temporal:limit_s=1", "step": None, "time_s": None},
+    ]
+    assert main(["replay", str(empty)]) == 0
+    assert capsys.readouterr().out.strip() == "gamma  never fired (0 records, empty log)"
