@@ -1,0 +1,119 @@
+"""CARMEN reader: FLASER/ODOM parsing, max-range readings, malformed lines, compression."""
+
+from __future__ import annotations
+
+import bz2
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamstop.errors import FormatError
+from slamstop.io import read_carmen
+
+INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "intel.clf.bz2"
+
+
+def _flaser(ranges, laser, odom, t, lt):
+    r = " ".join(f"{v:.2f}" for v in ranges)
+    return f"FLASER {len(ranges)} {r} {laser[0]} {laser[1]} {laser[2]} {odom[0]} {odom[1]} {odom[2]} {t} nohost {lt}\n"
+
+
+LINES = [
+    "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp\n",
+    "PARAM robot_frontlaser_offset 0.0 nohost 0\n",
+    "ODOM 0.0 0.0 0.1 0 0 0 100.0 nohost 0.0\n",
+    _flaser([1.0, 2.0, 81.83, 4.5], (0.0, 0.0, 0.1), (0.0, 0.0, 0.1), 100.05, 0.05),
+    "ODOM 0.5 0.1 0.2 0 0 0 100.5 nohost 0.5\n",
+    "FLASER 4 1.0 2.0 3.0 0.5 0.1 0.2 0.5 0.1 0.2 100.6 nohost\n",          # malformed: field count
+    "ODOM 0.7 abc 0.2 0 0 0 100.7 nohost 0.7\n",                             # malformed: not a number
+    _flaser([1.0, 2.0, 3.0], (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 100.8, 0.8),  # malformed: 3 beams
+    _flaser([0.5, 5.0, 6.0, 2.5], (1.0, 0.2, 0.3), (1.1, 0.2, 0.3), 101.0, 1.0),
+    "RLASER 0\n",
+]
+
+
+@pytest.fixture
+def clf(tmp_path: Path) -> Path:
+    p = tmp_path / "tiny.clf"
+    p.write_text("".join(LINES))
+    return p
+
+
+def test_parses_flaser_and_odom_with_max_range(clf: Path) -> None:
+    with pytest.warns(RuntimeWarning, match=r"skipped 3 malformed line\(s\); first at line 6: FLASER: expected 15"):
+        log = read_carmen(clf, max_range=5.0)
+    assert log.n_scans == 2 and log.n_beams == 4 and log.n_malformed == 3
+    np.testing.assert_allclose(log.ranges, [[1.0, 2.0, 5.0, 4.5], [0.5, 5.0, 5.0, 2.5]])
+    np.testing.assert_array_equal(log.hits, [[True, True, False, True], [True, False, False, True]])
+    np.testing.assert_allclose(log.laser_poses[1], [1.0, 0.2, 0.3])
+    np.testing.assert_allclose(log.odometry[1], [1.1, 0.2, 0.3])
+    np.testing.assert_allclose(log.timestamps, [100.05, 101.0])
+    np.testing.assert_allclose(log.logger_timestamps, [0.05, 1.0])
+    np.testing.assert_allclose(log.odom_poses, [[0.0, 0.0, 0.1], [0.5, 0.1, 0.2]])
+    np.testing.assert_allclose(log.odom_timestamps, [100.0, 100.5])
+    # 180 deg over 4 beams: -90, -45, 0, 45 deg
+    np.testing.assert_allclose(np.degrees(log.angles), [-90.0, -45.0, 0.0, 45.0])
+    assert log.duration == pytest.approx(0.95)
+
+
+def test_default_range_limit_is_the_sensor_limit(clf: Path) -> None:
+    with pytest.warns(RuntimeWarning):
+        log = read_carmen(clf)
+    assert log.max_range == 80.0
+    np.testing.assert_allclose(log.ranges[0], [1.0, 2.0, 80.0, 4.5])
+    np.testing.assert_array_equal(log.hits[0], [True, True, False, True])
+    assert log.hits[1].all()
+
+
+def test_bz2_gives_the_same_log(clf: Path, tmp_path: Path) -> None:
+    z = tmp_path / "tiny.clf.bz2"
+    z.write_bytes(bz2.compress(clf.read_bytes()))
+    with pytest.warns(RuntimeWarning):
+        a = read_carmen(clf, max_range=5.0)
+    with pytest.warns(RuntimeWarning):
+        b = read_carmen(z, max_range=5.0)
+    np.testing.assert_array_equal(a.ranges, b.ranges)
+    np.testing.assert_array_equal(a.odometry, b.odometry)
+
+
+def test_head_keeps_the_first_scans(clf: Path) -> None:
+    with pytest.warns(RuntimeWarning):
+        log = read_carmen(clf, max_range=5.0)
+    h = log.head(1)
+    assert h.n_scans == 1 and len(h.odom_poses) == 1
+    np.testing.assert_array_equal(h.ranges[0], log.ranges[0])
+
+
+def test_errors(tmp_path: Path) -> None:
+    with pytest.raises(FormatError, match="no such file"):
+        read_carmen(tmp_path / "missing.clf")
+    empty = tmp_path / "empty.clf"
+    empty.write_text("# nothing\nODOM 0 0 0 0 0 0 1.0 nohost 0\n")
+    with pytest.raises(FormatError, match="no valid FLASER line"):
+        read_carmen(empty)
+    with pytest.raises(FormatError, match="max_range must be a positive number"):
+        read_carmen(empty, max_range=-1)
+    bad = tmp_path / "bad.clf.bz2"
+    bad.write_bytes(b"this is not bzip2")
+    with pytest.raises(FormatError, match="cannot read the log"):
+        read_carmen(bad)
+
+
+def test_only_malformed_lines_never_crash(tmp_path: Path) -> None:
+    p = tmp_path / "junk.clf"
+    p.write_text("FLASER x\nFLASER 2 1 nan 0 0 0 0 0 0 1 h 1\nFLASER 2 1 1 0 0 0 0 0 0 1 h 1\n")
+    with pytest.warns(RuntimeWarning, match="skipped 2 malformed"):
+        log = read_carmen(p)
+    assert log.n_scans == 1 and log.n_malformed == 2
+
+
+@pytest.mark.skipif(not INTEL.is_file(), reason=f"real data not present: {INTEL}")
+def test_intel_log() -> None:
+    log = read_carmen(INTEL, max_range=5.0)
+    assert log.n_scans == 13631 and log.n_beams == 180 and log.n_malformed == 0
+    assert len(log.odom_poses) == 26915
+    assert log.duration == pytest.approx(2691, abs=5)
+    assert np.all(log.ranges <= 5.0) and not log.hits[log.ranges >= 5.0].any()
+    assert math.isclose(log.angles[1] - log.angles[0], math.radians(1.0))
