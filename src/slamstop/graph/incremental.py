@@ -56,7 +56,7 @@ class SpanningTreeTracker:
     2.0
     """
 
-    def __init__(self, *, refactor_every: int = 256, max_active: int = 160, backend: str | None = None):
+    def __init__(self, *, refactor_every: int = 256, max_active: int = 80, backend: str | None = None):
         if refactor_every < 1 or max_active < 2:
             raise GraphError("refactor_every must be >= 1 and max_active >= 2")
         self.refactor_every = refactor_every

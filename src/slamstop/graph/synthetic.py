@@ -59,8 +59,11 @@ def manhattan_graph(
         truth[k] = (cell[0], cell[1], heading * np.pi / 2)
         visits.setdefault((int(cell[0]), int(cell[1])), []).append(k)
 
-    ei, ej = list(range(n - 1)), list(range(1, n))
-    for k in range(1, n):
+    ei: list[int] = []
+    ej: list[int] = []
+    for k in range(1, n):  # edges in arrival order: odometry into k, then k's loop closures
+        ei.append(k - 1)
+        ej.append(k)
         earlier = [m for m in visits[(int(truth[k, 0]), int(truth[k, 1]))] if m < k - 1]
         chosen = [m for m in earlier if rng.random() < loop_probability][:max_loops_per_node]
         for m in chosen:
@@ -71,7 +74,8 @@ def manhattan_graph(
     meas = between(truth[ei_a], truth[ej_a]) + noise
 
     poses = np.zeros((n, 3))
-    for k in range(1, n):  # odometry dead reckoning: the usual drifting initial guess
-        poses[k] = compose(poses[k - 1], meas[k - 1])
+    odometry = np.flatnonzero(ej_a - ei_a == 1)
+    for k, e in zip(range(1, n), odometry):  # odometry dead reckoning: the drifting initial guess
+        poses[k] = compose(poses[k - 1], meas[e])
     infos = np.broadcast_to(info, (len(ei_a), 3, 3))
     return PoseGraph.from_arrays(poses, ei_a, ej_a, meas, infos)

@@ -1,0 +1,204 @@
+"""Benchmark of the graph optimality core; writes the "## Graph optimality" section of
+docs/benchmarks.md.
+
+    .venv/bin/python benchmarks/bench_graph.py --write docs/benchmarks.md
+
+Everything is measured side by side in one run on this machine: log t(G) of freshly read
+graphs (sparse, with exact chain contraction) against dense ``numpy.linalg.slogdet``, the
+incremental tracker, and batched candidate evaluation against rebuilding each graph.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import re
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slamstop.graph import (
+    Candidate,
+    SpanningTreeTracker,
+    fim_d_optimality,
+    graph_d_optimality,
+    log_spanning_trees,
+    log_t_candidates,
+    manhattan_graph,
+    read_graph,
+    write_graph,
+)
+from slamstop.graph.spanning import log_t_from_edges
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "posegraphs"
+SECTION = "## Graph optimality"
+
+
+def best_of(fn, repeats: int) -> float:
+    """Minimum wall time of ``repeats`` calls, in seconds."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def dense_log_t(g) -> float:
+    n = g.n_nodes
+    lap = np.zeros((n, n))
+    np.add.at(lap, (g.edge_i, g.edge_i), g.weights)
+    np.add.at(lap, (g.edge_j, g.edge_j), g.weights)
+    np.add.at(lap, (g.edge_i, g.edge_j), -g.weights)
+    np.add.at(lap, (g.edge_j, g.edge_i), -g.weights)
+    return float(np.linalg.slogdet(lap[1:, 1:])[1])
+
+
+def graphs(tmp: Path) -> list[tuple[str, object]]:
+    out = []
+    for name in ("intel.g2o", "manhattanOlson3500.g2o", "CSAIL.g2o"):
+        if (DATA / name).exists():
+            out.append((name, read_graph(DATA / name)))
+    for n in (1_000, 10_000, 100_000):
+        path = tmp / f"synthetic_{n}.g2o"
+        write_graph(manhattan_graph(n, seed=0, loop_probability=0.3), path)
+        out.append((f"synthetic {n:.0e} (Manhattan, seed 0)", read_graph(path)))  # freshly read
+    return out
+
+
+def bench_log_t(rows: list[str], tmp: Path, dense_up_to: int) -> None:
+    rows.append("### log t(G) of freshly read graphs\n")
+    rows.append("| graph | n | edges | d = 2E/n | log t(G) sparse (ms) | dense slogdet (ms) | speed-up | U | D-opt(FIM) | U / FIM |")
+    rows.append("|---|---|---|---|---|---|---|---|---|---|")
+    for name, g in graphs(tmp):
+        log_spanning_trees(g)  # JIT warm-up of the contraction on first use
+        t_sparse = best_of(lambda: log_spanning_trees(g), 7)
+        value = log_spanning_trees(g)
+        dense = speed = "—"
+        if g.n_nodes <= dense_up_to:
+            t_dense = best_of(lambda: dense_log_t(g), 1)
+            ref = dense_log_t(g)
+            assert abs(ref - value) <= 1e-8 * abs(ref), (name, ref, value)
+            dense, speed = f"{t_dense * 1e3:.0f}", f"{t_dense / t_sparse:.0f}x"
+        u = graph_d_optimality(g)
+        fim = fim_d_optimality(g) if g.n_nodes <= 20_000 else float("nan")
+        ratio = f"{u / fim:.3f}" if math.isfinite(fim) else "—"
+        fim_s = f"{fim:.1f}" if math.isfinite(fim) else "—"
+        rows.append(
+            f"| {name} | {g.n_nodes} | {g.n_edges} | {g.average_degree:.2f} | {t_sparse * 1e3:.2f} | {dense} | {speed} "
+            f"| {u:.1f} | {fim_s} | {ratio} |"
+        )
+        print(rows[-1], flush=True)
+    rows.append("")
+
+
+def bench_tracker(rows: list[str], n: int) -> None:
+    g = manhattan_graph(n, seed=0, loop_probability=0.3)
+    ei, ej, w = g.edge_i.tolist(), g.edge_j.tolist(), g.weights.tolist()
+    tracker = SpanningTreeTracker()
+    t0 = time.perf_counter()
+    t_last = None
+    for a, b, x in zip(ei, ej, w):
+        if b == tracker.n_nodes:
+            tracker.add_node(a, x)
+            if tracker.n_nodes == n - 1000:
+                t_last = time.perf_counter()
+        else:
+            tracker.add_edge(a, b, x)
+    t1 = time.perf_counter()
+    full = log_spanning_trees(g)
+    rel = abs(tracker.log_t - full) / abs(full)
+    # the alternative: recompute log t(G) from scratch after every node (sampled at n)
+    t_full = best_of(lambda: log_spanning_trees(g), 5)
+    rows.append("### Incremental tracker\n")
+    rows.append("| n | loop closures | mean per node, 0..n (ms) | mean per node, last 1000 (ms) | full recompute at n (ms) | refactorisations | rel. error vs full |")
+    rows.append("|---|---|---|---|---|---|---|")
+    rows.append(
+        f"| {n} | {g.n_loop_closures} | {(t1 - t0) / n * 1e3:.3f} | {(t1 - t_last) / 1000 * 1e3:.3f} | {t_full * 1e3:.2f} "
+        f"| {tracker.refactorizations} | {rel:.1e} |"
+    )
+    rows.append("")
+    print(rows[-2], flush=True)
+
+
+def bench_candidates(rows: list[str], n: int, count: int = 50) -> None:
+    g = manhattan_graph(n, seed=0, loop_probability=0.3)
+    rng = np.random.default_rng(1)
+    cands = []
+    for _ in range(count):
+        k = 20
+        lcs = [
+            (int(rng.integers(0, k)), int(rng.integers(0, n)), float(rng.uniform(100, 1000)))
+            for _ in range(int(rng.integers(1, 4)))
+        ]
+        cands.append(Candidate(n - 1, rng.uniform(100, 1000, k).tolist(), lcs))
+    w = g.weights
+
+    def batched():
+        return log_t_candidates(n, g.edge_i, g.edge_j, w, cands)[1]
+
+    def rebuild(reduce: bool = True):
+        out = []
+        for c in cands:
+            k = c.n_new
+            ei = np.r_[g.edge_i, [c.attach] + list(range(n, n + k - 1)), [n + a for a, _, _ in c.loop_closures]]
+            ej = np.r_[g.edge_j, list(range(n, n + k)), [b for _, b, _ in c.loop_closures]]
+            ww = np.r_[w, c.weights, [x for *_, x in c.loop_closures]]
+            out.append(log_t_from_edges(n + k, ei, ej, np.log(ww), reduce=reduce))
+        return np.array(out)
+
+    batched()
+    t_b = best_of(batched, 5)
+    t_r = best_of(rebuild, 3)
+    t_r0 = best_of(lambda: rebuild(False), 1)
+    err = float(np.max(np.abs(batched() / rebuild() - 1)))
+    rows.append("### Candidate evaluation\n")
+    rows.append(f"{count} candidates, 20-node chains with 1-3 loop closures each, on the synthetic n = {n} graph.\n")
+    rows.append("| method | time (ms) | speed-up of batched |")
+    rows.append("|---|---|---|")
+    rows.append(f"| batched: one factorisation + Schur complements | {t_b * 1e3:.1f} | 1x |")
+    rows.append(f"| rebuild + refactor each (with chain contraction) | {t_r * 1e3:.1f} | {t_r / t_b:.1f}x |")
+    rows.append(f"| rebuild + refactor each (plain sparse Cholesky) | {t_r0 * 1e3:.1f} | {t_r0 / t_b:.1f}x |")
+    rows.append(f"\nlargest relative difference batched vs rebuilt log t: {err:.1e}\n")
+    print("\n".join(rows[-5:]), flush=True)
+
+
+def write_section(path: Path, body: str) -> None:
+    text = path.read_text() if path.exists() else "# Benchmarks\n\nEvery table says the command that made it.\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    block = f"{SECTION}\n\n{body.rstrip()}\n\n"
+    text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block
+    path.write_text(text)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", type=Path, help="markdown file whose graph section to (re)write")
+    ap.add_argument("--dense-up-to", type=int, default=10_000, help="largest n for the dense slogdet reference")
+    args = ap.parse_args()
+    rows = [
+        "Command: `.venv/bin/python benchmarks/bench_graph.py --write docs/benchmarks.md` "
+        f"({platform.machine()}, {platform.python_version()}, numpy {np.__version__}, backend qdldl; "
+        f"{time.strftime('%Y-%m-%d')}). Times are the best of several runs; dense and sparse measured side by side.\n",
+        "Synthetic graphs: `slamstop.graph.manhattan_graph(n, seed=0, loop_probability=0.3)`, written "
+        "to g2o and read back; their average degree (about 2.5) is that of the paper's active-SLAM graphs.\n",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        bench_log_t(rows, Path(tmp), args.dense_up_to)
+    bench_tracker(rows, 10_000)
+    bench_candidates(rows, 10_000)
+    body = "\n".join(rows)
+    if args.write:
+        write_section(args.write, body)
+    else:
+        print(body)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
