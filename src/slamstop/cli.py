@@ -76,7 +76,62 @@ def _run_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay]
+def _add_slam(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("slam", help="graph SLAM over a CARMEN log; writes map, graph, trajectory, steps")
+    p.add_argument("log", help="CARMEN log (.clf, .clf.bz2)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--max-range", type=float, default=None,
+                   help="laser range limit in m; readings beyond are max-range (default: the log's 80 m)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_run_slam)
+
+
+def _run_slam(args: argparse.Namespace) -> int:
+    import json
+
+    from tqdm import tqdm
+
+    from .io.carmen import read_carmen
+    from .slam.pipeline import slam_to_dir
+
+    log = read_carmen(args.log, max_range=args.max_range)
+    with tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar:
+        summary = slam_to_dir(log, args.out, progress=bar.update)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(" ".join(f"{k}={v}" for k, v in summary.items() if k != "outputs"))
+        print(f"wrote {', '.join(sorted(summary['outputs']))} to {args.out}")
+    return 0
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="evaluate a trajectory")
+    what = p.add_subparsers(dest="metric", required=True)
+    r = what.add_parser("relations", help="relation error of Kuemmerle et al. 2009 (mean/std, m and deg)")
+    r.add_argument("trajectory", help="TUM trajectory (t x y z qx qy qz qw)")
+    r.add_argument("relations", help="relations file (t1 t2 x y z roll pitch yaw)")
+    r.add_argument("--tolerance", type=float, default=0.01, help="timestamp matching tolerance in s")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.set_defaults(func=_run_evaluate_relations)
+
+
+def _run_evaluate_relations(args: argparse.Namespace) -> int:
+    import json
+
+    from .io.relations import evaluate_relations
+
+    res = evaluate_relations(args.trajectory, args.relations, args.tolerance)
+    if args.json:
+        print(json.dumps(res.as_dict()))
+    else:
+        print(f"relations: {res.n_relations} (skipped {res.n_skipped})")
+        print(f"translational error: {res.trans_mean:.4f} +/- {res.trans_std:.4f} m")
+        print(f"rotational error:    {res.rot_mean_deg:.4f} +/- {res.rot_std_deg:.4f} deg")
+    return 0
+
+
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay, _add_slam, _add_evaluate]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,1 +1,14 @@
-"""slamstop.slam (see DESIGN.md)."""
+"""slamstop.slam: what the robot believes — scan matching, occupancy grid, graph-SLAM front end
+and GTSAM back end (see DESIGN.md and docs/slam.md)."""
+
+from .backend import GtsamBackend
+from .frontend import GraphSlam, LoopClosure, SlamConfig
+from .pipeline import SlamRun, interpolate_trajectory, plot_graph_map, run_slam, write_outputs
+from .grid import OccupancyGrid
+from .scanmatch import CorrelativeScanMatcher, MatchResult, covariance_in_body_frame, decimate_points, scan_to_points
+
+__all__ = [
+    "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points", "covariance_in_body_frame",
+    "OccupancyGrid", "GtsamBackend", "GraphSlam", "SlamConfig", "LoopClosure",
+    "SlamRun", "run_slam", "write_outputs", "plot_graph_map", "interpolate_trajectory",
+]

@@ -1,0 +1,330 @@
+"""The graph-SLAM front end: nodes, sequential edges, loop closures (Karto style).
+
+* A node is created when the odometry has moved ``node_distance`` (m) or turned
+  ``node_angle`` (rad) since the last node (Karto's minimum travel distance / heading).
+* Its sequential edge is the scan match of the node's scan against a local map (the scans of
+  the last ``local_map_nodes`` nodes), fused with the odometry increment as a Gaussian prior
+  (so that a corridor, flat along its axis, keeps the odometry's estimate along it); the
+  edge's information is the inverse of the fused covariance. Without a usable match the edge
+  is the odometry increment with the odometry noise model.
+* Loop-closure candidates: older nodes within ``loop_radius`` of the new node's estimate and
+  more than ``loop_exclude_distance`` of travel away (outside the recent chain), grouped into
+  chains of consecutive nodes; chains of at least ``loop_chain_min`` nodes are matched
+  (largest search window) against the new scan.
+* Verification: response >= ``loop_min_score`` and translational standard deviation <=
+  ``loop_max_sigma``; then, after the optimisation the closure triggers, a consistency check:
+  a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again.
+* Back end: :class:`~slamstop.slam.backend.GtsamBackend` (ISAM2, robust loop factors).
+
+The graph is exposed as a :class:`slamstop.graph.PoseGraph` (``GraphSlam.graph``) whose poses
+are the latest estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError, SlamstopError
+from ..graph import PoseGraph
+from ..graph.se2 import between, compose, wrap_angle
+from .backend import GtsamBackend, edge_chi2
+from .scanmatch import CorrelativeScanMatcher, covariance_in_body_frame, decimate_points, scan_to_points, transform_points
+
+__all__ = ["SlamConfig", "GraphSlam", "LoopClosure"]
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """Settings of the graph-SLAM system (defaults: Karto's, as used by the paper)."""
+
+    #: travel (m) / rotation (rad) of the odometry since the last node that creates a node
+    node_distance: float = 0.3
+    node_angle: float = 0.3
+    #: voxel size (m) of the query point decimation (makes cost independent of beam count)
+    point_cell: float = 0.05
+    #: local map for sequential matching: scans of the last N nodes
+    local_map_nodes: int = 8
+    #: sequential search window: half sizes (m, rad)
+    seq_window_xy: float = 0.25
+    seq_window_theta: float = math.radians(8.0)
+    #: minimum response of a sequential match (else the edge is odometry only)
+    seq_min_score: float = 0.3
+    #: odometry noise model: sigma = base + rate * |motion| (translation m, rotation rad)
+    odom_sigma_xy: tuple[float, float] = (0.03, 0.15)
+    odom_sigma_theta: tuple[float, float] = (math.radians(1.0), 0.15)
+    #: loop-closure search radius (m) around the new node
+    loop_radius: float = 4.0
+    #: minimum chain size (consecutive nodes within the radius)
+    loop_chain_min: int = 15
+    #: nodes less than this path distance (m) behind the new node are the recent chain
+    loop_exclude_distance: float = 6.0
+    #: loop-closure search window: half sizes (m, rad)
+    loop_window_xy: float = 1.5
+    loop_window_theta: float = math.radians(15.0)
+    #: verification: minimum response, maximum translational sigma (m), consistency gate
+    loop_min_score: float = 0.55
+    loop_max_sigma: float = 0.1
+    loop_chi2_gate: float = 30.0
+    #: at most this many closures per new node (the nearest chains first)
+    loop_max_per_node: int = 2
+    #: scan matcher settings
+    match_resolution: float = 0.02
+    match_smear_sigma: float = 0.04
+    match_angle_resolution: float = math.radians(0.5)
+    match_point_correlation: float = 4.0
+    #: back end
+    robust_kernel: str | None = "cauchy"
+    robust_k: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("node_distance", "node_angle", "point_cell", "seq_window_xy", "seq_window_theta",
+                     "loop_radius", "loop_window_xy", "loop_window_theta", "loop_max_sigma",
+                     "loop_chi2_gate", "match_resolution", "match_smear_sigma", "match_angle_resolution"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"slam.{name} must be a positive number, got {v!r}")
+        if self.local_map_nodes < 1 or self.loop_chain_min < 1 or self.loop_max_per_node < 0:
+            raise ConfigError("slam.local_map_nodes and slam.loop_chain_min must be >= 1, loop_max_per_node >= 0")
+        if self.loop_exclude_distance < 0:
+            raise ConfigError(f"slam.loop_exclude_distance must be >= 0, got {self.loop_exclude_distance!r}")
+
+    def matcher(self) -> CorrelativeScanMatcher:
+        return CorrelativeScanMatcher(
+            resolution=self.match_resolution, smear_sigma=self.match_smear_sigma,
+            angle_resolution=self.match_angle_resolution, point_correlation=self.match_point_correlation,
+        )
+
+
+@dataclass(frozen=True)
+class LoopClosure:
+    """An accepted loop closure: edge i -> j with the match's response."""
+
+    i: int
+    j: int
+    score: float
+
+
+@dataclass
+class _Node:
+    odom: np.ndarray
+    points: np.ndarray           # decimated hit points, laser frame
+    ranges: np.ndarray
+    hits: np.ndarray
+    distance: float               # odometry path length at the node
+    time: float
+
+
+class GraphSlam:
+    """Online graph SLAM for a 2D laser with odometry.
+
+    Feed every scan with :meth:`add_scan`; read :attr:`graph` (a PoseGraph with the current
+    estimate), :attr:`node_ranges`, :attr:`n_optimizations`, :attr:`loop_closures`.
+
+    Args:
+        angles: the laser's beam angles (rad, laser frame).
+        config: :class:`SlamConfig` (default: Karto-like settings).
+    """
+
+    def __init__(self, angles: np.ndarray, config: SlamConfig | None = None) -> None:
+        self.config = config or SlamConfig()
+        self.angles = np.asarray(angles, dtype=float).reshape(-1)
+        if len(self.angles) == 0:
+            raise SlamstopError("the laser needs at least one beam")
+        self.matcher = self.config.matcher()
+        self.backend = GtsamBackend(robust=self.config.robust_kernel, robust_k=self.config.robust_k)
+        self.graph = PoseGraph()
+        self.nodes: list[_Node] = []
+        self.loop_closures: list[LoopClosure] = []
+        self.n_rejected_loops = 0
+        self.n_sequential_fallbacks = 0
+        self.poses_version = 0      # bumps whenever existing node poses change (optimisation)
+        self._world_pts: dict[int, tuple[int, np.ndarray]] = {}
+        self._distance = 0.0
+        self._last_odom: np.ndarray | None = None
+
+    # ----------------------------------------------------------------------------------------
+    @property
+    def n_nodes(self) -> int:
+        return self.graph.n_nodes
+
+    @property
+    def n_optimizations(self) -> int:
+        return self.backend.n_optimizations
+
+    @property
+    def distance(self) -> float:
+        """Odometry path length so far (m)."""
+        return self._distance
+
+    @property
+    def node_ranges(self) -> list[np.ndarray]:
+        return [n.ranges for n in self.nodes]
+
+    @property
+    def node_hits(self) -> list[np.ndarray]:
+        return [n.hits for n in self.nodes]
+
+    @property
+    def node_odometry(self) -> np.ndarray:
+        return np.array([n.odom for n in self.nodes]).reshape(-1, 3)
+
+    def node_points_world(self, k: int) -> np.ndarray:
+        cached = self._world_pts.get(k)
+        if cached is not None and cached[0] == self.poses_version:
+            return cached[1]
+        pts = transform_points(self.nodes[k].points, self.graph.poses[k])
+        self._world_pts[k] = (self.poses_version, pts)
+        return pts
+
+    # ----------------------------------------------------------------------------------------
+    def add_scan(self, odometry: np.ndarray, ranges: np.ndarray, hits: np.ndarray | None = None, time: float = 0.0) -> bool:
+        """Process one scan taken at odometry pose ``odometry`` (of the laser).
+
+        Returns True when the scan became a node.
+        """
+        odom = np.asarray(odometry, dtype=float).reshape(3)
+        r = np.asarray(ranges, dtype=float).reshape(-1)
+        if len(r) != len(self.angles):
+            raise SlamstopError(f"scan has {len(r)} ranges, the laser has {len(self.angles)} beams")
+        h = np.ones(len(r), dtype=bool) if hits is None else np.asarray(hits, dtype=bool).reshape(-1)
+        if self._last_odom is not None:
+            self._distance += float(np.hypot(*(odom[:2] - self._last_odom[:2])))
+        self._last_odom = odom
+        cfg = self.config
+        if not self.nodes:
+            self._new_node(odom, odom, r, h, time)
+            self.backend.update()
+            return True
+        last = self.nodes[-1]
+        delta = between(last.odom, odom)
+        if math.hypot(delta[0], delta[1]) < cfg.node_distance and abs(delta[2]) < cfg.node_angle:
+            return False
+
+        k_prev = self.n_nodes - 1
+        prev_pose = self.graph.poses[k_prev].copy()
+        guess = compose(prev_pose, delta)
+        pts = self._points(r, h)
+        odo_cov = self._odometry_covariance(delta)
+        meas, info = delta, np.linalg.inv(odo_cov)
+        pose = guess
+        ref = np.vstack([self.node_points_world(k) for k in range(max(0, k_prev - cfg.local_map_nodes + 1), k_prev + 1)])
+        m = self.matcher.match(ref, pts, guess, cfg.seq_window_xy, cfg.seq_window_theta, min_score=cfg.seq_min_score)
+        if m is not None:
+            pose, cov_world = _fuse(m.pose, m.covariance, guess, _world_cov(odo_cov, prev_pose, guess))
+            meas = between(prev_pose, pose)
+            info = np.linalg.inv(covariance_in_body_frame(cov_world, pose[2]))
+        else:
+            self.n_sequential_fallbacks += 1
+        k = self._new_node(pose, odom, r, h, time, pts)
+        self.graph.add_edge(k_prev, k, meas, _sym(info))
+        self.backend.add_edge(k_prev, k, meas, _sym(info))
+        self._close_loops(k)
+        return True
+
+    # ----------------------------------------------------------------------------------------
+    def _points(self, r: np.ndarray, h: np.ndarray) -> np.ndarray:
+        return decimate_points(scan_to_points(r, self.angles, h), self.config.point_cell)
+
+    def _new_node(self, pose, odom, r, h, time, pts=None) -> int:
+        if pts is None:
+            pts = self._points(r, h)
+        k = self.graph.add_node(pose)
+        self.backend.add_node(pose)
+        self.nodes.append(_Node(odom.copy(), pts, r.copy(), h.copy(), self._distance, float(time)))
+        return k
+
+    def _odometry_covariance(self, delta: np.ndarray) -> np.ndarray:
+        c = self.config
+        d = math.hypot(delta[0], delta[1])
+        sxy = c.odom_sigma_xy[0] + c.odom_sigma_xy[1] * d
+        sth = c.odom_sigma_theta[0] + c.odom_sigma_theta[1] * abs(delta[2]) + 0.05 * d
+        return np.diag([sxy**2, sxy**2, sth**2])
+
+    def _candidate_chains(self, k: int) -> list[np.ndarray]:
+        cfg = self.config
+        dist = np.array([n.distance for n in self.nodes[:k]])
+        old = np.flatnonzero(dist < self.nodes[k].distance - cfg.loop_exclude_distance)
+        if len(old) < cfg.loop_chain_min:
+            return []
+        P = self.graph.poses
+        d = np.hypot(P[old, 0] - P[k, 0], P[old, 1] - P[k, 1])
+        near = old[d <= cfg.loop_radius]
+        if len(near) < cfg.loop_chain_min:
+            return []
+        splits = np.flatnonzero(np.diff(near) != 1) + 1
+        chains = [c for c in np.split(near, splits) if len(c) >= cfg.loop_chain_min]
+        chains.sort(key=lambda c: float(np.min(np.hypot(P[c, 0] - P[k, 0], P[c, 1] - P[k, 1]))))
+        return chains
+
+    def _close_loops(self, k: int) -> None:
+        cfg = self.config
+        chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
+        added: list[tuple[int, np.ndarray, np.ndarray, float]] = []
+        pose_k = self.graph.poses[k].copy()
+        for chain in chains:
+            ref = np.vstack([self.node_points_world(int(i)) for i in chain])
+            m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
+                                   min_score=cfg.loop_min_score)
+            if m is None:
+                continue
+            ev = np.linalg.eigvalsh(m.covariance[:2, :2])
+            if math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma:
+                continue
+            P = self.graph.poses
+            i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
+            meas = between(P[i], m.pose)
+            info = _sym(np.linalg.inv(covariance_in_body_frame(m.covariance, m.pose[2])))
+            self.backend.add_edge(i, k, meas, info, loop=True)
+            added.append((i, meas, info, m.score))
+        factor_ids = self.backend.update()
+        if not added:
+            return
+        poses = self.backend.poses()
+        bad = []
+        keep = []
+        for (i, meas, info, score), fid in zip(added, factor_ids):
+            if edge_chi2(poses[i], poses[k], meas, info) > cfg.loop_chi2_gate:
+                bad.append(fid)
+            else:
+                keep.append((i, meas, info, score))
+        if bad:
+            self.backend.remove_factors(bad)
+            self.n_rejected_loops += len(bad)
+            poses = self.backend.poses()
+        for i, meas, info, score in keep:
+            self.graph.add_edge(i, k, meas, info)
+            self.loop_closures.append(LoopClosure(i, k, float(score)))
+        self.graph.set_poses(poses)
+        self.poses_version += 1
+
+    def finish(self, batch: bool = True) -> None:
+        """Final optimisation (one Levenberg-Marquardt run over the whole graph)."""
+        if batch and self.loop_closures:
+            self.graph.set_poses(self.backend.optimize_batch())
+            self.poses_version += 1
+
+
+def _sym(m: np.ndarray) -> np.ndarray:
+    return 0.5 * (m + m.T)
+
+
+def _world_cov(odo_cov_body: np.ndarray, prev_pose: np.ndarray, guess: np.ndarray) -> np.ndarray:
+    """Odometry covariance (frame of the new pose) in world-additive coordinates."""
+    c, s = math.cos(guess[2]), math.sin(guess[2])
+    J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return J @ odo_cov_body @ J.T
+
+
+def _fuse(m: np.ndarray, cov_m: np.ndarray, g: np.ndarray, cov_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Product of two Gaussians on (x, y, theta) (angles relative to the match)."""
+    Lm = np.linalg.inv(cov_m)
+    Lg = np.linalg.inv(cov_g)
+    d = g - m
+    d[2] = wrap_angle(d[2])
+    cov = np.linalg.inv(Lm + Lg)
+    mean = m + cov @ (Lg @ d)
+    mean[2] = wrap_angle(mean[2])
+    return mean, _sym(cov)

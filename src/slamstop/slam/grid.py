@@ -1,0 +1,242 @@
+"""Occupancy grid: log-odds ray updates from scans at (optimised) poses.
+
+Every beam clears the cells it traverses (Bresenham line from the sensor cell) with
+``l_free`` and, when it is a real return, marks its end cell with ``l_occ``; log-odds are
+clamped to [``l_min``, ``l_max``]. Max-range readings (no return) only clear. The grid grows
+as scans arrive; :meth:`OccupancyGrid.rebuild` recomputes it from scratch for a new set of
+poses (done after each optimisation of the pose graph).
+
+Layout follows ``nav_msgs/OccupancyGrid`` and :mod:`slamstop.io.mapserver`: ``log_odds[row,
+col]``, row = y index (row 0 at the smallest y), col = x index; cell (row, col) covers
+``x in [ox + col*res, ox + (col+1)*res)``, ``y in [oy + row*res, oy + (row+1)*res)``.
+
+Statistics: a cell is *known* once any ray touched it (log-odds != 0), *occupied* when its
+probability exceeds ``occupied_thresh`` and *free* below ``free_thresh``. Map entropy is the
+Shannon entropy in bits summed over the cells of the grid's current extent,
+``H = -Σ p log2 p + (1-p) log2 (1-p)`` (an unknown cell contributes 1 bit).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from ..errors import SlamstopError
+
+__all__ = ["OccupancyGrid"]
+
+
+@nb.njit(cache=True)
+def _integrate(lo, ox, oy, res, sx, sy, ex, ey, hit, l_free, l_occ, l_min, l_max):
+    ny, nx = lo.shape
+    for k in range(sx.shape[0]):
+        x0 = int(math.floor((sx[k] - ox) / res))
+        y0 = int(math.floor((sy[k] - oy) / res))
+        x1 = int(math.floor((ex[k] - ox) / res))
+        y1 = int(math.floor((ey[k] - oy) / res))
+        dx = abs(x1 - x0)
+        dy = -abs(y1 - y0)
+        stx = 1 if x0 < x1 else -1
+        sty = 1 if y0 < y1 else -1
+        err = dx + dy
+        x, y = x0, y0
+        while True:
+            if x == x1 and y == y1:
+                break
+            if 0 <= x < nx and 0 <= y < ny:
+                v = lo[y, x] + l_free
+                lo[y, x] = l_min if v < l_min else v
+            e2 = 2 * err
+            if e2 >= dy:
+                err += dy
+                x += stx
+            if e2 <= dx:
+                err += dx
+                y += sty
+        if 0 <= x1 < nx and 0 <= y1 < ny:
+            if hit[k]:
+                v = lo[y1, x1] + l_occ
+                lo[y1, x1] = l_max if v > l_max else v
+            else:
+                v = lo[y1, x1] + l_free
+                lo[y1, x1] = l_min if v < l_min else v
+
+
+class OccupancyGrid:
+    """A log-odds occupancy grid (see the module docstring).
+
+    Args:
+        resolution: cell size (m).
+        l_occ, l_free: log-odds increments of a hit and of a traversed cell.
+        l_min, l_max: clamping bounds of the log-odds.
+        occupied_thresh, free_thresh: probability thresholds for occupied / free cells.
+    """
+
+    def __init__(
+        self,
+        resolution: float = 0.05,
+        l_occ: float = 0.9,
+        l_free: float = -0.4,
+        l_min: float = -4.0,
+        l_max: float = 4.0,
+        occupied_thresh: float = 0.65,
+        free_thresh: float = 0.196,
+    ) -> None:
+        if not (resolution > 0 and l_occ > 0 and l_free < 0 and l_min < 0 < l_max):
+            raise SlamstopError("need resolution > 0, l_occ > 0 > l_free and l_min < 0 < l_max")
+        if not 0.0 < free_thresh < 0.5 < occupied_thresh < 1.0:
+            raise SlamstopError("need 0 < free_thresh < 0.5 < occupied_thresh < 1")
+        self.resolution = float(resolution)
+        self.l_occ, self.l_free, self.l_min, self.l_max = float(l_occ), float(l_free), float(l_min), float(l_max)
+        self.occupied_thresh, self.free_thresh = float(occupied_thresh), float(free_thresh)
+        self.origin = np.zeros(2)
+        self.log_odds = np.zeros((0, 0), dtype=np.float32)
+
+    # --- updates ----------------------------------------------------------------------------
+    def clear(self) -> None:
+        self.log_odds = np.zeros((0, 0), dtype=np.float32)
+
+    def _ensure(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Grow the grid (with a margin) so that it covers the box [lo, hi]."""
+        res = self.resolution
+        ny, nx = self.log_odds.shape
+        if nx and ny:
+            cur_lo = self.origin
+            cur_hi = self.origin + np.array([nx, ny]) * res
+            if np.all(lo >= cur_lo) and np.all(hi < cur_hi):
+                return
+            lo = np.minimum(lo, cur_lo)
+            hi = np.maximum(hi, cur_hi)
+        margin = 2.0
+        new_lo = np.floor((lo - margin) / res) * res
+        new_hi = np.ceil((hi + margin) / res) * res
+        nnx = int(round((new_hi[0] - new_lo[0]) / res))
+        nny = int(round((new_hi[1] - new_lo[1]) / res))
+        new = np.zeros((nny, nnx), dtype=np.float32)
+        if nx and ny:
+            c0 = int(round((self.origin[0] - new_lo[0]) / res))
+            r0 = int(round((self.origin[1] - new_lo[1]) / res))
+            new[r0 : r0 + ny, c0 : c0 + nx] = self.log_odds
+        self.log_odds = new
+        self.origin = new_lo
+
+    def integrate(self, pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None) -> None:
+        """Add one scan taken by a laser at world ``pose`` (x, y, theta).
+
+        ``hits`` marks real returns (default: all); other beams only clear free space.
+        """
+        self.integrate_many(np.asarray(pose, float).reshape(1, 3), [ranges], angles, None if hits is None else [hits])
+
+    def integrate_many(
+        self,
+        poses: np.ndarray,
+        ranges: Sequence[np.ndarray] | np.ndarray,
+        angles: np.ndarray,
+        hits: Sequence[np.ndarray] | np.ndarray | None = None,
+    ) -> None:
+        """Add scans (one per pose); ``ranges[k]``/``hits[k]`` belong to ``poses[k]``."""
+        P = np.asarray(poses, dtype=float).reshape(-1, 3)
+        if len(P) == 0:
+            return
+        R = np.asarray(ranges, dtype=float).reshape(len(P), -1)
+        a = np.asarray(angles, dtype=float).reshape(-1)
+        if R.shape[1] != len(a):
+            raise SlamstopError(f"scans have {R.shape[1]} ranges but there are {len(a)} beam angles")
+        Hm = np.ones(R.shape, dtype=bool) if hits is None else np.asarray(hits, dtype=bool).reshape(R.shape)
+        ok = np.isfinite(R) & (R > 0)
+        th = P[:, 2:3] + a[None, :]
+        ex = P[:, 0:1] + R * np.cos(th)
+        ey = P[:, 1:2] + R * np.sin(th)
+        sx = np.broadcast_to(P[:, 0:1], R.shape)[ok]
+        sy = np.broadcast_to(P[:, 1:2], R.shape)[ok]
+        ex, ey, hm = ex[ok], ey[ok], Hm[ok]
+        if len(ex) == 0:
+            return
+        lo = np.array([min(ex.min(), sx.min()), min(ey.min(), sy.min())])
+        hi = np.array([max(ex.max(), sx.max()), max(ey.max(), sy.max())])
+        self._ensure(lo, hi)
+        _integrate(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
+                   np.ascontiguousarray(sx), np.ascontiguousarray(sy), ex, ey, hm,
+                   self.l_free, self.l_occ, self.l_min, self.l_max)
+
+    def rebuild(self, poses: np.ndarray, ranges, angles: np.ndarray, hits=None) -> None:
+        """Recompute the grid from scratch from the scans at ``poses``."""
+        self.clear()
+        self.integrate_many(poses, ranges, angles, hits)
+
+    # --- read access ------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.log_odds.shape)  # type: ignore[return-value]
+
+    @property
+    def cell_area(self) -> float:
+        return self.resolution**2
+
+    def probabilities(self) -> np.ndarray:
+        """Occupancy probabilities (rows, cols); 0.5 where unknown."""
+        return 1.0 / (1.0 + np.exp(-self.log_odds.astype(float)))
+
+    @property
+    def known(self) -> np.ndarray:
+        return self.log_odds != 0
+
+    @property
+    def occupied(self) -> np.ndarray:
+        return self.probabilities() > self.occupied_thresh
+
+    @property
+    def free(self) -> np.ndarray:
+        return self.known & (self.probabilities() < self.free_thresh)
+
+    @property
+    def known_area(self) -> float:
+        """Area (m2) of the cells any ray touched."""
+        return float(np.count_nonzero(self.known)) * self.cell_area
+
+    @property
+    def free_area(self) -> float:
+        return float(np.count_nonzero(self.free)) * self.cell_area
+
+    @property
+    def occupied_area(self) -> float:
+        return float(np.count_nonzero(self.occupied)) * self.cell_area
+
+    def entropy(self) -> float:
+        """Shannon entropy (bits) of the grid's cells (unknown cells count 1 bit each)."""
+        p = np.clip(self.probabilities(), 1e-12, 1 - 1e-12)
+        h = -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
+        return float(h.sum())
+
+    def to_occupancy(self) -> np.ndarray:
+        """``int8`` grid in the ``nav_msgs/OccupancyGrid`` convention: -1 unknown, else 0..100."""
+        occ = np.rint(self.probabilities() * 100.0).astype(np.int8)
+        occ[~self.known] = -1
+        return occ
+
+    def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """(row, col) indices of world points (may be outside the grid)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        c = np.floor((xy[:, 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        r = np.floor((xy[:, 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        return np.column_stack([r, c])
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the grid, for ``imshow(..., origin='lower')``."""
+        ny, nx = self.log_odds.shape
+        ox, oy = self.origin
+        return (float(ox), float(ox + nx * self.resolution), float(oy), float(oy + ny * self.resolution))
+
+    def save(self, yaml_path: str | Path) -> Path:
+        """Save as a map_server YAML + PGM pair (via :func:`slamstop.io.mapserver.write_map_yaml`)."""
+        from ..io.mapserver import write_map_yaml
+
+        if self.log_odds.size == 0:
+            raise SlamstopError("cannot save an empty occupancy grid")
+        return write_map_yaml(yaml_path, self.to_occupancy(), self.resolution,
+                              (float(self.origin[0]), float(self.origin[1]), 0.0),
+                              occupied_thresh=self.occupied_thresh, free_thresh=self.free_thresh)

@@ -1,0 +1,503 @@
+"""Correlative scan matching (Olson 2009, "Real-time correlative scan matching"; Karto style).
+
+The reference (a set of 2D points in the world frame: a local map of recent scans, or a chain
+of old scans for a loop closure) is rasterised into a *lookup grid*: every reference point
+stamps a Gaussian of standard deviation ``smear_sigma`` (the cell value is the max over the
+stamps, so values are in [0, 1]). The *response* of a query scan at pose x is the mean lookup
+value at its transformed points.
+
+Search (exact, multi-resolution): for every angle of the window the query points are rotated
+once and rasterised; translations are integer cell shifts. Coarser levels h = 1..H of the grid
+hold the max over 2^h x 2^h blocks, so the response at level h bounds the response of every
+shift inside the block; a depth-first branch and bound over the levels finds the best shift of
+the finest level without visiting most of the window. A refinement step (Gauss-Newton on the
+bilinearly interpolated lookup field) then moves the pose off the lattice.
+
+Covariance (Olson 2009, Sec. IV): the response surface around the optimum is turned into a
+likelihood ``p(x) ∝ exp(n_eff · (s(x) - s_max))`` (``n_eff`` = number of query points /
+``point_correlation``), sampled on a local (x, y, theta) lattice, and its weighted covariance
+(plus the lattice's quantisation variance) is the match covariance. It is large along a
+corridor and small in a corner. The covariance is in world-additive coordinates (dx, dy,
+dtheta) of the scan pose; :func:`covariance_in_body_frame` turns it into the frame of the
+matched pose (the tangent space GTSAM and g2o use for an edge ending there).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..errors import SlamstopError
+
+__all__ = [
+    "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points",
+    "covariance_in_body_frame", "transform_points",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# numba kernels
+# --------------------------------------------------------------------------------------------
+@nb.njit(cache=True)
+def _stamp_grid(cells_x, cells_y, nx, ny, kernel):
+    """Max-composite of a precomputed kernel stamped at every (unique) reference cell."""
+    grid = np.zeros((nx, ny), dtype=np.float32)
+    r = (kernel.shape[0] - 1) // 2
+    for k in range(cells_x.shape[0]):
+        cx = cells_x[k]
+        cy = cells_y[k]
+        for u in range(-r, r + 1):
+            i = cx + u
+            if i < 0 or i >= nx:
+                continue
+            for v in range(-r, r + 1):
+                j = cy + v
+                if j < 0 or j >= ny:
+                    continue
+                val = kernel[u + r, v + r]
+                if val > grid[i, j]:
+                    grid[i, j] = val
+    return grid
+
+
+@nb.njit(cache=True)
+def _pyramid(grid, n_levels):
+    """(n_levels + 1, nx, ny): level h holds the max over the 2^h x 2^h block starting at a cell
+    (computed separably: a max along x, then along y, per level)."""
+    nx, ny = grid.shape
+    out = np.zeros((n_levels + 1, nx, ny), dtype=np.float32)
+    out[0] = grid
+    tmp = np.empty((nx, ny), dtype=np.float32)
+    for h in range(1, n_levels + 1):
+        step = 1 << (h - 1)
+        prev = out[h - 1]
+        cur = out[h]
+        for i in range(nx):
+            if i + step < nx:
+                for j in range(ny):
+                    a = prev[i, j]
+                    b = prev[i + step, j]
+                    tmp[i, j] = a if a > b else b
+            else:
+                for j in range(ny):
+                    tmp[i, j] = prev[i, j]
+        for i in range(nx):
+            for j in range(ny - step):
+                a = tmp[i, j]
+                b = tmp[i, j + step]
+                cur[i, j] = a if a > b else b
+            for j in range(max(ny - step, 0), ny):
+                cur[i, j] = tmp[i, j]
+    return out
+
+
+@nb.njit(cache=True)
+def _score(grid, ix, iy, sx, sy):
+    nx, ny = grid.shape
+    s = 0.0
+    for p in range(ix.shape[0]):
+        i = ix[p] + sx
+        j = iy[p] + sy
+        if i >= 0 and i < nx and j >= 0 and j < ny:
+            s += grid[i, j]
+    return s
+
+
+@nb.njit(cache=True)
+def _branch_and_bound(levels, ixs, iys, wx, wy, min_score):
+    """Best (angle index, sx, sy, score) over shifts [-wx, wx] x [-wy, wy] of every angle."""
+    H = levels.shape[0] - 1
+    n_ang = ixs.shape[0]
+    npts = ixs.shape[1]
+    step = 1 << H
+    nrx = (2 * wx) // step + 1
+    nry = (2 * wy) // step + 1
+    nroot = n_ang * nrx * nry
+    ra = np.empty(nroot, np.int64)
+    rx = np.empty(nroot, np.int64)
+    ry = np.empty(nroot, np.int64)
+    rs = np.empty(nroot, np.float64)
+    k = 0
+    top = levels[H]
+    for a in range(n_ang):
+        for bx in range(nrx):
+            for by in range(nry):
+                sx = -wx + bx * step
+                sy = -wy + by * step
+                ra[k] = a
+                rx[k] = sx
+                ry[k] = sy
+                rs[k] = _score(top, ixs[a], iys[a], sx, sy)
+                k += 1
+    order = np.argsort(-rs)
+    best = min_score * npts
+    ba, bx_, by_ = -1, 0, 0
+    cap = 4 * (H + 1) + 8
+    sa = np.empty(cap, np.int64)
+    sxs = np.empty(cap, np.int64)
+    sys_ = np.empty(cap, np.int64)
+    sl = np.empty(cap, np.int64)
+    ss = np.empty(cap, np.float64)
+    cs = np.empty(4, np.float64)
+    cx = np.empty(4, np.int64)
+    cy = np.empty(4, np.int64)
+    for r in range(nroot):
+        q = order[r]
+        if rs[q] <= best:
+            break
+        n = 0
+        sa[0] = ra[q]
+        sxs[0] = rx[q]
+        sys_[0] = ry[q]
+        sl[0] = H
+        ss[0] = rs[q]
+        n = 1
+        while n > 0:
+            n -= 1
+            a = sa[n]
+            x0 = sxs[n]
+            y0 = sys_[n]
+            lv = sl[n]
+            sc = ss[n]
+            if sc <= best:
+                continue
+            if lv == 0:
+                best = sc
+                ba, bx_, by_ = a, x0, y0
+                continue
+            half = 1 << (lv - 1)
+            g = levels[lv - 1]
+            m = 0
+            for dx in range(2):
+                xx = x0 + dx * half
+                if xx > wx:
+                    continue
+                for dy in range(2):
+                    yy = y0 + dy * half
+                    if yy > wy:
+                        continue
+                    cx[m] = xx
+                    cy[m] = yy
+                    cs[m] = _score(g, ixs[a], iys[a], xx, yy)
+                    m += 1
+            # push in increasing score so the best child is popped first
+            for _ in range(m):
+                lo = -1
+                for t in range(m):
+                    if cs[t] > -1e300 and (lo < 0 or cs[t] < cs[lo]):
+                        lo = t
+                if cs[lo] > best:
+                    sa[n] = a
+                    sxs[n] = cx[lo]
+                    sys_[n] = cy[lo]
+                    sl[n] = lv - 1
+                    ss[n] = cs[lo]
+                    n += 1
+                cs[lo] = -1e301
+    return ba, bx_, by_, best / npts
+
+
+@nb.njit(cache=True)
+def _bilinear_response(grid, ox, oy, res, qx, qy, pose, want_grad):
+    """Mean bilinear lookup value of points q (scan frame) at pose, and its gradient."""
+    nx, ny = grid.shape
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    total = 0.0
+    g = np.zeros(3)
+    H = np.zeros((3, 3))
+    for p in range(qx.shape[0]):
+        wx = pose[0] + c * qx[p] - s * qy[p]
+        wy = pose[1] + s * qx[p] + c * qy[p]
+        fx = (wx - ox) / res - 0.5
+        fy = (wy - oy) / res - 0.5
+        i = int(math.floor(fx))
+        j = int(math.floor(fy))
+        if i < 0 or j < 0 or i + 1 >= nx or j + 1 >= ny:
+            continue
+        ax = fx - i
+        ay = fy - j
+        v00 = grid[i, j]
+        v10 = grid[i + 1, j]
+        v01 = grid[i, j + 1]
+        v11 = grid[i + 1, j + 1]
+        v = (1 - ax) * (1 - ay) * v00 + ax * (1 - ay) * v10 + (1 - ax) * ay * v01 + ax * ay * v11
+        total += v
+        if want_grad:
+            dvx = ((1 - ay) * (v10 - v00) + ay * (v11 - v01)) / res
+            dvy = ((1 - ax) * (v01 - v00) + ax * (v11 - v10)) / res
+            dth = dvx * (-s * qx[p] - c * qy[p]) + dvy * (c * qx[p] - s * qy[p])
+            J0, J1, J2 = dvx, dvy, dth
+            g[0] += (1.0 - v) * J0
+            g[1] += (1.0 - v) * J1
+            g[2] += (1.0 - v) * J2
+            H[0, 0] += J0 * J0
+            H[0, 1] += J0 * J1
+            H[0, 2] += J0 * J2
+            H[1, 1] += J1 * J1
+            H[1, 2] += J1 * J2
+            H[2, 2] += J2 * J2
+    H[1, 0] = H[0, 1]
+    H[2, 0] = H[0, 2]
+    H[2, 1] = H[1, 2]
+    return total / max(qx.shape[0], 1), g, H
+
+
+@nb.njit(cache=True)
+def _surface(grid, ix, iy, sxs, sys_):
+    n_ang = ix.shape[0]
+    out = np.empty((n_ang, sxs.shape[0], sys_.shape[0]))
+    npts = ix.shape[1]
+    for a in range(n_ang):
+        for u in range(sxs.shape[0]):
+            for v in range(sys_.shape[0]):
+                out[a, u, v] = _score(grid, ix[a], iy[a], sxs[u], sys_[v]) / npts
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------------
+def scan_to_points(ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None, min_range: float = 0.05) -> np.ndarray:
+    """(k, 2) end points (in the laser frame) of the returns of one scan."""
+    r = np.asarray(ranges, dtype=float)
+    a = np.asarray(angles, dtype=float)
+    ok = np.isfinite(r) & (r > min_range)
+    if hits is not None:
+        ok &= np.asarray(hits, dtype=bool)
+    return np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+
+
+def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
+    """Keep one point (the first) per ``cell`` x ``cell`` square: a voxel filter."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) == 0 or cell <= 0:
+        return pts
+    keys = np.floor(pts / cell).astype(np.int64)
+    _, first = np.unique(keys[:, 0] * 73856093 ^ keys[:, 1] * 19349663, return_index=True)
+    return pts[np.sort(first)]
+
+
+def covariance_in_body_frame(cov_world: np.ndarray, theta: float) -> np.ndarray:
+    """World-additive (dx, dy, dtheta) covariance -> covariance of a right (body-frame)
+    perturbation of a pose with heading ``theta``."""
+    c, s = math.cos(theta), math.sin(theta)
+    J = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    out = J @ np.asarray(cov_world) @ J.T
+    return 0.5 * (out + out.T)
+
+
+def transform_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Points of the frame ``pose`` (x, y, theta) in the world frame."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    p = np.asarray(points, dtype=float)
+    return np.column_stack([pose[0] + c * p[:, 0] - s * p[:, 1], pose[1] + s * p[:, 0] + c * p[:, 1]])
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """A scan match: the query scan's world pose, its response and covariance."""
+
+    pose: np.ndarray
+    score: float
+    covariance: np.ndarray
+    n_points: int
+
+    @property
+    def information(self) -> np.ndarray:
+        """Inverse of :attr:`covariance` (world-additive coordinates)."""
+        return np.linalg.inv(self.covariance)
+
+
+class CorrelativeScanMatcher:
+    """Correlative scan matcher (see the module docstring).
+
+    Args:
+        resolution: lookup grid cell size (m); the finest translation step.
+        smear_sigma: standard deviation (m) of the Gaussian each reference point stamps.
+        angle_resolution: angle step (rad) of the search.
+        levels: number of coarser grid levels for branch and bound (level h: 2^h cells).
+        point_correlation: how many query points count as one independent measurement in
+            the response-surface likelihood (>= 1; larger = more conservative covariance).
+        cov_window: half-size (m) of the translation lattice used for the covariance.
+        cov_angle_steps: half-size (in angle steps) of the angle lattice for the covariance.
+    """
+
+    def __init__(
+        self,
+        resolution: float = 0.02,
+        smear_sigma: float = 0.04,
+        angle_resolution: float = math.radians(0.5),
+        levels: int = 4,
+        point_correlation: float = 4.0,
+        cov_window: float = 0.3,
+        cov_angle_steps: int = 6,
+    ) -> None:
+        if not (resolution > 0 and smear_sigma > 0 and angle_resolution > 0):
+            raise SlamstopError("resolution, smear_sigma and angle_resolution must be positive")
+        if levels < 0 or point_correlation < 1 or cov_window <= 0 or cov_angle_steps < 1:
+            raise SlamstopError("levels >= 0, point_correlation >= 1, cov_window > 0, cov_angle_steps >= 1 required")
+        self.resolution = float(resolution)
+        self.smear_sigma = float(smear_sigma)
+        self.angle_resolution = float(angle_resolution)
+        self.levels = int(levels)
+        self.point_correlation = float(point_correlation)
+        self.cov_window = float(cov_window)
+        self.cov_angle_steps = int(cov_angle_steps)
+
+    # ----------------------------------------------------------------------------------------
+    def match(
+        self,
+        reference: np.ndarray,
+        query: np.ndarray,
+        guess: np.ndarray,
+        window_xy: float = 0.3,
+        window_theta: float = math.radians(10.0),
+        min_score: float = 0.0,
+        refine: bool = True,
+    ) -> MatchResult | None:
+        """Match ``query`` points (its own frame) against ``reference`` points (world frame).
+
+        Args:
+            guess: initial world pose (x, y, theta) of the query scan; the window is centred on it.
+            window_xy: half-size of the translation window (m).
+            window_theta: half-size of the angle window (rad).
+            min_score: responses below this are not searched (the result is None if nothing
+                in the window reaches it).
+
+        Returns:
+            the best match, or None when there are no points or no pose reaches ``min_score``.
+        """
+        ref = np.asarray(reference, dtype=float).reshape(-1, 2)
+        q = np.asarray(query, dtype=float).reshape(-1, 2)
+        g = np.asarray(guess, dtype=float).reshape(3)
+        if len(ref) == 0 or len(q) == 0:
+            return None
+        res = self.resolution
+        sig = self.smear_sigma
+        rq = float(np.max(np.hypot(q[:, 0], q[:, 1])))
+        pad = 3.0 * sig + 2 * res
+        lo = np.maximum(ref.min(axis=0) - pad, g[:2] - window_xy - rq - pad)
+        hi = np.minimum(ref.max(axis=0) + pad, g[:2] + window_xy + rq + pad)
+        if np.any(hi <= lo):
+            return None
+        ox, oy = float(lo[0]), float(lo[1])
+        grid = self._lookup_grid(ref, ox, oy, hi)
+
+        # angles and rasterised rotated points (shift 0 = the guess translation)
+        n_half = int(math.ceil(window_theta / self.angle_resolution))
+        dth = np.arange(-n_half, n_half + 1) * self.angle_resolution
+        ixs, iys = self._rasterise(q, g, dth, ox, oy)
+        w = int(math.ceil(window_xy / res))
+        H = min(self.levels, max(0, int(math.floor(math.log2(max(2 * w, 1))))))
+        a, sx, sy, best = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, float(min_score))
+        if a < 0:
+            return None
+        pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])
+        score = float(best)
+        if refine:
+            pose, score = self._refine(grid, ox, oy, q, pose, score)
+        cov = self._covariance(grid, ox, oy, q, pose, score)
+        pose[2] = (pose[2] + math.pi) % (2 * math.pi) - math.pi
+        return MatchResult(pose=pose, score=score, covariance=cov, n_points=len(q))
+
+    def response(self, reference: np.ndarray, query: np.ndarray, pose: np.ndarray) -> float:
+        """The response (mean interpolated lookup value) of ``query`` at world ``pose``."""
+        ref = np.asarray(reference, dtype=float).reshape(-1, 2)
+        q = np.asarray(query, dtype=float).reshape(-1, 2)
+        if len(ref) == 0 or len(q) == 0:
+            return 0.0
+        pts = transform_points(q, np.asarray(pose, float))
+        pad = 3.0 * self.smear_sigma + 2 * self.resolution
+        lo = np.minimum(ref.min(axis=0), pts.min(axis=0)) - pad
+        hi = np.maximum(ref.max(axis=0), pts.max(axis=0)) + pad
+        grid = self._lookup_grid(ref, float(lo[0]), float(lo[1]), hi)
+        s, _, _ = _bilinear_response(grid, float(lo[0]), float(lo[1]), self.resolution, q[:, 0].copy(), q[:, 1].copy(),
+                                     np.asarray(pose, float), False)
+        return float(s)
+
+    # ----------------------------------------------------------------------------------------
+    def _kernel(self) -> np.ndarray:
+        if getattr(self, "_kernel_cache", None) is None:
+            r = int(math.ceil(3.0 * self.smear_sigma / self.resolution))
+            u = np.arange(-r, r + 1) * self.resolution
+            d2 = u[:, None] ** 2 + u[None, :] ** 2
+            self._kernel_cache = np.exp(-d2 / (2.0 * self.smear_sigma**2)).astype(np.float32)
+        return self._kernel_cache
+
+    def _lookup_grid(self, ref: np.ndarray, ox: float, oy: float, hi: np.ndarray) -> np.ndarray:
+        """Lookup grid over [o, hi]: the smear kernel stamped at every reference point's cell."""
+        res = self.resolution
+        nx = int(math.ceil((hi[0] - ox) / res)) + 1
+        ny = int(math.ceil((hi[1] - oy) / res)) + 1
+        r = (self._kernel().shape[0] - 1) // 2
+        cx = np.floor((ref[:, 0] - ox) / res).astype(np.int64)
+        cy = np.floor((ref[:, 1] - oy) / res).astype(np.int64)
+        keep = (cx >= -r) & (cx < nx + r) & (cy >= -r) & (cy < ny + r)
+        cells = np.unique((cx[keep] + r) * (ny + 2 * r + 1) + (cy[keep] + r))
+        cx = cells // (ny + 2 * r + 1) - r
+        cy = cells % (ny + 2 * r + 1) - r
+        return _stamp_grid(cx, cy, nx, ny, self._kernel())
+
+    def _rasterise(self, q: np.ndarray, g: np.ndarray, dth: np.ndarray, ox: float, oy: float):
+        th = g[2] + dth
+        c = np.cos(th)[:, None]
+        s = np.sin(th)[:, None]
+        wx = g[0] + c * q[None, :, 0] - s * q[None, :, 1]
+        wy = g[1] + s * q[None, :, 0] + c * q[None, :, 1]
+        ixs = np.floor((wx - ox) / self.resolution).astype(np.int64)
+        iys = np.floor((wy - oy) / self.resolution).astype(np.int64)
+        return ixs, iys
+
+    def _refine(self, grid, ox, oy, q, pose, score):
+        qx, qy = q[:, 0].copy(), q[:, 1].copy()
+        cur = pose.copy()
+        s0, _, _ = _bilinear_response(grid, ox, oy, self.resolution, qx, qy, cur, False)
+        best_pose, best_s = cur.copy(), s0
+        for _ in range(10):
+            s, gvec, H = _bilinear_response(grid, ox, oy, self.resolution, qx, qy, cur, True)
+            H = H + np.diag([1e-3, 1e-3, 1e-3]) * (np.trace(H) + 1e-9)
+            try:
+                step = np.linalg.solve(H, gvec)
+            except np.linalg.LinAlgError:
+                break
+            # stay within half a lattice step of the discrete optimum's neighbourhood
+            step[:2] = np.clip(step[:2], -self.resolution, self.resolution)
+            step[2] = np.clip(step[2], -self.angle_resolution, self.angle_resolution)
+            cand = cur + step
+            s_new, _, _ = _bilinear_response(grid, ox, oy, self.resolution, qx, qy, cand, False)
+            if s_new <= best_s:
+                break
+            cur = cand
+            best_pose, best_s = cand.copy(), s_new
+            if np.all(np.abs(step[:2]) < 1e-4) and abs(step[2]) < 1e-5:
+                break
+        if np.linalg.norm(best_pose[:2] - pose[:2]) > 2 * self.resolution:
+            return pose, score
+        return best_pose, max(float(best_s), 0.0) if best_s > 0 else score
+
+    def _covariance(self, grid, ox, oy, q, pose, score):
+        res = self.resolution
+        n_t = max(2, int(round(self.cov_window / (2 * res))))
+        step = 2  # sample every other cell
+        shifts = np.arange(-n_t, n_t + 1) * step
+        na = self.cov_angle_steps
+        dth = np.arange(-na, na + 1) * self.angle_resolution
+        ixs, iys = self._rasterise(q, pose, dth, ox, oy)
+        surf = _surface(grid, ixs, iys, shifts, shifts)
+        n_eff = len(q) / self.point_correlation
+        smax = surf.max()
+        w = np.exp(n_eff * (surf - smax))
+        A, U, V = np.meshgrid(dth, shifts * res, shifts * res, indexing="ij")
+        W = w.sum()
+        X = np.stack([U.ravel(), V.ravel(), A.ravel()])
+        ww = w.ravel() / W
+        mu = X @ ww
+        D = X - mu[:, None]
+        cov = (D * ww) @ D.T
+        quant = np.diag([res**2 / 12.0, res**2 / 12.0, self.angle_resolution**2 / 12.0])
+        cov = cov + quant
+        return 0.5 * (cov + cov.T)
