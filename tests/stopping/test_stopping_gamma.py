@@ -161,3 +161,16 @@ def test_gamma_constructor_checks_like_the_spec() -> None:
         Gamma(window=0)
     with pytest.raises(ConfigError, match=r"window must be an integer, got True"):
         Gamma(window=True)
+
+
+def test_slam_log_start_with_zero_d_opt() -> None:
+    # `slamstop slam` writes d_opt = 0 while the graph has < 2 nodes: 0 -> 2500 is an
+    # infinite ΔU (not below), then Γ: 1 + 0.5, 0.5 + 0.5, 0.2 + 0 -> fires at step 4
+    recs = [record(0, d_opt=0.0), record(1, d_opt=2500.0, known_area_m2=50.0),
+            record(2, d_opt=2525.0, known_area_m2=50.25), record(3, d_opt=2537.625, known_area_m2=50.50125),
+            record(4, d_opt=2542.700250, known_area_m2=50.50125)]
+    c = Gamma()
+    verdicts = [c.update(r) for r in recs]
+    assert verdicts[1].value == math.inf
+    assert [v.value for v in verdicts[2:]] == pytest.approx([1.5, 1.0, 0.2])
+    assert [v.stop for v in verdicts] == [False, False, False, False, True]
