@@ -151,3 +151,31 @@ def contract_low_degree(
         np.ascontiguousarray(weights, dtype=np.float64),
         keep_mask,
     )
+
+
+@numba.njit(cache=True)
+def _count_components(n, ei, ej):  # pragma: no cover - compiled
+    parent = np.arange(n)
+    count = n
+    for e in range(ei.shape[0]):
+        a = ei[e]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        b = ej[e]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            parent[a] = b
+            count -= 1
+    return count
+
+
+def count_components(n: int, edge_i: np.ndarray, edge_j: np.ndarray) -> int:
+    """Number of connected components (union-find)."""
+    return int(
+        _count_components(
+            int(n), np.ascontiguousarray(edge_i, dtype=np.int64), np.ascontiguousarray(edge_j, dtype=np.int64)
+        )
+    )

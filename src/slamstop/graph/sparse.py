@@ -11,6 +11,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import GraphError
+from .reduce import count_components
 
 __all__ = ["reduced_laplacian", "check_connected", "Cholesky", "available_backends"]
 
@@ -78,6 +79,8 @@ def check_connected(n: int, edge_i: np.ndarray, edge_j: np.ndarray) -> None:
     """Raise :class:`GraphError` naming the components when the graph is not connected."""
     if n == 0:
         raise GraphError("the graph has no nodes")
+    if count_components(n, edge_i, edge_j) == 1:  # fast path; the details only on failure
+        return
     adj = sp.coo_matrix((np.ones(len(edge_i)), (edge_i, edge_j)), shape=(n, n))
     count, labels = connected_components(adj, directed=False)
     if count == 1:
