@@ -66,29 +66,22 @@ def _contract(n, ei, ej, w, keep):  # pragma: no cover - compiled
                 else:
                     e2 = e
         u1 = b[e1] if a[e1] == v else a[e1]
-        if e2 < 0:  # leaf
-            offset += np.log(wt[e1])
+        u2 = -1 if e2 < 0 else (b[e2] if a[e2] == v else a[e2])
+        if e2 < 0 or u1 == u2:  # a leaf (one edge, or two parallel edges: weight w1 + w2)
+            offset += np.log(wt[e1] if e2 < 0 else wt[e1] + wt[e2])
             alive[e1] = False
             deg[u1] -= 1
+            if e2 >= 0:
+                alive[e2] = False
+                deg[u1] -= 1
             deg[v] = 0
             removed[v] = True
             if u1 != 0 and deg[u1] <= 2 and not keep[u1]:
                 stack[top] = u1
                 top += 1
             continue
-        u2 = b[e2] if a[e2] == v else a[e2]
         s_w = wt[e1] + wt[e2]
         offset += np.log(s_w)
-        if u1 == u2:  # two parallel edges: a leaf of weight w1 + w2
-            alive[e1] = False
-            alive[e2] = False
-            deg[u1] -= 2
-            deg[v] = 0
-            removed[v] = True
-            if u1 != 0 and deg[u1] <= 2 and not keep[u1]:
-                stack[top] = u1
-                top += 1
-            continue
         # series: e1 becomes u1-u2 with the series weight, e2 dies
         wt[e1] = wt[e1] * wt[e2] / s_w
         if a[e1] == v:
