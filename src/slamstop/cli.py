@@ -131,7 +131,57 @@ def _run_evaluate_relations(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay, _add_slam, _add_evaluate]
+def _add_worlds(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("worlds", help="list the procedural world presets of the simulator")
+    p.add_argument("--seed", type=int, default=0, help="preset seed (default 0)")
+    p.add_argument("--json", action="store_true", help="print a JSON list")
+    p.set_defaults(func=_run_worlds)
+
+
+def _run_worlds(args: argparse.Namespace) -> int:
+    import json
+
+    from .sim.presets import describe_presets
+
+    rows = describe_presets(args.seed)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    for r in rows:
+        print(f"{r['name']:<10} {r['width_m']:5.1f} x {r['height_m']:4.1f} m  free "
+              f"{r['free_m2']:6.1f} m2  reachable {r['reachable_m2']:6.1f} m2  "
+              f"{r['description']}")
+    return 0
+
+
+def _add_world(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("world", help="look at a simulator world (a preset or a map_server YAML)")
+    what = p.add_subparsers(dest="world_command", required=True)
+    s = what.add_parser("show", help="draw the world, the start pose and one laser scan")
+    s.add_argument("world", metavar="WORLD_OR_YAML", help="preset name (see `slamstop worlds`) "
+                   "or map_server .yaml file")
+    s.add_argument("--out", required=True, help="picture to write (.png, .pdf, .svg)")
+    s.add_argument("--seed", type=int, default=0, help="preset seed and scan-noise seed")
+    s.add_argument("--close-gaps", type=float, default=0.5, metavar="M",
+                   help="for a YAML map: close wall gaps up to M metres (default 0.5)")
+    s.add_argument("--noiseless", action="store_true", help="draw the exact scan")
+    s.set_defaults(func=_run_world_show)
+
+
+def _run_world_show(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .sim.plot import save_world_figure
+    from .sim.presets import load_world
+
+    world = load_world(args.world, args.seed, close_gaps=args.close_gaps)
+    rng = None if args.noiseless else np.random.default_rng(args.seed)
+    out = save_world_figure(world, args.out, rng=rng)
+    print(f"wrote {out}: {world!r}")
+    return 0
+
+
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -27,7 +27,8 @@ import numpy as np
 from ..errors import ConfigError
 from .world import World
 
-__all__ = ["WorldPreset", "PRESETS", "make_world", "load_world", "bookstore", "house", "room"]
+__all__ = ["WorldPreset", "PRESETS", "make_world", "load_world", "describe_presets", "bookstore",
+           "house", "room"]
 
 
 class _Canvas:
@@ -247,3 +248,23 @@ def load_world(spec: str | os.PathLike[str], seed: int = 0, *, close_gaps: float
         return World.from_map_yaml(path, close_gaps=close_gaps, border=border)
     raise ConfigError(f"unknown world {text!r}: give a preset ({', '.join(PRESETS)}) or a "
                       f"map_server .yaml file")
+
+
+def describe_presets(seed: int = 0, robot_radius: float = 0.2) -> list[dict[str, object]]:
+    """One row per preset: name, description, inside size (the free space's bounding box, m),
+    free and reachable (for ``robot_radius``) area (m^2), start pose."""
+    rows: list[dict[str, object]] = []
+    for name, preset in PRESETS.items():
+        w = make_world(name, seed)
+        r, c = np.nonzero(w.free)
+        rows.append({
+            "name": name,
+            "description": preset.description,
+            # extent of the free space (the building's inside)
+            "width_m": round(float((c.max() - c.min() + 1) * w.resolution), 2),
+            "height_m": round(float((r.max() - r.min() + 1) * w.resolution), 2),
+            "free_m2": round(w.free_area, 2),
+            "reachable_m2": round(w.reachable_free_area(robot_radius), 2),
+            "start": [float(v) for v in w.start],
+        })
+    return rows

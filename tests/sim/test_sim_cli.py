@@ -1,0 +1,58 @@
+"""slamstop worlds / slamstop world show."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from slamstop.cli import main
+from slamstop.sim import PRESETS, make_world
+
+
+def test_worlds_lists_every_preset_with_its_areas(capsys):
+    assert main(["worlds", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == list(PRESETS)
+    for r in rows:
+        w = make_world(r["name"], 0)
+        assert r["free_m2"] == pytest.approx(np.count_nonzero(w.free) * 0.05**2, abs=0.01)
+        assert r["reachable_m2"] <= r["free_m2"]
+    assert main(["worlds"]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert len(text) == len(PRESETS) and text[0].startswith("bookstore")
+
+
+def test_world_show_writes_a_png(tmp_path, capsys):
+    out = tmp_path / "room.png"
+    assert main(["world", "show", "room", "--out", str(out), "--seed", "2"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "wrote" in capsys.readouterr().out
+    assert [p.name for p in tmp_path.iterdir()] == ["room.png"]  # no temporary left
+
+
+def test_world_show_a_yaml_map(tmp_path, data_file):
+    yaml_path = data_file("maps", "aws_small_house", "map.yaml")
+    out = tmp_path / "house.svg"
+    assert main(["world", "show", str(yaml_path), "--out", str(out), "--noiseless"]) == 0
+    assert out.read_text().lstrip().startswith("<?xml")
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [(["world", "show", "castle", "--out", "{d}/x.png"], "unknown world 'castle'"),
+     (["world", "show", "room", "--out", "{d}/x.jpg"], "output must end in"),
+     (["world", "show", "room", "--out", "{d}/missing/x.png"], "output folder does not exist"),
+     (["world", "show", "room", "--seed", "-1", "--out", "{d}/x.png"], "seed"),
+     (["world", "show", "{d}/none.yaml", "--out", "{d}/x.png"], "map YAML file not found"),
+     (["worlds", "--seed", "-3"], "seed")],
+)
+def test_errors_are_one_line_with_exit_2_and_no_file(tmp_path, capsys, argv, match):
+    argv = [a.replace("{d}", str(tmp_path)) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("slamstop ")
+    assert re.search(match, err)
+    assert list(tmp_path.iterdir()) == []
