@@ -34,6 +34,7 @@ def test_beam_angles_span_180_degrees_ccw_from_minus_90():
     assert np.all(d > 0)
     np.testing.assert_allclose(d, math.pi / 1499, rtol=1e-9)
     assert laser.angle_increment == pytest.approx(math.pi / 1499)
+    assert (laser.angle_min, laser.angle_max) == (-math.pi / 2, math.pi / 2)
     assert not a.flags.writeable
 
 

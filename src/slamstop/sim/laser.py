@@ -62,6 +62,16 @@ class Laser:
         return self._angles
 
     @property
+    def angle_min(self) -> float:
+        """Angle of beam 0 (rad), ``-fov/2`` (``-pi`` for 360 deg)."""
+        return float(self._angles[0])
+
+    @property
+    def angle_max(self) -> float:
+        """Angle of the last beam (rad)."""
+        return float(self._angles[-1])
+
+    @property
     def angle_increment(self) -> float:
         """Angle between neighbouring beams (rad)."""
         return float(self._angles[1] - self._angles[0])
