@@ -64,10 +64,7 @@ def save_world_figure(world: World, out: str | os.PathLike[str], *,
     Raises:
         ConfigError: the output suffix is not .png, .pdf or .svg, or its folder is missing.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: the global backend is left alone
 
     out = Path(out)
     if out.suffix.lower() not in _FORMATS:
@@ -77,7 +74,8 @@ def save_world_figure(world: World, out: str | os.PathLike[str], *,
     laser = laser if laser is not None else Laser()
     ranges = laser.scan(world, world.start, rng)
     w, h = world.size
-    fig, ax = plt.subplots(figsize=(min(12.0, 2.0 + 0.6 * w), min(12.0, 1.5 + 0.6 * h)))
+    fig = Figure(figsize=(min(12.0, 2.0 + 0.6 * w), min(12.0, 1.5 + 0.6 * h)))
+    ax = fig.subplots()
     try:
         plot_world(ax, world, robot_radius=robot_radius)
         plot_scan(ax, laser, world.start, ranges)
@@ -94,5 +92,5 @@ def save_world_figure(world: World, out: str | os.PathLike[str], *,
             if os.path.exists(tmp):
                 os.unlink(tmp)
     finally:
-        plt.close(fig)
+        fig.clear()
     return out
