@@ -56,3 +56,21 @@ def test_errors_are_one_line_with_exit_2_and_no_file(tmp_path, capsys, argv, mat
     assert len(err.splitlines()) == 1 and err.startswith("slamstop ")
     assert re.search(match, err)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_plot_functions_draw_on_the_given_axes():
+    from matplotlib.figure import Figure
+
+    from slamstop.sim import Laser
+    from slamstop.sim.plot import plot_scan, plot_world
+
+    world = make_world("room", 0)
+    laser = Laser(beams=360, max_range=2.0)
+    ranges = laser.scan(world, world.start)
+    ax = Figure().subplots()
+    assert plot_world(ax, world) is None
+    assert ax.images[0].get_extent() == pytest.approx(list(world.extent))
+    assert plot_scan(ax, laser, world.start, ranges) is None
+    hits = ax.lines[-1].get_xydata()
+    assert len(hits) == np.count_nonzero(ranges < 2.0) > 0
+    np.testing.assert_allclose(np.hypot(*(hits - world.start[:2]).T), ranges[ranges < 2.0])
