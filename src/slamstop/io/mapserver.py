@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, FormatError
+from .atomic import atomic_path
 
 __all__ = ["MapServerMap", "read_map_yaml", "write_map_yaml", "MAP_MODES"]
 
@@ -340,23 +340,10 @@ def write_map_yaml(
         "mode": "trinary",
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_img = _tmp_name(image_path)
-    tmp_yaml = _tmp_name(path)
-    try:
+    # the YAML is renamed into place first and the image last (inner context exits first)
+    with atomic_path(image_path) as tmp_img, atomic_path(path) as tmp_yaml:
         fmt = "PNG" if image_path.suffix.lower() == ".png" else "PPM"
         Image.fromarray(pix, "L").save(tmp_img, format=fmt)
         tmp_yaml.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None),
                             encoding="utf-8")
-        os.replace(tmp_img, image_path)
-        os.replace(tmp_yaml, path)
-    finally:
-        for tmp in (tmp_img, tmp_yaml):
-            if tmp.exists():
-                tmp.unlink()
     return path
-
-
-def _tmp_name(target: Path) -> Path:
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    return Path(name)

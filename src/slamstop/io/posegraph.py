@@ -10,13 +10,13 @@ Parsing returns plain arrays (:class:`PoseGraphData`); errors name the file and 
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError
+from .atomic import write_text_atomic
 
 __all__ = ["PoseGraphData", "parse_posegraph", "format_posegraph", "write_text_atomic"]
 
@@ -179,17 +179,3 @@ def format_posegraph(
     for a, b, z, f in zip(edge_i.tolist(), edge_j.tolist(), np.asarray(measurements).tolist(), fields.tolist()):
         out.append(f"{etag} {a} {b} " + " ".join(repr(v) for v in z + f))
     return "\n".join(out) + "\n"
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Write a text file so that it is either complete or absent (temporary file + rename)."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent if str(p.parent) else ".", prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

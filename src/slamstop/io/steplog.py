@@ -25,6 +25,7 @@ from types import TracebackType
 from typing import IO, Any, Protocol, TypeVar, overload
 
 from ..errors import FormatError, SlamstopError
+from .atomic import write_text_atomic
 
 __all__ = ["read_steps", "iter_steps", "write_steps", "StepLogWriter", "SupportsToDict"]
 
@@ -168,11 +169,7 @@ def write_steps(path: PathLike, records: Iterable[Mapping[str, Any] | SupportsTo
             lines.append(_to_line(record))
         except FormatError as exc:
             raise FormatError(exc.detail, path) from None
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, "w", encoding="utf-8") as handle:
-            handle.writelines(lines)
-        os.replace(tmp, path)
+        write_text_atomic(path, "".join(lines))
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise FormatError(f"cannot write step log: {exc.strerror or exc}", path) from None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -11,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..io.atomic import atomic_path
 from .laser import Laser
 from .world import World
 
@@ -83,14 +83,8 @@ def save_world_figure(world: World, out: str | os.PathLike[str], *,
         ax.set_title(f"{world.name}: {w:.1f} x {h:.1f} m, free {world.free_area:.1f} m², "
                      f"start ({s[0]:.2f}, {s[1]:.2f}, {np.degrees(s[2]):.0f}°)", fontsize=9)
         fig.tight_layout()
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=out.parent)
-        os.close(fd)
-        try:
-            fig.savefig(tmp, dpi=dpi)
-            os.replace(tmp, out)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=out.suffix.lstrip(".") or None)
     finally:
         fig.clear()
     return out
