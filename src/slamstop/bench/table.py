@@ -17,6 +17,7 @@ from the simulator's ground truth and stored in each record's ``truth``).
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..io.atomic import write_text_atomic
 from ..stopping import StepRecord, replay
 from ..stopping.monitor import Trigger
 
@@ -169,9 +171,6 @@ def format_latex(table: Sequence[AggregateRow]) -> str:
 
 def write_csv(path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]]) -> None:
     """``results.csv``: one row per world, seed and criterion (written atomically)."""
-    from ..io.posegraph import write_text_atomic
-    import io
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     w.writeheader()
