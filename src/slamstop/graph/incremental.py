@@ -283,7 +283,7 @@ def log_t_candidates(
     check_connected(n, edge_i, edge_j)
     for c in candidates:
         _validate(c, n)
-    touched = sorted({c.attach for c in candidates} | {t for c in candidates for _, t, _ in c.loop_closures} - {0})
+    touched = sorted(({c.attach for c in candidates} | {t for c in candidates for _, t, _ in c.loop_closures}) - {0})
     offset, n_core, ci, cj, cw, core_id = contract_low_degree(n, edge_i, edge_j, weights, keep=touched)
     if n_core > 1:
         factor = Cholesky(reduced_laplacian(n_core, ci, cj, cw), backend=backend)
@@ -298,7 +298,7 @@ def log_t_candidates(
 
     out = np.empty(len(candidates))
     for idx, c in enumerate(candidates):
-        olds = sorted({c.attach} | {t for _, t, _ in c.loop_closures} - {0})
+        olds = sorted(({c.attach} | {t for _, t, _ in c.loop_closures}) - {0})
         t_pos = {v: k for k, v in enumerate(olds)}
         n_t, n_c = len(olds), c.n_new
         size = n_t + n_c
