@@ -3,6 +3,8 @@ returns nothing (the caller owns the figure, its backend and where it is saved).
 
 * :func:`plot_gamma`: ΔD-opt and ΔA per step with the criteria's trigger steps marked (the
   paper's Figure 2).
+* :func:`plot_step_series`: any numeric record key (U, known area, truth coverage...) over
+  time or steps (the exploration's "U and area over time" figure).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from ..stopping import StepRecord, Trigger, gamma_series
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-__all__ = ["plot_gamma"]
+__all__ = ["plot_gamma", "plot_step_series"]
 
 _TRIGGER_COLOURS = ("tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive",
                     "tab:cyan", "tab:gray")
@@ -68,4 +70,30 @@ def plot_gamma(ax: Axes, records: Sequence[StepRecord],
     ax.set_xlabel("active-SLAM step" if x == "step" else "time (s)")
     ax.set_ylabel("variation w.r.t. previous step (%)")
     ax.legend(loc="upper right", fontsize="small")
+    ax.grid(True, alpha=0.3)
+
+
+def plot_step_series(ax: Axes, records: Sequence[StepRecord], key: str, *, x: str = "time",
+                     label: str | None = None, colour: str | None = None, scale: float = 1.0) -> None:
+    """Draw ``key`` of every record (``truth.<name>`` for a truth metric) times ``scale``.
+
+    Records without the value (``None``) are skipped. ``x`` is ``"time"`` or ``"step"``.
+    """
+    if x not in ("step", "time"):
+        raise ConfigError(f"plot_step_series: x must be 'step' or 'time', got {x!r}")
+    xs, ys = [], []
+    for r in records:
+        if key.startswith("truth."):
+            value = None if r.truth is None else r.truth.get(key[6:])
+        elif hasattr(r, key):
+            value = getattr(r, key)
+        else:
+            raise ConfigError(f"plot_step_series: records have no key {key!r}")
+        if value is None:
+            continue
+        xs.append(r.time_s if x == "time" else r.step)
+        ys.append(float(value) * scale)
+    ax.plot(xs, ys, marker=".", color=colour, label=label or key)
+    ax.set_xlabel("time (s)" if x == "time" else "active-SLAM step")
+    ax.set_ylabel(label or key)
     ax.grid(True, alpha=0.3)

@@ -1,0 +1,150 @@
+"""Frontiers: known free cells next to unknown space, clustered, each with a reachable goal.
+
+* A *frontier cell* is a free cell with at least one 4-neighbour that is unknown (neither
+  free nor occupied).
+* Clusters are the 8-connected components of frontier cells; clusters with fewer than
+  ``min_cells`` cells are dropped.
+* The goal of a cluster is the reachable cell (finite planner cost from the robot) among the
+  *preferred* cells (outside the inflation margin) within ``search_radius`` of any cluster
+  cell that is closest to the cluster's centroid (ties: the cheaper path). If none is
+  preferred, any reachable cell in that zone will do. A cluster without a reachable cell has
+  no goal.
+* :class:`Blacklist`: world points of goals that failed; goals closer than its radius to one
+  are skipped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from ..errors import ConfigError
+from .maps import MapView
+
+__all__ = ["Frontier", "frontier_cells", "find_frontiers", "Blacklist"]
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class Frontier:
+    """One frontier cluster.
+
+    Attributes:
+        cells: ``(k, 2)`` (row, col) of its frontier cells.
+        centroid: world (x, y) of the mean of its cell centres.
+        goal: (row, col) of its goal cell, or ``None`` if no cell near it is reachable.
+        goal_xy: world (x, y) of the goal cell's centre (``None`` without a goal).
+        goal_cost: planner cost (cells) from the robot to the goal (``inf`` without one).
+    """
+
+    cells: np.ndarray
+    centroid: tuple[float, float]
+    goal: tuple[int, int] | None
+    goal_xy: tuple[float, float] | None
+    goal_cost: float
+
+    @property
+    def size(self) -> int:
+        return int(len(self.cells))
+
+
+def frontier_cells(view: MapView) -> np.ndarray:
+    """Boolean mask of frontier cells (free with an unknown 4-neighbour; outside = unknown)."""
+    unknown = np.pad(view.unknown, 1, constant_values=True)
+    near = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
+    return view.free & near
+
+
+def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray | None = None,
+                   preferred: np.ndarray | None = None, search_radius: float = 0.6) -> list[Frontier]:
+    """Frontier clusters of ``view``, largest first (ties: lowest first cell).
+
+    Args:
+        min_cells: smallest cluster kept.
+        reach_cost: planner costs from the robot (:func:`slamstop.explore.planning.dijkstra`);
+            without it no goals are chosen.
+        preferred: cells a goal should preferably be (default: all).
+        search_radius: metres around the cluster where the goal is looked for.
+    """
+    if isinstance(min_cells, bool) or not isinstance(min_cells, (int, np.integer)) or min_cells < 1:
+        raise ConfigError(f"min_cells must be an integer >= 1, got {min_cells!r}")
+    mask = frontier_cells(view)
+    labels, n = ndimage.label(mask, structure=_EIGHT)
+    if n == 0:
+        return []
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    objects = ndimage.find_objects(labels)
+    res = view.resolution
+    pad = int(math.ceil(search_radius / res))
+    disk = None
+    if pad > 0:
+        off = np.arange(-pad, pad + 1)
+        disk = off[None, :] ** 2 + off[:, None] ** 2 <= (search_radius / res) ** 2
+    ny, nx = view.shape
+    out: list[tuple[int, int, Frontier]] = []
+    for lab in range(1, n + 1):
+        if sizes[lab] < min_cells:
+            continue
+        sl = objects[lab - 1]
+        r0, r1 = max(sl[0].start - pad, 0), min(sl[0].stop + pad, ny)
+        c0, c1 = max(sl[1].start - pad, 0), min(sl[1].stop + pad, nx)
+        local = labels[r0:r1, c0:c1] == lab
+        rr, cc = np.nonzero(local)
+        cells = np.column_stack([rr + r0, cc + c0])
+        cen = view.center_of(cells).mean(axis=0)
+        goal, goal_xy, goal_cost = None, None, math.inf
+        if reach_cost is not None:
+            zone = ndimage.binary_dilation(local, structure=disk) if disk is not None else local
+            costs = reach_cost[r0:r1, c0:c1]
+            ok = zone & np.isfinite(costs)
+            if preferred is not None:
+                better = ok & preferred[r0:r1, c0:c1]
+                if better.any():
+                    ok = better
+            if ok.any():
+                gr, gc = np.nonzero(ok)
+                gcells = np.column_stack([gr + r0, gc + c0])
+                d = np.hypot(*(view.center_of(gcells) - cen).T)
+                order = np.lexsort((costs[gr, gc], d))
+                best = gcells[order[0]]
+                goal = (int(best[0]), int(best[1]))
+                goal_xy = tuple(float(v) for v in view.center_of(best)[0])  # type: ignore[assignment]
+                goal_cost = float(reach_cost[goal])
+        first = cells[0]
+        out.append((-int(sizes[lab]), int(first[0]) * nx + int(first[1]),
+                    Frontier(cells, (float(cen[0]), float(cen[1])), goal, goal_xy, goal_cost)))
+    out.sort(key=lambda t: (t[0], t[1]))
+    return [f for _, _, f in out]
+
+
+class Blacklist:
+    """World points of failed goals; a goal closer than ``radius`` (m) to one is blacklisted."""
+
+    def __init__(self, radius: float) -> None:
+        if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
+            raise ConfigError(f"blacklist radius must be a positive number, got {radius!r}")
+        self.radius = float(radius)
+        self._points: list[tuple[float, float]] = []
+
+    def add(self, xy: tuple[float, float] | np.ndarray) -> None:
+        p = np.asarray(xy, dtype=float).reshape(2)
+        self._points.append((float(p[0]), float(p[1])))
+
+    def __contains__(self, xy: object) -> bool:
+        if not self._points:
+            return False
+        p = np.asarray(xy, dtype=float).reshape(2)
+        pts = np.asarray(self._points)
+        return bool(np.any(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) < self.radius))
+
+    def __len__(self) -> int:
+        return len(self._points)
+
+    @property
+    def points(self) -> np.ndarray:
+        """``(k, 2)`` blacklisted points."""
+        return np.asarray(self._points, dtype=float).reshape(-1, 2)

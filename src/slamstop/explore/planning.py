@@ -1,0 +1,166 @@
+"""Grid path planning: A* to one goal and Dijkstra to every cell, on a costmap.
+
+The graph: 8-connected cells; moving from cell u to a neighbour v costs
+``step · (cost[u] + cost[v]) / 2`` with step 1 (edge neighbours) or √2 (diagonal, allowed only
+when both cells it cuts past are traversable); ``inf`` cells are not traversable. Path costs
+are in cells (times the resolution: metres weighted by the costmap). A*'s heuristic is the
+octile distance, admissible and consistent because every finite cost is >= 1, so A* returns
+an optimal path.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numba as nb
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["astar", "dijkstra", "extract_path", "path_length", "path_blocked", "SQRT2"]
+
+SQRT2 = math.sqrt(2.0)
+_DR = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
+_DC = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+
+
+@nb.njit(cache=True)
+def _search(cost, start, goal, dr, dc):
+    ny, nx = cost.shape
+    n = ny * nx
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.bool_)
+    g[start] = 0.0
+    heap = [(0.0, start)]
+    gr = goal // nx
+    gc = goal % nx
+    sq2 = math.sqrt(2.0)
+    while len(heap) > 0:
+        item = heapq.heappop(heap)
+        u = item[1]
+        if closed[u]:
+            continue
+        closed[u] = True
+        if u == goal:
+            break
+        ur = u // nx
+        uc = u % nx
+        cu = cost[ur, uc]
+        for k in range(8):
+            vr = ur + dr[k]
+            vc = uc + dc[k]
+            if vr < 0 or vr >= ny or vc < 0 or vc >= nx:
+                continue
+            v = vr * nx + vc
+            if closed[v]:
+                continue
+            cv = cost[vr, vc]
+            if not math.isfinite(cv):
+                continue
+            if k >= 4:
+                if not (math.isfinite(cost[ur, vc]) and math.isfinite(cost[vr, uc])):
+                    continue
+                step = sq2
+            else:
+                step = 1.0
+            ng = g[u] + step * 0.5 * (cu + cv)
+            if ng < g[v]:
+                g[v] = ng
+                parent[v] = u
+                h = 0.0
+                if goal >= 0:
+                    ar = abs(vr - gr)
+                    ac = abs(vc - gc)
+                    h = (sq2 - 1.0) * min(ar, ac) + max(ar, ac)
+                heapq.heappush(heap, (ng + h, v))
+    return g, parent
+
+
+def _check(cost: np.ndarray, cell: tuple[int, int], what: str) -> int:
+    ny, nx = cost.shape
+    r, c = int(cell[0]), int(cell[1])
+    if not (0 <= r < ny and 0 <= c < nx):
+        raise ConfigError(f"{what} cell {cell} is outside the {ny}x{nx} costmap")
+    return r * nx + c
+
+
+def dijkstra(cost: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Costs from ``start`` to every cell (``inf``: unreachable) and the parent of each cell
+    (flat index, -1 for the start and unreachable cells), both of the costmap's shape.
+
+    The start cell itself may be non-traversable (the robot may stand in a lethal cell after a
+    map update): it is left through its traversable neighbours.
+    """
+    cost = np.ascontiguousarray(cost, dtype=float)
+    s = _check(cost, start, "start")
+    g, parent = _search(cost, s, -1, _DR, _DC)
+    return g.reshape(cost.shape), parent.reshape(cost.shape)
+
+
+def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> tuple[np.ndarray, float]:
+    """Optimal path ``(k, 2)`` of (row, col) cells from ``start`` to ``goal`` and its cost.
+
+    Returns an empty ``(0, 2)`` array and ``inf`` when the goal cannot be reached.
+    """
+    cost = np.ascontiguousarray(cost, dtype=float)
+    s = _check(cost, start, "start")
+    t = _check(cost, goal, "goal")
+    if not math.isfinite(cost.flat[t]):
+        return np.zeros((0, 2), dtype=np.int64), math.inf
+    g, parent = _search(cost, s, t, _DR, _DC)
+    if not math.isfinite(g[t]):
+        return np.zeros((0, 2), dtype=np.int64), math.inf
+    return extract_path(parent.reshape(cost.shape), goal), float(g[t])
+
+
+def extract_path(parent: np.ndarray, goal: tuple[int, int]) -> np.ndarray:
+    """Cells from the search's start to ``goal`` by following ``parent`` (``(k, 2)`` rows, cols)."""
+    nx = parent.shape[1]
+    flat = parent.reshape(-1)
+    u = int(goal[0]) * nx + int(goal[1])
+    out = [u]
+    while flat[u] >= 0:
+        u = int(flat[u])
+        out.append(u)
+        if len(out) > flat.size:
+            raise ConfigError("parent array has a cycle")
+    idx = np.array(out[::-1], dtype=np.int64)
+    return np.column_stack([idx // nx, idx % nx])
+
+
+def path_length(xy: np.ndarray) -> float:
+    """Length (m) of a polyline ``(k, 2)``."""
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(p, axis=0).T).sum())
+
+
+@nb.njit(cache=True)
+def _blocked(occ, rows, cols, reach, d2):
+    ny, nx = occ.shape
+    for k in range(rows.shape[0]):
+        r0 = rows[k]
+        c0 = cols[k]
+        for dr in range(-reach, reach + 1):
+            for dc in range(-reach, reach + 1):
+                if dr * dr + dc * dc >= d2:
+                    continue
+                r = r0 + dr
+                c = c0 + dc
+                if 0 <= r < ny and 0 <= c < nx and occ[r, c]:
+                    return k
+    return -1
+
+
+def path_blocked(occupied: np.ndarray, cells: np.ndarray, distance_cells: float) -> int:
+    """Index of the first path cell with an occupied cell centre closer than ``distance_cells``
+    (in cells), or -1 if the path is clear."""
+    c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    if len(c) == 0:
+        return -1
+    reach = int(math.ceil(distance_cells))
+    return int(_blocked(np.ascontiguousarray(occupied), np.ascontiguousarray(c[:, 0]),
+                        np.ascontiguousarray(c[:, 1]), reach, float(distance_cells) ** 2))
