@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/slamstop dopt --example
+	$(VENV)/bin/slamstop explore --world bookstore --max-time 300 --out runs/make-run
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -181,7 +181,58 @@ def _run_world_show(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world]
+def _add_explore(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("explore", help="one simulated active graph-SLAM exploration; writes steps, "
+                       "graph, map, trajectories, run.json and figures",
+                       description="Explore a simulated world with the D-optimality frontier explorer "
+                       "(docs/explore.md).")
+    p.add_argument("--world", default="bookstore", metavar="WORLD_OR_YAML",
+                   help="preset (bookstore, house, room) or map_server .yaml (default bookstore)")
+    p.add_argument("--seed", type=int, default=0, help="world layout and noise seed (default 0)")
+    p.add_argument("--max-time", type=float, default=1200.0, metavar="S",
+                   help="simulated seconds to explore (default 1200)")
+    p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
+                   help="candidate ranking (default per_metre; dopt = argmax U)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
+    p.set_defaults(func=_run_explore)
+
+
+def _run_explore(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from tqdm import tqdm
+
+    from .bench.run import explore_to_dir
+    from .explore import ExploreConfig
+
+    if args.seed < 0:
+        raise SlamstopError(f"--seed must be >= 0, got {args.seed}")
+    if not args.max_time > 0:
+        raise SlamstopError(f"--max-time must be > 0, got {args.max_time}")
+    cfg = ExploreConfig() if args.utility is None else dataclasses.replace(ExploreConfig(), utility=args.utility)
+    bar = tqdm(total=round(args.max_time), unit="s", desc=f"explore {args.world}",
+               disable=not sys.stderr.isatty(), leave=False)
+
+    def progress(result, record) -> None:
+        bar.update(round(record.time_s) - bar.n)
+        cov = record.truth.get("coverage") if record.truth else None
+        bar.set_postfix(coverage=f"{100 * cov:.1f}%" if cov is not None else "-", nodes=record.nodes)
+
+    try:
+        result = explore_to_dir(args.world, args.out, seed=args.seed, max_time=args.max_time,
+                                config=cfg, progress=progress)
+    finally:
+        bar.close()
+    s = result.summary()
+    cov = s["truth"]["coverage"] if s["truth"] else float("nan")
+    print(f"{s['world']} seed {s['seed']}: {s['steps']} steps, coverage {100 * cov:.1f} %, "
+          f"{s['nodes']} nodes, {s['loop_closures']} loop closures, {s['collisions']} collisions, "
+          f"{s['sim_time_s']:.0f} s simulated in {s['wall_time_s']:.1f} s (x{s['real_time_factor']:.1f})")
+    print(f"wrote {args.out}")
+    return 0
+
+
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore]
 
 
 def build_parser() -> argparse.ArgumentParser:
