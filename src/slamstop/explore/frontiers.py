@@ -5,8 +5,9 @@
 * Clusters are the 8-connected components of frontier cells; clusters with fewer than
   ``min_cells`` cells are dropped.
 * The goal of a cluster is the reachable cell (finite planner cost from the robot) among the
-  *preferred* cells (outside the inflation margin) within ``search_radius`` of any cluster
-  cell that is closest to the cluster's centroid (ties: the cheaper path). If none is
+  *preferred* cells (outside the inflation margin) within ``search_radius`` of the cluster
+  (cells whose nearest frontier cell is in the cluster and at most ``search_radius`` away)
+  that is closest to the cluster's centroid (ties: the cheaper path). If none is
   preferred, any reachable cell in that zone will do. A cluster without a reachable cell has
   no goal.
 * :class:`Blacklist`: world points of goals that failed; goals closer than its radius to one
@@ -80,11 +81,13 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
     objects = ndimage.find_objects(labels)
     res = view.resolution
     pad = int(math.ceil(search_radius / res))
-    disk = None
-    if pad > 0:
-        off = np.arange(-pad, pad + 1)
-        disk = off[None, :] ** 2 + off[:, None] ** 2 <= (search_radius / res) ** 2
     ny, nx = view.shape
+    zone_label = None
+    if reach_cost is not None:
+        # every cell within search_radius of a frontier cell belongs to the zone of the cluster
+        # of its nearest frontier cell (one distance transform for all clusters)
+        dist, (ir, ic) = ndimage.distance_transform_edt(~mask, return_indices=True)
+        zone_label = np.where(dist * res <= search_radius, labels[ir, ic], 0)
     out: list[tuple[int, int, Frontier]] = []
     for lab in range(1, n + 1):
         if sizes[lab] < min_cells:
@@ -97,8 +100,8 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
         cells = np.column_stack([rr + r0, cc + c0])
         cen = view.center_of(cells).mean(axis=0)
         goal, goal_xy, goal_cost = None, None, math.inf
-        if reach_cost is not None:
-            zone = ndimage.binary_dilation(local, structure=disk) if disk is not None else local
+        if reach_cost is not None and zone_label is not None:
+            zone = zone_label[r0:r1, c0:c1] == lab
             costs = reach_cost[r0:r1, c0:c1]
             ok = zone & np.isfinite(costs)
             if preferred is not None:
