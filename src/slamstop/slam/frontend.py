@@ -31,7 +31,14 @@ from ..errors import ConfigError, SlamstopError
 from ..graph import PoseGraph
 from ..graph.se2 import between, compose, wrap_angle
 from .backend import GtsamBackend, edge_chi2
-from .scanmatch import CorrelativeScanMatcher, covariance_in_body_frame, decimate_points, scan_to_points, transform_points
+from .scanmatch import (
+    CorrelativeScanMatcher,
+    covariance_in_body_frame,
+    decimate_points,
+    point_normals,
+    scan_to_points,
+    transform_points,
+)
 
 __all__ = ["SlamConfig", "GraphSlam", "LoopClosure"]
 
@@ -52,9 +59,14 @@ class SlamConfig:
     seq_window_theta: float = math.radians(8.0)
     #: minimum response of a sequential match (else the edge is odometry only)
     seq_min_score: float = 0.3
-    #: odometry noise model: sigma = base + rate * |motion| (translation m, rotation rad)
-    odom_sigma_xy: tuple[float, float] = (0.03, 0.15)
-    odom_sigma_theta: tuple[float, float] = (math.radians(1.0), 0.15)
+    #: odometry noise model (used when a sequential match fails, and as the prior that keeps
+    #: a degenerate match, e.g. along a corridor, near the odometry): translation sigma =
+    #: a + b * distance (m); rotation sigma = a + b * |turn| + c * distance (rad)
+    odom_sigma_xy: tuple[float, float] = (0.05, 0.3)
+    odom_sigma_theta: tuple[float, float, float] = (math.radians(3.0), 0.3, 0.1)
+    #: also fuse the odometry's rotation with the match (off: wheel odometry headings are
+    #: biased, e.g. on the Intel log, and a rotation is always well observed by a 180 deg scan)
+    odom_prior_rotation: bool = False
     #: loop-closure search radius (m) around the new node
     loop_radius: float = 4.0
     #: minimum chain size (consecutive nodes within the radius)
@@ -111,6 +123,7 @@ class LoopClosure:
 class _Node:
     odom: np.ndarray
     points: np.ndarray           # decimated hit points, laser frame
+    normals: np.ndarray          # their line normals, laser frame
     ranges: np.ndarray
     hits: np.ndarray
     distance: float               # odometry path length at the node
@@ -141,7 +154,7 @@ class GraphSlam:
         self.n_rejected_loops = 0
         self.n_sequential_fallbacks = 0
         self.poses_version = 0      # bumps whenever existing node poses change (optimisation)
-        self._world_pts: dict[int, tuple[int, np.ndarray]] = {}
+        self._world_pts: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         self._distance = 0.0
         self._last_odom: np.ndarray | None = None
 
@@ -172,12 +185,24 @@ class GraphSlam:
         return np.array([n.odom for n in self.nodes]).reshape(-1, 3)
 
     def node_points_world(self, k: int) -> np.ndarray:
+        """The decimated scan points of node k in the world frame (current estimate)."""
+        return self._world(k)[0]
+
+    def _world(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         cached = self._world_pts.get(k)
         if cached is not None and cached[0] == self.poses_version:
-            return cached[1]
-        pts = transform_points(self.nodes[k].points, self.graph.poses[k])
-        self._world_pts[k] = (self.poses_version, pts)
-        return pts
+            return cached[1], cached[2]
+        pose = self.graph.poses[k]
+        pts = transform_points(self.nodes[k].points, pose)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        n = self.nodes[k].normals
+        nrm = np.column_stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1]])
+        self._world_pts[k] = (self.poses_version, pts, nrm)
+        return pts, nrm
+
+    def _reference(self, nodes) -> tuple[np.ndarray, np.ndarray]:
+        parts = [self._world(int(k)) for k in nodes]
+        return np.vstack([p[0] for p in parts]), np.vstack([p[1] for p in parts])
 
     # ----------------------------------------------------------------------------------------
     def add_scan(self, odometry: np.ndarray, ranges: np.ndarray, hits: np.ndarray | None = None, time: float = 0.0) -> bool:
@@ -210,10 +235,15 @@ class GraphSlam:
         odo_cov = self._odometry_covariance(delta)
         meas, info = delta, np.linalg.inv(odo_cov)
         pose = guess
-        ref = np.vstack([self.node_points_world(k) for k in range(max(0, k_prev - cfg.local_map_nodes + 1), k_prev + 1)])
-        m = self.matcher.match(ref, pts, guess, cfg.seq_window_xy, cfg.seq_window_theta, min_score=cfg.seq_min_score)
+        ref, nrm = self._reference(range(max(0, k_prev - cfg.local_map_nodes + 1), k_prev + 1))
+        m = self.matcher.match(ref, pts, guess, cfg.seq_window_xy, cfg.seq_window_theta, min_score=cfg.seq_min_score,
+                               reference_normals=nrm)
         if m is not None:
-            pose, cov_world = _fuse(m.pose, m.covariance, guess, _world_cov(odo_cov, prev_pose, guess))
+            prior = _world_cov(odo_cov, prev_pose, guess)
+            if not cfg.odom_prior_rotation:
+                prior[2, :] = prior[:, 2] = 0.0
+                prior[2, 2] = 1e6
+            pose, cov_world = _fuse(m.pose, m.covariance, guess, prior)
             meas = between(prev_pose, pose)
             info = np.linalg.inv(covariance_in_body_frame(cov_world, pose[2]))
         else:
@@ -233,14 +263,14 @@ class GraphSlam:
             pts = self._points(r, h)
         k = self.graph.add_node(pose)
         self.backend.add_node(pose)
-        self.nodes.append(_Node(odom.copy(), pts, r.copy(), h.copy(), self._distance, float(time)))
+        self.nodes.append(_Node(odom.copy(), pts, point_normals(pts), r.copy(), h.copy(), self._distance, float(time)))
         return k
 
     def _odometry_covariance(self, delta: np.ndarray) -> np.ndarray:
         c = self.config
         d = math.hypot(delta[0], delta[1])
         sxy = c.odom_sigma_xy[0] + c.odom_sigma_xy[1] * d
-        sth = c.odom_sigma_theta[0] + c.odom_sigma_theta[1] * abs(delta[2]) + 0.05 * d
+        sth = c.odom_sigma_theta[0] + c.odom_sigma_theta[1] * abs(delta[2]) + c.odom_sigma_theta[2] * d
         return np.diag([sxy**2, sxy**2, sth**2])
 
     def _candidate_chains(self, k: int) -> list[np.ndarray]:
@@ -265,9 +295,9 @@ class GraphSlam:
         added: list[tuple[int, np.ndarray, np.ndarray, float]] = []
         pose_k = self.graph.poses[k].copy()
         for chain in chains:
-            ref = np.vstack([self.node_points_world(int(i)) for i in chain])
+            ref, nrm = self._reference(chain)
             m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
-                                   min_score=cfg.loop_min_score)
+                                   min_score=cfg.loop_min_score, reference_normals=nrm)
             if m is None:
                 continue
             ev = np.linalg.eigvalsh(m.covariance[:2, :2])

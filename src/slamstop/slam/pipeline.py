@@ -45,23 +45,30 @@ def _graph_optimality(graph: PoseGraph) -> tuple[float, float]:
 class _MapKeeper:
     """The occupancy grid of the node scans, rebuilt lazily after optimisations."""
 
-    def __init__(self, slam: GraphSlam, grid: OccupancyGrid) -> None:
+    def __init__(self, slam: GraphSlam, grid: OccupancyGrid, no_return_range: float) -> None:
         self.slam = slam
         self.grid = grid
+        self.no_return_range = float(no_return_range)
         self.n_integrated = 0
         self.version = -1
         self.n_rebuilds = 0
+
+    def _ranges(self, k0: int, k1: int) -> np.ndarray:
+        """Node ranges with no-return beams shortened to ``no_return_range``."""
+        r = np.array(self.slam.node_ranges[k0:k1], dtype=float).reshape(k1 - k0, -1)
+        h = np.array(self.slam.node_hits[k0:k1], dtype=bool).reshape(r.shape)
+        return np.where(h, r, np.minimum(r, self.no_return_range))
 
     def update(self) -> OccupancyGrid:
         s = self.slam
         n = s.n_nodes
         if s.poses_version != self.version:
-            self.grid.rebuild(s.graph.poses, s.node_ranges, s.angles, s.node_hits)
+            self.grid.rebuild(s.graph.poses, self._ranges(0, n), s.angles, s.node_hits)
             self.version = s.poses_version
             self.n_rebuilds += 1
         elif n > self.n_integrated:
             k0 = self.n_integrated
-            self.grid.integrate_many(s.graph.poses[k0:n], s.node_ranges[k0:n], s.angles, s.node_hits[k0:n])
+            self.grid.integrate_many(s.graph.poses[k0:n], self._ranges(k0, n), s.angles, s.node_hits[k0:n])
         self.n_integrated = n
         return self.grid
 
@@ -127,6 +134,7 @@ def run_slam(
     *,
     step_distance: float = 5.0,
     grid_resolution: float = 0.05,
+    no_return_range: float = 5.0,
     final_batch: bool = True,
     progress: Callable[[int], None] | None = None,
 ) -> SlamRun:
@@ -134,15 +142,21 @@ def run_slam(
 
     Args:
         step_distance: a step record every this many metres of odometry travel.
+        grid_resolution: occupancy grid cell size (m).
+        no_return_range: beams without a return (max-range readings) clear free space up to
+            this range only (m); with the paper's 5 m limit this is the whole beam, without a
+            limit it keeps 80 m no-return readings from erasing the map through glass.
         final_batch: run one Levenberg-Marquardt optimisation at the end.
         progress: called with the number of scans processed since the last call.
     """
     if not step_distance > 0:
         raise SlamstopError(f"step_distance must be > 0, got {step_distance!r}")
+    if not no_return_range > 0:
+        raise SlamstopError(f"no_return_range must be > 0, got {no_return_range!r}")
     t0 = time.perf_counter()
     slam = GraphSlam(log.angles, config)
     grid = OccupancyGrid(resolution=grid_resolution)
-    keeper = _MapKeeper(slam, grid)
+    keeper = _MapKeeper(slam, grid, no_return_range)
     n = log.n_scans
     scan_node = np.zeros(n, dtype=np.int64)
     steps: list[dict[str, Any]] = []

@@ -34,7 +34,7 @@ from ..errors import SlamstopError
 
 __all__ = [
     "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points",
-    "covariance_in_body_frame", "transform_points",
+    "covariance_in_body_frame", "transform_points", "point_normals",
 ]
 
 
@@ -42,13 +42,15 @@ __all__ = [
 # numba kernels
 # --------------------------------------------------------------------------------------------
 @nb.njit(cache=True)
-def _stamp_grid(cells_x, cells_y, nx, ny, kernel):
-    """Max-composite of a precomputed kernel stamped at every (unique) reference cell."""
+def _stamp_grid(cells_x, cells_y, sub, nx, ny, kernels):
+    """Max-composite of precomputed kernels: reference point k lies in cell (cells_x[k],
+    cells_y[k]) at sub-cell position ``sub[k]`` (index into ``kernels``)."""
     grid = np.zeros((nx, ny), dtype=np.float32)
-    r = (kernel.shape[0] - 1) // 2
+    r = (kernels.shape[1] - 1) // 2
     for k in range(cells_x.shape[0]):
         cx = cells_x[k]
         cy = cells_y[k]
+        ker = kernels[sub[k]]
         for u in range(-r, r + 1):
             i = cx + u
             if i < 0 or i >= nx:
@@ -57,7 +59,7 @@ def _stamp_grid(cells_x, cells_y, nx, ny, kernel):
                 j = cy + v
                 if j < 0 or j >= ny:
                     continue
-                val = kernel[u + r, v + r]
+                val = ker[u + r, v + r]
                 if val > grid[i, j]:
                     grid[i, j] = val
     return grid
@@ -281,6 +283,23 @@ def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
     return pts[np.sort(first)]
 
 
+def point_normals(points: np.ndarray, tree=None, k: int = 7) -> np.ndarray:
+    """(n, 2) unit normals of 2D points: minor axis of each point's k-neighbourhood (PCA)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) < 3:
+        return np.tile([0.0, 1.0], (len(pts), 1))
+    tree = cKDTree(pts) if tree is None else tree
+    _, nb = tree.query(pts, k=min(k, len(pts)))
+    d = pts[nb] - pts[nb].mean(axis=1, keepdims=True)
+    sxx = np.einsum("nk,nk->n", d[:, :, 0], d[:, :, 0])
+    syy = np.einsum("nk,nk->n", d[:, :, 1], d[:, :, 1])
+    sxy = np.einsum("nk,nk->n", d[:, :, 0], d[:, :, 1])
+    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the local line
+    return np.column_stack([-np.sin(phi), np.cos(phi)])
+
+
 def covariance_in_body_frame(cov_world: np.ndarray, theta: float) -> np.ndarray:
     """World-additive (dx, dy, dtheta) covariance -> covariance of a right (body-frame)
     perturbation of a pose with heading ``theta``."""
@@ -358,6 +377,7 @@ class CorrelativeScanMatcher:
         window_theta: float = math.radians(10.0),
         min_score: float = 0.0,
         refine: bool = True,
+        reference_normals: np.ndarray | None = None,
     ) -> MatchResult | None:
         """Match ``query`` points (its own frame) against ``reference`` points (world frame).
 
@@ -367,6 +387,9 @@ class CorrelativeScanMatcher:
             window_theta: half-size of the angle window (rad).
             min_score: responses below this are not searched (the result is None if nothing
                 in the window reaches it).
+            refine: run the point-to-line refinement after the lattice search.
+            reference_normals: (m, 2) unit line normals of the reference points for the
+                refinement (default: estimated from neighbouring reference points).
 
         Returns:
             the best match, or None when there are no points or no pose reaches ``min_score``.
@@ -377,29 +400,23 @@ class CorrelativeScanMatcher:
         if len(ref) == 0 or len(q) == 0:
             return None
         res = self.resolution
-        sig = self.smear_sigma
-        rq = float(np.max(np.hypot(q[:, 0], q[:, 1])))
-        pad = 3.0 * sig + 2 * res
-        lo = np.maximum(ref.min(axis=0) - pad, g[:2] - window_xy - rq - pad)
-        hi = np.minimum(ref.max(axis=0) + pad, g[:2] + window_xy + rq + pad)
-        if np.any(hi <= lo):
-            return None
-        ox, oy = float(lo[0]), float(lo[1])
-        grid = self._lookup_grid(ref, ox, oy, hi)
-
-        # angles and rasterised rotated points (shift 0 = the guess translation)
         n_half = int(math.ceil(window_theta / self.angle_resolution))
         dth = np.arange(-n_half, n_half + 1) * self.angle_resolution
-        ixs, iys = self._rasterise(q, g, dth, ox, oy)
         w = int(math.ceil(window_xy / res))
-        H = min(self.levels, max(0, int(math.floor(math.log2(max(2 * w, 1))))))
+        H = self._levels_for(w, len(dth), len(q), ref, q)
+        lat = self._lattice(ref, q, g, dth, w, H)
+        if lat is None:
+            return None
+        ox, oy, hi, ixs, iys = lat
+        grid = self._lookup_grid(ref, ox, oy, hi)
         a, sx, sy, best = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, float(min_score))
         if a < 0:
             return None
         pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])
         score = float(best)
         if refine:
-            pose, score = self._refine(grid, ox, oy, q, pose, score)
+            nrm = None if reference_normals is None else np.asarray(reference_normals, float).reshape(-1, 2)
+            pose = self._refine(ref, q, pose, nrm)
         cov = self._covariance(grid, ox, oy, q, pose, score)
         pose[2] = (pose[2] + math.pi) % (2 * math.pi) - math.pi
         return MatchResult(pose=pose, score=score, covariance=cov, n_points=len(q))
@@ -420,27 +437,82 @@ class CorrelativeScanMatcher:
         return float(s)
 
     # ----------------------------------------------------------------------------------------
-    def _kernel(self) -> np.ndarray:
+    _SUB = 4  # sub-cell positions per axis of the stamped kernels
+
+    def _kernels(self) -> np.ndarray:
+        """(SUB*SUB, 2r+1, 2r+1) Gaussian stamps for points at SUB x SUB sub-cell positions."""
         if getattr(self, "_kernel_cache", None) is None:
-            r = int(math.ceil(3.0 * self.smear_sigma / self.resolution))
-            u = np.arange(-r, r + 1) * self.resolution
-            d2 = u[:, None] ** 2 + u[None, :] ** 2
-            self._kernel_cache = np.exp(-d2 / (2.0 * self.smear_sigma**2)).astype(np.float32)
+            S = self._SUB
+            r = int(math.ceil(3.0 * self.smear_sigma / self.resolution)) + 1
+            u = np.arange(-r, r + 1) + 0.5          # neighbour cell centres, in cells
+            off = (np.arange(S) + 0.5) / S          # sub-cell point positions, in cells
+            ks = np.empty((S * S, 2 * r + 1, 2 * r + 1), dtype=np.float32)
+            for a in range(S):
+                for b in range(S):
+                    dx = (u - off[a])[:, None] * self.resolution
+                    dy = (u - off[b])[None, :] * self.resolution
+                    ks[a * S + b] = np.exp(-(dx**2 + dy**2) / (2.0 * self.smear_sigma**2))
+            self._kernel_cache = ks
         return self._kernel_cache
 
     def _lookup_grid(self, ref: np.ndarray, ox: float, oy: float, hi: np.ndarray) -> np.ndarray:
-        """Lookup grid over [o, hi]: the smear kernel stamped at every reference point's cell."""
+        """Lookup grid over [o, hi]: a Gaussian stamped at every reference point (positions
+        quantised to 1/4 cell, duplicates merged)."""
         res = self.resolution
+        S = self._SUB
         nx = int(math.ceil((hi[0] - ox) / res)) + 1
         ny = int(math.ceil((hi[1] - oy) / res)) + 1
-        r = (self._kernel().shape[0] - 1) // 2
-        cx = np.floor((ref[:, 0] - ox) / res).astype(np.int64)
-        cy = np.floor((ref[:, 1] - oy) / res).astype(np.int64)
-        keep = (cx >= -r) & (cx < nx + r) & (cy >= -r) & (cy < ny + r)
-        cells = np.unique((cx[keep] + r) * (ny + 2 * r + 1) + (cy[keep] + r))
-        cx = cells // (ny + 2 * r + 1) - r
-        cy = cells % (ny + 2 * r + 1) - r
-        return _stamp_grid(cx, cy, nx, ny, self._kernel())
+        ks = self._kernels()
+        r = (ks.shape[1] - 1) // 2
+        fx = np.floor((ref[:, 0] - ox) / res * S).astype(np.int64)
+        fy = np.floor((ref[:, 1] - oy) / res * S).astype(np.int64)
+        keep = (fx >= -r * S) & (fx < (nx + r) * S) & (fy >= -r * S) & (fy < (ny + r) * S)
+        span = (ny + 2 * r + 1) * S
+        keys = np.unique((fx[keep] + r * S) * span + (fy[keep] + r * S))
+        fx = keys // span - r * S
+        fy = keys % span - r * S
+        cx, cy = fx // S, fy // S
+        sub = (fx - cx * S) * S + (fy - cy * S)
+        return _stamp_grid(cx, cy, sub, nx, ny, ks)
+
+    def _levels_for(self, w: int, n_angles: int, n_points: int, ref: np.ndarray, q: np.ndarray) -> int:
+        """Number of coarse levels: balances building the levels (cost ~ levels x grid cells)
+        against scoring the roots of the search (cost ~ angles x roots x points)."""
+        ext = np.minimum(np.ptp(ref, axis=0), 2.0 * np.max(np.abs(q)) + 2 * w * self.resolution)
+        cells = float(np.prod(ext / self.resolution + 1.0))
+        best_h, best_c = 0, math.inf
+        h_max = min(self.levels, max(0, int(math.floor(math.log2(max(2 * w, 1))))))
+        for h in range(h_max + 1):
+            roots = ((2 * w) // (1 << h) + 1) ** 2
+            cost = 2.0 * h * cells + n_angles * roots * n_points
+            if cost < best_c:
+                best_h, best_c = h, cost
+        return best_h
+
+    def _lattice(self, ref, q, g, dth, w, H):
+        """Grid origin and extent for a search, and the rasterised rotated query points.
+
+        The grid covers where the query points can land (all angles, shifts up to ``w``
+        cells) intersected with the reference's extent; its low side is padded by 2^H cells so
+        that every coarse block overlapping the grid starts inside it (the bound stays valid).
+        """
+        res = self.resolution
+        pad = 3.0 * self.smear_sigma + 2 * res
+        th = g[2] + dth
+        c = np.cos(th)[:, None]
+        s = np.sin(th)[:, None]
+        wx = g[0] + c * q[None, :, 0] - s * q[None, :, 1]
+        wy = g[1] + s * q[None, :, 0] + c * q[None, :, 1]
+        reach = (w + 1) * res + pad
+        lo = np.maximum(ref.min(axis=0) - pad, [wx.min() - reach, wy.min() - reach])
+        hi = np.minimum(ref.max(axis=0) + pad, [wx.max() + reach, wy.max() + reach])
+        if np.any(hi <= lo):
+            return None
+        lo = lo - (1 << H) * res
+        ox, oy = float(lo[0]), float(lo[1])
+        ixs = np.floor((wx - ox) / res).astype(np.int64)
+        iys = np.floor((wy - oy) / res).astype(np.int64)
+        return ox, oy, hi, ixs, iys
 
     def _rasterise(self, q: np.ndarray, g: np.ndarray, dth: np.ndarray, ox: float, oy: float):
         th = g[2] + dth
@@ -452,32 +524,48 @@ class CorrelativeScanMatcher:
         iys = np.floor((wy - oy) / self.resolution).astype(np.int64)
         return ixs, iys
 
-    def _refine(self, grid, ox, oy, q, pose, score):
-        qx, qy = q[:, 0].copy(), q[:, 1].copy()
+    def _refine(self, ref: np.ndarray, q: np.ndarray, pose: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
+        """Point-to-line Gauss-Newton (ICP) from the lattice optimum.
+
+        The lattice fixes the pose to one cell and one angle step; this moves it to the
+        continuous optimum: each query point is paired with its nearest reference point,
+        whose line normal (``normals``, else from its neighbours by PCA) is used; pairs farther than 3 smear sigmas
+        are dropped, and the summed squared point-to-line distances are minimised. The result
+        stays within two lattice steps of the discrete optimum (else it is discarded).
+        """
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(ref)
+        gate = 3.0 * self.smear_sigma
+        if normals is None:
+            normals = point_normals(ref, tree)
+        if len(ref) < 3:
+            return pose
         cur = pose.copy()
-        s0, _, _ = _bilinear_response(grid, ox, oy, self.resolution, qx, qy, cur, False)
-        best_pose, best_s = cur.copy(), s0
-        for _ in range(10):
-            s, gvec, H = _bilinear_response(grid, ox, oy, self.resolution, qx, qy, cur, True)
-            H = H + np.diag([1e-3, 1e-3, 1e-3]) * (np.trace(H) + 1e-9)
-            try:
-                step = np.linalg.solve(H, gvec)
-            except np.linalg.LinAlgError:
+        for _ in range(5):
+            c, s_ = math.cos(cur[2]), math.sin(cur[2])
+            wx = cur[0] + c * q[:, 0] - s_ * q[:, 1]
+            wy = cur[1] + s_ * q[:, 0] + c * q[:, 1]
+            d, idx = tree.query(np.column_stack([wx, wy]), k=1, distance_upper_bound=gate)
+            ok = np.isfinite(d)
+            if np.count_nonzero(ok) < 10:
+                return pose
+            idx = idx[ok]
+            nx_, ny_ = normals[idx, 0], normals[idx, 1]
+            rx, ry = ref[idx, 0], ref[idx, 1]
+            px, py = wx[ok], wy[ok]
+            e = nx_ * (px - rx) + ny_ * (py - ry)
+            # d(p)/d(theta) = (-(p_y - y), p_x - x)
+            J = np.column_stack([nx_, ny_, -nx_ * (py - cur[1]) + ny_ * (px - cur[0])])
+            H = J.T @ J + np.diag([1e-9, 1e-9, 1e-9])
+            step = -np.linalg.solve(H, J.T @ e)
+            cur = cur + step
+            if abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-6:
                 break
-            # stay within half a lattice step of the discrete optimum's neighbourhood
-            step[:2] = np.clip(step[:2], -self.resolution, self.resolution)
-            step[2] = np.clip(step[2], -self.angle_resolution, self.angle_resolution)
-            cand = cur + step
-            s_new, _, _ = _bilinear_response(grid, ox, oy, self.resolution, qx, qy, cand, False)
-            if s_new <= best_s:
-                break
-            cur = cand
-            best_pose, best_s = cand.copy(), s_new
-            if np.all(np.abs(step[:2]) < 1e-4) and abs(step[2]) < 1e-5:
-                break
-        if np.linalg.norm(best_pose[:2] - pose[:2]) > 2 * self.resolution:
-            return pose, score
-        return best_pose, max(float(best_s), 0.0) if best_s > 0 else score
+        lim = np.array([2 * self.resolution, 2 * self.resolution, 2 * self.angle_resolution])
+        if np.any(np.abs(cur - pose) > lim):
+            return pose
+        return cur
 
     def _covariance(self, grid, ox, oy, q, pose, score):
         res = self.resolution

@@ -1,0 +1,160 @@
+"""Correlative scan matcher: recovers known offsets, exact branch and bound, covariance."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamstop.errors import SlamstopError
+from slamstop.graph.se2 import compose
+from slamstop.sim import Laser, make_world
+from slamstop.slam import CorrelativeScanMatcher, covariance_in_body_frame, decimate_points, scan_to_points
+from slamstop.slam.scanmatch import transform_points
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _worlds import corner_room, corridor, raycast  # noqa: E402
+
+
+def _sim_pair(world_name: str, p0, offset, seed=0):
+    world = make_world(world_name)
+    laser = Laser()  # the paper's laser: 180 deg, 1500 beams, 5 m, 1 cm noise
+    rng = np.random.default_rng(seed)
+    p1 = compose(np.asarray(p0, float), np.asarray(offset, float))
+    r0 = laser.scan(world, p0, rng)
+    r1 = laser.scan(world, p1, rng)
+    ref = transform_points(decimate_points(scan_to_points(r0, laser.angles, r0 < laser.max_range), 0.03), p0)
+    q = decimate_points(scan_to_points(r1, laser.angles, r1 < laser.max_range), 0.05)
+    return ref, q, p1
+
+
+@pytest.mark.parametrize(
+    "offset",
+    [(0.15, -0.10, 0.0), (0.0, 0.0, math.radians(6.0)), (-0.12, 0.18, math.radians(-4.0)), (0.21, 0.05, math.radians(8.5))],
+)
+def test_recovers_known_offsets_on_simulated_scans(offset) -> None:
+    p0 = np.array([-5.0, -2.0, 0.3])
+    ref, q, p1 = _sim_pair("house", p0, offset)
+    m = CorrelativeScanMatcher().match(ref, q, p0, window_xy=0.3, window_theta=math.radians(10.0))
+    assert m is not None
+    assert np.hypot(*(m.pose[:2] - p1[:2])) < 0.02
+    assert abs(math.remainder(m.pose[2] - p1[2], 2 * math.pi)) < math.radians(0.5)
+    assert m.score > 0.6
+    # the guess was |offset| away: the match did move by it
+    assert np.hypot(*(m.pose[:2] - p0[:2])) == pytest.approx(np.hypot(*(p1[:2] - p0[:2])), abs=0.02)
+
+
+def _exhaustive(matcher, ref, q, p0, window_xy, window_theta):
+    """Best lattice pose by trying every shift and angle, in plain numpy."""
+    res = matcher.resolution
+    w = int(math.ceil(window_xy / res))
+    na = int(math.ceil(window_theta / matcher.angle_resolution))
+    H = matcher._levels_for(w, 2 * na + 1, len(q), ref, q)
+    ox, oy, hi, _, _ = matcher._lattice(ref, q, p0, np.arange(-na, na + 1) * matcher.angle_resolution, w, H)
+    lo = np.array([ox, oy])                      # the matcher's lattice origin
+    grid = matcher._lookup_grid(ref, ox, oy, hi)
+    best = (-1.0, None)
+    for da in np.arange(-na, na + 1) * matcher.angle_resolution:
+        th = p0[2] + da
+        wx = p0[0] + np.cos(th) * q[:, 0] - np.sin(th) * q[:, 1]
+        wy = p0[1] + np.sin(th) * q[:, 0] + np.cos(th) * q[:, 1]
+        ix = np.floor((wx - lo[0]) / res).astype(int)
+        iy = np.floor((wy - lo[1]) / res).astype(int)
+        for sx in range(-w, w + 1):
+            for sy in range(-w, w + 1):
+                i, j = ix + sx, iy + sy
+                ok = (i >= 0) & (i < grid.shape[0]) & (j >= 0) & (j < grid.shape[1])
+                s = grid[i[ok], j[ok]].sum() / len(q)
+                if s > best[0] + 1e-9:
+                    best = (s, (p0[0] + sx * res, p0[1] + sy * res, th))
+    return best
+
+
+@pytest.mark.parametrize("case", ["house", "corridor"])
+def test_branch_and_bound_equals_exhaustive_search(case) -> None:
+    if case == "house":
+        p0 = np.array([-5.0, -2.0, 0.0])
+        ref, q, _ = _sim_pair("house", p0, (0.07, -0.05, math.radians(2.0)), seed=4)
+        matcher = CorrelativeScanMatcher(resolution=0.03, angle_resolution=math.radians(1.0))
+        wxy, wth = 0.2, math.radians(4.0)
+    else:
+        # the query reaches past the reference's extent: coarse blocks start outside the grid
+        rng = np.random.default_rng(0)
+        ang = np.linspace(-np.pi / 2, np.pi / 2, 181)
+        p0 = np.array([0.0, 0.0, 0.1])
+        p1 = np.array([0.12, -0.07, 0.1 + math.radians(4)])
+        r0 = raycast(corridor(), p0, ang, 5.0) + rng.normal(0, 0.01, 181)
+        r1 = raycast(corridor(), p1, ang, 5.0) + rng.normal(0, 0.01, 181)
+        ref = transform_points(scan_to_points(r0, ang, r0 < 4.99), p0)
+        q = scan_to_points(r1, ang, r1 < 4.99)
+        matcher = CorrelativeScanMatcher(angle_resolution=math.radians(1.0))
+        wxy, wth = 0.3, math.radians(6.0)
+    m = matcher.match(ref, q, p0, window_xy=wxy, window_theta=wth, refine=False)
+    best = _exhaustive(matcher, ref, q, p0, wxy, wth)
+    assert m.score == pytest.approx(best[0], rel=1e-5)
+    np.testing.assert_allclose(m.pose, best[1], atol=1e-9)
+
+
+def _match_static(segments, pose, rng):
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 361)
+    r0 = raycast(segments, pose, ang, 5.0)
+    r1 = raycast(segments, pose, ang, 5.0) + rng.normal(0.0, 0.01, len(ang))
+    ref = transform_points(scan_to_points(r0, ang, r0 < 5.0), pose)
+    q = decimate_points(scan_to_points(r1, ang, r1 < 4.99), 0.05)
+    return CorrelativeScanMatcher().match(ref, q, np.asarray(pose, float) + [0.05, -0.04, 0.02])
+
+
+def test_covariance_is_large_along_a_corridor_and_small_in_a_corner() -> None:
+    rng = np.random.default_rng(1)
+    pose = (0.0, 0.0, 0.0)
+    corr = _match_static(corridor(), pose, rng)
+    corn = _match_static(corner_room(), pose, rng)
+    s_corr = np.sqrt(np.linalg.eigvalsh(corr.covariance[:2, :2]))
+    s_corn = np.sqrt(np.linalg.eigvalsh(corn.covariance[:2, :2]))
+    # corridor along x: x is unobservable, y is observed
+    assert math.sqrt(corr.covariance[0, 0]) > 5 * math.sqrt(corr.covariance[1, 1])
+    assert s_corr[-1] > 5 * s_corn[-1]
+    assert s_corn[-1] < 0.02 and corn.covariance[2, 2] < math.radians(1.0) ** 2
+    # more structure: the corner's translational information dominates in every direction
+    info_corn = np.linalg.inv(corn.covariance[:2, :2])
+    info_corr = np.linalg.inv(corr.covariance[:2, :2])
+    assert np.all(np.linalg.eigvalsh(info_corn - info_corr) > 0)
+    # across the corridor the match is as good as in the corner
+    assert corr.covariance[1, 1] < 4 * corn.covariance[1, 1]
+
+
+def test_covariance_follows_the_corridor_direction() -> None:
+    rng = np.random.default_rng(2)
+    th = math.radians(30.0)
+    c, s = math.cos(th), math.sin(th)
+    segs = corridor()
+    R = np.array([[c, -s], [s, c]])
+    rot = np.column_stack([segs[:, 0:2] @ R.T, segs[:, 2:4] @ R.T])
+    m = _match_static(rot, (0.0, 0.0, th), rng)
+    w, v = np.linalg.eigh(m.covariance[:2, :2])
+    major = v[:, -1]
+    assert abs(major @ [c, s]) > 0.99
+    # in the body frame of the matched pose, the corridor is the x axis again
+    body = covariance_in_body_frame(m.covariance, m.pose[2])
+    assert body[0, 0] > 25 * body[1, 1]
+
+
+def test_no_points_or_no_overlap_gives_none_and_bad_settings_raise() -> None:
+    m = CorrelativeScanMatcher()
+    assert m.match(np.zeros((0, 2)), np.ones((3, 2)), np.zeros(3)) is None
+    assert m.match(np.ones((3, 2)), np.zeros((0, 2)), np.zeros(3)) is None
+    far = np.array([[100.0, 100.0], [100.5, 100.0]])
+    assert m.match(far, np.array([[1.0, 0.0], [1.0, 0.5]]), np.zeros(3), min_score=0.1) is None
+    with pytest.raises(SlamstopError, match="must be positive"):
+        CorrelativeScanMatcher(resolution=0.0)
+    with pytest.raises(SlamstopError, match="point_correlation >= 1"):
+        CorrelativeScanMatcher(point_correlation=0.5)
+
+
+def test_decimation_keeps_one_point_per_cell() -> None:
+    pts = np.array([[0.01, 0.01], [0.02, 0.03], [0.06, 0.01], [0.07, 0.02], [-0.01, 0.0]])
+    out = decimate_points(pts, 0.05)
+    np.testing.assert_allclose(out, [[0.01, 0.01], [0.06, 0.01], [-0.01, 0.0]])
