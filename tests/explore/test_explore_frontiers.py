@@ -1,0 +1,140 @@
+"""Frontier detection and clustering on hand-made grids; goal choice; the blacklist."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slamstop.errors import ConfigError
+from slamstop.explore import Blacklist, ExploreConfig, MapView, costmap, dijkstra, find_frontiers, frontier_cells
+
+
+def _brute_frontier(view: MapView) -> np.ndarray:
+    ny, nx = view.shape
+    unk = view.unknown
+    out = np.zeros((ny, nx), dtype=bool)
+    for r in range(ny):
+        for c in range(nx):
+            if not view.free[r, c]:
+                continue
+            for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                rr, cc = r + dr, c + dc
+                if not (0 <= rr < ny and 0 <= cc < nx) or unk[rr, cc]:
+                    out[r, c] = True
+    return out
+
+
+ROOMS = [
+    "##########",
+    "#....#???#",
+    "#....#???#",
+    "#.........",
+    "#....#####",
+    "#..?.#....",
+    "##########",
+]
+
+
+def test_frontier_cells_match_definition() -> None:
+    view = MapView.from_strings(ROOMS)
+    got = frontier_cells(view)
+    assert np.array_equal(got, _brute_frontier(view))
+    # hand count (rows from the top as drawn): the unknown block's left door cell and the row
+    # below it, the open end of the corridor, the cells around the '?' hole, the bottom-right
+    # room's open end (it touches the grid border)
+    drawn = [view.free.shape[0] - 1 - r for r in range(view.shape[0])]
+    assert got.sum() == _brute_frontier(view).sum() > 0
+    assert got[drawn.index(3), 9]       # corridor end at the grid border
+    assert not got[drawn.index(1), 1]   # an interior cell of the left room
+
+
+def test_clusters_are_8_connected_components_with_min_size() -> None:
+    rows = [
+        "????????????",
+        "?..........?",
+        "?..........?",
+        "?....##....?",
+        "????????????",
+    ]
+    view = MapView.from_strings(rows)
+    mask = frontier_cells(view)
+    from scipy import ndimage
+
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
+    sizes = sorted(np.bincount(lab.ravel())[1:].tolist(), reverse=True)
+    fr = find_frontiers(view, min_cells=1)
+    assert [f.size for f in fr] == sizes
+    assert sum(f.size for f in fr) == mask.sum()
+    # a ring of free cells around the box: one cluster
+    assert len(fr) == 1
+    big = find_frontiers(view, min_cells=mask.sum() + 1)
+    assert big == []
+    with pytest.raises(ConfigError, match="min_cells"):
+        find_frontiers(view, min_cells=0)
+
+
+def test_two_clusters_and_centroids() -> None:
+    rows = [
+        "#########",
+        "?.......?",
+        "?.......?",
+        "#########",
+    ]
+    view = MapView.from_strings(rows, resolution=0.5, origin=(1.0, 2.0))
+    fr = find_frontiers(view, min_cells=2)
+    assert len(fr) == 2
+    xs = sorted(f.centroid[0] for f in fr)
+    # left column of free cells: col 1 -> x = 1 + 1.5 * 0.5; right: col 7
+    assert xs == pytest.approx([1.0 + 1.5 * 0.5, 1.0 + 7.5 * 0.5])
+    ys = [f.centroid[1] for f in fr]
+    assert ys == pytest.approx([2.0 + 2.0 * 0.5] * 2)  # mean of the row centres 1.5 and 2.5
+
+
+def test_goals_are_reachable_and_unreachable_clusters_have_none() -> None:
+    # 0.1 m cells; left region holds the robot, right region is walled off
+    free = np.zeros((30, 60), dtype=bool)
+    occ = np.zeros_like(free)
+    free[1:29, 1:59] = True
+    occ[:, 30] = True
+    free[:, 30] = False
+    occ[0, :] = occ[-1, :] = True
+    free[0, :] = free[-1, :] = False
+    occ[:, 0] = True
+    free[:, 0] = False
+    # unknown strips at both far ends
+    free[5:25, 25:29] = False      # unknown pocket in the robot's region
+    free[5:25, 55:59] = False      # unknown pocket in the walled-off region
+    view = MapView(free, occ, free | occ, 0.1, (0.0, 0.0))
+    cfg = ExploreConfig()
+    cm = costmap(view, cfg)
+    reach, _ = dijkstra(cm.cost, (15, 10))
+    fr = find_frontiers(view, min_cells=3, reach_cost=reach, preferred=cm.preferred, search_radius=0.6)
+    assert len(fr) >= 2
+    with_goal = [f for f in fr if f.goal is not None]
+    without = [f for f in fr if f.goal is None]
+    assert with_goal and without
+    for f in with_goal:
+        assert np.isfinite(reach[f.goal]) and cm.preferred[f.goal]
+        assert f.goal[1] < 30          # on the robot's side of the wall
+        d = np.min(np.hypot(*(view.center_of(f.cells) - np.array(f.goal_xy)).T))
+        assert d <= 0.6 + 1e-9
+        assert f.goal_cost == reach[f.goal]
+    for f in without:
+        assert f.cells[:, 1].min() > 30 and np.isinf(f.goal_cost)
+
+
+def test_blacklist() -> None:
+    b = Blacklist(0.4)
+    assert (1.0, 1.0) not in b and len(b) == 0
+    b.add((1.0, 1.0))
+    assert (1.0, 1.39) in b
+    assert (1.0, 1.41) not in b
+    assert (1.3, 1.3) not in b  # 0.424 m away
+    assert b.points.shape == (1, 2)
+    with pytest.raises(ConfigError, match="radius"):
+        Blacklist(0.0)
+
+
+def test_map_strings_errors() -> None:
+    with pytest.raises(ConfigError, match="only hold"):
+        MapView.from_strings(["..x"])

@@ -1,0 +1,145 @@
+"""A* and Dijkstra against scipy's Dijkstra on explicitly built graphs; costmap; blocking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra as sp_dijkstra
+
+from slamstop.errors import ConfigError
+from slamstop.explore import ExploreConfig, MapView, astar, costmap, dijkstra, extract_path, path_blocked
+
+
+def _graph(cost: np.ndarray) -> csr_matrix:
+    """The planner's graph built independently: 8-neighbours, no corner cutting."""
+    ny, nx = cost.shape
+    rows, cols, vals = [], [], []
+    for r in range(ny):
+        for c in range(nx):
+            if not np.isfinite(cost[r, c]):
+                continue
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    if dr == dc == 0:
+                        continue
+                    rr, cc = r + dr, c + dc
+                    if not (0 <= rr < ny and 0 <= cc < nx) or not np.isfinite(cost[rr, cc]):
+                        continue
+                    if dr and dc and not (np.isfinite(cost[r, cc]) and np.isfinite(cost[rr, c])):
+                        continue
+                    step = math.sqrt(2.0) if dr and dc else 1.0
+                    rows.append(r * nx + c)
+                    cols.append(rr * nx + cc)
+                    vals.append(step * 0.5 * (cost[r, c] + cost[rr, cc]))
+    return csr_matrix((vals, (rows, cols)), shape=(ny * nx, ny * nx))
+
+
+def _random_cost(rng: np.random.Generator, ny: int, nx: int, p_block: float) -> np.ndarray:
+    cost = 1.0 + 3.0 * rng.random((ny, nx))
+    cost[rng.random((ny, nx)) < p_block] = np.inf
+    return cost
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_astar_is_optimal_against_scipy_dijkstra(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    cost = _random_cost(rng, 12, 15, 0.25)
+    if seed % 2:
+        cost[np.isfinite(cost)] = 1.0  # uniform costs: many equal-cost paths
+    free = np.argwhere(np.isfinite(cost))
+    s, t = free[0], free[-1]
+    ref = sp_dijkstra(_graph(cost), indices=s[0] * cost.shape[1] + s[1])
+    want = ref[t[0] * cost.shape[1] + t[1]]
+    path, got = astar(cost, tuple(s), tuple(t))
+    if np.isinf(want):
+        assert np.isinf(got) and path.shape == (0, 2)
+        return
+    assert got == pytest.approx(want, rel=1e-12)
+    # the path is valid and its cost is what astar says
+    assert tuple(path[0]) == tuple(s) and tuple(path[-1]) == tuple(t)
+    total = 0.0
+    for a, b in zip(path[:-1], path[1:]):
+        d = b - a
+        assert max(abs(d)) == 1 and np.isfinite(cost[tuple(b)])
+        if d[0] and d[1]:
+            assert np.isfinite(cost[a[0], b[1]]) and np.isfinite(cost[b[0], a[1]])
+        total += (math.sqrt(2.0) if d[0] and d[1] else 1.0) * 0.5 * (cost[tuple(a)] + cost[tuple(b)])
+    assert total == pytest.approx(got, rel=1e-12)
+
+
+def test_dijkstra_field_matches_scipy_and_paths_follow_parents() -> None:
+    rng = np.random.default_rng(42)
+    cost = _random_cost(rng, 10, 11, 0.2)
+    free = np.argwhere(np.isfinite(cost))
+    s = tuple(free[len(free) // 2])
+    g, parent = dijkstra(cost, s)
+    ref = sp_dijkstra(_graph(cost), indices=s[0] * cost.shape[1] + s[1]).reshape(cost.shape)
+    assert np.allclose(np.where(np.isinf(ref), -1, ref), np.where(np.isinf(g), -1, g), rtol=1e-12)
+    for t in free[::7]:
+        if np.isfinite(g[tuple(t)]):
+            p = extract_path(parent, tuple(t))
+            assert tuple(p[0]) == s and tuple(p[-1]) == tuple(t)
+
+
+def test_uniform_open_grid_costs_are_octile_distances() -> None:
+    cost = np.ones((9, 13))
+    g, _ = dijkstra(cost, (0, 0))
+    r, c = np.mgrid[0:9, 0:13]
+    octile = np.maximum(r, c) + (math.sqrt(2.0) - 1.0) * np.minimum(r, c)
+    assert np.allclose(g, octile)
+
+
+def test_unreachable_goal_and_bad_cells() -> None:
+    cost = np.ones((5, 5))
+    cost[:, 2] = np.inf
+    path, c = astar(cost, (0, 0), (4, 4))
+    assert np.isinf(c) and len(path) == 0
+    path, c = astar(cost, (0, 0), (0, 2))
+    assert np.isinf(c) and len(path) == 0
+    with pytest.raises(ConfigError, match="outside"):
+        astar(cost, (0, 0), (5, 0))
+    with pytest.raises(ConfigError, match="outside"):
+        dijkstra(cost, (-1, 0))
+
+
+def test_costmap_lethal_and_unknown_cells() -> None:
+    res = 0.05
+    free = np.ones((40, 40), dtype=bool)
+    occ = np.zeros_like(free)
+    occ[20, 20] = True
+    free[20, 20] = False
+    free[:, :3] = False  # unknown strip
+    view = MapView(free, occ, free | occ, res, (0.0, 0.0))
+    cfg = ExploreConfig()
+    cm = costmap(view, cfg)
+    r, c = np.mgrid[0:40, 0:40]
+    d = np.hypot(r - 20, c - 20) * res
+    lethal = d < cfg.robot_radius + res / math.sqrt(2.0)
+    assert np.all(np.isinf(cm.cost[lethal]))
+    assert np.all(np.isinf(cm.cost[:, :3]))
+    ok = ~lethal & free
+    assert np.all(np.isfinite(cm.cost[ok])) and np.all(cm.cost[ok] >= 1.0)
+    assert np.array_equal(cm.preferred, ok & (d >= cfg.robot_radius + cfg.inflation_margin))
+    # cost falls with the distance to the obstacle along a row
+    row = cm.cost[20, 30:39]
+    assert np.all(np.diff(row) <= 0)
+    # free cells next to unknown space pay the unknown cost
+    assert cm.cost[5, 3] > cm.cost[5, 12]
+
+
+def test_path_blocked_matches_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    occ = rng.random((30, 30)) < 0.02
+    cells = np.column_stack([rng.integers(0, 30, 40), rng.integers(0, 30, 40)])
+    occ_rc = np.argwhere(occ)
+    for dist in (0.5, 1.0, 2.3, 4.0):
+        want = -1
+        for k, cell in enumerate(cells):
+            if len(occ_rc) and np.any(np.hypot(*(occ_rc - cell).T) < dist):
+                want = k
+                break
+        assert path_blocked(occ, cells, dist) == want
+    assert path_blocked(occ, np.zeros((0, 2), dtype=int), 3.0) == -1
