@@ -239,12 +239,16 @@ def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str]
     return paths
 
 
-def explore_to_dir(world: str, out_dir: str | os.PathLike[str], *, seed: int = 0, max_time: float = 1200.0,
+def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str], *, seed: int = 0, max_time: float = 1200.0,
                    config: ExploreConfig | None = None,
                    progress: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
     """:func:`run_exploration` writing ``steps.jsonl`` as it goes, then :func:`write_exploration`."""
     from ..io.steplog import StepLogWriter
 
+    # load (and so check) the world before anything is written
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
+    w = load_world(world, int(seed))
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -256,7 +260,7 @@ def explore_to_dir(world: str, out_dir: str | os.PathLike[str], *, seed: int = 0
             if progress is not None:
                 progress(res, rec)
 
-        result = run_exploration(world, seed=seed, max_time=max_time, config=config, on_step=on_step)
+        result = run_exploration(w, seed=seed, max_time=max_time, config=config, on_step=on_step)
     write_exploration(result, out, config_extra={"command": {"world": str(world), "seed": seed,
                                                              "max_time": max_time}})
     return result
