@@ -237,7 +237,10 @@ class GraphSlam:
         pose = guess
         ref, nrm = self._reference(range(max(0, k_prev - cfg.local_map_nodes + 1), k_prev + 1))
         m = self.matcher.match(ref, pts, guess, cfg.seq_window_xy, cfg.seq_window_theta, min_score=cfg.seq_min_score,
-                               reference_normals=nrm)
+                               reference_normals=nrm, penalize=True)
+        if m is None:  # odometry far off (a fast turn): once more with a larger window (2x, 3x)
+            m = self.matcher.match(ref, pts, guess, 2 * cfg.seq_window_xy, 3 * cfg.seq_window_theta,
+                                   min_score=cfg.seq_min_score, reference_normals=nrm, penalize=True)
         if m is not None:
             prior = _world_cov(odo_cov, prev_pose, guess)
             if not cfg.odom_prior_rotation:

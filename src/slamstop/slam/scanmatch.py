@@ -109,8 +109,24 @@ def _score(grid, ix, iy, sx, sy):
 
 
 @nb.njit(cache=True)
-def _branch_and_bound(levels, ixs, iys, wx, wy, min_score):
-    """Best (angle index, sx, sy, score) over shifts [-wx, wx] x [-wy, wy] of every angle."""
+def _penalty(x0, y0, size, k_xy, p_min):
+    """Largest distance penalty factor over the block of shifts [x0, x0+size) x [y0, y0+size):
+    ``max(1 - k_xy * d^2, p_min)`` at the block's shift closest to zero (d in cells)."""
+    if k_xy <= 0.0:
+        return 1.0
+    cx = 0 if (x0 <= 0 and x0 + size - 1 >= 0) else (x0 if x0 > 0 else x0 + size - 1)
+    cy = 0 if (y0 <= 0 and y0 + size - 1 >= 0) else (y0 if y0 > 0 else y0 + size - 1)
+    p = 1.0 - k_xy * (cx * cx + cy * cy)
+    return p if p > p_min else p_min
+
+
+@nb.njit(cache=True)
+def _branch_and_bound(levels, ixs, iys, wx, wy, min_score, ang_pen, k_xy, p_min):
+    """Best (angle index, sx, sy, score) over shifts [-wx, wx] x [-wy, wy] of every angle.
+
+    Scores are multiplied by ``ang_pen[a]`` and by the distance penalty (see ``_penalty``),
+    which is what makes a flat response (a corridor) prefer the initial guess.
+"""
     H = levels.shape[0] - 1
     n_ang = ixs.shape[0]
     npts = ixs.shape[1]
@@ -132,7 +148,7 @@ def _branch_and_bound(levels, ixs, iys, wx, wy, min_score):
                 ra[k] = a
                 rx[k] = sx
                 ry[k] = sy
-                rs[k] = _score(top, ixs[a], iys[a], sx, sy)
+                rs[k] = _score(top, ixs[a], iys[a], sx, sy) * ang_pen[a] * _penalty(sx, sy, step, k_xy, p_min)
                 k += 1
     order = np.argsort(-rs)
     best = min_score * npts
@@ -183,7 +199,7 @@ def _branch_and_bound(levels, ixs, iys, wx, wy, min_score):
                         continue
                     cx[m] = xx
                     cy[m] = yy
-                    cs[m] = _score(g, ixs[a], iys[a], xx, yy)
+                    cs[m] = _score(g, ixs[a], iys[a], xx, yy) * ang_pen[a] * _penalty(xx, yy, half, k_xy, p_min)
                     m += 1
             # push in increasing score so the best child is popped first
             for _ in range(m):
@@ -343,6 +359,8 @@ class CorrelativeScanMatcher:
             the response-surface likelihood (>= 1; larger = more conservative covariance).
         cov_window: half-size (m) of the translation lattice used for the covariance.
         cov_angle_steps: half-size (in angle steps) of the angle lattice for the covariance.
+        distance_variance_penalty, angle_variance_penalty, min_penalty: Karto's penalties
+            for ``match(..., penalize=True)`` (m^2, rad^2, factor floor).
     """
 
     def __init__(
@@ -354,6 +372,9 @@ class CorrelativeScanMatcher:
         point_correlation: float = 4.0,
         cov_window: float = 0.3,
         cov_angle_steps: int = 6,
+        distance_variance_penalty: float = 0.09,
+        angle_variance_penalty: float = math.radians(20.0) ** 2,
+        min_penalty: float = 0.5,
     ) -> None:
         if not (resolution > 0 and smear_sigma > 0 and angle_resolution > 0):
             raise SlamstopError("resolution, smear_sigma and angle_resolution must be positive")
@@ -366,6 +387,11 @@ class CorrelativeScanMatcher:
         self.point_correlation = float(point_correlation)
         self.cov_window = float(cov_window)
         self.cov_angle_steps = int(cov_angle_steps)
+        if not (distance_variance_penalty > 0 and angle_variance_penalty > 0 and 0 < min_penalty <= 1):
+            raise SlamstopError("penalty variances must be > 0 and min_penalty in (0, 1]")
+        self.distance_variance_penalty = float(distance_variance_penalty)
+        self.angle_variance_penalty = float(angle_variance_penalty)
+        self.min_penalty = float(min_penalty)
 
     # ----------------------------------------------------------------------------------------
     def match(
@@ -378,6 +404,7 @@ class CorrelativeScanMatcher:
         min_score: float = 0.0,
         refine: bool = True,
         reference_normals: np.ndarray | None = None,
+        penalize: bool = False,
     ) -> MatchResult | None:
         """Match ``query`` points (its own frame) against ``reference`` points (world frame).
 
@@ -390,6 +417,10 @@ class CorrelativeScanMatcher:
             refine: run the point-to-line refinement after the lattice search.
             reference_normals: (m, 2) unit line normals of the reference points for the
                 refinement (default: estimated from neighbouring reference points).
+            penalize: multiply the response by Karto's distance and angle penalties
+                ``max(1 - 0.2 d^2 / distance_variance, min_penalty)`` (and the same for the
+                angle), so that among equally good poses (a corridor) the one nearest to the
+                guess wins. Used for sequential matching; the returned score is unpenalised.
 
         Returns:
             the best match, or None when there are no points or no pose reaches ``min_score``.
@@ -409,11 +440,21 @@ class CorrelativeScanMatcher:
             return None
         ox, oy, hi, ixs, iys = lat
         grid = self._lookup_grid(ref, ox, oy, hi)
-        a, sx, sy, best = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, float(min_score))
+        if penalize:
+            ang_pen = np.maximum(1.0 - 0.2 * dth**2 / self.angle_variance_penalty, self.min_penalty)
+            k_xy = 0.2 * res**2 / self.distance_variance_penalty
+            p_min = self.min_penalty
+        else:
+            ang_pen = np.ones(len(dth))
+            k_xy, p_min = 0.0, 1.0
+        a, sx, sy, best = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, float(min_score) * (p_min if penalize else 1.0),
+                                            ang_pen, k_xy, p_min)
         if a < 0:
             return None
         pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])
-        score = float(best)
+        score = float(_score(grid, ixs[a], iys[a], sx, sy) / len(q))
+        if score < min_score:
+            return None
         if refine:
             nrm = None if reference_normals is None else np.asarray(reference_normals, float).reshape(-1, 2)
             pose = self._refine(ref, q, pose, nrm)

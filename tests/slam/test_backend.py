@@ -1,0 +1,136 @@
+"""GTSAM back end: exact chains, a loop against a dense Gauss-Newton, robust loop closures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slamstop.errors import SlamstopError
+from slamstop.graph.se2 import between, compose, wrap_angle
+from slamstop.slam import GtsamBackend
+from slamstop.slam.backend import edge_chi2
+
+
+def _logmap(d: np.ndarray) -> np.ndarray:
+    """SE(2) log (x, y, theta) -> tangent (vx, vy, w), the local coordinates GTSAM uses."""
+    x, y, t = d
+    if abs(t) < 1e-10:
+        return np.array([x, y, t])
+    a = t / 2.0
+    half = a / math.tan(a)
+    V_inv = np.array([[half, a], [-a, half]])
+    return np.array([*(V_inv @ np.array([x, y])), t])
+
+
+def _dense_gauss_newton(poses, edges, prior_info, iters=30):
+    """Plain numpy Gauss-Newton on the same cost, numerical Jacobians."""
+    x = np.array(poses, dtype=float)
+    n = len(x)
+
+    def residuals(v):
+        X = v.reshape(n, 3)
+        r = [np.linalg.cholesky(prior_info).T @ _logmap(between(poses[0], X[0]))]
+        for i, j, z, info in edges:
+            e = _logmap(between(z, between(X[i], X[j])))
+            r.append(np.linalg.cholesky(info).T @ e)
+        return np.concatenate(r)
+
+    v = x.ravel()
+    for _ in range(iters):
+        r0 = residuals(v)
+        J = np.empty((len(r0), len(v)))
+        for k in range(len(v)):
+            dv = np.zeros(len(v))
+            dv[k] = 1e-7
+            J[:, k] = (residuals(v + dv) - r0) / 1e-7
+        step = np.linalg.lstsq(J, -r0, rcond=None)[0]
+        v = v + step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    out = v.reshape(n, 3)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
+def test_chain_is_the_composition_of_its_measurements() -> None:
+    b = GtsamBackend()
+    rng = np.random.default_rng(0)
+    p = np.array([1.0, -2.0, 0.3])
+    b.add_node(p)
+    expected = [p]
+    for k in range(1, 20):
+        z = np.array([rng.uniform(0.2, 0.5), rng.normal(0, 0.05), rng.normal(0, 0.2)])
+        expected.append(compose(expected[-1], z))
+        b.add_node(expected[-1] + rng.normal(0, 0.1, 3))   # a poor initial guess
+        b.add_edge(k - 1, k, z, np.diag([400.0, 400.0, 2500.0]))
+        b.update()
+    b.optimize_batch()
+    np.testing.assert_allclose(b.poses(), np.array(expected), atol=1e-6)
+    assert b.n_optimizations == 1   # no loop closure: only the final batch counts
+
+
+def test_loop_matches_dense_gauss_newton_and_counts_optimisations() -> None:
+    rng = np.random.default_rng(1)
+    truth = [np.zeros(3)]
+    for k in range(1, 12):
+        truth.append(compose(truth[-1], np.array([1.0, 0.0, math.pi / 6])))
+    truth = np.array(truth)
+    info = np.array([[300.0, 20.0, 0.0], [20.0, 200.0, 5.0], [0.0, 5.0, 900.0]])
+    edges = []
+    for k in range(1, 12):
+        z = between(truth[k - 1], truth[k]) + rng.normal(0, [0.05, 0.05, 0.02])
+        edges.append((k - 1, k, z, info))
+    edges.append((0, 11, between(truth[0], truth[11]) + rng.normal(0, [0.03, 0.03, 0.01]), info * 2))
+    b = GtsamBackend(robust=None)
+    init = [truth[0]]
+    for k in range(12):
+        if k:
+            init.append(compose(init[-1], edges[k - 1][2]))
+        b.add_node(init[k])
+        if k:
+            i, j, z, inf = edges[k - 1]
+            b.add_edge(i, j, z, inf)
+        b.update()
+    i, j, z, inf = edges[-1]
+    b.add_edge(i, j, z, inf, loop=True)
+    ids = b.update()
+    assert len(ids) == 1 and b.n_optimizations == 1
+    ref = _dense_gauss_newton(np.array(init), edges, np.diag([1e6, 1e6, 1e8]))
+    np.testing.assert_allclose(b.optimize_batch(), ref, atol=1e-5)
+    # chi2 of an edge: e' Phi e with e the Logmap residual
+    P = b.poses()
+    e = _logmap(between(z, between(P[i], P[j])))
+    assert edge_chi2(P[i], P[j], z, inf) == pytest.approx(e @ inf @ e, rel=1e-6)
+
+
+def test_robust_kernel_resists_a_false_loop_closure_and_it_can_be_removed() -> None:
+    info = np.diag([100.0, 100.0, 400.0])
+    truth = np.array([[k * 0.5, 0.0, 0.0] for k in range(10)])
+    results = {}
+    for robust in ("cauchy", None):
+        b = GtsamBackend(robust=robust, robust_k=1.0)
+        for k in range(10):
+            b.add_node(truth[k])
+            if k:
+                b.add_edge(k - 1, k, (0.5, 0.0, 0.0), info)
+        b.update()
+        b.add_edge(0, 9, (2.0, 1.0, 0.5), info, loop=True)   # wrong: truth is (4.5, 0, 0)
+        ids = b.update()
+        results[robust] = b.poses()
+        if robust == "cauchy":
+            b.remove_factors(ids)
+            np.testing.assert_allclose(b.poses(), truth, atol=1e-6)
+    err_robust = np.abs(results["cauchy"] - truth).max()
+    err_plain = np.abs(results[None] - truth).max()
+    assert err_plain > 1.0 and err_robust < 0.3 * err_plain
+
+
+def test_errors() -> None:
+    with pytest.raises(SlamstopError, match="robust kernel must be"):
+        GtsamBackend(robust="tukey")
+    b = GtsamBackend()
+    b.add_node(np.zeros(3))
+    with pytest.raises(SlamstopError, match="edge 0->1: unknown node"):
+        b.add_edge(0, 1, np.zeros(3), np.eye(3))

@@ -1,0 +1,101 @@
+"""Occupancy grid: ray updates against hand-counted cells, areas, entropy, map_server output."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamstop.errors import SlamstopError
+from slamstop.io import read_map_yaml
+from slamstop.slam import OccupancyGrid
+
+
+def test_one_beam_clears_its_cells_and_marks_its_end() -> None:
+    g = OccupancyGrid(resolution=0.1, l_occ=0.9, l_free=-0.4, l_max=4.0)
+    # sensor at the centre of a cell, beam along +x, 1.0 m: 10 cells free, the 11th occupied
+    g.integrate((0.05, 0.05, 0.0), np.array([1.0]), np.array([0.0]))
+    r0, c0 = g.world_to_cell(np.array([[0.05, 0.05]]))[0]
+    row = g.log_odds[r0]
+    np.testing.assert_allclose(row[c0 : c0 + 10], -0.4)
+    assert row[c0 + 10] == pytest.approx(0.9)
+    # one observation (p = 0.40) is not yet free by the map_server threshold (0.196)
+    assert g.free_area == 0.0 and g.occupied_area == pytest.approx(0.01)
+    for _ in range(4):
+        g.integrate((0.05, 0.05, 0.0), np.array([1.0]), np.array([0.0]))
+    np.testing.assert_allclose(row[c0 : c0 + 10], -2.0, rtol=1e-6)
+    assert row[c0 + 10] == pytest.approx(4.0)             # 4.5 clamped
+    assert np.count_nonzero(g.known) == 11
+    assert g.known_area == pytest.approx(11 * 0.01)
+    assert g.free_area == pytest.approx(10 * 0.01)
+    assert g.occupied_area == pytest.approx(0.01)
+    # entropy: unknown cells 1 bit, known cells the binary entropy of their probability
+    def h(p):
+        return -(p * math.log2(p) + (1 - p) * math.log2(1 - p))
+    n = g.log_odds.size
+    expected = (n - 11) + 10 * h(1 / (1 + math.exp(2.0))) + h(1 / (1 + math.exp(-4.0)))
+    assert g.entropy() == pytest.approx(expected, rel=1e-6)
+
+
+def test_max_range_beams_only_clear_and_log_odds_clamp() -> None:
+    g = OccupancyGrid(resolution=0.1, l_min=-1.0, l_max=1.0)
+    pose = (0.05, 0.05, math.pi / 2)
+    for _ in range(10):
+        g.integrate(pose, np.array([0.5, 0.5]), np.array([0.0, math.pi / 2]), np.array([True, False]))
+    assert g.log_odds.max() == pytest.approx(1.0)          # 10 hits clamp at l_max
+    assert g.log_odds.min() == pytest.approx(-1.0)
+    assert np.count_nonzero(g.log_odds > 0) == 1          # the no-return beam marks nothing
+    g2 = OccupancyGrid(resolution=0.1)
+    g2.integrate(pose, np.array([0.5]), np.array([0.0]), np.array([False]))
+    assert g2.occupied_area == 0.0 and np.count_nonzero(g2.known) == 6
+
+
+def test_room_scan_from_the_centre_and_rebuild() -> None:
+    # a square room 4 x 4 m seen with 360 beams from its centre: every wall cell the beams hit
+    ang = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    r = 2.0 / np.maximum(np.abs(np.cos(ang)), np.abs(np.sin(ang)))
+    g = OccupancyGrid(resolution=0.05)
+    for _ in range(5):
+        g.integrate((0.0, 0.0, 0.0), r, ang)
+    p = g.probabilities()
+    ys, xs = np.nonzero(p > 0.65)
+    wx = g.origin[0] + (xs + 0.5) * 0.05
+    wy = g.origin[1] + (ys + 0.5) * 0.05
+    # occupied cells lie on the walls (|x| or |y| = 2 within a cell)
+    assert np.all(np.abs(np.maximum(np.abs(wx), np.abs(wy)) - 2.0) < 0.06)
+    # the free area is the room's, within the wall cells' width
+    assert 4.0 * 4.0 * 0.85 < g.free_area < 16.0
+    # rebuild from scratch gives the same grid; a second pose changes it
+    g2 = OccupancyGrid(resolution=0.05)
+    g2.rebuild(np.zeros((5, 3)), [r] * 5, ang)
+    np.testing.assert_array_equal(g2.log_odds, g.log_odds)
+    # rebuilding for other poses forgets the old ones: same scans shifted by 0.5 m
+    g2.rebuild(np.tile([0.5, 0.0, 0.0], (5, 1)), [r] * 5, ang)
+    assert g2.origin[0] == pytest.approx(g.origin[0] + 0.5)
+    np.testing.assert_array_equal(g2.log_odds, g.log_odds)
+
+
+def test_save_as_map_server(tmp_path: Path) -> None:
+    g = OccupancyGrid(resolution=0.05)
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    g.integrate((1.0, 2.0, 0.0), np.full(181, 1.5), ang)
+    g.save(tmp_path / "map.yaml")
+    m = read_map_yaml(tmp_path / "map.yaml")
+    assert m.resolution == 0.05
+    np.testing.assert_allclose(m.origin[:2], g.origin)
+    assert m.grid.shape == g.shape
+    np.testing.assert_array_equal(m.occupied, g.occupied)
+    np.testing.assert_array_equal(m.unknown, ~g.known | ((g.probabilities() >= g.free_thresh) & ~g.occupied))
+
+
+def test_errors(tmp_path: Path) -> None:
+    with pytest.raises(SlamstopError, match="need resolution > 0"):
+        OccupancyGrid(resolution=0.0)
+    with pytest.raises(SlamstopError, match="free_thresh < 0.5 < occupied_thresh"):
+        OccupancyGrid(occupied_thresh=0.4)
+    with pytest.raises(SlamstopError, match="cannot save an empty occupancy grid"):
+        OccupancyGrid().save(tmp_path / "m.yaml")
+    with pytest.raises(SlamstopError, match="3 ranges but there are 2 beam angles"):
+        OccupancyGrid().integrate((0, 0, 0), np.ones(3), np.zeros(2))
