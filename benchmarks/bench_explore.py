@@ -52,8 +52,8 @@ def main() -> int:
     ap.add_argument("--utility", default="per_metre", choices=("per_metre", "dopt"))
     args = ap.parse_args()
     cfg = ExploreConfig(utility=args.utility)
-    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | sim time (s) | wall time (s) | RTF |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | sim time (s) | wall time (s) | RTF | SLAM share of wall | RTF without SLAM |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     results = []
     for name in args.worlds:
         spec = WORLDS[name]
@@ -80,8 +80,11 @@ def main() -> int:
             rtf = res.sim_time_s / wall
             results.append((name, seed, truth["coverage"], res.sim.collisions, res.sim_time_s, wall, rtf))
             reach = f"{t85[0]:.0f}" if t85 else "never"
+            slam_s = res.agent.slam_seconds
+            g = res.agent.slam.graph
             rows.append(f"| {name} | {seed} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} | "
-                        f"{res.sim_time_s:.0f} | {wall:.1f} | {rtf:.1f} |")
+                        f"{g.n_nodes} | {g.n_loop_closures} | {res.sim_time_s:.0f} | {wall:.1f} | {rtf:.1f} | "
+                        f"{100 * slam_s / wall:.0f} % | {res.sim_time_s / max(wall - slam_s, 1e-9):.0f} |")
             print(rows[-1], flush=True)
     cov = np.array([r[2] for r in results])
     rtf = np.array([r[6] for r in results])

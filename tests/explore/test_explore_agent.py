@@ -120,3 +120,40 @@ def test_room_exploration_is_reproducible_and_covers_the_room() -> None:
     # another seed gives another run
     c = run_exploration("room", seed=4, max_time=20.0)
     assert [r.to_dict() for r in c.records] != ra[: len(c.records)]
+
+
+def test_safety_stop_on_arcs_against_brute_force() -> None:
+    from slamstop.explore.agent import _arc_unsafe
+
+    res = 0.05
+    occ = np.zeros((60, 60), dtype=bool)
+    occ[:, 40] = True  # a wall at x = 2.0 .. 2.05
+    rc = np.argwhere(occ)
+    centres = np.column_stack([(rc[:, 1] + 0.5) * res, (rc[:, 0] + 0.5) * res])
+
+    def brute(x, y, th, v, w, horizon=0.25, radius=0.22):
+        def near(px, py):
+            return bool(np.any(np.hypot(centres[:, 0] - px, centres[:, 1] - py) < radius))
+        if near(x, y):
+            return False
+        for k in range(1, int(math.ceil(horizon / 0.05)) + 1):
+            s = 0.05 * k
+            if abs(w) < 1e-6:
+                px, py = x + s * math.cos(th), y + s * math.sin(th)
+            else:
+                r = v / w
+                px = x + r * (math.sin(th + s / r) - math.sin(th))
+                py = y - r * (math.cos(th + s / r) - math.cos(th))
+            if near(px, py):
+                return True
+        return False
+
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(300):
+        x, y, th = rng.uniform(1.2, 1.9), rng.uniform(0.5, 2.5), rng.uniform(-math.pi, math.pi)
+        v, w = rng.uniform(0.05, 0.2), rng.choice([0.0, rng.uniform(-0.8, 0.8)])
+        want = brute(x, y, th, v, w)
+        assert _arc_unsafe(occ, 0.0, 0.0, res, x, y, th, v, w, 0.25, 0.22) == want
+        seen.add(want)
+    assert seen == {True, False}

@@ -24,10 +24,12 @@ stored in the record's ``truth`` and never read back).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
+import numba as nb
 import numpy as np
 from scipy import ndimage
 
@@ -133,6 +135,8 @@ class ActiveSlamAgent:
         self.records: list[StepRecord] = []
         self.outcomes: list[StepOutcome] = []
         self.collisions = 0
+        #: wall-clock seconds spent in the SLAM front end (``GraphSlam.add_scan``), for profiling
+        self.slam_seconds = 0.0
         self.scan_times: list[float] = []
         self.scan_odometry: list[np.ndarray] = []
         self._grid_poses = np.zeros((0, 3))
@@ -173,7 +177,9 @@ class ActiveSlamAgent:
                 return False
         ranges = np.asarray(self.robot.scan(), dtype=float)
         hits = ranges < self.max_range
+        t0 = time.perf_counter()
         made = self.slam.add_scan(self.odom.copy(), ranges, hits, self.time)
+        self.slam_seconds += time.perf_counter() - t0
         if made:
             self.scan_times.append(self.time)
             self.scan_odometry.append(self.odom.copy())
@@ -355,25 +361,13 @@ class ActiveSlamAgent:
 
     def _unsafe(self, pose: np.ndarray, v: float, w: float) -> bool:
         """True if the arc of ``(v, w)`` brings the body within ``safety_margin`` of a mapped
-        obstacle in the next ``safety_horizon`` metres (checked every 5 cm)."""
+        obstacle in the next ``safety_horizon`` metres (checked every 5 cm), unless the robot
+        already stands that close (then only moving is allowed, to get out)."""
         cfg = self.cfg
         view = self.view
-        s = np.arange(1, int(math.ceil(cfg.safety_horizon / 0.05)) + 1) * 0.05
-        if abs(w) < 1e-6:
-            th = np.full(len(s), pose[2])
-            x = pose[0] + s * math.cos(pose[2])
-            y = pose[1] + s * math.sin(pose[2])
-        else:
-            r = v / w
-            th = pose[2] + s / r
-            x = pose[0] + r * (np.sin(th) - math.sin(pose[2]))
-            y = pose[1] - r * (np.cos(th) - math.cos(pose[2]))
-        cells = view.cell_of(np.column_stack([x, y]))
-        reach = (cfg.robot_radius + cfg.safety_margin) / view.resolution + 0.5
-        here = path_blocked(view.occupied, view.cell_of(pose[:2]), reach)
-        ahead = path_blocked(view.occupied, cells, reach)
-        # standing already too close: allow moves that do not get closer than now
-        return ahead >= 0 and here < 0
+        return bool(_arc_unsafe(view.occupied, view.origin[0], view.origin[1], view.resolution,
+                                float(pose[0]), float(pose[1]), float(pose[2]), float(v), float(w),
+                                cfg.safety_horizon, cfg.robot_radius + cfg.safety_margin))
 
     def _follower(self, path_xy: np.ndarray) -> PurePursuit:
         c = self.cfg
@@ -507,6 +501,47 @@ class ActiveSlamAgent:
         if self.monitor is not None:
             self.monitor.update(rec)
         return rec
+
+
+@nb.njit(cache=True)
+def _near_occupied(occ, ox, oy, res, x, y, radius):
+    ny, nx = occ.shape
+    r0 = int(math.floor((y - oy) / res))
+    c0 = int(math.floor((x - ox) / res))
+    reach = int(math.ceil(radius / res)) + 1
+    for r in range(r0 - reach, r0 + reach + 1):
+        if r < 0 or r >= ny:
+            continue
+        cy = oy + (r + 0.5) * res
+        for c in range(c0 - reach, c0 + reach + 1):
+            if c < 0 or c >= nx or not occ[r, c]:
+                continue
+            cx = ox + (c + 0.5) * res
+            if (cx - x) ** 2 + (cy - y) ** 2 < radius * radius:
+                return True
+    return False
+
+
+@nb.njit(cache=True)
+def _arc_unsafe(occ, ox, oy, res, x, y, th, v, w, horizon, radius):
+    """Cell centres of occupied cells closer than ``radius`` to points of the arc of (v, w)
+    every 5 cm up to ``horizon`` metres; False if the start point is already that close."""
+    if _near_occupied(occ, ox, oy, res, x, y, radius):
+        return False
+    n = int(math.ceil(horizon / 0.05))
+    for k in range(1, n + 1):
+        s = 0.05 * k
+        if abs(w) < 1e-6:
+            px = x + s * math.cos(th)
+            py = y + s * math.sin(th)
+        else:
+            rad = v / w
+            t = th + s / rad
+            px = x + rad * (math.sin(t) - math.sin(th))
+            py = y - rad * (math.cos(t) - math.cos(th))
+        if _near_occupied(occ, ox, oy, res, px, py, radius):
+            return True
+    return False
 
 
 def _compose1(a: np.ndarray, b: np.ndarray) -> np.ndarray:

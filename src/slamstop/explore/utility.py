@@ -191,9 +191,11 @@ class UtilityModel:
         return float(np.count_nonzero(ok)) / len(pts)
 
     def line_of_sight(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """No occupied cell on the straight line between two world points."""
-        rc = self.view.cell_of(np.vstack([a, b]))
-        return bool(_line_clear(self.view.occupied, int(rc[0, 0]), int(rc[0, 1]), int(rc[1, 0]), int(rc[1, 1])))
+        """No occupied cell on the straight (Bresenham) line between two world points' cells."""
+        v = self.view
+        res, (ox, oy) = v.resolution, v.origin
+        return bool(_line_clear(v.occupied, int(math.floor((a[1] - oy) / res)), int(math.floor((a[0] - ox) / res)),
+                                int(math.floor((b[1] - oy) / res)), int(math.floor((b[0] - ox) / res))))
 
     def expected_closures(self, pts: np.ndarray, heads: np.ndarray) -> list[tuple[int, int, float]]:
         """``(chain_index, old_node, weight)`` of the expected loop closures of a chain."""
