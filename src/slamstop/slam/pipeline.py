@@ -209,7 +209,10 @@ def plot_graph_map(ax: Any, grid: OccupancyGrid, graph: PoseGraph, *, node_size:
     seg = np.stack([P[graph.edge_i, :2], P[graph.edge_j, :2]], axis=1)
     lc = graph.is_loop_closure
     ax.add_collection(LineCollection(seg[~lc], colors="red", linewidths=0.6, label="odometry"))
-    ax.add_collection(LineCollection(seg[lc], colors="blue", linewidths=0.3, alpha=0.6, label="loop closures"))
+    ax.add_collection(LineCollection(seg[lc], colors="blue", linewidths=0.5, alpha=0.8, label="loop closures"))
+    if np.any(lc):  # closures between nearby poses are short: mark their ends too
+        ends = np.unique(np.concatenate([graph.edge_i[lc], graph.edge_j[lc]]))
+        ax.plot(P[ends, 0], P[ends, 1], ".", color="blue", ms=1.5, alpha=0.8)
     if node_size > 0:
         ax.plot(P[:, 0], P[:, 1], "k.", ms=node_size)
     ax.set_aspect("equal")

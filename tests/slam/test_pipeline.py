@@ -1,0 +1,138 @@
+"""Offline pipeline and ``slamstop slam``: outputs, their formats and their consistency."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamstop.cli import main
+from slamstop.graph import PoseGraph, log_spanning_trees, read_graph
+from slamstop.graph.se2 import between, compose
+from slamstop.io import read_carmen, read_map_yaml, read_tum
+from slamstop.sim import Laser
+from slamstop.slam import interpolate_trajectory, run_slam, write_outputs
+from slamstop.slam.pipeline import STEP_KEYS
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _drive import ate_rmse, drive, loop_path, ring_world  # noqa: E402
+
+INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "intel.clf.bz2"
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory) -> tuple[Path, np.ndarray]:
+    """A CARMEN log of a simulated drive (180 beams over -90..89 deg, like the Intel log)."""
+    laser = Laser(fov_deg=180.0, beams=181, max_range=5.0, noise_std=0.01)
+    T, O, R, H, ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
+    path = tmp_path_factory.mktemp("log") / "sim.clf"
+    t0 = 1000.0
+    with open(path, "w") as fh:
+        fh.write("# simulated\nPARAM robot_frontlaser_offset 0.0 nohost 0\n")
+        for k in range(len(T)):
+            r = " ".join(f"{v:.3f}" for v in R[k, :180])
+            o = O[k]
+            fh.write(f"ODOM {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} 0 0 0 {t0 + 0.1 * k - 0.01:.6f} nohost 0\n")
+            fh.write(f"FLASER 180 {r} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} "
+                     f"{t0 + 0.1 * k:.6f} nohost {0.1 * k:.6f}\n")
+    return path, T
+
+
+def test_interpolation_passes_through_nodes_and_spreads_the_correction() -> None:
+    # truth: a straight line; odometry overestimates the distance by 10 %; the optimised
+    # nodes are the truth: scans between nodes must be moved linearly onto the truth
+    s = np.linspace(0.0, 3.0, 31)
+    truth = np.column_stack([s, np.zeros_like(s), np.zeros_like(s)])
+    odom = truth * [1.1, 0.0, 0.0]
+    nodes = np.arange(0, 31, 5)
+    scan_node = np.repeat(np.arange(len(nodes)), 5)[:31]
+    scan_node[-1] = len(nodes) - 1
+    est = interpolate_trajectory(truth[nodes], odom[nodes], scan_node, odom)
+    np.testing.assert_allclose(est, truth, atol=1e-12)
+    # a rotated, shifted node frame carries the odometry increment with it
+    P = compose(np.array([2.0, 1.0, math.pi / 2]), truth[nodes])
+    est = interpolate_trajectory(P, odom[nodes], scan_node, odom)
+    np.testing.assert_allclose(est, compose(np.array([2.0, 1.0, math.pi / 2]), truth), atol=1e-12)
+
+
+def test_run_and_outputs(sim_log, tmp_path: Path) -> None:
+    path, T = sim_log
+    log = read_carmen(path, max_range=5.0)
+    run = run_slam(log)
+    paths = write_outputs(run, tmp_path / "out")
+    g = run.graph
+    assert g.n_loop_closures > 0 and run.slam.n_optimizations > 0
+    # trajectory.tum: one line per scan, the scans' timestamps, close to the truth
+    t, poses = read_tum(paths["trajectory"])
+    np.testing.assert_allclose(t, log.timestamps, atol=1e-6)
+    assert ate_rmse(poses, T) < 0.1 < ate_rmse(log.odometry, T) / 10
+    # graph.g2o is the graph
+    g2 = read_graph(paths["graph"])
+    assert (g2.n_nodes, g2.n_edges, g2.n_loop_closures) == (g.n_nodes, g.n_edges, g.n_loop_closures)
+    np.testing.assert_allclose(g2.poses, g.poses, atol=1e-5)
+    # map.yaml / map.pgm: the grid, readable by map_server readers
+    m = read_map_yaml(paths["map"])
+    assert m.grid.shape == run.grid.shape and m.resolution == 0.05
+    np.testing.assert_array_equal(m.occupied, run.grid.occupied)
+    # the ring corridor (3 m wide around a 40 m loop) is mapped: ~120 m2 of free space
+    assert 90.0 < run.grid.known_area < 200.0
+    # steps.jsonl: a record every 5 m with the explorer's keys
+    recs = [json.loads(line) for line in paths["steps"].read_text().splitlines()]
+    assert [list(r) for r in recs] == [list(STEP_KEYS)] * len(recs)
+    dist = np.array([r["distance_m"] for r in recs])
+    assert len(recs) == int(run.slam.distance // 5.0)
+    assert np.all(np.diff(dist) > 4.5) and 5.0 <= dist[0] < 5.3
+    assert [r["step"] for r in recs] == list(range(len(recs)))
+    # log t(G) of a record = that of the graph of its first nodes and edges (weights only)
+    r = recs[-1]
+    sub = PoseGraph.from_arrays(g.poses[: r["nodes"]], g.edge_i[: r["edges"]], g.edge_j[: r["edges"]],
+                                g.measurements[: r["edges"]], g.information[: r["edges"]])
+    assert r["log_spanning_trees"] == pytest.approx(log_spanning_trees(sub), rel=1e-9)
+    assert r["loop_closures"] == sub.n_loop_closures
+    assert r["d_opt"] == pytest.approx(math.exp((math.log(r["nodes"]) + r["log_spanning_trees"]) / r["nodes"]), rel=1e-9)
+    assert all(recs[k]["known_area_m2"] <= recs[k + 1]["known_area_m2"] * 1.05 for k in range(len(recs) - 1))
+    # map.png with the graph drawn
+    from PIL import Image
+
+    with Image.open(paths["png"]) as im:
+        arr = np.asarray(im.convert("RGB")).astype(int)
+    red = (arr[..., 0] > 200) & (arr[..., 1] < 80) & (arr[..., 2] < 80)
+    blue = (arr[..., 2] > 150) & (arr[..., 0] < 120) & (arr[..., 1] < 120)
+    assert red.sum() > 100 and blue.sum() > 20
+
+
+def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path, _ = sim_log
+    out = tmp_path / "cli"
+    assert main(["slam", str(path), "--out", str(out), "--max-range", "5", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["max_range_m"] == 5.0 and summary["loop_closures"] > 0
+    for name in ("map.yaml", "map.pgm", "graph.g2o", "trajectory.tum", "steps.jsonl", "map.png"):
+        assert (out / name).is_file(), name
+    assert main(["slam", str(tmp_path / "missing.clf"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("slamstop slam: error: ") and "no such file" in err and err.count("\n") == 1
+
+
+@pytest.mark.skipif(not INTEL.is_file(), reason=f"real data not present: {INTEL}")
+def test_intel_prefix(tmp_path: Path) -> None:
+    log = read_carmen(INTEL, max_range=5.0).head(2600)   # the first loop around the building
+    run = run_slam(log)
+    g = run.graph
+    assert g.n_loop_closures >= 40 and run.slam.n_optimizations >= 20
+    assert run.slam.n_sequential_fallbacks == 0
+    assert run.slam.n_rejected_loops <= 0.1 * g.n_loop_closures
+    # every accepted closure agrees with the optimised graph (consistency)
+    from slamstop.slam.backend import edge_chi2
+
+    P = g.poses
+    lc = np.flatnonzero(g.is_loop_closure)
+    chi2 = [edge_chi2(P[g.edge_i[k]], P[g.edge_j[k]], g.measurements[k], g.information[k]) for k in lc]
+    assert np.median(chi2) < 10.0
+    # the loop around the building closes: the first loop closure to the start region
+    far = [k for k in lc if run.slam.nodes[g.edge_j[k]].distance - run.slam.nodes[g.edge_i[k]].distance > 50]
+    assert far, "the big loop was not closed"
