@@ -232,7 +232,7 @@ class GraphSlam:
         prev_pose = self.graph.poses[k_prev].copy()
         guess = compose(prev_pose, delta)
         pts = self._points(r, h)
-        odo_cov = self._odometry_covariance(delta)
+        odo_cov = self.odometry_covariance(delta)
         meas, info = delta, np.linalg.inv(odo_cov)
         pose = guess
         ref, nrm = self._reference(range(max(0, k_prev - cfg.local_map_nodes + 1), k_prev + 1))
@@ -269,12 +269,16 @@ class GraphSlam:
         self.nodes.append(_Node(odom.copy(), pts, point_normals(pts), r.copy(), h.copy(), self._distance, float(time)))
         return k
 
-    def _odometry_covariance(self, delta: np.ndarray) -> np.ndarray:
+    def odometry_covariance(self, delta: np.ndarray) -> np.ndarray:
+        """Covariance (frame of the new pose) of an odometry increment ``delta`` under the
+        configured odometry noise model (the information of a fallback sequential edge)."""
         c = self.config
         d = math.hypot(delta[0], delta[1])
         sxy = c.odom_sigma_xy[0] + c.odom_sigma_xy[1] * d
         sth = c.odom_sigma_theta[0] + c.odom_sigma_theta[1] * abs(delta[2]) + c.odom_sigma_theta[2] * d
         return np.diag([sxy**2, sxy**2, sth**2])
+
+    _odometry_covariance = odometry_covariance  # the name the explorer used first
 
     def _candidate_chains(self, k: int) -> list[np.ndarray]:
         cfg = self.config

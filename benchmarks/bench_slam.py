@@ -1,0 +1,206 @@
+"""Benchmark of the graph SLAM; writes the "## SLAM" section of docs/benchmarks.md.
+
+    .venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md
+
+* The Intel Research Lab log (../shared/data/logs/intel.clf.bz2), clipped to 5 m (the
+  paper's setting) and unclipped (the sensor's 80 m): wall-clock time of reading, SLAM and
+  writing the outputs, one process on one core; graph size, loop closures, optimisations,
+  mapped area; the 5 m map is copied to docs/slam_intel.png.
+* The simulator: the bookstore and house presets, 3 seeds each, a 600 s drive of a
+  wandering controller (0.2 m/s, turns away from obstacles ahead) with the paper's laser
+  (180 deg, 1500 beams, 5 m, 1 cm noise) and the simulator's default odometry noise; ATE
+  RMSE of every scan's corrected pose against the truth, and of the raw odometry.
+Targets (issue 4): Intel in <= 60 s, hundreds of loop closures, single walls; simulator ATE
+RMSE <= 0.10 m after 600 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import re
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slamstop.io.carmen import read_carmen
+from slamstop.sim import Simulation, make_world
+from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, run_slam, write_outputs
+
+SECTION = "## SLAM"
+COMMAND = ".venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md"
+ROOT = Path(__file__).resolve().parents[1]
+INTEL = ROOT.parent / "shared" / "data" / "logs" / "intel.clf.bz2"
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def bench_intel(max_range: float | None, out: Path) -> dict:
+    t0 = time.perf_counter()
+    log = read_carmen(INTEL, max_range=max_range)
+    t1 = time.perf_counter()
+    run = run_slam(log)
+    t2 = time.perf_counter()
+    write_outputs(run, out)
+    t3 = time.perf_counter()
+    s = run.summary()
+    s.update(read_s=t1 - t0, slam_s=t2 - t1, write_s=t3 - t2, total_s=t3 - t0, max_range=log.max_range,
+             duration_s=log.duration, rebuild_note="")
+    return s
+
+
+def wander_drive(world_name: str, seed: int, seconds: float):
+    """Drive a wandering controller; returns truth, odometry, ranges, hits and the angles."""
+    world = make_world(world_name)
+    sim = Simulation(world, rng=np.random.default_rng(seed))
+    rng = np.random.default_rng(1000 + seed)
+    ang = sim.laser.angles
+    front = np.abs(ang) < math.radians(35)
+    left, right = ang > math.radians(20), ang < -math.radians(20)
+    T, O, R = [], [], []
+    v, w, turn = 0.2, 0.0, 0
+    steps = int(round(seconds / sim.dt))
+    ranges = sim.scan()
+    T.append(sim.pose); O.append(sim.odom_pose); R.append(ranges)
+    for k in range(steps):
+        if turn > 0:
+            turn -= 1
+            v = 0.0
+        elif np.min(ranges[front]) < 0.6:
+            # obstacle ahead: turn towards the more open side for a while
+            w = 0.8 if np.mean(ranges[left]) > np.mean(ranges[right]) else -0.8
+            v, turn = 0.0, int(rng.integers(8, 30))
+        else:
+            v = 0.2
+            if k % 40 == 0:
+                w = float(rng.uniform(-0.3, 0.3))
+        _, hit = sim.step(v, w if (turn > 0 or v > 0) else 0.0)
+        if hit:
+            turn = int(rng.integers(10, 30))
+            w = 0.8 if rng.random() < 0.5 else -0.8
+        if sim.scan_due:
+            ranges = sim.scan()
+            T.append(sim.pose); O.append(sim.odom_pose); R.append(ranges)
+    R = np.array(R)
+    return np.array(T), np.array(O), R, R < sim.laser.max_range, ang, sim.distance
+
+
+def ate(est: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
+
+
+def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
+    T, O, R, H, ang, dist = wander_drive(world_name, seed, seconds)
+    t0 = time.perf_counter()
+    s = GraphSlam(ang, SlamConfig())
+    scan_node = np.zeros(len(T), dtype=np.int64)
+    for k in range(len(T)):
+        s.add_scan(O[k], R[k], H[k], 0.2 * k)
+        scan_node[k] = s.n_nodes - 1
+    s.finish()
+    wall = time.perf_counter() - t0
+    est = interpolate_trajectory(s.graph.poses, s.node_odometry, scan_node, O)
+    return {"world": world_name, "seed": seed, "scans": len(T), "distance": dist, "nodes": s.n_nodes,
+            "loops": s.graph.n_loop_closures, "opt": s.n_optimizations, "ate": ate(est, T),
+            "ate_odo": ate(O, T), "final": float(np.hypot(*(est[-1, :2] - T[-1, :2]))), "wall": wall}
+
+
+def write_section(path: Path, body: str) -> None:
+    text = path.read_text() if path.exists() else "# Benchmarks\n\n"
+    block = f"{SECTION}\n\n{body.rstrip()}\n\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    text = pattern.sub(lambda _m: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block
+    path.write_text(text.rstrip() + "\n")
+
+
+def small_png(src: Path, dst: Path, limit: int = 300_000) -> int:
+    from PIL import Image
+
+    with Image.open(src) as im:
+        im = im.convert("RGB")
+        for scale in (1.0, 0.85, 0.7, 0.55, 0.4):
+            size = (int(im.width * scale), int(im.height * scale))
+            im2 = im.resize(size, Image.LANCZOS).quantize(colors=64)
+            im2.save(dst, optimize=True)
+            if dst.stat().st_size < limit:
+                return dst.stat().st_size
+    return dst.stat().st_size
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", type=Path, help="update this markdown file's SLAM section")
+    ap.add_argument("--seconds", type=float, default=600.0, help="simulated drive length (s)")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--skip-intel", action="store_true")
+    args = ap.parse_args()
+
+    lines = [f"Command: `{COMMAND}` ({cpu_name()}, Python {platform.python_version()}, one process; "
+             f"{time.strftime('%Y-%m-%d')}). Wall-clock times of one run, numba caches warm.", ""]
+    with tempfile.TemporaryDirectory() as tmp:
+        warm = read_carmen(INTEL, max_range=5.0).head(600) if INTEL.is_file() else None
+        if warm is not None:
+            run_slam(warm)  # JIT warm-up (cached kernels load once)
+        if INTEL.is_file() and not args.skip_intel:
+            rows = []
+            for mr in (5.0, None):
+                out = Path(tmp) / f"intel_{mr}"
+                rows.append(bench_intel(mr, out))
+                print(rows[-1], file=sys.stderr)
+            size = small_png(Path(tmp) / "intel_5.0" / "map.png", ROOT / "docs" / "slam_intel.png")
+            lines += [
+                "### Intel Research Lab (CARMEN log, 13 631 scans, 2 691 s)", "",
+                "`slamstop slam ../shared/data/logs/intel.clf.bz2 --out DIR [--max-range 5]` does the same "
+                "(plus tqdm on a terminal).", "",
+                "| range limit | nodes | edges | loop closures | rejected | optimisations | distance (m) | known area (m2) "
+                "| read (s) | SLAM (s) | write (s) | total (s) |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            ]
+            for r in rows:
+                lines.append(
+                    f"| {r['max_range']:g} m | {r['nodes']} | {r['edges']} | {r['loop_closures']} | "
+                    f"{r['rejected_loop_closures']} | {r['optimizations']} | {r['distance_m']:.1f} | "
+                    f"{r['known_area_m2']:.1f} | {r['read_s']:.1f} | {r['slam_s']:.1f} | {r['write_s']:.1f} | "
+                    f"{r['total_s']:.1f} |")
+            lines += ["", f"Map of the 5 m run (odometry edges red, loop closures blue): "
+                      f"[docs/slam_intel.png](slam_intel.png) ({size / 1000:.0f} kB).", ""]
+        sims = []
+        for world in ("bookstore", "house"):
+            for seed in range(args.seeds):
+                sims.append(bench_sim(world, seed, args.seconds))
+                print(sims[-1], file=sys.stderr)
+    lines += [
+        f"### Simulator, {args.seconds:.0f} s drives", "",
+        "Wandering controller (0.2 m/s, turns away from obstacles), the paper's laser, the "
+        "simulator's default odometry noise. ATE: RMSE of the positions of every scan, "
+        "estimate vs truth (same start frame, no alignment).", "",
+        "| world | seed | scans | distance (m) | nodes | loop closures | optimisations | ATE odometry (m) "
+        "| ATE SLAM (m) | final error (m) | SLAM wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sims:
+        lines.append(f"| {r['world']} | {r['seed']} | {r['scans']} | {r['distance']:.0f} | {r['nodes']} | "
+                     f"{r['loops']} | {r['opt']} | {r['ate_odo']:.2f} | {r['ate']:.3f} | {r['final']:.3f} | "
+                     f"{r['wall']:.1f} |")
+    body = "\n".join(lines)
+    print(body)
+    if args.write:
+        write_section(args.write, body)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
