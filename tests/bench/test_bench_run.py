@@ -21,7 +21,7 @@ from slamstop.stopping import StepRecord
 def test_explore_to_dir_writes_every_output(tmp_path) -> None:
     out = tmp_path / "run"
     res = explore_to_dir("room", out, seed=1, max_time=25.0)
-    for name in ("steps.jsonl", "graph.g2o", "map.yaml", "map.pgm", "trajectory.tum", "truth.tum", "run.json",
+    for name in ("steps.jsonl", "config.yaml", "graph.g2o", "map.yaml", "map.pgm", "trajectory.tum", "truth.tum", "run.json",
                  "figures/map_graph.png", "figures/utility_area.png"):
         assert (out / name).is_file(), name
     recs = read_steps(out / "steps.jsonl", StepRecord.from_dict)
@@ -40,6 +40,13 @@ def test_explore_to_dir_writes_every_output(tmp_path) -> None:
     assert run["sim_time_s"] == pytest.approx(25.0)
     assert run["wall_time_s"] > 0 and run["explore_config"]["utility"] == "per_metre"
     assert len(run["outcomes"]) == len(recs)
+    import yaml
+
+    from slamstop.explore import ExploreConfig
+
+    conf = yaml.safe_load((out / "config.yaml").read_text())
+    assert ExploreConfig(**conf["explore"]) == res.agent.cfg
+    assert conf["slam"]["node_distance"] == res.agent.slam.config.node_distance
 
 
 def test_cli_explore(tmp_path, capsys) -> None:

@@ -8,7 +8,8 @@
   ``true_distance_m``, ``map_rmse_m`` / ``map_max_m`` (estimated obstacles vs true ones).
 * :func:`write_exploration` writes a run folder: ``steps.jsonl`` (flushed every step while
   the run goes), ``graph.g2o``, ``map.yaml``/``map.pgm``, ``trajectory.tum`` (estimate),
-  ``truth.tum`` (truth in the start frame), ``run.json`` and ``figures/``.
+  ``truth.tum`` (truth in the start frame), ``run.json``, ``config.yaml`` (the explorer's and
+  the SLAM front end's settings as plain data) and ``figures/``.
 """
 
 from __future__ import annotations
@@ -231,6 +232,12 @@ def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str]
     }
     if config_extra:
         run.update(config_extra)
+    import yaml
+
+    config_doc = {"world": result.world.name, "seed": result.seed, "explore": run["explore_config"],
+                  "slam": run["slam_config"]}
+    paths["config"] = out / "config.yaml"
+    paths["config"].write_text(yaml.safe_dump(config_doc, sort_keys=False), encoding="utf-8")
     tmp = paths["run"].with_suffix(".json.tmp")
     tmp.write_text(json.dumps(run, indent=2, default=float) + "\n", encoding="utf-8")
     tmp.replace(paths["run"])
