@@ -225,6 +225,10 @@ class ActiveSlamAgent:
     def step(self) -> StepRecord:
         """Choose one goal, drive to it and emit the step's record."""
         t0 = self.time
+        if len(self.outcomes) >= 2 and all(o.end_time <= o.start_time for o in self.outcomes[-2:]):
+            # two steps in a row ended without the robot acting (e.g. goals reached where it
+            # stands): turn once on the spot so that time passes and the laser sees around
+            return self._emit(self._recover_turn(t0), 0, None)
         self._update_grid(full=True)
         view = self.view
         cm = costmap(view, self.cfg)
