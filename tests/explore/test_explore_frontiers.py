@@ -131,6 +131,8 @@ def test_blacklist() -> None:
     assert (1.0, 1.41) not in b
     assert (1.3, 1.3) not in b  # 0.424 m away
     assert b.points.shape == (1, 2)
+    b.clear()
+    assert len(b) == 0 and (1.0, 1.0) not in b
     with pytest.raises(ConfigError, match="radius"):
         Blacklist(0.0)
 

@@ -132,6 +132,7 @@ class ActiveSlamAgent:
         self._grid_angles = angles[::beam_step]
         self.odom = np.zeros(3)
         self.blacklist = Blacklist(self.cfg.blacklist_radius)
+        self._last_clear = -(10**9)
         self.records: list[StepRecord] = []
         self.outcomes: list[StepOutcome] = []
         self.collisions = 0
@@ -240,6 +241,13 @@ class ActiveSlamAgent:
         frontiers = [f for f in find_frontiers(view, min_cells=self.cfg.min_frontier_cells, reach_cost=reach,
                                                preferred=cm.preferred, search_radius=self.cfg.goal_search_radius)]
         goals = [f for f in frontiers if f.goal is not None and f.goal_xy not in self.blacklist]
+        if not goals and any(f.goal is not None for f in frontiers) and \
+                len(self.records) - self._last_clear >= self.cfg.blacklist_retry_steps:
+            # every reachable frontier failed once: forget the failures and retry them (the
+            # map has changed since), at most once every blacklist_retry_steps steps
+            self.blacklist.clear()
+            self._last_clear = len(self.records)
+            goals = [f for f in frontiers if f.goal is not None]
         goals.sort(key=lambda f: f.goal_cost)
         goals = goals[: self.cfg.max_candidates]
         kind = "frontier"

@@ -47,6 +47,9 @@ class ExploreConfig:
     frontier_done_radius: float = 0.5
     #: failed goals are blacklisted; goals within this distance (m) of one are skipped
     blacklist_radius: float = 0.4
+    #: when every reachable frontier goal is blacklisted, the blacklist is cleared and they are
+    #: retried, at most once every this many steps
+    blacklist_retry_steps: int = 10
     #: abort a step when the remaining path length has not dropped by ``progress_min`` (m)
     #: for ``progress_timeout`` seconds
     progress_timeout: float = 20.0
@@ -93,7 +96,7 @@ class ExploreConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"explore.{name} must be a number >= 0, got {v!r}")
-        for name in ("min_frontier_cells", "max_candidates", "closure_neighbours"):
+        for name in ("min_frontier_cells", "max_candidates", "closure_neighbours", "blacklist_retry_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"explore.{name} must be an integer >= 1, got {v!r}")

@@ -144,6 +144,10 @@ class Blacklist:
         pts = np.asarray(self._points)
         return bool(np.any(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) < self.radius))
 
+    def clear(self) -> None:
+        """Forget every blacklisted point."""
+        self._points.clear()
+
     def __len__(self) -> int:
         return len(self._points)
 
