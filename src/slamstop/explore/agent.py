@@ -162,7 +162,7 @@ class ActiveSlamAgent:
     @property
     def view(self) -> MapView:
         if self._view is None:
-            self._view = MapView.from_grid(self.grid)
+            self._view = MapView.from_grid(self.grid, occupied_above=self.cfg.occupied_above)
         return self._view
 
     # ------------------------------------------------------------------ sensing and mapping

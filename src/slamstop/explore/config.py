@@ -22,6 +22,9 @@ class ExploreConfig:
 
     #: robot body radius (m); the planner keeps the centre at least this far from obstacles
     robot_radius: float = 0.2
+    #: occupancy probability above which a map cell is an obstacle for planning and safety
+    #: (free cells are those below the grid's ``free_thresh``; cells between are not traversable)
+    occupied_above: float = 0.5
     #: extra clearance (m) the planner prefers (cells closer are allowed but expensive)
     inflation_margin: float = 0.15
     #: cost added per cell at the obstacle boundary of the margin zone (decays with distance)
@@ -100,6 +103,8 @@ class ExploreConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ConfigError(f"explore.{name} must be an integer >= 1, got {v!r}")
+        if not 0.0 < self.occupied_above < 1.0:
+            raise ConfigError(f"explore.occupied_above must be in (0, 1), got {self.occupied_above!r}")
         if not 0.0 <= self.min_overlap <= 1.0:
             raise ConfigError(f"explore.min_overlap must be in [0, 1], got {self.min_overlap!r}")
         if self.utility not in UTILITY_MODES:

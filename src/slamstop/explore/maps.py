@@ -55,11 +55,18 @@ class MapView:
             raise ConfigError(f"map resolution must be > 0, got {self.resolution!r}")
 
     @classmethod
-    def from_grid(cls, grid: object) -> MapView:
-        """From a :class:`slamstop.slam.OccupancyGrid` (its thresholds decide free/occupied)."""
+    def from_grid(cls, grid: object, occupied_above: float | None = None) -> MapView:
+        """From a :class:`slamstop.slam.OccupancyGrid`: free below its ``free_thresh``,
+        occupied above ``occupied_above`` (default: its ``occupied_thresh``).
+
+        The explorer passes 0.5: a cell with more evidence of an obstacle than of free space
+        is an obstacle for planning. Thin obstacles (chair legs, one cell wide) are hit by few
+        beams and grazed by many passing rays, so their probability often stays between 0.5
+        and ``occupied_thresh``; planning through them ends in collisions."""
         p = grid.probabilities()  # type: ignore[attr-defined]
         known = grid.known  # type: ignore[attr-defined]
-        occ = p > grid.occupied_thresh  # type: ignore[attr-defined]
+        thr = grid.occupied_thresh if occupied_above is None else float(occupied_above)  # type: ignore[attr-defined]
+        occ = p > thr
         free = known & (p < grid.free_thresh)  # type: ignore[attr-defined]
         o = grid.origin  # type: ignore[attr-defined]
         return cls(free, occ, known, float(grid.resolution), (float(o[0]), float(o[1])))  # type: ignore[attr-defined]
