@@ -52,6 +52,9 @@ class SlamConfig:
     node_angle: float = 0.3
     #: voxel size (m) of the query point decimation (makes cost independent of beam count)
     point_cell: float = 0.05
+    #: returns farther than this (m) are not used for matching (they still go into the map);
+    #: keeps the lookup grids of long-range (unclipped) scans small
+    match_max_range: float = 10.0
     #: local map for sequential matching: scans of the last N nodes
     local_map_nodes: int = 8
     #: sequential search window: half sizes (m, rad)
@@ -80,8 +83,9 @@ class SlamConfig:
     loop_min_score: float = 0.55
     loop_max_sigma: float = 0.1
     loop_chi2_gate: float = 30.0
-    #: at most this many closures per new node (the nearest chains first)
-    loop_max_per_node: int = 2
+    #: at most this many closures per new node (the nearest chains first); the next node
+    #: tries again, so one is enough to close a loop, and it halves the search cost
+    loop_max_per_node: int = 1
     #: scan matcher settings
     match_resolution: float = 0.02
     match_smear_sigma: float = 0.04
@@ -92,7 +96,7 @@ class SlamConfig:
     robust_k: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("node_distance", "node_angle", "point_cell", "seq_window_xy", "seq_window_theta",
+        for name in ("node_distance", "node_angle", "point_cell", "match_max_range", "seq_window_xy", "seq_window_theta",
                      "loop_radius", "loop_window_xy", "loop_window_theta", "loop_max_sigma",
                      "loop_chi2_gate", "match_resolution", "match_smear_sigma", "match_angle_resolution"):
             v = getattr(self, name)
@@ -259,7 +263,8 @@ class GraphSlam:
 
     # ----------------------------------------------------------------------------------------
     def _points(self, r: np.ndarray, h: np.ndarray) -> np.ndarray:
-        return decimate_points(scan_to_points(r, self.angles, h), self.config.point_cell)
+        use = h & (r <= self.config.match_max_range)
+        return decimate_points(scan_to_points(r, self.angles, use), self.config.point_cell)
 
     def _new_node(self, pose, odom, r, h, time, pts=None) -> int:
         if pts is None:

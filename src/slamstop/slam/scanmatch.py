@@ -371,7 +371,7 @@ class CorrelativeScanMatcher:
         levels: int = 4,
         point_correlation: float = 4.0,
         cov_window: float = 0.3,
-        cov_angle_steps: int = 6,
+        cov_angle_steps: int = 4,
         distance_variance_penalty: float = 0.09,
         angle_variance_penalty: float = math.radians(20.0) ** 2,
         min_penalty: float = 0.5,
@@ -583,7 +583,7 @@ class CorrelativeScanMatcher:
         if len(ref) < 3:
             return pose
         cur = pose.copy()
-        for _ in range(5):
+        for _ in range(4):
             c, s_ = math.cos(cur[2]), math.sin(cur[2])
             wx = cur[0] + c * q[:, 0] - s_ * q[:, 1]
             wy = cur[1] + s_ * q[:, 0] + c * q[:, 1]
@@ -610,8 +610,8 @@ class CorrelativeScanMatcher:
 
     def _covariance(self, grid, ox, oy, q, pose, score):
         res = self.resolution
-        n_t = max(2, int(round(self.cov_window / (2 * res))))
-        step = 2  # sample every other cell
+        step = 3  # sample every third cell
+        n_t = max(2, int(round(self.cov_window / (step * res))))
         shifts = np.arange(-n_t, n_t + 1) * step
         na = self.cov_angle_steps
         dth = np.arange(-na, na + 1) * self.angle_resolution
