@@ -28,7 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+from slamstop.graph.se2 import between
 from slamstop.io.carmen import read_carmen
+from slamstop.io.relations import Relations, relation_error
 from slamstop.sim import Simulation, make_world
 from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, run_slam, write_outputs
 
@@ -102,6 +104,17 @@ def ate(est: np.ndarray, truth: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
 
 
+def truth_relations(T: np.ndarray, t: np.ndarray, seed: int, n: int = 2000) -> Relations:
+    """Relations in the style of Kümmerle et al. 2009 from the simulator's truth: pairs of scans
+    whose true poses are less than 3 m apart (near in time or a revisit), drawn at random."""
+    rng = np.random.default_rng(seed)
+    i = rng.integers(0, len(T), 20 * n)
+    j = rng.integers(0, len(T), 20 * n)
+    ok = (i < j) & (np.hypot(T[i, 0] - T[j, 0], T[i, 1] - T[j, 1]) < 3.0)
+    i, j = i[ok][:n], j[ok][:n]
+    return Relations(t[i], t[j], between(T[i], T[j]))
+
+
 def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
     T, O, R, H, ang, dist = wander_drive(world_name, seed, seconds)
     t0 = time.perf_counter()
@@ -113,7 +126,10 @@ def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
     s.finish()
     wall = time.perf_counter() - t0
     est = interpolate_trajectory(s.graph.poses, s.node_odometry, scan_node, O)
-    return {"world": world_name, "seed": seed, "scans": len(T), "distance": dist, "nodes": s.n_nodes,
+    t = 0.2 * np.arange(len(T))
+    rel = relation_error(t, est, truth_relations(T, t, seed))
+    return {"rel_t": rel.trans_mean, "rel_t_std": rel.trans_std, "rel_r": rel.rot_mean_deg, "rel_r_std": rel.rot_std_deg,
+            "n_rel": rel.n_relations, "world": world_name, "seed": seed, "scans": len(T), "distance": dist, "nodes": s.n_nodes,
             "loops": s.graph.n_loop_closures, "opt": s.n_optimizations, "ate": ate(est, T),
             "ate_odo": ate(O, T), "final": float(np.hypot(*(est[-1, :2] - T[-1, :2]))), "wall": wall}
 
@@ -186,14 +202,17 @@ def main() -> int:
         f"### Simulator, {args.seconds:.0f} s drives", "",
         "Wandering controller (0.2 m/s, turns away from obstacles), the paper's laser, the "
         "simulator's default odometry noise. ATE: RMSE of the positions of every scan, "
-        "estimate vs truth (same start frame, no alignment).", "",
+        "estimate vs truth (same start frame, no alignment). Relation error (Kümmerle et al. 2009, "
+        "`slamstop.io.relation_error`): 2000 random pairs of scans less than 3 m apart (near in "
+        "time or revisits), true relative motion from the simulator; mean ± std.", "",
         "| world | seed | scans | distance (m) | nodes | loop closures | optimisations | ATE odometry (m) "
-        "| ATE SLAM (m) | final error (m) | SLAM wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| ATE SLAM (m) | final error (m) | relation error (m) | relation error (deg) | SLAM wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sims:
         lines.append(f"| {r['world']} | {r['seed']} | {r['scans']} | {r['distance']:.0f} | {r['nodes']} | "
                      f"{r['loops']} | {r['opt']} | {r['ate_odo']:.2f} | {r['ate']:.3f} | {r['final']:.3f} | "
+                     f"{r['rel_t']:.3f} ± {r['rel_t_std']:.3f} | {r['rel_r']:.2f} ± {r['rel_r_std']:.2f} | "
                      f"{r['wall']:.1f} |")
     body = "\n".join(lines)
     print(body)

@@ -81,6 +81,10 @@ def test_config_and_input_errors() -> None:
         SlamConfig(loop_exclude_distance=-1)
     with pytest.raises(ConfigError, match="local_map_nodes and slam.loop_chain_min must be >= 1"):
         SlamConfig(loop_chain_min=0)
+    with pytest.raises(ConfigError, match="slam.loop_near_window_xy and slam.loop_near_window_theta must be >= 0"):
+        SlamConfig(loop_near_window_xy=-0.1)
+    with pytest.raises(ConfigError, match="slam.match_max_range must be a positive number"):
+        SlamConfig(match_max_range=0.0)
     s = GraphSlam(np.linspace(-math.pi / 2, math.pi / 2, 10))
     with pytest.raises(SlamstopError, match="scan has 3 ranges, the laser has 10 beams"):
         s.add_scan(np.zeros(3), np.ones(3))

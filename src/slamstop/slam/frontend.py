@@ -79,6 +79,10 @@ class SlamConfig:
     #: loop-closure search window: half sizes (m, rad)
     loop_window_xy: float = 1.5
     loop_window_theta: float = math.radians(15.0)
+    #: a smaller window tried first (0 = off); the full window only if its optimum is on
+    #: the small window's border or below the minimum response
+    loop_near_window_xy: float = 0.4
+    loop_near_window_theta: float = math.radians(5.0)
     #: verification: minimum response, maximum translational sigma (m), consistency gate
     loop_min_score: float = 0.55
     loop_max_sigma: float = 0.1
@@ -104,6 +108,8 @@ class SlamConfig:
                 raise ConfigError(f"slam.{name} must be a positive number, got {v!r}")
         if self.local_map_nodes < 1 or self.loop_chain_min < 1 or self.loop_max_per_node < 0:
             raise ConfigError("slam.local_map_nodes and slam.loop_chain_min must be >= 1, loop_max_per_node >= 0")
+        if self.loop_near_window_xy < 0 or self.loop_near_window_theta < 0:
+            raise ConfigError("slam.loop_near_window_xy and slam.loop_near_window_theta must be >= 0")
         if self.loop_exclude_distance < 0:
             raise ConfigError(f"slam.loop_exclude_distance must be >= 0, got {self.loop_exclude_distance!r}")
 
@@ -308,8 +314,21 @@ class GraphSlam:
         pose_k = self.graph.poses[k].copy()
         for chain in chains:
             ref, nrm = self._reference(chain)
-            m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
-                                   min_score=cfg.loop_min_score, reference_normals=nrm)
+            m = None
+            if cfg.loop_near_window_xy > 0:
+                # the graph is usually consistent near a place seen before: a small window
+                # first; its optimum counts only if it is inside the window, not on its border
+                wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
+                m = self.matcher.match(ref, self.nodes[k].points, pose_k, wxy, wth,
+                                       min_score=cfg.loop_min_score, reference_normals=nrm)
+                if m is not None:
+                    d = np.abs(m.pose - pose_k)
+                    d[2] = abs(wrap_angle(d[2]))
+                    if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
+                        m = None
+            if m is None:
+                m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
+                                       min_score=cfg.loop_min_score, reference_normals=nrm)
             if m is None:
                 continue
             ev = np.linalg.eigvalsh(m.covariance[:2, :2])
