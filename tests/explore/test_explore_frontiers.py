@@ -10,17 +10,28 @@ from slamstop.explore import Blacklist, ExploreConfig, MapView, costmap, dijkstr
 
 
 def _brute_frontier(view: MapView) -> np.ndarray:
+    """Free cells with a 4-neighbour that is open unknown: outside the grid, or neither free
+    nor occupied and with no occupied cell among its 8 neighbours (not an obstacle surface)."""
     ny, nx = view.shape
     unk = view.unknown
+
+    def open_unknown(r: int, c: int) -> bool:
+        if not (0 <= r < ny and 0 <= c < nx):
+            return True
+        if not unk[r, c]:
+            return False
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < ny and 0 <= cc < nx and view.occupied[rr, cc]:
+                    return False
+        return True
+
     out = np.zeros((ny, nx), dtype=bool)
     for r in range(ny):
         for c in range(nx):
-            if not view.free[r, c]:
-                continue
-            for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-                rr, cc = r + dr, c + dc
-                if not (0 <= rr < ny and 0 <= cc < nx) or unk[rr, cc]:
-                    out[r, c] = True
+            if view.free[r, c]:
+                out[r, c] = any(open_unknown(r + dr, c + dc) for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)))
     return out
 
 
@@ -75,19 +86,41 @@ def test_clusters_are_8_connected_components_with_min_size() -> None:
 
 def test_two_clusters_and_centroids() -> None:
     rows = [
-        "#########",
-        "?.......?",
-        "?.......?",
-        "#########",
+        "???????#???????",
+        "?.....###.....?",
+        "?.....###.....?",
+        "???????#???????",
     ]
     view = MapView.from_strings(rows, resolution=0.5, origin=(1.0, 2.0))
     fr = find_frontiers(view, min_cells=2)
     assert len(fr) == 2
-    xs = sorted(f.centroid[0] for f in fr)
-    # left column of free cells: col 1 -> x = 1 + 1.5 * 0.5; right: col 7
-    assert xs == pytest.approx([1.0 + 1.5 * 0.5, 1.0 + 7.5 * 0.5])
-    ys = [f.centroid[1] for f in fr]
-    assert ys == pytest.approx([2.0 + 2.0 * 0.5] * 2)  # mean of the row centres 1.5 and 2.5
+    from scipy import ndimage
+
+    lab, n = ndimage.label(_brute_frontier(view), structure=np.ones((3, 3)))
+    assert n == 2
+    want = sorted(tuple(view.center_of(np.argwhere(lab == k)).mean(axis=0)) for k in (1, 2))
+    got = sorted(f.centroid for f in fr)
+    assert np.allclose(got, want)
+    # left region: columns 1..5 -> x from 1 + 1.5 * 0.5 to 1 + 5.5 * 0.5
+    assert got[0][0] < 1.0 + 7.0 * 0.5 < got[1][0]
+
+
+def test_obstacle_surfaces_are_not_frontiers() -> None:
+    # the undecided cells '?' between the free row and the wall touch the wall: a surface
+    rows = [
+        "#########",
+        "?????????",
+        ".........",
+        ".........",
+    ]
+    view = MapView.from_strings(rows)
+    got = frontier_cells(view)
+    assert np.array_equal(got, _brute_frontier(view))
+    top_free = view.shape[0] - 1 - 2
+    assert not got[top_free, 1:-1].any()
+    # without the wall the same cells are a frontier
+    rows[0] = "?????????"
+    assert frontier_cells(MapView.from_strings(rows))[top_free, 1:-1].all()
 
 
 def test_goals_are_reachable_and_unreachable_clusters_have_none() -> None:

@@ -143,3 +143,29 @@ def test_path_blocked_matches_brute_force() -> None:
                 break
         assert path_blocked(occ, cells, dist) == want
     assert path_blocked(occ, np.zeros((0, 2), dtype=int), 3.0) == -1
+
+
+def test_smoothed_paths_stay_in_cheap_cells_and_are_not_longer() -> None:
+    from slamstop.explore import densify, smooth_path
+
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        cost = 1.0 + 0.2 * rng.random((30, 30))
+        cost[rng.random((30, 30)) < 0.12] = np.inf
+        cost[0, 0] = cost[29, 29] = 1.0
+        cells, c = astar(cost, (0, 0), (29, 29))
+        if not np.isfinite(c):
+            continue
+        keep = smooth_path(cells, cost, 1.2)
+        assert keep[0] == 0 and keep[-1] == len(cells) - 1 and np.all(np.diff(keep) > 0)
+        pts = cells[keep] + 0.5
+        # every point of every segment (sampled densely) lies in a traversable cell
+        for a, b in zip(pts[:-1], pts[1:]):
+            t = np.linspace(0.0, 1.0, 400)[:, None]
+            q = a + t * (b - a)
+            assert np.all(np.isfinite(cost[np.floor(q[:, 0]).astype(int), np.floor(q[:, 1]).astype(int)]))
+        L = lambda p: float(np.hypot(*np.diff(p, axis=0).T).sum())  # noqa: E731
+        assert L(pts) <= L(cells + 0.5) + 1e-9
+        d = densify(pts * 0.05, 0.05)
+        assert np.all(np.hypot(*np.diff(d, axis=0).T) <= 0.05 + 1e-12)
+        assert L(d) == pytest.approx(L(pts * 0.05))

@@ -14,12 +14,12 @@ from .config import UTILITY_MODES, ExploreConfig
 from .follower import PurePursuit
 from .frontiers import Blacklist, Frontier, find_frontiers, frontier_cells
 from .maps import Costmap, MapView, costmap
-from .planning import astar, dijkstra, extract_path, path_blocked, path_length
+from .planning import astar, densify, dijkstra, extract_path, path_blocked, path_length, smooth_path
 from .utility import ScoredCandidate, UtilityModel, odometry_information, rank, resample_path
 
 __all__ = [
     "ExploreConfig", "UTILITY_MODES", "MapView", "Costmap", "costmap", "Frontier", "frontier_cells",
-    "find_frontiers", "Blacklist", "astar", "dijkstra", "extract_path", "path_length", "path_blocked",
+    "find_frontiers", "Blacklist", "astar", "dijkstra", "smooth_path", "densify", "extract_path", "path_length", "path_blocked",
     "PurePursuit", "UtilityModel", "ScoredCandidate", "odometry_information", "rank", "resample_path",
     "ActiveSlamAgent", "RobotInterface", "StepOutcome",
 ]

@@ -42,7 +42,7 @@ from .config import ExploreConfig
 from .follower import PurePursuit
 from .frontiers import Blacklist, Frontier, find_frontiers, frontier_cells
 from .maps import Costmap, MapView, costmap
-from .planning import astar, dijkstra, extract_path, path_blocked, path_length
+from .planning import astar, densify, dijkstra, extract_path, path_blocked, path_length, smooth_path
 from .utility import UtilityModel, odometry_information, rank
 
 __all__ = ["RobotInterface", "ActiveSlamAgent", "StepOutcome"]
@@ -264,10 +264,7 @@ class ActiveSlamAgent:
             return self._emit(outcome, len(frontiers), None)
         paths = []
         for cell, _ in targets:
-            cells = extract_path(parent, cell)
-            xy = view.center_of(cells)
-            xy[0] = pose[:2]
-            paths.append(xy)
+            paths.append(self._path_xy(view, cm, extract_path(parent, cell), pose))
         model = self._utility_model(view)
         scored = model.score(paths, [kind] * len(paths), None)
         best = rank(scored)
@@ -395,10 +392,30 @@ class ActiveSlamAgent:
             return None
         cells, cost = astar(cm.cost, start, goal)  # type: ignore[arg-type]
         if not math.isfinite(cost):
-            return None
-        xy = view.center_of(cells)
+            # the goal itself may have become untraversable (a newly seen obstacle next to
+            # it): go to the reachable cell nearest to it within goal_search_radius instead
+            reach, parent = dijkstra(cm.cost, start)  # type: ignore[arg-type]
+            h = int(math.ceil(self.cfg.goal_search_radius / view.resolution))
+            ny, nx = view.shape
+            r0, r1 = max(goal[0] - h, 0), min(goal[0] + h + 1, ny)
+            c0, c1 = max(goal[1] - h, 0), min(goal[1] + h + 1, nx)
+            rr, cc = np.nonzero(np.isfinite(reach[r0:r1, c0:c1]))
+            if len(rr) == 0:
+                return None
+            d = np.hypot(rr + r0 - goal[0], cc + c0 - goal[1]) * view.resolution
+            k = int(np.argmin(d))
+            if d[k] > self.cfg.goal_search_radius:
+                return None
+            cells = extract_path(parent, (int(rr[k] + r0), int(cc[k] + c0)))
+        return self._path_xy(view, cm, cells, pose)
+
+    def _path_xy(self, view: MapView, cm: Costmap, cells: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """World polyline of a grid path: shortcut through cells no dearer than the inflation
+        margin's edge (``1 + obstacle_cost``), starting at the robot, resampled every 5 cm."""
+        keep = smooth_path(cells, cm.cost, 1.0 + self.cfg.obstacle_cost)
+        xy = view.center_of(cells[keep])
         xy[0] = pose[:2]
-        return xy
+        return densify(xy, 0.05)
 
     def _frontier_near(self, view: MapView, target: np.ndarray) -> bool:
         r = self.cfg.frontier_done_radius
@@ -423,15 +440,16 @@ class ActiveSlamAgent:
         return bool(np.any(d <= r))
 
     def _look_at(self, frontier: Frontier) -> str:
-        """At a reached frontier goal: turn to face the frontier; blacklist it if still there."""
+        """At a reached frontier goal: turn until the frontier's centroid is well inside the field
+        of view (``fov/2 − 0.35`` rad off the heading); ``unexplored`` if it is still there."""
         cen = np.asarray(frontier.centroid)
         t_end = self.time + 2.0 * math.pi / self.cfg.max_w
         while self.time < min(t_end, self._deadline - 1e-9):
             pose = self.pose_estimate()
             a = math.atan2(cen[1] - pose[1], cen[0] - pose[0]) - pose[2]
             a = (a + math.pi) % (2 * math.pi) - math.pi
-            if abs(a) < 0.1:
-                break
+            if abs(a) < max(0.1, 0.5 * self.fov - 0.35):
+                break  # the frontier is well inside the field of view
             if self._control(0.0, math.copysign(self.cfg.max_w, a) if abs(a) > 0.3 else 2.0 * a):
                 self._backup()
                 return "collision"
@@ -480,8 +498,9 @@ class ActiveSlamAgent:
         return StepOutcome("recovery", "timeout", tuple(path[-1]), t0, self.time, None, 0)  # type: ignore[arg-type]
 
     def _recover_turn(self, t0: float) -> StepOutcome:
-        """Nothing to go to: turn in place once around (the laser sees 180 deg)."""
-        t_end = self.time + 2.0 * math.pi / self.cfg.max_w
+        """Nothing to go to: turn on the spot until the laser has seen all around
+        (``2π − fov + 0.3`` rad)."""
+        t_end = self.time + (2.0 * math.pi - self.fov + 0.3) / self.cfg.max_w
         while self.time < min(t_end, self._deadline - 1e-9):
             if self._control(0.0, self.cfg.max_w):
                 self._backup()

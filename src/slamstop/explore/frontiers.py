@@ -1,7 +1,8 @@
 """Frontiers: known free cells next to unknown space, clustered, each with a reachable goal.
 
 * A *frontier cell* is a free cell with at least one 4-neighbour that is unknown (neither
-  free nor occupied).
+  free nor occupied) and not an obstacle surface (unknown cells 8-adjacent to an occupied
+  cell have mixed evidence that another look would not resolve).
 * Clusters are the 8-connected components of frontier cells; clusters with fewer than
   ``min_cells`` cells are dropped.
 * The goal of a cluster is the reachable cell (finite planner cost from the robot) among the
@@ -54,8 +55,15 @@ class Frontier:
 
 
 def frontier_cells(view: MapView) -> np.ndarray:
-    """Boolean mask of frontier cells (free with an unknown 4-neighbour; outside = unknown)."""
-    unknown = np.pad(view.unknown, 1, constant_values=True)
+    """Boolean mask of frontier cells: free cells with an *open* unknown 4-neighbour (outside
+    the grid counts as open unknown).
+
+    An unknown cell (neither free nor occupied) that touches an occupied cell (8-neighbours)
+    is an obstacle surface whose evidence is mixed (hits and grazing rays); looking again
+    would not make it free, so it does not make a frontier."""
+    unk = view.unknown
+    surface = unk & ndimage.binary_dilation(view.occupied, structure=_EIGHT)
+    unknown = np.pad(unk & ~surface, 1, constant_values=True)
     near = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
     return view.free & near
 

@@ -6,6 +6,10 @@ when both cells it cuts past are traversable); ``inf`` cells are not traversable
 are in cells (times the resolution: metres weighted by the costmap). A*'s heuristic is the
 octile distance, admissible and consistent because every finite cost is >= 1, so A* returns
 an optimal path.
+
+:func:`smooth_path` shortcuts a grid path greedily through cells no more expensive than a
+bound (the explorer uses the cost at the inflation margin's edge), and :func:`densify`
+resamples the result for the follower.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["astar", "dijkstra", "extract_path", "path_length", "path_blocked", "SQRT2"]
+__all__ = ["astar", "dijkstra", "extract_path", "path_length", "path_blocked", "smooth_path", "densify", "SQRT2"]
 
 SQRT2 = math.sqrt(2.0)
 _DR = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
@@ -164,3 +168,67 @@ def path_blocked(occupied: np.ndarray, cells: np.ndarray, distance_cells: float)
     reach = int(math.ceil(distance_cells))
     return int(_blocked(np.ascontiguousarray(occupied), np.ascontiguousarray(c[:, 0]),
                         np.ascontiguousarray(c[:, 1]), reach, float(distance_cells) ** 2))
+
+
+@nb.njit(cache=True)
+def _segment_ok(cost, r0, c0, r1, c1, max_cost):
+    """Every cell of the supercover of the segment between two cell centres has a cost of at
+    most ``max_cost`` (so the straight line never crosses a worse or blocked cell)."""
+    dr = r1 - r0
+    dc = c1 - c0
+    n = max(abs(dr), abs(dc)) * 4 + 1
+    for k in range(n + 1):
+        t = k / n
+        r = r0 + 0.5 + t * dr
+        c = c0 + 0.5 + t * dc
+        # the cells this sample point and its +-1/4-cell neighbourhood touch
+        for er in (-0.25, 0.25):
+            for ec in (-0.25, 0.25):
+                rr = int(math.floor(r + er))
+                cc = int(math.floor(c + ec))
+                if rr < 0 or rr >= cost.shape[0] or cc < 0 or cc >= cost.shape[1]:
+                    return False
+                v = cost[rr, cc]
+                if not (v <= max_cost):
+                    return False
+    return True
+
+
+@nb.njit(cache=True)
+def _shortcut(cost, rows, cols, max_cost):
+    n = rows.shape[0]
+    keep = [0]
+    i = 0
+    while i < n - 1:
+        j = n - 1
+        while j > i + 1 and not _segment_ok(cost, rows[i], cols[i], rows[j], cols[j], max_cost):
+            j -= 1
+        keep.append(j)
+        i = j
+    return np.array(keep, dtype=np.int64)
+
+
+def smooth_path(cells: np.ndarray, cost: np.ndarray, max_cost: float) -> np.ndarray:
+    """Indices of the cells kept by greedy shortcutting: from each kept cell, jump to the
+    farthest later cell whose straight segment only crosses cells of cost <= ``max_cost``
+    (the path's own cost may exceed it: those stretches are kept cell by cell). The first and
+    last cells are always kept."""
+    c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    if len(c) <= 2:
+        return np.arange(len(c), dtype=np.int64)
+    return _shortcut(np.ascontiguousarray(cost, dtype=float), np.ascontiguousarray(c[:, 0]),
+                     np.ascontiguousarray(c[:, 1]), float(max_cost))
+
+
+def densify(xy: np.ndarray, step: float) -> np.ndarray:
+    """A polyline resampled so that consecutive points are at most ``step`` apart (the
+    original vertices are kept)."""
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return p.copy()
+    out = [p[:1]]
+    for a, b in zip(p[:-1], p[1:]):
+        n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / step)))
+        t = (np.arange(1, n + 1) / n)[:, None]
+        out.append(a + t * (b - a))
+    return np.vstack(out)
