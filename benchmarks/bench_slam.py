@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slamstop.graph.se2 import between
+from slamstop.graph import read_graph
+from slamstop.graph.se2 import between, compose, inverse
 from slamstop.io.carmen import read_carmen
 from slamstop.io.relations import Relations, relation_error
 from slamstop.sim import Simulation, make_world
@@ -38,6 +39,34 @@ SECTION = "## SLAM"
 COMMAND = ".venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md"
 ROOT = Path(__file__).resolve().parents[1]
 INTEL = ROOT.parent / "shared" / "data" / "logs" / "intel.clf.bz2"
+INTEL_G2O = ROOT.parent / "shared" / "data" / "posegraphs" / "intel.g2o"
+
+
+def reference_intel(start: np.ndarray) -> np.ndarray | None:
+    """The standard intel.g2o pose graph, optimised (GTSAM LM), in our start frame."""
+    if not INTEL_G2O.is_file():
+        return None
+    import gtsam
+
+    g = read_graph(INTEL_G2O)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for k, p in enumerate(g.poses):
+        values.insert(k, gtsam.Pose2(*p))
+    graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(*g.poses[0]), gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-3))))
+    for i, j, z, info in zip(g.edge_i, g.edge_j, g.measurements, g.information):
+        graph.add(gtsam.BetweenFactorPose2(int(i), int(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Information(info)))
+    P = gtsam.utilities.extractPose2(gtsam.LevenbergMarquardtOptimizer(graph, values).optimize())
+    return compose(compose(start, inverse(P[0])), P)
+
+
+def corridor_sag(P: np.ndarray, x_lo: float, x_hi: float, y_lo: float = -15.0, y_hi: float = -2.0) -> float:
+    """Sag (m) over the 13 m between y_lo and y_hi of a parabola x(y) fitted to the poses in a
+    north-south corridor: 0 for a straight corridor."""
+    m = (P[:, 0] > x_lo) & (P[:, 0] < x_hi) & (P[:, 1] > y_lo) & (P[:, 1] < y_hi)
+    q = P[m]
+    A = np.column_stack([np.ones(len(q)), q[:, 1], q[:, 1] ** 2])
+    c = np.linalg.lstsq(A, q[:, 0], rcond=None)[0]
+    return float(c[2] * (y_hi - y_lo) ** 2 / 4.0)
 
 
 def cpu_name() -> str:
@@ -59,6 +88,9 @@ def bench_intel(max_range: float | None, out: Path) -> dict:
     write_outputs(run, out)
     t3 = time.perf_counter()
     s = run.summary()
+    _, traj = run.trajectory()
+    s.update(sag_left=corridor_sag(traj, -9.0, -4.0), sag_right=corridor_sag(traj, 10.5, 15.0),
+             start=traj[0].copy())
     s.update(read_s=t1 - t0, slam_s=t2 - t1, write_s=t3 - t2, total_s=t3 - t0, max_range=log.max_range,
              duration_s=log.duration, rebuild_note="")
     return s
@@ -191,6 +223,16 @@ def main() -> int:
                     f"{r['rejected_loop_closures']} | {r['optimizations']} | {r['distance_m']:.1f} | "
                     f"{r['known_area_m2']:.1f} | {r['read_s']:.1f} | {r['slam_s']:.1f} | {r['write_s']:.1f} | "
                     f"{r['total_s']:.1f} |")
+            ref = reference_intel(rows[0]["start"])
+            if ref is not None:
+                lines += ["", "Shape check against the standard `intel.g2o` (../shared/data/posegraphs, optimised "
+                          "with GTSAM Levenberg-Marquardt, moved to our start pose): sag of a parabola fitted to the "
+                          "poses in the west and east corridors over 13 m (0 = straight).", "",
+                          "| trajectory | west corridor sag (m) | east corridor sag (m) |", "|---|---|---|",
+                          f"| intel.g2o optimised | {corridor_sag(ref, -9.0, -4.0):+.2f} | "
+                          f"{corridor_sag(ref, 10.5, 15.0):+.2f} |"]
+                for r in rows:
+                    lines.append(f"| ours, {r['max_range']:g} m | {r['sag_left']:+.2f} | {r['sag_right']:+.2f} |")
             lines += ["", f"Map of the 5 m run (odometry edges red, loop closures blue): "
                       f"[docs/slam_intel.png](slam_intel.png) ({size / 1000:.0f} kB).", ""]
         sims = []
