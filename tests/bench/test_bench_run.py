@@ -67,3 +67,20 @@ def test_cli_explore_errors_one_line_exit_2(tmp_path, capsys, args, match) -> No
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and match in err
     assert not (tmp_path / "x" / "steps.jsonl").exists()
+
+
+def test_criteria_are_monitored_and_can_end_the_run(tmp_path) -> None:
+    out = tmp_path / "crit"
+    res = explore_to_dir("room", out, seed=0, max_time=60.0, criteria=["temporal:limit_s=8"], stop_when_done=True)
+    trig = res.agent.monitor.triggers[0]
+    assert trig.fired
+    # the run ended at the step the temporal criterion fired (the first at or after 8 s)
+    assert res.records[-1].step == trig.step and res.records[-1].time_s >= 8.0
+    assert all(r.time_s < 8.0 for r in res.records[:-1])
+    run = json.loads((out / "run.json").read_text())
+    assert run["triggers"][0]["criterion"] == "temporal:limit_s=8" and run["triggers"][0]["step"] == trig.step
+    from slamstop.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        explore_to_dir("room", tmp_path / "bad", criteria=["nonsense:x=1"])
+    assert not (tmp_path / "bad").exists()

@@ -128,12 +128,15 @@ def run_exploration(
     slam_config: SlamConfig | None = None,
     criteria: list[str] | None = None,
     truth_every_step: bool = True,
+    stop_when_done: bool = False,
     on_step: Callable[[ExplorationResult, StepRecord], None] | None = None,
 ) -> ExplorationResult:
     """Explore ``world`` (a World, a preset name or a map YAML) for ``max_time`` simulated s.
 
     ``seed`` seeds the preset's layout (presets only) and the one Generator of the simulation
     (odometry and range noise): the same seed gives the same run bit for bit.
+    ``criteria`` (specs) are monitored online (``result.agent.monitor``); with
+    ``stop_when_done`` the run ends once every criterion has fired (else at ``max_time``).
     ``on_step(result, record)`` is called after every step (e.g. to write the log).
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -162,7 +165,7 @@ def run_exploration(
         if on_step is not None:
             on_step(result, a.records[-1])
 
-    agent.run(max_time, progress=progress)
+    agent.run(max_time, progress=progress, stop_when_done=stop_when_done)
     result.records = agent.records
     result.wall_time_s = time.perf_counter() - t0
     return result
@@ -229,6 +232,7 @@ def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str]
         "wall_time_s": result.wall_time_s, "sim_time_s": result.sim_time_s,
         "real_time_factor": result.real_time_factor, "summary": result.summary(),
         "outcomes": [vars(o) for o in agent.outcomes],
+        "triggers": None if agent.monitor is None else [t.to_dict() for t in agent.monitor.triggers],
     }
     if config_extra:
         run.update(config_extra)
@@ -247,7 +251,8 @@ def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str]
 
 
 def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str], *, seed: int = 0, max_time: float = 1200.0,
-                   config: ExploreConfig | None = None,
+                   config: ExploreConfig | None = None, criteria: list[str] | None = None,
+                   stop_when_done: bool = False,
                    progress: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
     """:func:`run_exploration` writing ``steps.jsonl`` as it goes, then :func:`write_exploration`."""
     from ..io.steplog import StepLogWriter
@@ -256,6 +261,8 @@ def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
     w = load_world(world, int(seed))
+    if criteria:
+        Monitor(criteria)  # check the specs too
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -267,7 +274,8 @@ def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str
             if progress is not None:
                 progress(res, rec)
 
-        result = run_exploration(w, seed=seed, max_time=max_time, config=config, on_step=on_step)
+        result = run_exploration(w, seed=seed, max_time=max_time, config=config, criteria=criteria,
+                                 stop_when_done=stop_when_done, on_step=on_step)
     write_exploration(result, out, config_extra={"command": {"world": str(world), "seed": seed,
                                                              "max_time": max_time}})
     return result
