@@ -20,7 +20,6 @@ import argparse
 import math
 import platform
 import re
-import shutil
 import sys
 import tempfile
 import time

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -91,4 +90,3 @@ def test_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "error: " in capsys.readouterr().err
     with pytest.raises(SlamstopError, match="trajectory needs"):
         relation_error(np.zeros(0), np.zeros((0, 3)), Relations(np.zeros(1), np.ones(1), np.zeros((1, 3))))
-    _ = math

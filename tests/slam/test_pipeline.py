@@ -12,7 +12,7 @@ import pytest
 
 from slamstop.cli import main
 from slamstop.graph import PoseGraph, log_spanning_trees, read_graph
-from slamstop.graph.se2 import between, compose
+from slamstop.graph.se2 import compose
 from slamstop.io import read_carmen, read_map_yaml, read_tum
 from slamstop.sim import Laser
 from slamstop.slam import interpolate_trajectory, run_slam, write_outputs

@@ -10,8 +10,9 @@ Search (exact, multi-resolution): for every angle of the window the query points
 once and rasterised; translations are integer cell shifts. Coarser levels h = 1..H of the grid
 hold the max over 2^h x 2^h blocks, so the response at level h bounds the response of every
 shift inside the block; a depth-first branch and bound over the levels finds the best shift of
-the finest level without visiting most of the window. A refinement step (Gauss-Newton on the
-bilinearly interpolated lookup field) then moves the pose off the lattice.
+the finest level without visiting most of the window (optionally with Karto's distance and
+angle penalties). A refinement step (point-to-line Gauss-Newton, i.e. ICP, against the
+reference points and their line normals) then moves the pose off the lattice.
 
 Covariance (Olson 2009, Sec. IV): the response surface around the optimum is turned into a
 likelihood ``p(x) ∝ exp(n_eff · (s(x) - s_max))`` (``n_eff`` = number of query points /
