@@ -10,6 +10,7 @@ moved the nodes). :func:`write_outputs` writes ``map.yaml``/``map.pgm``, ``graph
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -85,6 +86,13 @@ class SlamRun:
     steps: list[dict[str, Any]] = field(default_factory=list)
     elapsed_s: float = 0.0
     max_range: float = math.inf
+    params: dict[str, Any] = field(default_factory=dict)   # run_slam's arguments
+
+    def config_dict(self) -> dict[str, Any]:
+        """The run's settings as plain data (what ``config.yaml`` holds)."""
+        slam = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.slam.config).items()}
+        return {"slam": slam, "pipeline": dict(self.params), "laser": {"max_range": self.max_range,
+                                                                        "beams": int(len(self.slam.angles))}}
 
     @property
     def graph(self) -> PoseGraph:
@@ -178,8 +186,11 @@ def run_slam(
     keeper.update()
     if progress is not None and chunk:
         progress(chunk)
+    params = {"log": log.path, "step_distance": float(step_distance), "grid_resolution": float(grid_resolution),
+              "no_return_range": float(no_return_range), "final_batch": bool(final_batch)}
     return SlamRun(slam=slam, grid=grid, timestamps=log.timestamps.copy(), scan_odometry=log.odometry.copy(),
-                   scan_node=scan_node, steps=steps, elapsed_s=time.perf_counter() - t0, max_range=log.max_range)
+                   scan_node=scan_node, steps=steps, elapsed_s=time.perf_counter() - t0, max_range=log.max_range,
+                   params=params)
 
 
 def _step_record(step: int, t: float, slam: GraphSlam, grid: OccupancyGrid) -> dict[str, Any]:
@@ -221,7 +232,8 @@ def plot_graph_map(ax: Any, grid: OccupancyGrid, graph: PoseGraph, *, node_size:
 
 
 def write_outputs(run: SlamRun, out_dir: str | Path, *, png_dpi: int = 110) -> dict[str, Path]:
-    """Write map.yaml/map.pgm, graph.g2o, trajectory.tum, steps.jsonl and map.png into out_dir."""
+    """Write map.yaml/map.pgm, graph.g2o, trajectory.tum, steps.jsonl, map.png and config.yaml
+    (the run's settings, plain data) into out_dir."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -237,7 +249,12 @@ def write_outputs(run: SlamRun, out_dir: str | Path, *, png_dpi: int = 110) -> d
     except OSError as exc:
         raise SlamstopError(f"cannot create output folder {out}: {exc.strerror or exc}") from None
     paths = {k: out / v for k, v in (("map", "map.yaml"), ("graph", "graph.g2o"), ("trajectory", "trajectory.tum"),
-                                      ("steps", "steps.jsonl"), ("png", "map.png"))}
+                                      ("steps", "steps.jsonl"), ("png", "map.png"), ("config", "config.yaml"))}
+    import yaml
+
+    tmp_cfg = paths["config"].with_name(".config.yaml.tmp")
+    tmp_cfg.write_text(yaml.safe_dump(run.config_dict(), sort_keys=False), encoding="utf-8")
+    tmp_cfg.replace(paths["config"])
     run.grid.save(paths["map"])
     write_graph(run.graph, paths["graph"])
     t, poses = run.trajectory()
