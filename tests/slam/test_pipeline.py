@@ -109,7 +109,9 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     path, _ = sim_log
     out = tmp_path / "cli"
     assert main(["slam", str(path), "--out", str(out), "--max-range", "5", "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
+    res = capsys.readouterr()
+    summary = json.loads(res.out)
+    assert res.err == ""            # no progress bar when stderr is not a terminal
     assert summary["max_range_m"] == 5.0 and summary["loop_closures"] > 0
     for name in ("map.yaml", "map.pgm", "graph.g2o", "trajectory.tum", "steps.jsonl", "map.png", "config.yaml"):
         assert (out / name).is_file(), name
