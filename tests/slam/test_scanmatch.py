@@ -158,3 +158,29 @@ def test_decimation_keeps_one_point_per_cell() -> None:
     pts = np.array([[0.01, 0.01], [0.02, 0.03], [0.06, 0.01], [0.07, 0.02], [-0.01, 0.0]])
     out = decimate_points(pts, 0.05)
     np.testing.assert_allclose(out, [[0.01, 0.01], [0.06, 0.01], [-0.01, 0.0]])
+
+
+def test_covariance_is_conservative_against_the_empirical_spread() -> None:
+    # 25 noisy scans from random offsets of a known pose in the simulated house: the spread
+    # of the matched poses must not exceed the predicted standard deviations (the matcher may
+    # be conservative, it must not be overconfident)
+    rng = np.random.default_rng(0)
+    world, laser = make_world("house"), Laser()
+    p0 = np.array([-5.0, -2.0, 0.3])
+    r0 = laser.scan(world, p0, None)
+    ref = transform_points(decimate_points(scan_to_points(r0, laser.angles, r0 < 5.0), 0.03), p0)
+    err, sig = [], []
+    for _ in range(25):
+        p1 = compose(p0, np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05)]))
+        r1 = laser.scan(world, p1, rng)
+        q = decimate_points(scan_to_points(r1, laser.angles, r1 < 5.0), 0.05)
+        m = CorrelativeScanMatcher().match(ref, q, p0, 0.3, math.radians(8.0))
+        e = m.pose - p1
+        e[2] = math.remainder(e[2], 2 * math.pi)
+        err.append(e)
+        sig.append(np.sqrt(np.diag(m.covariance)))
+    rms = np.sqrt(np.mean(np.array(err) ** 2, axis=0))
+    predicted = np.mean(sig, axis=0)
+    assert np.all(rms < predicted)
+    # ... and within an order of magnitude (no absurd inflation): 7x in sigma today
+    assert np.all(predicted < 15 * rms + 1e-3)
