@@ -78,6 +78,14 @@ def test_run_and_outputs(sim_log, tmp_path: Path) -> None:
     m = read_map_yaml(paths["map"])
     assert m.grid.shape == run.grid.shape and m.resolution == 0.05
     np.testing.assert_array_equal(m.occupied, run.grid.occupied)
+    # the final grid is the one rebuilt from the final poses
+    from slamstop.slam import OccupancyGrid
+
+    fresh = OccupancyGrid(resolution=0.05)
+    r = np.array(run.slam.node_ranges)
+    h = np.array(run.slam.node_hits)
+    fresh.rebuild(g.poses, np.where(h, r, np.minimum(r, 5.0)), log.angles, h)
+    np.testing.assert_array_equal(fresh.log_odds, run.grid.log_odds)
     # the ring corridor (3 m wide around a 40 m loop) is mapped: ~120 m2 of free space
     assert 90.0 < run.grid.known_area < 200.0
     # steps.jsonl: a record every 5 m with the explorer's keys

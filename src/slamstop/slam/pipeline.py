@@ -44,7 +44,13 @@ def _graph_optimality(graph: PoseGraph) -> tuple[float, float]:
 
 
 class _MapKeeper:
-    """The occupancy grid of the node scans, rebuilt lazily after optimisations."""
+    """The occupancy grid of the node scans, rebuilt after optimisations.
+
+    Rebuilds are lazy (when a step record or the output needs the grid) and skipped when no
+    integrated node moved by more than half a cell (rotations count by the distance they move
+    the farthest beam end), so the grid is always within half a cell of a rebuild from the
+    current estimate; ``update(force=True)`` rebuilds exactly.
+    """
 
     def __init__(self, slam: GraphSlam, grid: OccupancyGrid, no_return_range: float) -> None:
         self.slam = slam
@@ -53,6 +59,8 @@ class _MapKeeper:
         self.n_integrated = 0
         self.version = -1
         self.n_rebuilds = 0
+        self.built = np.zeros((0, 3))        # the poses the integrated scans were drawn at
+        self.reach = 0.0                     # the longest beam integrated (m)
 
     def _ranges(self, k0: int, k1: int) -> np.ndarray:
         """Node ranges with no-return beams shortened to ``no_return_range``."""
@@ -60,16 +68,31 @@ class _MapKeeper:
         h = np.array(self.slam.node_hits[k0:k1], dtype=bool).reshape(r.shape)
         return np.where(h, r, np.minimum(r, self.no_return_range))
 
-    def update(self) -> OccupancyGrid:
+    def _moved(self, poses: np.ndarray) -> bool:
+        k = len(self.built)
+        if k == 0:
+            return False
+        d = poses[:k] - self.built
+        shift = np.hypot(d[:, 0], d[:, 1]) + np.abs(wrap_angle(d[:, 2])) * self.reach
+        return bool(np.max(shift) > 0.5 * self.grid.resolution)
+
+    def update(self, force: bool = False) -> OccupancyGrid:
         s = self.slam
         n = s.n_nodes
-        if s.poses_version != self.version:
-            self.grid.rebuild(s.graph.poses, self._ranges(0, n), s.angles, s.node_hits)
-            self.version = s.poses_version
+        poses = s.graph.poses
+        if force or (s.poses_version != self.version and self._moved(poses)):
+            r = self._ranges(0, n)
+            self.grid.rebuild(poses, r, s.angles, s.node_hits)
+            self.built = poses[:n].copy()
+            self.reach = float(r.max()) if r.size else 0.0
             self.n_rebuilds += 1
         elif n > self.n_integrated:
             k0 = self.n_integrated
-            self.grid.integrate_many(s.graph.poses[k0:n], self._ranges(k0, n), s.angles, s.node_hits[k0:n])
+            r = self._ranges(k0, n)
+            self.grid.integrate_many(poses[k0:n], r, s.angles, s.node_hits[k0:n])
+            self.built = np.vstack([self.built, poses[k0:n]])
+            self.reach = max(self.reach, float(r.max()) if r.size else 0.0)
+        self.version = s.poses_version
         self.n_integrated = n
         return self.grid
 
@@ -183,7 +206,7 @@ def run_slam(
             progress(chunk)
             chunk = 0
     slam.finish(batch=final_batch)
-    keeper.update()
+    keeper.update(force=True)
     if progress is not None and chunk:
         progress(chunk)
     params = {"log": log.path, "step_distance": float(step_distance), "grid_resolution": float(grid_resolution),
