@@ -53,7 +53,7 @@ class StuckRobot:
 
 def test_failed_goals_are_blacklisted_and_not_chosen_again() -> None:
     robot = StuckRobot()
-    cfg = ExploreConfig(progress_timeout=5.0)
+    cfg = ExploreConfig(progress_timeout=5.0, blacklist_retry_steps=1000)
     agent = ActiveSlamAgent(robot, cfg, beam_step=1)
     before: list[np.ndarray] = []
     for _ in range(4):
@@ -80,6 +80,19 @@ def test_failed_goals_are_blacklisted_and_not_chosen_again() -> None:
     # one record per step, increasing steps and times
     assert [r.step for r in agent.records] == list(range(4))
     assert all(a.time_s <= b.time_s for a, b in zip(agent.records, agent.records[1:]))
+
+
+def test_blacklist_is_cleared_for_a_retry_when_every_frontier_failed() -> None:
+    cfg = ExploreConfig(progress_timeout=3.0, blacklist_retry_steps=4)
+    agent = ActiveSlamAgent(StuckRobot(), cfg, beam_step=1)
+    sizes = []
+    for _ in range(9):
+        agent.step()
+        sizes.append(len(agent.blacklist))
+    drops = [k for k in range(1, len(sizes)) if sizes[k] < sizes[k - 1]]
+    assert drops, sizes                    # the blacklist was cleared (and goals retried)
+    assert all(b - a >= cfg.blacklist_retry_steps for a, b in zip(drops, drops[1:]))
+    assert all(o.kind == "frontier" for o in agent.outcomes if o.goal is not None)
 
 
 def test_robot_must_implement_the_protocol() -> None:

@@ -132,7 +132,7 @@ class ActiveSlamAgent:
         self._grid_angles = angles[::beam_step]
         self.odom = np.zeros(3)
         self.blacklist = Blacklist(self.cfg.blacklist_radius)
-        self._last_clear = -(10**9)
+        self._last_clear = 0  # steps at the last clear (the first clear comes after N steps)
         self.records: list[StepRecord] = []
         self.outcomes: list[StepOutcome] = []
         self.collisions = 0

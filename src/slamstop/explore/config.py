@@ -43,7 +43,7 @@ class ExploreConfig:
     #: a goal is reached within this distance (m)
     goal_tolerance: float = 0.2
     #: frontier clusters with fewer cells are ignored
-    min_frontier_cells: int = 8
+    min_frontier_cells: int = 15
     #: goal cells are searched this far (m) around a frontier cluster
     goal_search_radius: float = 0.6
     #: a frontier step also ends once no frontier cell is left this close (m) to its target
@@ -51,7 +51,7 @@ class ExploreConfig:
     #: failed goals are blacklisted; goals within this distance (m) of one are skipped
     blacklist_radius: float = 0.4
     #: when every reachable frontier goal is blacklisted, the blacklist is cleared and they are
-    #: retried, at most once every this many steps
+    #: retried, at most once every this many steps (counted from the start)
     blacklist_retry_steps: int = 10
     #: abort a step when the remaining path length has not dropped by ``progress_min`` (m)
     #: for ``progress_timeout`` seconds
