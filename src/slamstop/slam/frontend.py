@@ -56,7 +56,7 @@ class SlamConfig:
     #: keeps the lookup grids of long-range (unclipped) scans small
     match_max_range: float = 10.0
     #: local map for sequential matching: scans of the last N nodes
-    local_map_nodes: int = 8
+    local_map_nodes: int = 6
     #: sequential search window: half sizes (m, rad)
     seq_window_xy: float = 0.25
     seq_window_theta: float = math.radians(8.0)
