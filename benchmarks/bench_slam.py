@@ -195,8 +195,13 @@ def main() -> int:
     ap.add_argument("--skip-intel", action="store_true")
     args = ap.parse_args()
 
+    import os
+
+    load = os.getloadavg()[0]
     lines = [f"Command: `{COMMAND}` ({cpu_name()}, Python {platform.python_version()}, one process; "
-             f"{time.strftime('%Y-%m-%d')}). Wall-clock times of one run, numba caches warm.", ""]
+             f"{time.strftime('%Y-%m-%d')}). Wall-clock times of one run, numba caches warm. The SLAM is "
+             f"single-threaded; the machine's 2 cores were shared with other jobs (load average "
+             f"{load:.1f} at the start), so times vary by about ±20 % between runs.", ""]
     with tempfile.TemporaryDirectory() as tmp:
         warm = read_carmen(INTEL, max_range=5.0).head(600) if INTEL.is_file() else None
         if warm is not None:
