@@ -35,6 +35,17 @@ WORLDS = {
 }
 
 
+def _commit() -> str:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parents[1], check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return out or "unknown"
+
+
 def write_section(path: Path, body: str) -> None:
     text = path.read_text() if path.exists() else "# Benchmarks\n\nEvery table says the command that made it.\n"
     pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
@@ -50,42 +61,55 @@ def main() -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--max-time", type=float, default=1200.0)
     ap.add_argument("--utility", default="per_metre", choices=("per_metre", "dopt"))
+    ap.add_argument("--no-compare", action="store_true",
+                    help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
     cfg = ExploreConfig(utility=args.utility)
     rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | sim time (s) | wall time (s) | RTF | SLAM share of wall | RTF without SLAM |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     results = []
+    def one(name: str, seed: int, cfg: ExploreConfig) -> tuple[dict, object, float, float, str]:
+        world = load_world(WORLDS[name], seed)
+        world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
+        t85: list[float] = []
+        spent = [0.0]
+
+        def on_step(res, rec, t85=t85, spent=spent) -> None:  # noqa: ANN001
+            # coverage after every step for the time to 85 %; its cost is subtracted below
+            t = time.perf_counter()
+            if not t85 and res.truth()["coverage"] >= 0.85:
+                t85.append(rec.time_s)
+            spent[0] += time.perf_counter() - t
+
+        res = run_exploration(world, seed=seed, max_time=args.max_time, config=cfg,
+                              truth_every_step=False, on_step=on_step)
+        wall = res.wall_time_s - spent[0]
+        return res.truth(), res, wall, res.sim_time_s / wall, (f"{t85[0]:.0f}" if t85 else "never")
+
+    names = []
     for name in args.worlds:
         spec = WORLDS[name]
         if spec.endswith(".yaml") and not Path(spec).exists():
             print(f"skip {name}: {spec} not found", file=sys.stderr)
             continue
+        names.append(name)
         for seed in args.seeds:
-            world = load_world(spec, seed)
-            world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
-            t85: list[float] = []
-            spent = [0.0]
-
-            def on_step(res, rec, t85=t85, spent=spent) -> None:  # noqa: ANN001
-                # coverage after every step for the time to 85 %; its cost is subtracted below
-                t = time.perf_counter()
-                if not t85 and res.truth()["coverage"] >= 0.85:
-                    t85.append(rec.time_s)
-                spent[0] += time.perf_counter() - t
-
-            res = run_exploration(world, seed=seed, max_time=args.max_time, config=cfg,
-                                  truth_every_step=False, on_step=on_step)
-            truth = res.truth()
-            wall = res.wall_time_s - spent[0]
-            rtf = res.sim_time_s / wall
+            truth, res, wall, rtf, reach = one(name, seed, cfg)
             results.append((name, seed, truth["coverage"], res.sim.collisions, res.sim_time_s, wall, rtf))
-            reach = f"{t85[0]:.0f}" if t85 else "never"
             slam_s = res.agent.slam_seconds
             g = res.agent.slam.graph
             rows.append(f"| {name} | {seed} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} | "
                         f"{g.n_nodes} | {g.n_loop_closures} | {res.sim_time_s:.0f} | {wall:.1f} | {rtf:.1f} | "
                         f"{100 * slam_s / wall:.0f} % | {res.sim_time_s / max(wall - slam_s, 1e-9):.0f} |")
             print(rows[-1], flush=True)
+    compare = []
+    if not args.no_compare and args.utility != "dopt":
+        compare = ["", "The paper's ranking (argmax U, `--utility dopt`) on seed 0, same code:", "",
+                   "| world | coverage at end | time to 85 % (s) | collisions |", "|---|---|---|---|"]
+        for name in names:
+            truth, res, _, _, reach = one(name, 0, ExploreConfig(utility="dopt"))
+            compare.append(f"| {name} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} |")
+            print(compare[-1], flush=True)
     cov = np.array([r[2] for r in results])
     rtf = np.array([r[6] for r in results])
     coll = sum(r[3] for r in results)
@@ -101,7 +125,14 @@ def main() -> int:
                     f"({int(np.sum(cov >= 0.85))}/{len(cov)} runs >= 85 %), {coll} collisions in total, "
                     f"RTF min {rtf.min():.1f} / mean {rtf.mean():.1f} (target 50: "
                     f"{'met' if rtf.min() >= 50 else f'missed by a factor {50 / rtf.min():.1f}'}).\n")
-    body = "\n".join(head + rows)
+    head.append(
+        "Columns: coverage = fraction of the world's observable cells known in the SLAM map "
+        "(`slamstop.bench.metrics.coverage`); wall time = the exploration's own (the per-step coverage "
+        "checks are timed and subtracted); SLAM share = time in `GraphSlam.add_scan` (sequential and "
+        "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
+        "i.e. simulator + mapping + explorer. The machine has 2 cores shared with other jobs: wall "
+        f"times vary by up to 2x between runs. Code: commit {_commit()}.\n")
+    body = "\n".join(head + rows + compare)
     if args.write:
         write_section(args.write, body)
     print(body)
