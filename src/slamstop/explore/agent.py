@@ -210,8 +210,10 @@ class ActiveSlamAgent:
 
     # ------------------------------------------------------------------ one step
     def run(self, max_time: float, *, stop_when_done: bool = False,
-            progress: Callable[[ActiveSlamAgent], None] | None = None) -> list[StepRecord]:
-        """Steps until ``max_time`` seconds of robot time (or the monitor is done, if asked)."""
+            progress: Callable[[ActiveSlamAgent], None] | None = None,
+            should_stop: Callable[[ActiveSlamAgent], bool] | None = None) -> list[StepRecord]:
+        """Steps until ``max_time`` seconds of robot time, or the monitor is done (if
+        ``stop_when_done``), or ``should_stop(agent)`` says so after a step."""
         if not (isinstance(max_time, (int, float)) and max_time > 0 and math.isfinite(max_time)):
             raise ConfigError(f"max_time must be a positive number of seconds, got {max_time!r}")
         self._deadline = float(max_time)
@@ -220,6 +222,8 @@ class ActiveSlamAgent:
             if progress is not None:
                 progress(self)
             if stop_when_done and self.monitor is not None and self.monitor.done:
+                break
+            if should_stop is not None and should_stop(self):
                 break
         return self.records
 
