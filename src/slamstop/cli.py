@@ -194,6 +194,10 @@ def _add_explore(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
                    help="candidate ranking (default per_metre; dopt = argmax U)")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
+    p.add_argument("--stop", metavar="SPEC", default=None,
+                   help="end the run when this criterion fires, e.g. gamma:threshold=2,window=3")
+    p.add_argument("--criteria", nargs="+", metavar="SPEC", default=None,
+                   help="criteria recorded during the run by the Monitor (triggers in run.json)")
     p.set_defaults(func=_run_explore)
 
 
@@ -220,7 +224,7 @@ def _run_explore(args: argparse.Namespace) -> int:
 
     try:
         result = explore_to_dir(args.world, args.out, seed=args.seed, max_time=args.max_time,
-                                config=cfg, progress=progress)
+                                config=cfg, progress=progress, criteria=args.criteria, stop=args.stop)
     finally:
         bar.close()
     s = result.summary()
@@ -228,11 +232,75 @@ def _run_explore(args: argparse.Namespace) -> int:
     print(f"{s['world']} seed {s['seed']}: {s['steps']} steps, coverage {100 * cov:.1f} %, "
           f"{s['nodes']} nodes, {s['loop_closures']} loop closures, {s['collisions']} collisions, "
           f"{s['sim_time_s']:.0f} s simulated in {s['wall_time_s']:.1f} s (x{s['real_time_factor']:.1f})")
+    monitor = result.agent.monitor
+    for trig in monitor.triggers if monitor is not None else ():
+        when = f"step {trig.step} at {trig.time_s:.0f} s" if trig.fired else "never fired"
+        print(f"  {trig.criterion}: {when}")
     print(f"wrote {args.out}")
     return 0
 
 
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore]
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="the paper's experiment: explorations over worlds and seeds with all "
+                       "criteria monitored; writes results.csv, table.md/.tex and figures",
+                       description="Run explorations of every world with every seed in parallel, all "
+                       "criteria monitored in the same run (docs/results.md).")
+    p.add_argument("--preset", default="paper", help="named experiment (slamstop config dump --preset NAME; "
+                   "default paper: both AWS worlds or both presets, temporal 600 s, coverage 90/99 %%, gamma)")
+    p.add_argument("--world", nargs="+", metavar="WORLD_OR_YAML", default=None, help="worlds (override the preset)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per world (seeds 0..N-1)")
+    p.add_argument("--criteria", nargs="+", metavar="SPEC", default=None, help="criteria (override the preset)")
+    p.add_argument("--max-time", type=float, default=None, metavar="S", help="hard limit per run (s)")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes")
+    p.add_argument("--utility", choices=("per_metre", "dopt"), default=None, help="explorer candidate ranking")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=_run_bench)
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .bench.sweep import run_bench
+    from .bench.table import aggregate, format_markdown
+    from .config import get_preset
+
+    cfg = get_preset(args.preset).with_(
+        worlds=tuple(args.world) if args.world else None, seeds=args.seeds,
+        criteria=tuple(args.criteria) if args.criteria else None, max_time=args.max_time, jobs=args.jobs,
+        utility=args.utility)
+    bar = tqdm(total=len(cfg.worlds) * cfg.seeds, unit="run", desc="bench", disable=not sys.stderr.isatty())
+
+    def progress(summary: dict) -> None:
+        bar.update(1)
+        bar.set_postfix(last=f"{summary['world']}/{summary['seed']}")
+
+    try:
+        rows = run_bench(cfg, args.out, progress=progress)
+    finally:
+        bar.close()
+    print(format_markdown(aggregate(rows)), end="")
+    print(f"wrote {args.out}/results.csv, table.md, table.tex, figures/")
+    return 0
+
+
+def _add_config(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("config", help="print configurations")
+    p.add_argument("action", choices=("dump",), help="dump: print a preset and the default sections as YAML")
+    p.add_argument("--preset", default="paper", help="named experiment preset (default paper)")
+    p.set_defaults(func=_run_config)
+
+
+def _run_config(args: argparse.Namespace) -> int:
+    from .config import dump_config
+
+    print(dump_config(args.preset), end="")
+    return 0
+
+
+_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
+    _add_config,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -129,6 +129,7 @@ def run_exploration(
     criteria: list[str] | None = None,
     truth_every_step: bool = True,
     stop_when_done: bool = False,
+    stop: str | None = None,
     on_step: Callable[[ExplorationResult, StepRecord], None] | None = None,
 ) -> ExplorationResult:
     """Explore ``world`` (a World, a preset name or a map YAML) for ``max_time`` simulated s.
@@ -137,6 +138,7 @@ def run_exploration(
     (odometry and range noise): the same seed gives the same run bit for bit.
     ``criteria`` (specs) are monitored online (``result.agent.monitor``); with
     ``stop_when_done`` the run ends once every criterion has fired (else at ``max_time``).
+    ``stop`` (a spec) ends the run when that one criterion fires (it is monitored too).
     ``on_step(result, record)`` is called after every step (e.g. to write the log).
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -147,6 +149,9 @@ def run_exploration(
     if abs(sim.robot.radius - cfg.robot_radius) > 1e-12:
         raise ConfigError(f"explore.robot_radius {cfg.robot_radius} != the simulated robot's {sim.robot.radius}")
     robot = SimRobot(sim)
+    if stop is not None:
+        stop = stop.strip()
+        criteria = _with_stop(criteria, stop)
     monitor = Monitor(criteria) if criteria else None
     holder: dict[str, ExplorationResult] = {}
 
@@ -165,7 +170,10 @@ def run_exploration(
         if on_step is not None:
             on_step(result, a.records[-1])
 
-    agent.run(max_time, progress=progress, stop_when_done=stop_when_done)
+    def should_stop(a: ActiveSlamAgent) -> bool:
+        return stop is not None and a.monitor is not None and a.monitor.trigger(stop).fired
+
+    agent.run(max_time, progress=progress, stop_when_done=stop_when_done, should_stop=should_stop)
     result.records = agent.records
     result.wall_time_s = time.perf_counter() - t0
     return result
@@ -250,9 +258,17 @@ def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str]
     return paths
 
 
+def _with_stop(criteria: list[str] | None, stop: str | None) -> list[str] | None:
+    """The monitored specs: ``criteria`` plus ``stop`` (once)."""
+    specs = [c.strip() for c in (criteria or [])]
+    if stop is not None and stop.strip() not in specs:
+        specs.append(stop.strip())
+    return specs or None
+
+
 def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str], *, seed: int = 0, max_time: float = 1200.0,
                    config: ExploreConfig | None = None, criteria: list[str] | None = None,
-                   stop_when_done: bool = False,
+                   stop_when_done: bool = False, stop: str | None = None,
                    progress: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
     """:func:`run_exploration` writing ``steps.jsonl`` as it goes, then :func:`write_exploration`."""
     from ..io.steplog import StepLogWriter
@@ -261,6 +277,7 @@ def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
     w = load_world(world, int(seed))
+    criteria = _with_stop(criteria, stop)
     if criteria:
         Monitor(criteria)  # check the specs too
     out = Path(out_dir)
@@ -275,7 +292,7 @@ def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str
                 progress(res, rec)
 
         result = run_exploration(w, seed=seed, max_time=max_time, config=config, criteria=criteria,
-                                 stop_when_done=stop_when_done, on_step=on_step)
+                                 stop_when_done=stop_when_done, stop=stop, on_step=on_step)
     write_exploration(result, out, config_extra={"command": {"world": str(world), "seed": seed,
                                                              "max_time": max_time}})
     return result
