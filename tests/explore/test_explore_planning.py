@@ -169,3 +169,19 @@ def test_smoothed_paths_stay_in_cheap_cells_and_are_not_longer() -> None:
         d = densify(pts * 0.05, 0.05)
         assert np.all(np.hypot(*np.diff(d, axis=0).T) <= 0.05 + 1e-12)
         assert L(d) == pytest.approx(L(pts * 0.05))
+
+
+def test_map_view_from_grid_matches_the_grid_probabilities() -> None:
+    from slamstop.slam import OccupancyGrid
+
+    g = OccupancyGrid()
+    rng = np.random.default_rng(0)
+    lo = rng.integers(-10, 10, (120, 90)) * 0.4 + rng.choice([0.0, 0.9], (120, 90))
+    lo[rng.random(lo.shape) < 0.3] = 0.0
+    g.log_odds = lo.astype(np.float32)
+    p = g.probabilities()
+    for thr in (None, 0.5):
+        v = MapView.from_grid(g, thr)
+        assert np.array_equal(v.occupied, p > (g.occupied_thresh if thr is None else thr))
+        assert np.array_equal(v.free, g.known & (p < g.free_thresh))
+        assert np.array_equal(v.known, g.known)

@@ -31,6 +31,10 @@ from .config import ExploreConfig
 __all__ = ["MapView", "costmap", "Costmap"]
 
 
+def _logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
 @dataclass(frozen=True)
 class MapView:
     """A snapshot of an occupancy grid as three boolean layers.
@@ -63,11 +67,13 @@ class MapView:
         is an obstacle for planning. Thin obstacles (chair legs, one cell wide) are hit by few
         beams and grazed by many passing rays, so their probability often stays between 0.5
         and ``occupied_thresh``; planning through them ends in collisions."""
-        p = grid.probabilities()  # type: ignore[attr-defined]
-        known = grid.known  # type: ignore[attr-defined]
+        lo = grid.log_odds  # type: ignore[attr-defined]
         thr = grid.occupied_thresh if occupied_above is None else float(occupied_above)  # type: ignore[attr-defined]
-        occ = p > thr
-        free = known & (p < grid.free_thresh)  # type: ignore[attr-defined]
+        # p = 1 / (1 + exp(-l)) is increasing: compare the log-odds with the thresholds' logits
+        # (p exactly at a threshold is neither; the rounding of logit is far below any l step)
+        known = lo != 0
+        occ = lo > _logit(thr)
+        free = known & (lo < _logit(grid.free_thresh))  # type: ignore[attr-defined]
         o = grid.origin  # type: ignore[attr-defined]
         return cls(free, occ, known, float(grid.resolution), (float(o[0]), float(o[1])))  # type: ignore[attr-defined]
 

@@ -102,6 +102,21 @@ def _line_clear(occ, r0, c0, r1, c1):
             r += sy
 
 
+@nb.njit(cache=True)
+def _in_view(pts, x, y, heading, max_range, half_fov):
+    n = 0
+    for k in range(pts.shape[0]):
+        dx = pts[k, 0] - x
+        dy = pts[k, 1] - y
+        if dx * dx + dy * dy >= max_range * max_range:
+            continue
+        b = math.atan2(dy, dx) - heading
+        b = (b + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(b) <= half_fov:
+            n += 1
+    return n
+
+
 @dataclass(frozen=True)
 class ScoredCandidate:
     """A candidate with its path, hypothetical-graph utility and ranking score."""
@@ -183,12 +198,9 @@ class UtilityModel:
         pts = self.node_points[node]
         if len(pts) == 0:
             return 0.0
-        d = pts - np.asarray(xy, dtype=float).reshape(1, 2)
-        rng = np.hypot(d[:, 0], d[:, 1])
-        bearing = np.arctan2(d[:, 1], d[:, 0]) - heading
-        bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
-        ok = (rng < self.max_range) & (np.abs(bearing) <= 0.5 * self.fov)
-        return float(np.count_nonzero(ok)) / len(pts)
+        p = np.asarray(xy, dtype=float).reshape(2)
+        return float(_in_view(np.ascontiguousarray(pts, dtype=float), float(p[0]), float(p[1]), float(heading),
+                              self.max_range, 0.5 * self.fov)) / len(pts)
 
     def line_of_sight(self, a: np.ndarray, b: np.ndarray) -> bool:
         """No occupied cell on the straight (Bresenham) line between two world points' cells."""
