@@ -80,8 +80,10 @@ class StepOutcome:
     """How one step went.
 
     ``kind``: ``frontier``, ``revisit`` or ``recovery``; ``status``: ``reached``,
-    ``explored``, ``blocked``, ``no_progress``, ``timeout``, ``collision``, ``time_limit`` or
-    ``turned`` (recovery); ``goal``: the goal (x, y) in the map frame.
+    ``explored``, ``unexplored`` (reached, but the frontier is still there), ``blocked``,
+    ``no_progress``, ``timeout``, ``collision``, ``time_limit``, or for recoveries ``turned``
+    and ``escaped``; ``goal``: the goal (x, y) in the map frame; ``utility``: U of the chosen
+    candidate's hypothetical graph; ``candidates``: how many were scored.
     """
 
     kind: str
