@@ -169,3 +169,15 @@ def test_model_errors() -> None:
                      odometry_info=ODO, fov=math.pi, max_range=5.0)
     with pytest.raises(ConfigError, match="utility must be"):
         replace(ExploreConfig(), utility="best")
+
+
+def test_odometry_information_is_the_front_ends_model() -> None:
+    from slamstop.explore import odometry_information
+    from slamstop.slam import GraphSlam
+
+    slam = GraphSlam(np.linspace(-math.pi / 2, math.pi / 2, 10))
+    info = odometry_information(slam, 0.3)
+    cov = slam.odometry_covariance(np.array([0.3, 0.0, 0.0]))
+    assert info @ cov == pytest.approx(np.eye(3))
+    # more travel, less information
+    assert d_optimality(odometry_information(slam, 0.6)) < d_optimality(info)

@@ -73,9 +73,9 @@ def resample_path(xy: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarra
 
 def odometry_information(slam: object, distance: float) -> np.ndarray:
     """Information of an odometry-only edge of ``distance`` metres straight ahead, from the
-    front end's own odometry model (``GraphSlam._odometry_covariance``, the model it uses when
+    front end's own odometry model (``GraphSlam.odometry_covariance``, the model it uses when
     a sequential scan match fails)."""
-    cov = slam._odometry_covariance(np.array([float(distance), 0.0, 0.0]))  # type: ignore[attr-defined]
+    cov = slam.odometry_covariance(np.array([float(distance), 0.0, 0.0]))  # type: ignore[attr-defined]
     return np.linalg.inv(np.asarray(cov, dtype=float))
 
 
