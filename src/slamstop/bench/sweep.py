@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 import re
 import time
@@ -31,10 +32,10 @@ from typing import Any
 
 from ..config import BenchConfig
 from ..errors import ConfigError, SlamstopError
-from ..stopping import StepRecord, parse_criterion
+from ..stopping import StepRecord, gamma_series, parse_criterion
 from .table import aggregate, format_latex, format_markdown, rows_from_records, write_csv
 
-__all__ = ["RunSpec", "world_label", "run_one", "run_bench", "tables_from_runs", "criterion_slug"]
+__all__ = ["RunSpec", "world_label", "run_one", "run_bench", "tables_from_runs", "criterion_slug", "save_gamma_figure"]
 
 
 def world_label(world: str) -> str:
@@ -121,21 +122,34 @@ def _save(fig: Any, base: Path) -> None:
             fig.savefig(tmp, dpi=110, format=ext, bbox_inches="tight")
 
 
-def _run_figures(out: Path, records: list[StepRecord], triggers: list[Any],
-                 snapshots: dict[str, tuple[Any, Any, StepRecord]], world: str, seed: int, agent: Any) -> None:
+def save_gamma_figure(records: list[StepRecord], triggers: list[Any], world: str, seed: int, figs: Path) -> None:
+    """``figs/<world>_seed<k>_gamma.{png,svg}``: ΔD-opt and ΔA per step with the triggers."""
     from matplotlib.figure import Figure
 
-    from ..slam import plot_graph_map
     from .figures import plot_gamma
 
-    figs = out.parent.parent / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     gamma = next((parse_criterion(t.criterion) for t in triggers if t.criterion.startswith("gamma")), None)
     fig = Figure(figsize=(8, 3.5))
     ax = fig.subplots()
     plot_gamma(ax, records, triggers, threshold=None if gamma is None else gamma.params["threshold"])
-    ax.set_title(f"{world}, seed {seed}: ΔD-opt and ΔA per step", fontsize=10)
+    title = f"{world}, seed {seed}: ΔD-opt and ΔA per step"
+    finite = [v for t in gamma_series(records) for v in (t.delta_u, t.delta_a) if math.isfinite(v)]
+    if finite and max(finite) > 60.0:  # the first steps (U from a handful of nodes) dwarf the rest
+        ax.set_ylim(min(-10.0, min(finite) - 2.0), 60.0)
+        title += " (axis clipped at 60 %)"
+    ax.set_title(title, fontsize=10)
     _save(fig, figs / f"{world}_seed{seed}_gamma")
+
+
+def _run_figures(out: Path, records: list[StepRecord], triggers: list[Any],
+                 snapshots: dict[str, tuple[Any, Any, StepRecord]], world: str, seed: int, agent: Any) -> None:
+    from matplotlib.figure import Figure
+
+    from ..slam import plot_graph_map
+
+    figs = out.parent.parent / "figures"
+    save_gamma_figure(records, triggers, world, seed, figs)
 
     if snapshots:
         k = len(snapshots)
