@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from ..errors import ConfigError, SlamstopError
@@ -37,7 +38,6 @@ from .scanmatch import (
     decimate_points,
     point_normals,
     scan_to_points,
-    transform_points,
 )
 
 __all__ = ["SlamConfig", "GraphSlam", "LoopClosure"]
@@ -203,10 +203,8 @@ class GraphSlam:
         if cached is not None and cached[0] == self.poses_version:
             return cached[1], cached[2]
         pose = self.graph.poses[k]
-        pts = transform_points(self.nodes[k].points, pose)
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        n = self.nodes[k].normals
-        nrm = np.column_stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1]])
+        pts, nrm = _transform_with_normals(self.nodes[k].points, self.nodes[k].normals,
+                                           float(pose[0]), float(pose[1]), float(pose[2]))
         self._world_pts[k] = (self.poses_version, pts, nrm)
         return pts, nrm
 
@@ -366,6 +364,25 @@ class GraphSlam:
         if batch and self.loop_closures:
             self.graph.set_poses(self.backend.optimize_batch())
             self.poses_version += 1
+
+
+@nb.njit(cache=True)
+def _transform_with_normals(points, normals, x, y, th):
+    """Points (n, 2) and their unit normals of a frame at pose (x, y, th), in the world frame
+    (one compiled loop: this runs for every scan of every local map and loop chain)."""
+    c = math.cos(th)
+    s = math.sin(th)
+    n = points.shape[0]
+    pts = np.empty((n, 2))
+    nrm = np.empty((n, 2))
+    for i in range(n):
+        px, py = points[i, 0], points[i, 1]
+        pts[i, 0] = x + c * px - s * py
+        pts[i, 1] = y + s * px + c * py
+        ux, uy = normals[i, 0], normals[i, 1]
+        nrm[i, 0] = c * ux - s * uy
+        nrm[i, 1] = s * ux + c * uy
+    return pts, nrm
 
 
 def _sym(m: np.ndarray) -> np.ndarray:
