@@ -7,7 +7,9 @@ Each run explores one world for ``--max-time`` simulated seconds (one process, o
 included) and reports the ground-truth coverage of the observable area at the end, the
 collisions, the simulated and wall times and the real-time factor. Ground truth is computed
 once at the end, and the per-step coverage check behind "time to 85 %" is timed and
-subtracted, so the wall time is the exploration's own.
+subtracted, so the wall time is the exploration's own. The process's CPU time
+(``time.process_time``, user + system) is measured the same way: on a shared machine it is the
+fairer measure of speed, and "CPU RTF" = simulated time / CPU time.
 """
 
 from __future__ import annotations
@@ -65,24 +67,27 @@ def main() -> int:
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
     cfg = ExploreConfig(utility=args.utility)
-    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | sim time (s) | wall time (s) | RTF | SLAM share of wall | RTF without SLAM |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     results = []
     def one(name: str, seed: int, cfg: ExploreConfig) -> tuple[dict, object, float, float, str]:
         world = load_world(WORLDS[name], seed)
         world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
         t85: list[float] = []
-        spent = [0.0]
+        spent = [0.0, 0.0]
 
         def on_step(res, rec, t85=t85, spent=spent) -> None:  # noqa: ANN001
             # coverage after every step for the time to 85 %; its cost is subtracted below
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             if not t85 and res.truth()["coverage"] >= 0.85:
                 t85.append(rec.time_s)
             spent[0] += time.perf_counter() - t
+            spent[1] += time.process_time() - c
 
+        c0 = time.process_time()
         res = run_exploration(world, seed=seed, max_time=args.max_time, config=cfg,
                               truth_every_step=False, on_step=on_step)
+        res.cpu_time_s = time.process_time() - c0 - spent[1]
         wall = res.wall_time_s - spent[0]
         return res.truth(), res, wall, res.sim_time_s / wall, (f"{t85[0]:.0f}" if t85 else "never")
 
@@ -95,11 +100,14 @@ def main() -> int:
         names.append(name)
         for seed in args.seeds:
             truth, res, wall, rtf, reach = one(name, seed, cfg)
-            results.append((name, seed, truth["coverage"], res.sim.collisions, res.sim_time_s, wall, rtf))
+            cpu_rtf = res.sim_time_s / res.cpu_time_s
+            results.append((name, seed, truth["coverage"], res.sim.collisions, res.sim_time_s, wall, rtf, cpu_rtf,
+                            truth["ate_rmse_m"]))
             slam_s = res.agent.slam_seconds
             g = res.agent.slam.graph
             rows.append(f"| {name} | {seed} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} | "
-                        f"{g.n_nodes} | {g.n_loop_closures} | {res.sim_time_s:.0f} | {wall:.1f} | {rtf:.1f} | "
+                        f"{g.n_nodes} | {g.n_loop_closures} | {truth['ate_rmse_m']:.3f} | {res.sim_time_s:.0f} | {wall:.1f} | "
+                        f"{rtf:.1f} | {res.cpu_time_s:.1f} | {cpu_rtf:.1f} | "
                         f"{100 * slam_s / wall:.0f} % | {res.sim_time_s / max(wall - slam_s, 1e-9):.0f} |")
             print(rows[-1], flush=True)
     compare = []
@@ -112,6 +120,8 @@ def main() -> int:
             print(compare[-1], flush=True)
     cov = np.array([r[2] for r in results])
     rtf = np.array([r[6] for r in results])
+    cpu_rtf = np.array([r[7] for r in results])
+    ate = np.array([r[8] for r in results])
     coll = sum(r[3] for r in results)
     head = [
         "Command: `.venv/bin/python benchmarks/bench_explore.py --write docs/benchmarks.md` "
@@ -123,12 +133,15 @@ def main() -> int:
     if len(results):
         head.append(f"Summary: coverage min {100 * cov.min():.1f} % / mean {100 * cov.mean():.1f} % "
                     f"({int(np.sum(cov >= 0.85))}/{len(cov)} runs >= 85 %), {coll} collisions in total, "
-                    f"RTF min {rtf.min():.1f} / mean {rtf.mean():.1f} (target 50: "
-                    f"{'met' if rtf.min() >= 50 else f'missed by a factor {50 / rtf.min():.1f}'}).\n")
+                    f"ATE max {ate.max():.3f} m, wall RTF min {rtf.min():.1f} / mean {rtf.mean():.1f}, "
+                    f"CPU RTF min {cpu_rtf.min():.1f} / mean {cpu_rtf.mean():.1f} (target 50 on one core, judged "
+                    f"by CPU time: {'met' if cpu_rtf.min() >= 50 else f'missed by a factor {50 / cpu_rtf.min():.1f}'};"
+                    f" by wall time: {'met' if rtf.min() >= 50 else f'missed by a factor {50 / rtf.min():.1f}'}).\n")
     head.append(
         "Columns: coverage = fraction of the world's observable cells known in the SLAM map "
         "(`slamstop.bench.metrics.coverage`); wall time = the exploration's own (the per-step coverage "
-        "checks are timed and subtracted); SLAM share = time in `GraphSlam.add_scan` (sequential and "
+        "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; ATE = RMS "
+        "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
         "i.e. simulator + mapping + explorer. The machine has 2 cores shared with other jobs: wall "
         f"times vary by up to 2x between runs. Code: commit {_commit()}.\n")
