@@ -11,13 +11,13 @@ relations, as in the paper's tables; the mean squared errors are reported too.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError, SlamstopError
+from .table import read_numeric_rows
 
 __all__ = ["Relations", "RelationError", "read_relations", "relation_error", "evaluate_relations"]
 
@@ -53,28 +53,9 @@ class RelationError:
 
 def read_relations(path: str | Path) -> Relations:
     """Read a relations file (``t1 t2 x y z roll pitch yaw`` per line; ``#`` comments)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FormatError("no such file", path)
-    rows: list[list[float]] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            s = line.strip()
-            if not s or s.startswith("#"):
-                continue
-            f = s.split()
-            if len(f) != 8:
-                raise FormatError(f"expected 8 numbers (t1 t2 x y z roll pitch yaw), got {len(f)} fields", path, lineno)
-            try:
-                v = [float(x) for x in f]
-            except ValueError:
-                raise FormatError(f"not a number in {s!r}", path, lineno) from None
-            if not all(map(math.isfinite, v)):
-                raise FormatError("non-finite value", path, lineno)
-            rows.append(v)
-    if not rows:
+    a, _ = read_numeric_rows(path, 8, "t1 t2 x y z roll pitch yaw")
+    if not len(a):
         raise FormatError("no relations in the file", path)
-    a = np.array(rows)
     return Relations(a[:, 0].copy(), a[:, 1].copy(), a[:, [2, 3, 7]].copy())
 
 

@@ -6,14 +6,13 @@ the yaw of the quaternion. Lines starting with ``#`` and blank lines are skipped
 
 from __future__ import annotations
 
-import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError
+from .atomic import atomic_path
+from .table import read_numeric_rows
 
 __all__ = ["write_tum", "read_tum", "yaw_to_quaternion", "quaternion_to_yaw"]
 
@@ -48,17 +47,9 @@ def write_tum(path: str | Path, timestamps: np.ndarray, poses: np.ndarray) -> No
         raise FormatError("timestamps and poses must be finite", path)
     q = yaw_to_quaternion(p[:, 2])
     rows = np.column_stack([t, p[:, 0], p[:, 1], np.zeros(len(t)), q])
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a trajectory is a normal file
-        with os.fdopen(fd, "w") as fh:
-            fh.write("# timestamp x y z qx qy qz qw\n")
-            np.savetxt(fh, rows, fmt=["%.6f"] + ["%.6f"] * 3 + ["%.9f"] * 4)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write("# timestamp x y z qx qy qz qw\n")
+        np.savetxt(fh, rows, fmt=["%.6f"] + ["%.6f"] * 3 + ["%.9f"] * 4)
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -67,27 +58,9 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     Raises:
         FormatError: missing file, a line that is not eight numbers, or a zero quaternion.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FormatError("no such file", path)
-    rows: list[list[float]] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            s = line.strip()
-            if not s or s.startswith("#"):
-                continue
-            f = s.split()
-            if len(f) != 8:
-                raise FormatError(f"expected 8 numbers (t x y z qx qy qz qw), got {len(f)} fields", path, lineno)
-            try:
-                v = [float(x) for x in f]
-            except ValueError:
-                raise FormatError(f"not a number in {s!r}", path, lineno) from None
-            if not all(map(math.isfinite, v)):
-                raise FormatError("non-finite value", path, lineno)
-            if math.hypot(*v[4:8]) < 1e-9:
-                raise FormatError("zero quaternion", path, lineno)
-            rows.append(v)
-    a = np.array(rows, dtype=float).reshape(-1, 8)
+    a, lines = read_numeric_rows(path, 8, "t x y z qx qy qz qw")
+    zero = np.linalg.norm(a[:, 4:8], axis=1) < 1e-9
+    if np.any(zero):
+        raise FormatError("zero quaternion", path, int(lines[np.argmax(zero)]))
     poses = np.column_stack([a[:, 1], a[:, 2], quaternion_to_yaw(a[:, 4:8])])
     return a[:, 0].copy(), poses

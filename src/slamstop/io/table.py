@@ -1,0 +1,42 @@
+"""Whitespace-separated numeric text tables (TUM trajectories, relation files, ...)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError
+
+__all__ = ["read_numeric_rows"]
+
+
+def read_numeric_rows(path: str | Path, columns: int, layout: str) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of exactly ``columns`` finite numbers; ``#`` lines and blank lines are skipped.
+
+    Returns the ``(n, columns)`` array and the ``(n,)`` line numbers (for error messages).
+    ``layout`` names the columns in errors, e.g. ``"t x y z qx qy qz qw"``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError("no such file", path)
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            s = line.strip()
+            if not s or s.startswith("#"):
+                continue
+            f = s.split()
+            if len(f) != columns:
+                raise FormatError(f"expected {columns} numbers ({layout}), got {len(f)} fields", path, lineno)
+            try:
+                v = [float(x) for x in f]
+            except ValueError:
+                raise FormatError(f"not a number in {s!r}", path, lineno) from None
+            if not all(map(math.isfinite, v)):
+                raise FormatError("non-finite value", path, lineno)
+            rows.append(v)
+            lines.append(lineno)
+    return np.array(rows, dtype=float).reshape(-1, columns), np.array(lines, dtype=np.int64)
