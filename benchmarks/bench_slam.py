@@ -82,15 +82,17 @@ def bench_intel(max_range: float | None, out: Path) -> dict:
     t0 = time.perf_counter()
     log = read_carmen(INTEL, max_range=max_range)
     t1 = time.perf_counter()
+    c1 = time.process_time()
     run = run_slam(log)
     t2 = time.perf_counter()
+    c2 = time.process_time()
     write_outputs(run, out)
     t3 = time.perf_counter()
     s = run.summary()
     _, traj = run.trajectory()
     s.update(sag_left=corridor_sag(traj, -9.0, -4.0), sag_right=corridor_sag(traj, 10.5, 15.0),
              start=traj[0].copy())
-    s.update(read_s=t1 - t0, slam_s=t2 - t1, write_s=t3 - t2, total_s=t3 - t0, max_range=log.max_range,
+    s.update(read_s=t1 - t0, slam_s=t2 - t1, slam_cpu_s=c2 - c1, write_s=t3 - t2, total_s=t3 - t0, max_range=log.max_range,
              duration_s=log.duration, rebuild_note="")
     return s
 
@@ -149,6 +151,7 @@ def truth_relations(T: np.ndarray, t: np.ndarray, seed: int, n: int = 2000) -> R
 def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
     T, O, R, H, ang, dist = wander_drive(world_name, seed, seconds)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     s = GraphSlam(ang, SlamConfig())
     scan_node = np.zeros(len(T), dtype=np.int64)
     for k in range(len(T)):
@@ -156,13 +159,15 @@ def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
         scan_node[k] = s.n_nodes - 1
     s.finish()
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     est = interpolate_trajectory(s.graph.poses, s.node_odometry, scan_node, O)
     t = 0.2 * np.arange(len(T))
     rel = relation_error(t, est, truth_relations(T, t, seed))
     return {"rel_t": rel.trans_mean, "rel_t_std": rel.trans_std, "rel_r": rel.rot_mean_deg, "rel_r_std": rel.rot_std_deg,
             "n_rel": rel.n_relations, "world": world_name, "seed": seed, "scans": len(T), "distance": dist, "nodes": s.n_nodes,
             "loops": s.graph.n_loop_closures, "opt": s.n_optimizations, "ate": ate(est, T),
-            "ate_odo": ate(O, T), "final": float(np.hypot(*(est[-1, :2] - T[-1, :2]))), "wall": wall}
+            "ate_odo": ate(O, T), "final": float(np.hypot(*(est[-1, :2] - T[-1, :2]))), "wall": wall,
+            "cpu": cpu}
 
 
 def write_section(path: Path, body: str) -> None:
@@ -199,9 +204,10 @@ def main() -> int:
 
     load = os.getloadavg()[0]
     lines = [f"Command: `{COMMAND}` ({cpu_name()}, Python {platform.python_version()}, one process; "
-             f"{time.strftime('%Y-%m-%d')}). Wall-clock times of one run, numba caches warm. The SLAM is "
+             f"{time.strftime('%Y-%m-%d')}). Wall-clock times of one run, numba caches warm, and the "
+             f"process's CPU time (user + system) of the SLAM. The SLAM is "
              f"single-threaded; the machine's 2 cores were shared with other jobs (load average "
-             f"{load:.1f} at the start), so times vary by about ±20 % between runs.", ""]
+             f"{load:.1f} at the start), so wall times vary by about ±20 % between runs (CPU times less).", ""]
     with tempfile.TemporaryDirectory() as tmp:
         warm = read_carmen(INTEL, max_range=5.0).head(600) if INTEL.is_file() else None
         if warm is not None:
@@ -218,14 +224,14 @@ def main() -> int:
                 "`slamstop slam ../shared/data/logs/intel.clf.bz2 --out DIR [--max-range 5]` does the same "
                 "(plus tqdm on a terminal).", "",
                 "| range limit | nodes | edges | loop closures | rejected | optimisations | distance (m) | known area (m2) "
-                "| read (s) | SLAM (s) | write (s) | total (s) |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|",
+                "| read (s) | SLAM (s) | SLAM CPU (s) | write (s) | total (s) |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for r in rows:
                 lines.append(
                     f"| {r['max_range']:g} m | {r['nodes']} | {r['edges']} | {r['loop_closures']} | "
                     f"{r['rejected_loop_closures']} | {r['optimizations']} | {r['distance_m']:.1f} | "
-                    f"{r['known_area_m2']:.1f} | {r['read_s']:.1f} | {r['slam_s']:.1f} | {r['write_s']:.1f} | "
+                    f"{r['known_area_m2']:.1f} | {r['read_s']:.1f} | {r['slam_s']:.1f} | {r['slam_cpu_s']:.1f} | {r['write_s']:.1f} | "
                     f"{r['total_s']:.1f} |")
             ref = reference_intel(rows[0]["start"])
             if ref is not None:
@@ -252,14 +258,14 @@ def main() -> int:
         "`slamstop.io.relation_error`): 2000 random pairs of scans less than 3 m apart (near in "
         "time or revisits), true relative motion from the simulator; mean ± std.", "",
         "| world | seed | scans | distance (m) | nodes | loop closures | optimisations | ATE odometry (m) "
-        "| ATE SLAM (m) | final error (m) | relation error (m) | relation error (deg) | SLAM wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| ATE SLAM (m) | final error (m) | relation error (m) | relation error (deg) | SLAM wall (s) | SLAM CPU (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sims:
         lines.append(f"| {r['world']} | {r['seed']} | {r['scans']} | {r['distance']:.0f} | {r['nodes']} | "
                      f"{r['loops']} | {r['opt']} | {r['ate_odo']:.2f} | {r['ate']:.3f} | {r['final']:.3f} | "
                      f"{r['rel_t']:.3f} ± {r['rel_t_std']:.3f} | {r['rel_r']:.2f} ± {r['rel_r_std']:.2f} | "
-                     f"{r['wall']:.1f} |")
+                     f"{r['wall']:.1f} | {r['cpu']:.1f} |")
     body = "\n".join(lines)
     print(body)
     if args.write:

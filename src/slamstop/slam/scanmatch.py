@@ -43,72 +43,35 @@ __all__ = [
 # numba kernels
 # --------------------------------------------------------------------------------------------
 @nb.njit(cache=True)
-def _refine_kernel(ref, normals, order, starts, ox, oy, cell, nbx, nby, q, pose, iters):
-    """Point-to-line Gauss-Newton: ``iters`` iterations from ``pose``; each query point is
-    paired with its nearest reference point closer than ``cell`` (the gate; reference points
-    bucketed in cells of that size: ``order`` sorted by bucket, ``starts`` the offsets).
-    Returns (pose, ok); ok is False when an iteration had fewer than 10 pairs."""
-    cur = pose.copy()
+def _nearest_within(ref, order, starts, ox, oy, cell, nbx, nby, wx, wy):
+    """Index of the nearest reference point closer than ``cell`` (the gate) to each point
+    (wx[i], wy[i]), -1 if none. The reference points are bucketed in cells of the gate's size
+    (``order`` sorted by bucket, ``starts`` the offsets), so the 3 x 3 buckets around a point
+    hold every candidate: the result is exact, as with a k-d tree query."""
     g2 = cell * cell
-    for _ in range(iters):
-        c = math.cos(cur[2])
-        s = math.sin(cur[2])
-        H = np.zeros((3, 3))
-        rhs = np.zeros(3)
-        n_ok = 0
-        for i in range(q.shape[0]):
-            px = cur[0] + c * q[i, 0] - s * q[i, 1]
-            py = cur[1] + s * q[i, 0] + c * q[i, 1]
-            bx = int(math.floor((px - ox) / cell))
-            by = int(math.floor((py - oy) / cell))
-            best = g2
-            bi = -1
-            for u in range(bx - 1, bx + 2):
-                if u < 0 or u >= nbx:
-                    continue
-                for v in range(by - 1, by + 2):
-                    if v < 0 or v >= nby:
-                        continue
-                    key = u * nby + v
-                    for t in range(starts[key], starts[key + 1]):
-                        j = order[t]
-                        dx = px - ref[j, 0]
-                        dy = py - ref[j, 1]
-                        d2 = dx * dx + dy * dy
-                        if d2 < best:
-                            best = d2
-                            bi = j
-            if bi < 0:
+    out = np.full(wx.shape[0], -1, dtype=np.int64)
+    for i in range(wx.shape[0]):
+        px = wx[i]
+        py = wy[i]
+        bx = int(math.floor((px - ox) / cell))
+        by = int(math.floor((py - oy) / cell))
+        best = g2
+        for u in range(bx - 1, bx + 2):
+            if u < 0 or u >= nbx:
                 continue
-            n_ok += 1
-            nx = normals[bi, 0]
-            ny = normals[bi, 1]
-            e = nx * (px - ref[bi, 0]) + ny * (py - ref[bi, 1])
-            # d(p)/d(theta) = (-(p_y - y), p_x - x)
-            J0 = nx
-            J1 = ny
-            J2 = -nx * (py - cur[1]) + ny * (px - cur[0])
-            H[0, 0] += J0 * J0
-            H[0, 1] += J0 * J1
-            H[0, 2] += J0 * J2
-            H[1, 1] += J1 * J1
-            H[1, 2] += J1 * J2
-            H[2, 2] += J2 * J2
-            rhs[0] += J0 * e
-            rhs[1] += J1 * e
-            rhs[2] += J2 * e
-        if n_ok < 10:
-            return cur, False
-        H[1, 0] = H[0, 1]
-        H[2, 0] = H[0, 2]
-        H[2, 1] = H[1, 2]
-        for k in range(3):
-            H[k, k] += 1e-9
-        step = -np.linalg.solve(H, rhs)
-        cur = cur + step
-        if abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-6:
-            break
-    return cur, True
+            for v in range(by - 1, by + 2):
+                if v < 0 or v >= nby:
+                    continue
+                key = u * nby + v
+                for t in range(starts[key], starts[key + 1]):
+                    j = order[t]
+                    dx = px - ref[j, 0]
+                    dy = py - ref[j, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 < best:
+                        best = d2
+                        out[i] = j
+    return out
 
 
 @nb.njit(cache=True)
@@ -648,20 +611,36 @@ class CorrelativeScanMatcher:
             return pose
         if normals is None:
             normals = point_normals(ref)
-        # nearest reference point within the gate: buckets of the gate's size, so the 3 x 3
-        # buckets around a point hold every candidate (exact, like a k-d tree query)
+        # nearest reference point within the gate (numba, see _nearest_within; it replaced a
+        # k-d tree, whose construction per match was the refinement's main cost)
+        ref = np.ascontiguousarray(ref, dtype=float)
         lo = ref.min(axis=0)
         b = np.floor((ref - lo) / gate).astype(np.int64)
         nbx, nby = int(b[:, 0].max()) + 1, int(b[:, 1].max()) + 1
         key = b[:, 0] * nby + b[:, 1]
         order = np.argsort(key, kind="stable")
         starts = np.searchsorted(key[order], np.arange(nbx * nby + 1))
-        cur, ok = _refine_kernel(np.ascontiguousarray(ref, dtype=float), np.ascontiguousarray(normals, dtype=float),
-                                 order, starts,
-                                 float(lo[0]), float(lo[1]), gate, nbx, nby, np.ascontiguousarray(q, dtype=float),
-                                 pose.astype(float), 4)
-        if not ok:
-            return pose
+        cur = pose.copy()
+        for _ in range(4):
+            c, s_ = math.cos(cur[2]), math.sin(cur[2])
+            wx = cur[0] + c * q[:, 0] - s_ * q[:, 1]
+            wy = cur[1] + s_ * q[:, 0] + c * q[:, 1]
+            idx = _nearest_within(ref, order, starts, float(lo[0]), float(lo[1]), gate, nbx, nby, wx, wy)
+            ok = idx >= 0
+            if np.count_nonzero(ok) < 10:
+                return pose
+            idx = idx[ok]
+            nx_, ny_ = normals[idx, 0], normals[idx, 1]
+            rx, ry = ref[idx, 0], ref[idx, 1]
+            px, py = wx[ok], wy[ok]
+            e = nx_ * (px - rx) + ny_ * (py - ry)
+            # d(p)/d(theta) = (-(p_y - y), p_x - x)
+            J = np.column_stack([nx_, ny_, -nx_ * (py - cur[1]) + ny_ * (px - cur[0])])
+            H = J.T @ J + np.diag([1e-9, 1e-9, 1e-9])
+            step = -np.linalg.solve(H, J.T @ e)
+            cur = cur + step
+            if abs(step[0]) < 1e-5 and abs(step[1]) < 1e-5 and abs(step[2]) < 1e-6:
+                break
         lim = np.array([2 * self.resolution, 2 * self.resolution, 2 * self.angle_resolution])
         if np.any(np.abs(cur - pose) > lim):
             return pose
