@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import re
 import statistics
 import sys
 import tempfile
@@ -36,6 +35,8 @@ from slamstop.graph import (
 from slamstop.graph.spanning import log_t_from_edges
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "posegraphs"
+from _docs import write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+
 SECTION = "## Graph optimality"
 
 
@@ -168,14 +169,6 @@ def bench_candidates(rows: list[str], n: int, count: int = 50) -> None:
     print("\n".join(rows[-5:]), flush=True)
 
 
-def write_section(path: Path, body: str) -> None:
-    text = path.read_text() if path.exists() else "# Benchmarks\n\nEvery table says the command that made it.\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    block = f"{SECTION}\n\n{body.rstrip()}\n\n"
-    text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block
-    path.write_text(text)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", type=Path, help="markdown file whose graph section to (re)write")
@@ -194,7 +187,7 @@ def main() -> int:
     bench_candidates(rows, 10_000)
     body = "\n".join(rows)
     if args.write:
-        write_section(args.write, body)
+        write_section(args.write, SECTION, body)
     else:
         print(body)
     return 0

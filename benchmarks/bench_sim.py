@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,8 @@ import numpy as np
 
 from slamstop.sim import Laser, Simulation, make_world
 from slamstop.sim import _kernels
+
+from _docs import write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SECTION = "## Simulator"
 COMMAND = ".venv/bin/python benchmarks/bench_sim.py --write docs/benchmarks.md"
@@ -135,18 +136,6 @@ def bench_truth(world) -> list[tuple[str, float, float]]:
     return out
 
 
-def write_section(path: Path, body: str) -> None:
-    """Replace (or append) this benchmark's section, leaving the others as they are."""
-    text = path.read_text() if path.exists() else "# Benchmarks\n\nEvery table says the command that made it.\n"
-    block = f"{SECTION}\n\n{body.rstrip()}\n\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: block, text)
-    else:
-        text = text.rstrip() + "\n\n" + block
-    path.write_text(text)
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", type=Path, help="markdown file whose simulator section to (re)write")
@@ -203,7 +192,7 @@ def main() -> int:
     body = "\n".join(rows)
     print(body)
     if args.write:
-        write_section(args.write, body)
+        write_section(args.write, SECTION, body)
     return 0
 
 

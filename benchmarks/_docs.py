@@ -1,0 +1,28 @@
+"""Shared by the benchmark scripts: rewrite one section of docs/benchmarks.md, name the commit."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+HEADER = "# Benchmarks\n\nEvery table says the command that made it.\n"
+
+
+def write_section(path: Path, section: str, body: str) -> None:
+    """Replace the ``section`` heading's block in ``path`` (or append it); others stay as they are."""
+    text = path.read_text() if path.exists() else HEADER
+    block = f"{section}\n\n{body.rstrip()}\n\n"
+    pattern = re.compile(rf"^{re.escape(section)}\n.*?(?=^## |\Z)", re.S | re.M)
+    text = pattern.sub(lambda _m: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block
+    path.write_text(text.rstrip() + "\n")
+
+
+def git_commit() -> str:
+    """Short id of the checked-out commit ("unknown" outside git)."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parents[1], check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return out or "unknown"
