@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,8 @@ from slamstop.bench.run import run_exploration
 from slamstop.explore import ExploreConfig
 from slamstop.sim import load_world
 
+from _docs import git_commit, write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+
 SECTION = "## Exploration"
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "maps"
 WORLDS = {
@@ -35,25 +36,6 @@ WORLDS = {
     "aws_bookstore": str(DATA / "aws_bookstore" / "map.yaml"),
     "aws_small_house": str(DATA / "aws_small_house" / "map.yaml"),
 }
-
-
-def _commit() -> str:
-    import subprocess
-
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).resolve().parents[1], check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return out or "unknown"
-
-
-def write_section(path: Path, body: str) -> None:
-    text = path.read_text() if path.exists() else "# Benchmarks\n\nEvery table says the command that made it.\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    block = f"{SECTION}\n\n{body.rstrip()}\n\n"
-    text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block
-    path.write_text(text)
 
 
 def main() -> int:
@@ -144,10 +126,10 @@ def main() -> int:
         "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
         "i.e. simulator + mapping + explorer. The machine has 2 cores shared with other jobs: wall "
-        f"times vary by up to 2x between runs. Code: commit {_commit()}.\n")
+        f"times vary by up to 2x between runs. Code: commit {git_commit()}.\n")
     body = "\n".join(head + rows + compare)
     if args.write:
-        write_section(args.write, body)
+        write_section(args.write, SECTION, body)
     print(body)
     return 0
 

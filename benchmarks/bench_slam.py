@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import re
 import sys
 import tempfile
 import time
@@ -33,6 +32,8 @@ from slamstop.io.carmen import read_carmen
 from slamstop.io.relations import Relations, relation_error
 from slamstop.sim import Simulation, make_world
 from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, run_slam, write_outputs
+
+from _docs import write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SECTION = "## SLAM"
 COMMAND = ".venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md"
@@ -170,14 +171,6 @@ def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
             "cpu": cpu}
 
 
-def write_section(path: Path, body: str) -> None:
-    text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    block = f"{SECTION}\n\n{body.rstrip()}\n\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    text = pattern.sub(lambda _m: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block
-    path.write_text(text.rstrip() + "\n")
-
-
 def small_png(src: Path, dst: Path, limit: int = 300_000) -> int:
     from PIL import Image
 
@@ -269,7 +262,7 @@ def main() -> int:
     body = "\n".join(lines)
     print(body)
     if args.write:
-        write_section(args.write, body)
+        write_section(args.write, SECTION, body)
     return 0
 
 
