@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
 
-from slamstop.graph.se2 import adjoint, between, compose, inverse, log_map, right_jacobian, wrap_angle
+from slamstop.graph.se2 import (
+    adjoint, between, between_one, compose, compose_one, inverse, log_map, right_jacobian, wrap_angle,
+)
 
 gtsam = pytest.importorskip("gtsam")
 
@@ -43,3 +45,11 @@ def test_right_jacobian_small_angles_by_finite_differences(scale):
         d[k] = h
         num[:, k] = (gtsam.Pose2.Logmap(exp(xi).between(exp(xi + d))) - gtsam.Pose2.Logmap(exp(xi).between(exp(xi - d)))) / (2 * h)
     np.testing.assert_allclose(right_jacobian(xi), num, atol=1e-8)
+
+
+def test_scalar_versions_equal_the_vectorised_ones():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        a, b = rng.normal(size=3) * 3, rng.normal(size=3) * 3
+        np.testing.assert_allclose(compose_one(a, b), compose(a, b), atol=1e-12)
+        np.testing.assert_allclose(between_one(a, b), between(a, b), atol=1e-12)

@@ -35,7 +35,7 @@ from scipy import ndimage
 
 from ..errors import ConfigError
 from ..graph import graph_d_optimality, log_spanning_trees
-
+from ..graph.se2 import between_one, compose_one
 from ..slam import GraphSlam, OccupancyGrid, SlamConfig
 from ..stopping import Monitor, StepRecord
 from .config import ExploreConfig
@@ -155,7 +155,7 @@ class ActiveSlamAgent:
     def pose_estimate(self) -> np.ndarray:
         """The robot's pose in the map frame: last node's estimate ⊕ odometry since it."""
         k = self.slam.n_nodes - 1
-        return _compose1(self.slam.graph.poses[k], _between1(self.slam.nodes[k].odom, self.odom))
+        return compose_one(self.slam.graph.poses[k], between_one(self.slam.nodes[k].odom, self.odom))
 
     def node_trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """Times and current pose estimates of every scan (every scan is a node)."""
@@ -174,7 +174,7 @@ class ActiveSlamAgent:
             if not self.robot.scan_due:
                 return False
             last = self.slam.nodes[-1].odom
-            d = _between1(last, self.odom)
+            d = between_one(last, self.odom)
             sc = self.slam.config
             if math.hypot(d[0], d[1]) < sc.node_distance and abs(d[2]) < sc.node_angle:
                 return False
@@ -312,7 +312,7 @@ class ActiveSlamAgent:
     def _control(self, v: float, w: float) -> bool:
         """One control period; returns True on a collision."""
         odom, collided = self.robot.step(v, w)
-        self.odom = _compose1(self.odom, odom)
+        self.odom = compose_one(self.odom, odom)
         self._sense()
         if collided:
             self.collisions += 1
@@ -470,7 +470,7 @@ class ActiveSlamAgent:
             if self.time >= self._deadline - 1e-9:
                 break
             odom, collided = self.robot.step(-0.05, 0.0)
-            self.odom = _compose1(self.odom, odom)
+            self.odom = compose_one(self.odom, odom)
             self._sense()
             if collided:
                 break
@@ -579,18 +579,3 @@ def _arc_unsafe(occ, ox, oy, res, x, y, th, v, w, horizon, radius):
         if _near_occupied(occ, ox, oy, res, px, py, radius):
             return True
     return False
-
-
-def _compose1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a ⊕ b for single poses (scalar math: this runs every control period)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    th = (a[2] + b[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], th])
-
-
-def _between1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a⁻¹ ⊕ b for single poses."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    th = (b[2] - a[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([c * dx + s * dy, -s * dx + c * dy, th])

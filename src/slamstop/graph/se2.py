@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["wrap_angle", "compose", "between", "inverse", "adjoint", "log_map", "right_jacobian"]
+__all__ = ["wrap_angle", "compose", "between", "inverse", "adjoint", "log_map", "right_jacobian",
+           "compose_one", "between_one"]
 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray:
@@ -94,3 +97,18 @@ def right_jacobian(xi: np.ndarray) -> np.ndarray:
     )
     out[..., 2, 2] = 1.0
     return out
+
+
+def compose_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a ⊕ b for two single poses with scalar math (for per-control-step loops)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    th = (a[2] + b[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], th])
+
+
+def between_one(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(⊖a) ⊕ b for two single poses with scalar math."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    th = (b[2] - a[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([c * dx + s * dy, -s * dx + c * dy, th])

@@ -9,6 +9,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import ConfigError
+from ..graph.se2 import between_one, compose_one
 from .laser import Laser
 from .robot import DiffDriveRobot, OdometryNoise
 from .world import World
@@ -122,14 +123,14 @@ class Simulation:
         short) and whether a collision stopped it.
         """
         new, collided = self.robot.move(self.world, self._pose, v, w, self.dt)
-        true_inc = _between(self._pose, new)
+        true_inc = between_one(self._pose, new)
         if self.rng is None:
             odom = true_inc
         else:
             odom = self.odometry_noise.sample(true_inc, self.rng)
         self.distance += math.hypot(true_inc[0], true_inc[1])
         self._pose = new
-        self._odom = _compose(self._odom, odom)
+        self._odom = compose_one(self._odom, odom)
         self.steps += 1
         self.collisions += int(collided)
         return Step(odom, bool(collided))
@@ -138,16 +139,3 @@ class Simulation:
         """A laser scan at the current true pose (noisy if the simulation has an rng)."""
         self._last_scan_step = self.steps
         return self.laser.scan(self.world, self._pose, self.rng)
-
-
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    th = (a[2] + b[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], th])
-
-
-def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    th = (b[2] - a[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([c * dx + s * dy, -s * dx + c * dy, th])
