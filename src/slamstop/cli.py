@@ -304,7 +304,11 @@ _COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="slamstop", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="slamstop",
+        description="slamstop: uncertainty-driven stopping criteria for active graph-SLAM "
+        "(Placed & Castellanos, IAV 2022). See README.md and docs/.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for add in _COMMANDS:
         add(sub)
