@@ -75,6 +75,28 @@ def _nearest_within(ref, order, starts, ox, oy, cell, nbx, nby, wx, wy):
 
 
 @nb.njit(cache=True)
+def _bounds(pts):
+    """(min, max) per column of (n, 2) points (n >= 1): the same values as
+    ``pts.min(axis=0)`` / ``pts.max(axis=0)`` (min and max are exact), in one pass."""
+    lo = np.empty(2)
+    hi = np.empty(2)
+    lo[0] = hi[0] = pts[0, 0]
+    lo[1] = hi[1] = pts[0, 1]
+    for i in range(1, pts.shape[0]):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        if x < lo[0]:
+            lo[0] = x
+        if x > hi[0]:
+            hi[0] = x
+        if y < lo[1]:
+            lo[1] = y
+        if y > hi[1]:
+            hi[1] = y
+    return lo, hi
+
+
+@nb.njit(cache=True)
 def _stamp_grid(cells_x, cells_y, sub, nx, ny, kernels):
     """Max-composite of precomputed kernels: reference point k lies in cell (cells_x[k],
     cells_y[k]) at sub-cell position ``sub[k]`` (index into ``kernels``)."""
@@ -467,8 +489,10 @@ class CorrelativeScanMatcher:
         n_half = int(math.ceil(window_theta / self.angle_resolution))
         dth = np.arange(-n_half, n_half + 1) * self.angle_resolution
         w = int(math.ceil(window_xy / res))
-        H = self._levels_for(w, len(dth), len(q), ref, q)
-        lat = self._lattice(ref, q, g, dth, w, H)
+        ref = np.ascontiguousarray(ref)
+        bounds = _bounds(ref)  # the reference's extent, used by the levels, lattice and refinement
+        H = self._levels_for(w, len(dth), len(q), ref, q, bounds)
+        lat = self._lattice(ref, q, g, dth, w, H, bounds)
         if lat is None:
             return None
         ox, oy, hi, ixs, iys = lat
@@ -490,7 +514,7 @@ class CorrelativeScanMatcher:
             return None
         if refine:
             nrm = None if reference_normals is None else np.asarray(reference_normals, float).reshape(-1, 2)
-            pose = self._refine(ref, q, pose, nrm)
+            pose = self._refine(ref, q, pose, nrm, bounds[0])
         cov = self._covariance(grid, ox, oy, q, pose, score)
         pose[2] = (pose[2] + math.pi) % (2 * math.pi) - math.pi
         return MatchResult(pose=pose, score=score, covariance=cov, n_points=len(q))
@@ -548,10 +572,12 @@ class CorrelativeScanMatcher:
         sub = (fx - cx * S) * S + (fy - cy * S)
         return _stamp_grid(cx, cy, sub, nx, ny, ks)
 
-    def _levels_for(self, w: int, n_angles: int, n_points: int, ref: np.ndarray, q: np.ndarray) -> int:
+    def _levels_for(self, w: int, n_angles: int, n_points: int, ref: np.ndarray, q: np.ndarray, bounds=None) -> int:
         """Number of coarse levels: balances building the levels (cost ~ levels x grid cells)
-        against scoring the roots of the search (cost ~ angles x roots x points)."""
-        ext = np.minimum(np.ptp(ref, axis=0), 2.0 * np.max(np.abs(q)) + 2 * w * self.resolution)
+        against scoring the roots of the search (cost ~ angles x roots x points).
+        ``bounds``: (min, max) of ``ref`` per axis if already known."""
+        ptp = np.ptp(ref, axis=0) if bounds is None else bounds[1] - bounds[0]
+        ext = np.minimum(ptp, 2.0 * np.max(np.abs(q)) + 2 * w * self.resolution)
         cells = float(np.prod(ext / self.resolution + 1.0))
         best_h, best_c = 0, math.inf
         h_max = min(self.levels, max(0, int(math.floor(math.log2(max(2 * w, 1))))))
@@ -562,7 +588,7 @@ class CorrelativeScanMatcher:
                 best_h, best_c = h, cost
         return best_h
 
-    def _lattice(self, ref, q, g, dth, w, H):
+    def _lattice(self, ref, q, g, dth, w, H, bounds=None):
         """Grid origin and extent for a search, and the rasterised rotated query points.
 
         The grid covers where the query points can land (all angles, shifts up to ``w``
@@ -577,8 +603,9 @@ class CorrelativeScanMatcher:
         wx = g[0] + c * q[None, :, 0] - s * q[None, :, 1]
         wy = g[1] + s * q[None, :, 0] + c * q[None, :, 1]
         reach = (w + 1) * res + pad
-        lo = np.maximum(ref.min(axis=0) - pad, [wx.min() - reach, wy.min() - reach])
-        hi = np.minimum(ref.max(axis=0) + pad, [wx.max() + reach, wy.max() + reach])
+        rlo, rhi = (ref.min(axis=0), ref.max(axis=0)) if bounds is None else bounds
+        lo = np.maximum(rlo - pad, [wx.min() - reach, wy.min() - reach])
+        hi = np.minimum(rhi + pad, [wx.max() + reach, wy.max() + reach])
         if np.any(hi <= lo):
             return None
         lo = lo - (1 << H) * res
@@ -597,7 +624,8 @@ class CorrelativeScanMatcher:
         iys = np.floor((wy - oy) / self.resolution).astype(np.int64)
         return ixs, iys
 
-    def _refine(self, ref: np.ndarray, q: np.ndarray, pose: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
+    def _refine(self, ref: np.ndarray, q: np.ndarray, pose: np.ndarray, normals: np.ndarray | None = None,
+                ref_min: np.ndarray | None = None) -> np.ndarray:
         """Point-to-line Gauss-Newton (ICP) from the lattice optimum.
 
         The lattice fixes the pose to one cell and one angle step; this moves it to the
@@ -614,7 +642,7 @@ class CorrelativeScanMatcher:
         # nearest reference point within the gate (numba, see _nearest_within; it replaced a
         # k-d tree, whose construction per match was the refinement's main cost)
         ref = np.ascontiguousarray(ref, dtype=float)
-        lo = ref.min(axis=0)
+        lo = ref.min(axis=0) if ref_min is None else ref_min
         b = np.floor((ref - lo) / gate).astype(np.int64)
         nbx, nby = int(b[:, 0].max()) + 1, int(b[:, 1].max()) + 1
         key = b[:, 0] * nby + b[:, 1]
