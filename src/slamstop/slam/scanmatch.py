@@ -674,21 +674,36 @@ class CorrelativeScanMatcher:
             return pose
         return cur
 
-    def _covariance(self, grid, ox, oy, q, pose, score):
+    def _cov_lattice(self):
+        """(shifts, dth, X) of the covariance lattice: cell shifts, angle offsets and the
+        (3, n) lattice points (x, y, theta offsets). They depend only on the matcher's
+        settings, so they are built once (and again if a setting changes)."""
+        key = (self.resolution, self.cov_window, self.cov_angle_steps, self.angle_resolution)
+        cached = getattr(self, "_cov_lattice_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         res = self.resolution
         step = 3  # sample every third cell
         n_t = max(2, int(round(self.cov_window / (step * res))))
         shifts = np.arange(-n_t, n_t + 1) * step
         na = self.cov_angle_steps
         dth = np.arange(-na, na + 1) * self.angle_resolution
+        A, U, V = np.meshgrid(dth, shifts * res, shifts * res, indexing="ij")
+        X = np.stack([U.ravel(), V.ravel(), A.ravel()])
+        for a in (dth, X):  # (shifts stays writeable: the numba kernel is compiled for that)
+            a.flags.writeable = False
+        self._cov_lattice_cache = (key, (shifts, dth, X))
+        return shifts, dth, X
+
+    def _covariance(self, grid, ox, oy, q, pose, score):
+        res = self.resolution
+        shifts, dth, X = self._cov_lattice()
         ixs, iys = self._rasterise(q, pose, dth, ox, oy)
         surf = _surface(grid, ixs, iys, shifts, shifts)
         n_eff = len(q) / self.point_correlation
         smax = surf.max()
         w = np.exp(n_eff * (surf - smax))
-        A, U, V = np.meshgrid(dth, shifts * res, shifts * res, indexing="ij")
         W = w.sum()
-        X = np.stack([U.ravel(), V.ravel(), A.ravel()])
         ww = w.ravel() / W
         mu = X @ ww
         D = X - mu[:, None]
