@@ -48,3 +48,9 @@ def test_config_dump(capsys):
                                         "gamma:threshold=2,window=3"]
     assert doc["explore"]["max_v"] == 0.2
     assert isinstance(doc["slam"], dict) and len(doc["slam"]) > 5
+
+
+def test_config_dump_unknown_preset_is_one_line_exit_2(capsys):
+    assert main(["config", "dump", "--preset", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown preset 'nope' (have: paper" in err
