@@ -135,38 +135,121 @@ def test_room_exploration_is_reproducible_and_covers_the_room() -> None:
     assert [r.to_dict() for r in c.records] != ra[: len(c.records)]
 
 
-def test_safety_stop_on_arcs_against_brute_force() -> None:
-    from slamstop.explore.agent import _arc_unsafe
-
+def _wall_grid():
     res = 0.05
     occ = np.zeros((60, 60), dtype=bool)
     occ[:, 40] = True  # a wall at x = 2.0 .. 2.05
+    occ[10, 10:20] = True  # and a short one at y = 0.5 .. 0.55
+    return occ, res
+
+
+def _brute_clearance(occ, res, px, py):
     rc = np.argwhere(occ)
-    centres = np.column_stack([(rc[:, 1] + 0.5) * res, (rc[:, 0] + 0.5) * res])
+    lo = rc[:, ::-1] * res  # (x0, y0) of each occupied square
+    dx = np.maximum(np.maximum(lo[:, 0] - px, px - lo[:, 0] - res), 0.0)
+    dy = np.maximum(np.maximum(lo[:, 1] - py, py - lo[:, 1] - res), 0.0)
+    return float(np.min(np.hypot(dx, dy)))
+
+
+def test_clearance_is_the_distance_to_the_nearest_occupied_square() -> None:
+    from slamstop.explore.agent import _clearance
+
+    occ, res = _wall_grid()
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        x, y = rng.uniform(0.0, 3.0), rng.uniform(0.0, 3.0)
+        want = min(_brute_clearance(occ, res, x, y), 0.3)
+        assert _clearance(occ, 0.0, 0.0, res, x, y, 0.3) == pytest.approx(want, abs=1e-12)
+    assert _clearance(occ, 0.0, 0.0, res, 2.02, 1.0, 0.3) == 0.0  # inside the wall
+
+
+def test_safety_stop_on_arcs_against_brute_force() -> None:
+    from slamstop.explore.agent import _arc_unsafe
+
+    occ, res = _wall_grid()
 
     def brute(x, y, th, v, w, horizon=0.25, radius=0.22):
-        def near(px, py):
-            return bool(np.any(np.hypot(centres[:, 0] - px, centres[:, 1] - py) < radius))
-        if near(x, y):
-            return False
+        limit = min(radius, _brute_clearance(occ, res, x, y) - 1e-3)
         for k in range(1, int(math.ceil(horizon / 0.05)) + 1):
-            s = 0.05 * k
+            s = math.copysign(0.05 * k, v)
             if abs(w) < 1e-6:
                 px, py = x + s * math.cos(th), y + s * math.sin(th)
             else:
                 r = v / w
                 px = x + r * (math.sin(th + s / r) - math.sin(th))
                 py = y - r * (math.cos(th + s / r) - math.cos(th))
-            if near(px, py):
+            if _brute_clearance(occ, res, px, py) < limit:
                 return True
         return False
 
     rng = np.random.default_rng(0)
     seen = set()
-    for _ in range(300):
-        x, y, th = rng.uniform(1.2, 1.9), rng.uniform(0.5, 2.5), rng.uniform(-math.pi, math.pi)
-        v, w = rng.uniform(0.05, 0.2), rng.choice([0.0, rng.uniform(-0.8, 0.8)])
+    for _ in range(400):
+        x, y, th = rng.uniform(1.2, 1.95), rng.uniform(0.2, 2.5), rng.uniform(-math.pi, math.pi)
+        v = rng.uniform(0.05, 0.2) * rng.choice([1.0, -1.0])
+        w = rng.choice([0.0, rng.uniform(-0.8, 0.8)])
         want = brute(x, y, th, v, w)
         assert _arc_unsafe(occ, 0.0, 0.0, res, x, y, th, v, w, 0.25, 0.22) == want
         seen.add(want)
     assert seen == {True, False}
+
+
+def test_safety_stop_near_a_wall_allows_away_and_along_but_not_nearer() -> None:
+    from slamstop.explore.agent import _arc_unsafe
+
+    occ, res = _wall_grid()
+    x, y = 1.85, 1.5  # 0.15 m from the wall's face at x = 2.0: already inside 0.22 m
+
+    def unsafe(th, v=0.2, w=0.0):
+        return bool(_arc_unsafe(occ, 0.0, 0.0, res, x, y, th, v, w, 0.25, 0.22))
+
+    assert unsafe(0.0)  # straight at the wall
+    assert unsafe(0.5)  # obliquely at it
+    assert not unsafe(math.pi)  # straight away from it
+    assert not unsafe(math.pi / 2)  # along it
+    assert not unsafe(-math.pi / 2)
+    assert unsafe(math.pi, v=-0.05)  # backing into it
+    assert not unsafe(0.0, v=-0.05)  # backing away from it
+    # far from everything, nothing is unsafe; 0.30 m ahead of the wall, driving at it is
+    assert not bool(_arc_unsafe(occ, 0.0, 0.0, res, 1.0, 1.5, 0.0, 0.2, 0.0, 0.25, 0.22))
+    assert bool(_arc_unsafe(occ, 0.0, 0.0, res, 1.70, 1.5, 0.0, 0.2, 0.0, 0.25, 0.22))
+
+
+def _two_rooms(door: float, res: float = 0.05):
+    """Two 3 x 3 m rooms side by side (x in [0, 3] and [3.1, 6.1]), one door of width ``door``
+    in the wall between them; the robot starts in the left room."""
+    from slamstop.sim import World
+
+    n_x, n_y = int(round(6.3 / res)), int(round(3.2 / res))
+    occ = np.zeros((n_y, n_x), dtype=bool)
+    occ[:2, :] = occ[-2:, :] = True
+    occ[:, :2] = occ[:, -2:] = True
+    wall = slice(int(round(3.1 / res)), int(round(3.2 / res)))
+    occ[:, wall] = True
+    lo, hi = int(round((1.6 - door / 2) / res)), int(round((1.6 + door / 2) / res))
+    occ[lo:hi, wall] = False
+    return World(occ, res, (0.0, 0.0), start=(1.0, 1.6, 0.0), name="two rooms")
+
+
+def test_a_door_too_narrow_for_the_margin_is_passed_without_it() -> None:
+    """No frontier is reachable keeping the safety margin: the step plans and drives without it,
+    through the door, and the next steps use the margin again."""
+    from slamstop.bench.run import run_exploration
+    from slamstop.explore.maps import MapView, costmap
+
+    cfg = ExploreConfig(safety_margin=0.3)  # lethal 0.535 m from a cell centre: the 0.8 m door is
+    world = _two_rooms(0.8)                 # closed with the margin, open (0.235 m) without it
+    view = MapView(~world.occupied, world.occupied, np.ones_like(world.occupied), world.resolution, world.origin)
+    door = world.cell_of(3.15, 1.6)
+    assert not np.isfinite(costmap(view, cfg).cost[door])
+    assert np.isfinite(costmap(view, ExploreConfig(safety_margin=0.0)).cost[door])
+
+    res = run_exploration(world, seed=0, max_time=30.0, config=cfg)
+    outcomes = res.agent.outcomes
+    margins = [o.safety_margin for o in outcomes if o.kind != "recovery"]
+    assert 0.0 in margins and 0.3 in margins
+    assert res.sim.collisions == 0
+    assert np.array(res.robot.scan_truth)[:, 0].max() > 3.4  # it went through the door
+    # a relaxed step is followed by steps with the margin (it is per step, not sticky)
+    k = margins.index(0.0)
+    assert 0.3 in margins[k + 1:]

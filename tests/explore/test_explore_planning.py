@@ -117,7 +117,11 @@ def test_costmap_lethal_and_unknown_cells() -> None:
     cm = costmap(view, cfg)
     r, c = np.mgrid[0:40, 0:40]
     d = np.hypot(r - 20, c - 20) * res
-    lethal = d < cfg.robot_radius + res / math.sqrt(2.0)
+    lethal = d < cfg.robot_radius + cfg.safety_margin + res / math.sqrt(2.0)
+    assert lethal.sum() > (d < cfg.robot_radius + res / math.sqrt(2.0)).sum()
+    # a lethal-free cell centre keeps the body safety_margin off the obstacle's square
+    sq = np.hypot(np.maximum(np.abs(c - 20) * res - res / 2, 0), np.maximum(np.abs(r - 20) * res - res / 2, 0))
+    assert sq[~lethal].min() >= cfg.robot_radius + cfg.safety_margin - 1e-12
     assert np.all(np.isinf(cm.cost[lethal]))
     assert np.all(np.isinf(cm.cost[:, :3]))
     ok = ~lethal & free

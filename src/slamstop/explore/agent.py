@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol, runtime_checkable
 
 import numba as nb
@@ -41,7 +41,7 @@ from ..stopping import Monitor, StepRecord
 from .config import ExploreConfig
 from .follower import PurePursuit
 from .frontiers import Blacklist, Frontier, find_frontiers, frontier_cells
-from .maps import Costmap, MapView, costmap
+from .maps import Costmap, MapView, costmap, lethal_distance
 from .planning import astar, densify, dijkstra, extract_path, path_blocked, path_length, smooth_path
 from .utility import UtilityModel, odometry_information, rank
 
@@ -83,7 +83,9 @@ class StepOutcome:
     ``explored``, ``unexplored`` (reached, but the frontier is still there), ``blocked``,
     ``no_progress``, ``timeout``, ``collision``, ``time_limit``, or for recoveries ``turned``
     and ``escaped``; ``goal``: the goal (x, y) in the map frame; ``utility``: U of the chosen
-    candidate's hypothetical graph; ``candidates``: how many were scored.
+    candidate's hypothetical graph; ``candidates``: how many were scored; ``safety_margin``:
+    the margin (m) the step planned and drove with (0 when no frontier was reachable with
+    the configured one, see :meth:`ActiveSlamAgent.step`).
     """
 
     kind: str
@@ -93,6 +95,7 @@ class StepOutcome:
     end_time: float
     utility: float | None
     candidates: int
+    safety_margin: float | None = None
 
 
 _FAILED = ("blocked", "no_progress", "timeout", "collision")
@@ -145,6 +148,7 @@ class ActiveSlamAgent:
         self._grid_poses = np.zeros((0, 3))
         self._deadline = math.inf
         self._view: MapView | None = None
+        self._step_cfg = self.cfg  # the settings of the current step (see step())
         self._sense(force=True)
 
     # ------------------------------------------------------------------ state
@@ -238,29 +242,22 @@ class ActiveSlamAgent:
             return self._emit(self._recover_turn(t0), 0, None)
         self._update_grid(full=True)
         view = self.view
-        cm = costmap(view, self.cfg)
         pose = self.pose_estimate()
         start = tuple(int(v) for v in view.cell_of(pose[:2])[0])
         if not view.inside(np.array(start))[0]:
             raise ConfigError("the robot is outside its own map")  # cannot happen: scans grow it
-        reach, parent = dijkstra(cm.cost, start)  # type: ignore[arg-type]
-        frontiers = [f for f in find_frontiers(view, min_cells=self.cfg.min_frontier_cells, reach_cost=reach,
-                                               preferred=cm.preferred, search_radius=self.cfg.goal_search_radius)]
-        goals = [f for f in frontiers if f.goal is not None and f.goal_xy not in self.blacklist]
-        if not goals and any(f.goal is not None for f in frontiers) and \
-                len(self.records) - self._last_clear >= self.cfg.blacklist_retry_steps:
-            # every reachable frontier failed once: forget the failures and retry them (the
-            # map has changed since), at most once every blacklist_retry_steps steps
-            self.blacklist.clear()
-            self._last_clear = len(self.records)
-            goals = [f for f in frontiers if f.goal is not None]
-        goals.sort(key=lambda f: f.goal_cost)
-        goals = goals[: self.cfg.max_candidates]
-        kind = "frontier"
-        targets: list[tuple[tuple[int, int], Frontier | None]] = [(f.goal, f) for f in goals]  # type: ignore[misc]
-        if not targets:
-            kind = "revisit"
-            targets = [(g, None) for g in self._revisit_goals(view, reach, pose)]
+        self._step_cfg = self.cfg
+        cm, parent, frontiers, kind, targets = self._plan(view, start, pose, self.cfg)
+        if kind != "frontier" and self.cfg.safety_margin > 0:
+            # no frontier reachable keeping the safety margin (a door narrower than the
+            # margin allows, or a room whose door the map now shows narrower): if there is
+            # one without it, plan and drive this step on the map's exact geometry (the
+            # safety stop still never lets the robot nearer to an obstacle)
+            relaxed = replace(self.cfg, safety_margin=0.0)
+            plan = self._plan(view, start, pose, relaxed)
+            if plan[4] and (plan[3] == "frontier" or not targets):
+                self._step_cfg = relaxed
+                cm, parent, frontiers, kind, targets = plan
         if not targets:
             outcome = None
             if not math.isfinite(cm.cost[start]):
@@ -282,8 +279,32 @@ class ActiveSlamAgent:
             status = self._look_at(frontier)
         if status in _FAILED or status == "unexplored":
             self.blacklist.add(goal_xy)
-        outcome = StepOutcome(kind, status, goal_xy, t0, self.time, chosen.utility, len(scored))  # type: ignore[arg-type]
+        outcome = StepOutcome(kind, status, goal_xy, t0, self.time, chosen.utility, len(scored),  # type: ignore[arg-type]
+                              self._step_cfg.safety_margin)
         return self._emit(outcome, len(frontiers), chosen.utility)
+
+    def _plan(self, view: MapView, start: tuple[int, int], pose: np.ndarray, cfg: ExploreConfig):
+        """Costmap, Dijkstra parents, frontiers, step kind and goal targets under ``cfg``."""
+        cm = costmap(view, cfg)
+        reach, parent = dijkstra(cm.cost, start)  # type: ignore[arg-type]
+        frontiers = [f for f in find_frontiers(view, min_cells=cfg.min_frontier_cells, reach_cost=reach,
+                                               preferred=cm.preferred, search_radius=cfg.goal_search_radius)]
+        goals = [f for f in frontiers if f.goal is not None and f.goal_xy not in self.blacklist]
+        if not goals and any(f.goal is not None for f in frontiers) and \
+                len(self.records) - self._last_clear >= cfg.blacklist_retry_steps:
+            # every reachable frontier failed once: forget the failures and retry them (the
+            # map has changed since), at most once every blacklist_retry_steps steps
+            self.blacklist.clear()
+            self._last_clear = len(self.records)
+            goals = [f for f in frontiers if f.goal is not None]
+        goals.sort(key=lambda f: f.goal_cost)
+        goals = goals[: cfg.max_candidates]
+        kind = "frontier"
+        targets: list[tuple[tuple[int, int], Frontier | None]] = [(f.goal, f) for f in goals]  # type: ignore[misc]
+        if not targets:
+            kind = "revisit"
+            targets = [(g, None) for g in self._revisit_goals(view, reach, pose)]
+        return cm, parent, frontiers, kind, targets
 
     def _utility_model(self, view: MapView) -> UtilityModel:
         s = self.slam
@@ -358,7 +379,7 @@ class ActiveSlamAgent:
                 rest = follower.path[follower._index:]
                 ahead = rest[np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rest, axis=0).T))]) < 3.0] \
                     if len(rest) > 1 else rest
-                lethal_cells = (cfg.robot_radius + view.resolution / math.sqrt(2.0)) / view.resolution
+                lethal_cells = lethal_distance(self._step_cfg, view.resolution) / view.resolution
                 if path_blocked(view.occupied, view.cell_of(ahead[1:] if len(ahead) > 1 else ahead),
                                 lethal_cells) >= 0:
                     new_path = self._replan(view, pose, goal_xy)
@@ -375,10 +396,10 @@ class ActiveSlamAgent:
                     return "timeout"
 
     def _unsafe(self, pose: np.ndarray, v: float, w: float) -> bool:
-        """True if the arc of ``(v, w)`` brings the body within ``safety_margin`` of a mapped
-        obstacle in the next ``safety_horizon`` metres (checked every 5 cm), unless the robot
-        already stands that close (then only moving is allowed, to get out)."""
-        cfg = self.cfg
+        """True if the arc of ``(v, w)`` (backwards when ``v < 0``) brings the body within
+        ``safety_margin`` of a mapped obstacle cell in the next ``safety_horizon`` metres
+        (checked every 5 cm), or, when the robot already stands that close, any nearer."""
+        cfg = self._step_cfg
         view = self.view
         return bool(_arc_unsafe(view.occupied, view.origin[0], view.origin[1], view.resolution,
                                 float(pose[0]), float(pose[1]), float(pose[2]), float(v), float(w),
@@ -390,7 +411,7 @@ class ActiveSlamAgent:
                            goal_tolerance=c.goal_tolerance, turn_in_place=c.turn_in_place)
 
     def _replan(self, view: MapView, pose: np.ndarray, goal_xy: np.ndarray) -> np.ndarray | None:
-        cm = costmap(view, self.cfg)
+        cm = costmap(view, self._step_cfg)
         start = tuple(int(v) for v in view.cell_of(pose[:2])[0])
         goal = tuple(int(v) for v in view.cell_of(goal_xy)[0])
         ins = view.inside(np.array([start, goal]))
@@ -469,6 +490,8 @@ class ActiveSlamAgent:
         for _ in range(n):
             if self.time >= self._deadline - 1e-9:
                 break
+            if self._unsafe(self.pose_estimate(), -0.05, 0.0):
+                break  # a mapped obstacle behind
             odom, collided = self.robot.step(-0.05, 0.0)
             self.odom = compose_one(self.odom, odom)
             self._sense()
@@ -491,17 +514,23 @@ class ActiveSlamAgent:
         k = int(np.argmin(reach[rr, cc]))
         path = view.center_of(extract_path(parent, (int(rr[k]), int(cc[k]))))
         path[0] = pose[:2]
+        goal = (float(path[-1, 0]), float(path[-1, 1]))
         follower = self._follower(path)
         t_end = self.time + 10.0
         while self.time < min(t_end, self._deadline - 1e-9):
             p = self.pose_estimate()
             if follower.reached(p):
-                return StepOutcome("recovery", "escaped", tuple(path[-1]), t0, self.time, None, 0)  # type: ignore[arg-type]
+                return StepOutcome("recovery", "escaped", goal, t0, self.time, None, 0)  # type: ignore[arg-type]
             v, w = follower.command(p)
-            if self._control(0.5 * v, w):
+            v *= 0.5
+            if v > 0 and self._unsafe(p, v, w):
+                v = 0.0  # the way out must not lead nearer to an obstacle: turn instead
+                if abs(w) < 0.3:
+                    w = math.copysign(0.3, w if w != 0 else 1.0)
+            if self._control(v, w):
                 self._backup()
                 return StepOutcome("recovery", "collision", None, t0, self.time, None, 0)
-        return StepOutcome("recovery", "timeout", tuple(path[-1]), t0, self.time, None, 0)  # type: ignore[arg-type]
+        return StepOutcome("recovery", "timeout", goal, t0, self.time, None, 0)  # type: ignore[arg-type]
 
     def _recover_turn(self, t0: float) -> StepOutcome:
         """Nothing to go to: turn on the spot until the laser has seen all around
@@ -541,34 +570,43 @@ class ActiveSlamAgent:
 
 
 @nb.njit(cache=True)
-def _near_occupied(occ, ox, oy, res, x, y, radius):
+def _clearance(occ, ox, oy, res, x, y, cap):
+    """Distance (m) from ``(x, y)`` to the nearest occupied cell *square* (0 inside one),
+    or ``cap`` if none is closer than ``cap``."""
     ny, nx = occ.shape
     r0 = int(math.floor((y - oy) / res))
     c0 = int(math.floor((x - ox) / res))
-    reach = int(math.ceil(radius / res)) + 1
-    for r in range(r0 - reach, r0 + reach + 1):
-        if r < 0 or r >= ny:
+    reach = int(math.ceil(cap / res)) + 1
+    best2 = cap * cap
+    half = 0.5 * res
+    for r in range(max(r0 - reach, 0), min(r0 + reach + 1, ny)):
+        dy = max(abs(oy + (r + 0.5) * res - y) - half, 0.0)
+        if dy * dy >= best2:
             continue
-        cy = oy + (r + 0.5) * res
-        for c in range(c0 - reach, c0 + reach + 1):
-            if c < 0 or c >= nx or not occ[r, c]:
+        for c in range(max(c0 - reach, 0), min(c0 + reach + 1, nx)):
+            if not occ[r, c]:
                 continue
-            cx = ox + (c + 0.5) * res
-            if (cx - x) ** 2 + (cy - y) ** 2 < radius * radius:
-                return True
-    return False
+            dx = max(abs(ox + (c + 0.5) * res - x) - half, 0.0)
+            d2 = dx * dx + dy * dy
+            if d2 < best2:
+                best2 = d2
+    return math.sqrt(best2)
 
 
 @nb.njit(cache=True)
 def _arc_unsafe(occ, ox, oy, res, x, y, th, v, w, horizon, radius):
-    """Cell centres of occupied cells closer than ``radius`` to points of the arc of (v, w)
-    every 5 cm up to ``horizon`` metres; False if the start point is already that close."""
-    if _near_occupied(occ, ox, oy, res, x, y, radius):
-        return False
+    """True if a point of the arc of ``(v, w)`` (forward or backward with the sign of ``v``),
+    sampled every 5 cm up to ``horizon`` metres, is closer than ``radius`` to an occupied cell
+    square *and* closer than the start point is (1 mm tolerance): a robot already within
+    ``radius`` may move away or along, never nearer."""
+    cap = radius + res
+    d0 = _clearance(occ, ox, oy, res, x, y, cap)
+    limit = min(radius, d0 - 1e-3)
     n = int(math.ceil(horizon / 0.05))
+    sign = 1.0 if v >= 0 else -1.0
     for k in range(1, n + 1):
-        s = 0.05 * k
-        if abs(w) < 1e-6:
+        s = sign * 0.05 * k
+        if abs(w) < 1e-6 or abs(v) < 1e-9:
             px = x + s * math.cos(th)
             py = y + s * math.sin(th)
         else:
@@ -576,6 +614,6 @@ def _arc_unsafe(occ, ox, oy, res, x, y, th, v, w, horizon, radius):
             t = th + s / rad
             px = x + rad * (math.sin(t) - math.sin(th))
             py = y - rad * (math.cos(t) - math.cos(th))
-        if _near_occupied(occ, ox, oy, res, px, py, radius):
+        if _clearance(occ, ox, oy, res, px, py, cap) < limit:
             return True
     return False

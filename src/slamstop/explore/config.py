@@ -77,8 +77,9 @@ class ExploreConfig:
     #: exploitation (no frontier left): revisit candidates are old nodes at least this far (m)
     #: from the robot, at most ``max_candidates`` of them spread over the graph
     revisit_min_distance: float = 2.0
-    #: safety: forward motion stops (the robot turns) when the commanded arc would bring the
-    #: body within ``safety_margin`` (m) of a mapped obstacle in the next ``safety_horizon`` (m)
+    #: safety: motion stops (the robot turns) when the commanded arc would bring the body
+    #: within ``safety_margin`` (m) of a mapped obstacle cell's square in the next
+    #: ``safety_horizon`` (m), or nearer to it when it already stands that close
     safety_margin: float = 0.02
     safety_horizon: float = 0.25
     #: recovery: after a collision or when the planner finds no path, back up this far (m)

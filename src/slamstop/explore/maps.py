@@ -7,8 +7,9 @@ at ``origin + ((c + 0.5) res, (r + 0.5) res)``.
 The costmap (:func:`costmap`) gives every cell the cost of entering it, per cell of travel:
 
 * ``inf`` for unknown cells, cells that are not free, and *lethal* cells whose centre is closer
-  than ``robot_radius + res/√2`` to the centre of an occupied cell (a disk robot there may
-  touch it);
+  than :func:`lethal_distance` ``= robot_radius + safety_margin + res/√2`` to the centre of an
+  occupied cell (a disk robot there may come within ``safety_margin`` of its square, where the
+  follower's safety stop would stop it: the planner never plans where the robot may not go);
 * otherwise ``1 + obstacle_cost · exp(-(c - c0) / decay)`` with ``c`` the clearance (distance
   to the nearest occupied cell centre), ``c0 = robot_radius + inflation_margin``, capped at
   ``1 + 4 · obstacle_cost`` inside the margin, plus ``unknown_cost`` for free cells within
@@ -28,7 +29,7 @@ from scipy import ndimage
 from ..errors import ConfigError
 from .config import ExploreConfig
 
-__all__ = ["MapView", "costmap", "Costmap"]
+__all__ = ["MapView", "costmap", "Costmap", "lethal_distance"]
 
 
 def _logit(p: float) -> float:
@@ -133,6 +134,11 @@ class Costmap:
     lethal_distance: float
 
 
+def lethal_distance(config: ExploreConfig, resolution: float) -> float:
+    """Cell centres closer than this (m) to an occupied cell centre are not traversable."""
+    return config.robot_radius + config.safety_margin + resolution / math.sqrt(2.0)
+
+
 def costmap(view: MapView, config: ExploreConfig | None = None) -> Costmap:
     """The planner's costmap of ``view`` (see the module docstring)."""
     cfg = config or ExploreConfig()
@@ -141,7 +147,7 @@ def costmap(view: MapView, config: ExploreConfig | None = None) -> Costmap:
         clearance = ndimage.distance_transform_edt(~view.occupied) * res
     else:
         clearance = np.full(view.shape, np.inf)
-    lethal = cfg.robot_radius + res / math.sqrt(2.0)
+    lethal = lethal_distance(cfg, res)
     c0 = cfg.robot_radius + cfg.inflation_margin
     with np.errstate(over="ignore"):
         extra = cfg.obstacle_cost * np.exp(-(clearance - c0) / cfg.obstacle_cost_decay)
