@@ -15,6 +15,7 @@ fairer measure of speed, and "CPU RTF" = simulated time / CPU time.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -49,8 +50,8 @@ def main() -> int:
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
     cfg = ExploreConfig(utility=args.utility)
-    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM | load |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     results = []
     def one(name: str, seed: int, cfg: ExploreConfig) -> tuple[dict, object, float, float, str]:
         world = load_world(WORLDS[name], seed)
@@ -90,7 +91,8 @@ def main() -> int:
             rows.append(f"| {name} | {seed} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} | "
                         f"{g.n_nodes} | {g.n_loop_closures} | {truth['ate_rmse_m']:.3f} | {res.sim_time_s:.0f} | {wall:.1f} | "
                         f"{rtf:.1f} | {res.cpu_time_s:.1f} | {cpu_rtf:.1f} | "
-                        f"{100 * slam_s / wall:.0f} % | {res.sim_time_s / max(wall - slam_s, 1e-9):.0f} |")
+                        f"{100 * slam_s / wall:.0f} % | {res.sim_time_s / max(wall - slam_s, 1e-9):.0f} | "
+                        f"{os.getloadavg()[0]:.1f} |")
             print(rows[-1], flush=True)
     compare = []
     if not args.no_compare and args.utility != "dopt":
@@ -125,8 +127,10 @@ def main() -> int:
         "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; ATE = RMS "
         "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
-        "i.e. simulator + mapping + explorer. The machine has 2 cores shared with other jobs: wall "
-        f"times vary by up to 2x between runs. Code: commit {git_commit()}.\n")
+        "i.e. simulator + mapping + explorer; load = the machine's 1-minute load average at the end of the "
+        "run. The machine has 2 cores (hardware threads) shared with other jobs: with a second busy "
+        "process the CPU time of the same run grows by 1.3-1.6x (shared core), so only runs at a load "
+        f"near 1 measure the code alone. Code: commit {git_commit()}.\n")
     body = "\n".join(head + rows + compare)
     if args.write:
         write_section(args.write, SECTION, body)
