@@ -15,8 +15,10 @@ fairer measure of speed, and "CPU RTF" = simulated time / CPU time.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -39,41 +41,60 @@ WORLDS = {
 }
 
 
+def one(name: str, seed: int, utility: str, max_time: float) -> dict:
+    """One timed exploration; the table row's numbers."""
+    world = load_world(WORLDS[name], seed)
+    world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
+    t85: list[float] = []
+    spent = [0.0, 0.0]
+
+    def on_step(res, rec, t85=t85, spent=spent) -> None:  # noqa: ANN001
+        # coverage after every step for the time to 85 %; its cost is subtracted below
+        t, c = time.perf_counter(), time.process_time()
+        if not t85 and res.truth()["coverage"] >= 0.85:
+            t85.append(rec.time_s)
+        spent[0] += time.perf_counter() - t
+        spent[1] += time.process_time() - c
+
+    c0 = time.process_time()
+    res = run_exploration(world, seed=seed, max_time=max_time, config=ExploreConfig(utility=utility),
+                          truth_every_step=False, on_step=on_step)
+    cpu = time.process_time() - c0 - spent[1]
+    wall = res.wall_time_s - spent[0]
+    truth = res.truth()
+    g = res.agent.slam.graph
+    return {"name": name, "seed": seed, "coverage": truth["coverage"], "ate": truth["ate_rmse_m"],
+            "collisions": res.sim.collisions, "t85": f"{t85[0]:.0f}" if t85 else "never",
+            "nodes": g.n_nodes, "closures": g.n_loop_closures, "sim": res.sim_time_s, "wall": wall,
+            "cpu": cpu, "slam": res.agent.slam_seconds, "load": os.getloadavg()[0]}
+
+
+def _one(args: tuple) -> dict:
+    return one(*args)
+
+
+def row(r: dict) -> str:
+    return (f"| {r['name']} | {r['seed']} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} | "
+            f"{r['nodes']} | {r['closures']} | {r['ate']:.3f} | {r['sim']:.0f} | {r['wall']:.1f} | "
+            f"{r['sim'] / r['wall']:.1f} | {r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | "
+            f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | {r['load']:.1f} |")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", type=Path, help="markdown file whose exploration section to (re)write")
+    ap.add_argument("--section", default=SECTION, help=f"the section heading to write (default {SECTION!r})")
     ap.add_argument("--worlds", nargs="+", default=list(WORLDS), choices=list(WORLDS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--max-time", type=float, default=1200.0)
     ap.add_argument("--utility", default="per_metre", choices=("per_metre", "dopt"))
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="runs in parallel (quality sweeps; the times are then those of a shared machine)")
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
-    cfg = ExploreConfig(utility=args.utility)
     rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM | load |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    results = []
-    def one(name: str, seed: int, cfg: ExploreConfig) -> tuple[dict, object, float, float, str]:
-        world = load_world(WORLDS[name], seed)
-        world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
-        t85: list[float] = []
-        spent = [0.0, 0.0]
-
-        def on_step(res, rec, t85=t85, spent=spent) -> None:  # noqa: ANN001
-            # coverage after every step for the time to 85 %; its cost is subtracted below
-            t, c = time.perf_counter(), time.process_time()
-            if not t85 and res.truth()["coverage"] >= 0.85:
-                t85.append(rec.time_s)
-            spent[0] += time.perf_counter() - t
-            spent[1] += time.process_time() - c
-
-        c0 = time.process_time()
-        res = run_exploration(world, seed=seed, max_time=args.max_time, config=cfg,
-                              truth_every_step=False, on_step=on_step)
-        res.cpu_time_s = time.process_time() - c0 - spent[1]
-        wall = res.wall_time_s - spent[0]
-        return res.truth(), res, wall, res.sim_time_s / wall, (f"{t85[0]:.0f}" if t85 else "never")
-
     names = []
     for name in args.worlds:
         spec = WORLDS[name]
@@ -81,36 +102,37 @@ def main() -> int:
             print(f"skip {name}: {spec} not found", file=sys.stderr)
             continue
         names.append(name)
-        for seed in args.seeds:
-            truth, res, wall, rtf, reach = one(name, seed, cfg)
-            cpu_rtf = res.sim_time_s / res.cpu_time_s
-            results.append((name, seed, truth["coverage"], res.sim.collisions, res.sim_time_s, wall, rtf, cpu_rtf,
-                            truth["ate_rmse_m"]))
-            slam_s = res.agent.slam_seconds
-            g = res.agent.slam.graph
-            rows.append(f"| {name} | {seed} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} | "
-                        f"{g.n_nodes} | {g.n_loop_closures} | {truth['ate_rmse_m']:.3f} | {res.sim_time_s:.0f} | {wall:.1f} | "
-                        f"{rtf:.1f} | {res.cpu_time_s:.1f} | {cpu_rtf:.1f} | "
-                        f"{100 * slam_s / wall:.0f} % | {res.sim_time_s / max(wall - slam_s, 1e-9):.0f} | "
-                        f"{os.getloadavg()[0]:.1f} |")
+    jobs = [(name, seed, args.utility, args.max_time) for name in names for seed in args.seeds]
+    results = []
+    if args.jobs > 1:
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            for r in pool.imap(_one, jobs):
+                results.append(r)
+                rows.append(row(r))
+                print(rows[-1], flush=True)
+    else:
+        for job in jobs:
+            results.append(one(*job))
+            rows.append(row(results[-1]))
             print(rows[-1], flush=True)
     compare = []
     if not args.no_compare and args.utility != "dopt":
         compare = ["", "The paper's ranking (argmax U, `--utility dopt`) on seed 0, same code:", "",
                    "| world | coverage at end | time to 85 % (s) | collisions |", "|---|---|---|---|"]
         for name in names:
-            truth, res, _, _, reach = one(name, 0, ExploreConfig(utility="dopt"))
-            compare.append(f"| {name} | {100 * truth['coverage']:.1f} % | {reach} | {res.sim.collisions} |")
+            r = one(name, 0, "dopt", args.max_time)
+            compare.append(f"| {name} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} |")
             print(compare[-1], flush=True)
-    cov = np.array([r[2] for r in results])
-    rtf = np.array([r[6] for r in results])
-    cpu_rtf = np.array([r[7] for r in results])
-    ate = np.array([r[8] for r in results])
-    coll = sum(r[3] for r in results)
+    cov = np.array([r["coverage"] for r in results])
+    rtf = np.array([r["sim"] / r["wall"] for r in results])
+    cpu_rtf = np.array([r["sim"] / r["cpu"] for r in results])
+    ate = np.array([r["ate"] for r in results])
+    coll = sum(r["collisions"] for r in results)
     head = [
-        "Command: `.venv/bin/python benchmarks/bench_explore.py --write docs/benchmarks.md` "
+        f"Command: `.venv/bin/python benchmarks/bench_explore.py {shlex.join(sys.argv[1:])}` "
         f"({platform.machine()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
-        f"utility `{args.utility}`, {args.max_time:.0f} s simulated per run, one process).\n",
+        f"utility `{args.utility}`, {args.max_time:.0f} s simulated per run, "
+        f"{'one process' if args.jobs == 1 else f'{args.jobs} processes in parallel'}).\n",
         "Targets (issue 5): coverage of the observable area >= 85 % within 1200 s, no collisions, "
         "real-time factor >= 50 for the whole exploration, SLAM included.\n",
     ]
@@ -133,7 +155,7 @@ def main() -> int:
         f"near 1 measure the code alone. Code: commit {git_commit()}.\n")
     body = "\n".join(head + rows + compare)
     if args.write:
-        write_section(args.write, SECTION, body)
+        write_section(args.write, args.section, body)
     print(body)
     return 0
 
