@@ -164,7 +164,13 @@ def test_blacklist() -> None:
     assert (1.0, 1.41) not in b
     assert (1.3, 1.3) not in b  # 0.424 m away
     assert b.points.shape == (1, 2)
+    b.add((3.0, 0.0))
+    rng = np.random.default_rng(2)
+    q = rng.uniform(0.0, 3.5, (200, 2))
+    assert np.array_equal(b.contains_many(q), [tuple(p) in b for p in q])
+    assert b.contains_many(np.zeros((0, 2))).shape == (0,)
     b.clear()
+    assert not b.contains_many(q).any()
     assert len(b) == 0 and (1.0, 1.0) not in b
     with pytest.raises(ConfigError, match="radius"):
         Blacklist(0.0)

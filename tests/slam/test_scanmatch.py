@@ -184,3 +184,21 @@ def test_covariance_is_conservative_against_the_empirical_spread() -> None:
     assert np.all(rms < predicted)
     # ... and within an order of magnitude (no absurd inflation): 7x in sigma today
     assert np.all(predicted < 15 * rms + 1e-3)
+
+
+def test_buckets_equal_a_stable_argsort_of_the_bucket_keys() -> None:
+    from slamstop.slam.scanmatch import _buckets
+
+    rng = np.random.default_rng(0)
+    for n in (1, 7, 300, 5000):
+        ref = rng.uniform(-3.0, 7.0, (n, 2))
+        ref[: n // 3] = ref[0]  # repeated points keep their input order
+        lo, gate = ref.min(axis=0), 0.12
+        b = np.floor((ref - lo) / gate).astype(np.int64)
+        nbx, nby = int(b[:, 0].max()) + 1, int(b[:, 1].max()) + 1
+        key = b[:, 0] * nby + b[:, 1]
+        order = np.argsort(key, kind="stable")
+        starts = np.searchsorted(key[order], np.arange(nbx * nby + 1))
+        got = _buckets(ref, float(lo[0]), float(lo[1]), gate)
+        assert got[2:] == (nbx, nby)
+        assert np.array_equal(got[0], order) and np.array_equal(got[1], starts)

@@ -323,7 +323,7 @@ class ActiveSlamAgent:
         far = np.hypot(P[:, 0] - pose[0], P[:, 1] - pose[1]) >= self.cfg.revisit_min_distance
         idx = np.flatnonzero(ok & far)
         idx = idx[np.isfinite(reach[rc[idx, 0], rc[idx, 1]])]
-        idx = np.array([i for i in idx if tuple(P[i, :2]) not in self.blacklist], dtype=np.int64)
+        idx = idx[~self.blacklist.contains_many(P[idx, :2])]
         if len(idx) == 0:
             return []
         pick = np.unique(np.linspace(0, len(idx) - 1, min(self.cfg.max_candidates, len(idx))).round().astype(int))

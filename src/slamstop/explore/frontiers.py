@@ -152,6 +152,16 @@ class Blacklist:
         pts = np.asarray(self._points)
         return bool(np.any(np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) < self.radius))
 
+    def contains_many(self, xy: np.ndarray) -> np.ndarray:
+        """Boolean array: which of the ``(k, 2)`` points ``xy`` are blacklisted (``p in self``
+        for each, in one pass)."""
+        q = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if not self._points or len(q) == 0:
+            return np.zeros(len(q), dtype=bool)
+        pts = np.asarray(self._points)
+        d = np.hypot(pts[None, :, 0] - q[:, None, 0], pts[None, :, 1] - q[:, None, 1])
+        return np.any(d < self.radius, axis=1)
+
     def clear(self) -> None:
         """Forget every blacklisted point."""
         self._points.clear()

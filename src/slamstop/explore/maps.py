@@ -20,6 +20,7 @@ Cells beyond the lethal zone but inside the margin are allowed (narrow doors) bu
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -52,6 +53,24 @@ class MapView:
     known: np.ndarray
     resolution: float
     origin: tuple[float, float]
+
+    @functools.cached_property
+    def clearance(self) -> np.ndarray:
+        """Distance (m) of every cell centre to the nearest occupied cell centre (``inf``
+        without obstacles); computed once per view (a view is a snapshot: do not modify its
+        layers)."""
+        if not self.occupied.any():
+            return np.full(self.shape, np.inf)
+        return ndimage.distance_transform_edt(~self.occupied) * self.resolution
+
+    @functools.cached_property
+    def unknown_distance(self) -> np.ndarray:
+        """Distance (m) of every cell centre to the nearest unknown cell centre (``inf`` if
+        none); computed once per view."""
+        unknown = self.unknown
+        if not unknown.any():
+            return np.full(self.shape, np.inf)
+        return ndimage.distance_transform_edt(~unknown) * self.resolution
 
     def __post_init__(self) -> None:
         if not (self.free.shape == self.occupied.shape == self.known.shape) or self.free.ndim != 2:
@@ -143,19 +162,15 @@ def costmap(view: MapView, config: ExploreConfig | None = None) -> Costmap:
     """The planner's costmap of ``view`` (see the module docstring)."""
     cfg = config or ExploreConfig()
     res = view.resolution
-    if view.occupied.any():
-        clearance = ndimage.distance_transform_edt(~view.occupied) * res
-    else:
-        clearance = np.full(view.shape, np.inf)
+    clearance = view.clearance
     lethal = lethal_distance(cfg, res)
     c0 = cfg.robot_radius + cfg.inflation_margin
     with np.errstate(over="ignore"):
         extra = cfg.obstacle_cost * np.exp(-(clearance - c0) / cfg.obstacle_cost_decay)
     extra = np.minimum(extra, 4.0 * cfg.obstacle_cost)
     cost = 1.0 + extra
-    unknown = view.unknown
-    if cfg.unknown_cost > 0 and unknown.any():
-        near_unknown = ndimage.distance_transform_edt(~unknown) * res <= cfg.robot_radius
+    if cfg.unknown_cost > 0 and view.unknown.any():
+        near_unknown = view.unknown_distance <= cfg.robot_radius
         cost = cost + cfg.unknown_cost * near_unknown
     blocked = ~view.free | (clearance < lethal)
     cost = np.where(blocked, np.inf, cost)

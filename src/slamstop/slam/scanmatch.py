@@ -43,6 +43,38 @@ __all__ = [
 # numba kernels
 # --------------------------------------------------------------------------------------------
 @nb.njit(cache=True)
+def _buckets(ref, ox, oy, cell):
+    """Reference points bucketed in square cells of size ``cell`` from ``(ox, oy)``:
+    ``(order, starts, nbx, nby)`` with ``order`` the point indices sorted by bucket key
+    ``bx * nby + by`` (stable: a counting sort, the order of ``argsort(key, kind="stable")``)
+    and ``starts[k]`` the number of points with a key below ``k`` (``len(starts) = nbx*nby + 1``)."""
+    n = ref.shape[0]
+    bx = np.empty(n, dtype=np.int64)
+    by = np.empty(n, dtype=np.int64)
+    nbx = 0
+    nby = 0
+    for i in range(n):
+        bx[i] = int(math.floor((ref[i, 0] - ox) / cell))
+        by[i] = int(math.floor((ref[i, 1] - oy) / cell))
+        if bx[i] + 1 > nbx:
+            nbx = bx[i] + 1
+        if by[i] + 1 > nby:
+            nby = by[i] + 1
+    starts = np.zeros(nbx * nby + 1, dtype=np.int64)
+    for i in range(n):
+        starts[bx[i] * nby + by[i] + 1] += 1
+    for k in range(nbx * nby):
+        starts[k + 1] += starts[k]
+    fill = starts[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        key = bx[i] * nby + by[i]
+        order[fill[key]] = i
+        fill[key] += 1
+    return order, starts, nbx, nby
+
+
+@nb.njit(cache=True)
 def _nearest_within(ref, order, starts, ox, oy, cell, nbx, nby, wx, wy):
     """Index of the nearest reference point closer than ``cell`` (the gate) to each point
     (wx[i], wy[i]), -1 if none. The reference points are bucketed in cells of the gate's size
@@ -643,11 +675,7 @@ class CorrelativeScanMatcher:
         # k-d tree, whose construction per match was the refinement's main cost)
         ref = np.ascontiguousarray(ref, dtype=float)
         lo = ref.min(axis=0) if ref_min is None else ref_min
-        b = np.floor((ref - lo) / gate).astype(np.int64)
-        nbx, nby = int(b[:, 0].max()) + 1, int(b[:, 1].max()) + 1
-        key = b[:, 0] * nby + b[:, 1]
-        order = np.argsort(key, kind="stable")
-        starts = np.searchsorted(key[order], np.arange(nbx * nby + 1))
+        order, starts, nbx, nby = _buckets(ref, float(lo[0]), float(lo[1]), gate)
         cur = pose.copy()
         for _ in range(4):
             c, s_ = math.cos(cur[2]), math.sin(cur[2])
