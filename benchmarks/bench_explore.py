@@ -41,6 +41,15 @@ WORLDS = {
 }
 
 
+def _steal_s() -> float:
+    """CPU time (s, all CPUs) the hypervisor gave to other guests so far (0 if unknown)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def one(name: str, seed: int, utility: str, max_time: float) -> dict:
     """One timed exploration; the table row's numbers."""
     world = load_world(WORLDS[name], seed)
@@ -56,17 +65,18 @@ def one(name: str, seed: int, utility: str, max_time: float) -> dict:
         spent[0] += time.perf_counter() - t
         spent[1] += time.process_time() - c
 
-    c0 = time.process_time()
+    c0, s0, w0 = time.process_time(), _steal_s(), time.perf_counter()
     res = run_exploration(world, seed=seed, max_time=max_time, config=ExploreConfig(utility=utility),
                           truth_every_step=False, on_step=on_step)
     cpu = time.process_time() - c0 - spent[1]
+    steal = (_steal_s() - s0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1))
     wall = res.wall_time_s - spent[0]
     truth = res.truth()
     g = res.agent.slam.graph
     return {"name": name, "seed": seed, "coverage": truth["coverage"], "ate": truth["ate_rmse_m"],
             "collisions": res.sim.collisions, "t85": f"{t85[0]:.0f}" if t85 else "never",
             "nodes": g.n_nodes, "closures": g.n_loop_closures, "sim": res.sim_time_s, "wall": wall,
-            "cpu": cpu, "slam": res.agent.slam_seconds, "load": os.getloadavg()[0]}
+            "cpu": cpu, "slam": res.agent.slam_seconds, "load": os.getloadavg()[0], "steal": steal}
 
 
 def _one(args: tuple) -> dict:
@@ -77,7 +87,8 @@ def row(r: dict) -> str:
     return (f"| {r['name']} | {r['seed']} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} | "
             f"{r['nodes']} | {r['closures']} | {r['ate']:.3f} | {r['sim']:.0f} | {r['wall']:.1f} | "
             f"{r['sim'] / r['wall']:.1f} | {r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | "
-            f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | {r['load']:.1f} |")
+            f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | {r['load']:.1f} | "
+            f"{100 * r['steal']:.0f} % |")
 
 
 def main() -> int:
@@ -93,8 +104,8 @@ def main() -> int:
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
-    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM | load |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM | load | steal |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     names = []
     for name in args.worlds:
         spec = WORLDS[name]
@@ -150,9 +161,10 @@ def main() -> int:
         "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
         "i.e. simulator + mapping + explorer; load = the machine's 1-minute load average at the end of the "
-        "run. The machine has 2 cores (hardware threads) shared with other jobs: with a second busy "
-        "process the CPU time of the same run grows by 1.3-1.6x (shared core), so only runs at a load "
-        f"near 1 measure the code alone. Code: commit {git_commit()}.\n")
+        "run; steal = share of the machine's CPU time the hypervisor gave to other guests during the run "
+        "(`/proc/stat`). The machine is a 2-CPU virtual machine on a shared host: a second busy process, "
+        "or busy neighbours on the host (which need not show as steal), make the same run's CPU time "
+        f"up to about 1.8x longer, so compare runs measured together. Code: commit {git_commit()}.\n")
     body = "\n".join(head + rows + compare)
     if args.write:
         write_section(args.write, args.section, body)
