@@ -83,10 +83,28 @@ def _one(args: tuple) -> dict:
     return one(*args)
 
 
+_QUALITY = ("coverage", "ate", "collisions", "t85", "nodes", "closures", "sim")
+
+
+def best_of(runs: list[dict]) -> dict:
+    """The fastest (least CPU time) of repeated runs of one job, with the spread of the CPU
+    times; the runs are deterministic, so everything but the times must agree."""
+    for r in runs[1:]:
+        if any(r[k] != runs[0][k] for k in _QUALITY):
+            raise SystemExit(f"repeated runs of {r['name']} seed {r['seed']} differ: not deterministic")
+    best = dict(min(runs, key=lambda r: r["cpu"]))
+    best["cpu_max"] = max(r["cpu"] for r in runs)
+    return best
+
+
+def _spread(r: dict) -> str:
+    return f" (max {r['cpu_max']:.1f})" if r.get("cpu_max", r["cpu"]) > r["cpu"] else ""
+
+
 def row(r: dict) -> str:
     return (f"| {r['name']} | {r['seed']} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} | "
             f"{r['nodes']} | {r['closures']} | {r['ate']:.3f} | {r['sim']:.0f} | {r['wall']:.1f} | "
-            f"{r['sim'] / r['wall']:.1f} | {r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | "
+            f"{r['sim'] / r['wall']:.1f} | {r['cpu']:.1f}{_spread(r)} | {r['sim'] / r['cpu']:.1f} | "
             f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | {r['load']:.1f} | "
             f"{100 * r['steal']:.0f} % |")
 
@@ -99,6 +117,9 @@ def main() -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--max-time", type=float, default=1200.0)
     ap.add_argument("--utility", default="per_metre", choices=("per_metre", "dopt"))
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run every job this many times and report the fastest (timeit-style: on a "
+                         "shared machine noise only adds time); the runs must agree bit for bit")
     ap.add_argument("--jobs", type=int, default=1,
                     help="runs in parallel (quality sweeps; the times are then those of a shared machine)")
     ap.add_argument("--no-compare", action="store_true",
@@ -114,18 +135,19 @@ def main() -> int:
             continue
         names.append(name)
     jobs = [(name, seed, args.utility, args.max_time) for name in names for seed in args.seeds]
+    jobs = [job for job in jobs for _ in range(args.repeat)]
     results = []
     if args.jobs > 1:
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            for r in pool.imap(_one, jobs):
-                results.append(r)
-                rows.append(row(r))
-                print(rows[-1], flush=True)
+            runs = list(pool.imap(_one, jobs))
     else:
+        runs = []
         for job in jobs:
-            results.append(one(*job))
-            rows.append(row(results[-1]))
-            print(rows[-1], flush=True)
+            runs.append(one(*job))
+            print(row(runs[-1]), flush=True)
+    for k in range(0, len(runs), args.repeat):
+        results.append(best_of(runs[k: k + args.repeat]))
+        rows.append(row(results[-1]))
     compare = []
     if not args.no_compare and args.utility != "dopt":
         compare = ["", "The paper's ranking (argmax U, `--utility dopt`) on seed 0, same code:", "",
@@ -160,7 +182,8 @@ def main() -> int:
         "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; ATE = RMS "
         "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
-        "i.e. simulator + mapping + explorer; load = the machine's 1-minute load average at the end of the "
+        "i.e. simulator + mapping + explorer; with `--repeat N` every row is the fastest of N identical "
+        "runs (the slowest CPU time in brackets); load = the machine's 1-minute load average at the end of the "
         "run; steal = share of the machine's CPU time the hypervisor gave to other guests during the run "
         "(`/proc/stat`). The machine is a 2-CPU virtual machine on a shared host: a second busy process, "
         "or busy neighbours on the host (which need not show as steal), make the same run's CPU time "
