@@ -118,8 +118,8 @@ def main() -> int:
     ap.add_argument("--max-time", type=float, default=1200.0)
     ap.add_argument("--utility", default="per_metre", choices=("per_metre", "dopt"))
     ap.add_argument("--repeat", type=int, default=1,
-                    help="run every job this many times and report the fastest (timeit-style: on a "
-                         "shared machine noise only adds time); the runs must agree bit for bit")
+                    help="run all jobs this many rounds and report each job's fastest run (timeit-style: "
+                         "on a shared machine noise only adds time); the runs must agree bit for bit")
     ap.add_argument("--jobs", type=int, default=1,
                     help="runs in parallel (quality sweeps; the times are then those of a shared machine)")
     ap.add_argument("--no-compare", action="store_true",
@@ -135,7 +135,8 @@ def main() -> int:
             continue
         names.append(name)
     jobs = [(name, seed, args.utility, args.max_time) for name in names for seed in args.seeds]
-    jobs = [job for job in jobs for _ in range(args.repeat)]
+    n_jobs = len(jobs)
+    jobs = jobs * args.repeat  # in rounds: repeats minutes apart see different states of a shared host
     results = []
     if args.jobs > 1:
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
@@ -145,8 +146,8 @@ def main() -> int:
         for job in jobs:
             runs.append(one(*job))
             print(row(runs[-1]), flush=True)
-    for k in range(0, len(runs), args.repeat):
-        results.append(best_of(runs[k: k + args.repeat]))
+    for k in range(n_jobs):
+        results.append(best_of(runs[k::n_jobs]))
         rows.append(row(results[-1]))
     compare = []
     if not args.no_compare and args.utility != "dopt":
@@ -182,8 +183,8 @@ def main() -> int:
         "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; ATE = RMS "
         "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
-        "i.e. simulator + mapping + explorer; with `--repeat N` every row is the fastest of N identical "
-        "runs (the slowest CPU time in brackets); load = the machine's 1-minute load average at the end of the "
+        "i.e. simulator + mapping + explorer; with `--repeat N` all jobs run in N rounds and every row is "
+        "the fastest of a job's N identical runs (the slowest CPU time in brackets); load = the machine's 1-minute load average at the end of the "
         "run; steal = share of the machine's CPU time the hypervisor gave to other guests during the run "
         "(`/proc/stat`). The machine is a 2-CPU virtual machine on a shared host: a second busy process, "
         "or busy neighbours on the host (which need not show as steal), make the same run's CPU time "
