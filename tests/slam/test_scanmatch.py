@@ -202,3 +202,20 @@ def test_buckets_equal_a_stable_argsort_of_the_bucket_keys() -> None:
         got = _buckets(ref, float(lo[0]), float(lo[1]), gate)
         assert got[2:] == (nbx, nby)
         assert np.array_equal(got[0], order) and np.array_equal(got[1], starts)
+
+
+def test_stamp_grid_is_the_max_of_the_kernels_placed_at_the_points() -> None:
+    from slamstop.slam.scanmatch import _stamp_grid
+
+    rng = np.random.default_rng(3)
+    kernels = rng.uniform(0.0, 1.0, (16, 7, 7)).astype(np.float32)
+    nx, ny, r = 23, 17, 3
+    cx = rng.integers(-5, nx + 5, 200)  # some windows hang over the borders or lie outside
+    cy = rng.integers(-5, ny + 5, 200)
+    sub = rng.integers(0, 16, 200)
+    want = np.zeros((nx + 2 * 8, ny + 2 * 8), dtype=np.float32)  # padded: 8 > r + 5
+    for x, y, k in zip(cx, cy, sub):
+        win = want[x + 8 - r: x + 8 + r + 1, y + 8 - r: y + 8 + r + 1]
+        np.maximum(win, kernels[k], out=win)
+    got = _stamp_grid(cx, cy, sub, nx, ny, kernels)
+    assert got.dtype == np.float32 and np.array_equal(got, want[8:-8, 8:-8])
