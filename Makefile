@@ -18,11 +18,11 @@ run: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~15 min)
+bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~25 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
-	$(PY) benchmarks/bench_explore.py --write docs/benchmarks.md
+	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache

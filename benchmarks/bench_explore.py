@@ -1,7 +1,7 @@
 """Benchmark of the active graph-SLAM explorer; writes the "## Exploration" section of
 docs/benchmarks.md:
 
-    .venv/bin/python benchmarks/bench_explore.py --write docs/benchmarks.md
+    .venv/bin/python benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 
 Each run explores one world for ``--max-time`` simulated seconds (one process, one core, SLAM
 included) and reports the ground-truth coverage of the observable area at the end, the
@@ -9,7 +9,11 @@ collisions, the simulated and wall times and the real-time factor. Ground truth 
 once at the end, and the per-step coverage check behind "time to 85 %" is timed and
 subtracted, so the wall time is the exploration's own. The process's CPU time
 (``time.process_time``, user + system) is measured the same way: on a shared machine it is the
-fairer measure of speed, and "CPU RTF" = simulated time / CPU time.
+fairer measure of speed, and "CPU RTF" = simulated time / CPU time. With ``--repeat N`` every
+run is made N times, in rounds, and the fastest is reported (the runs are deterministic and
+must agree bit for bit): on a shared virtual machine the host's load only ever adds time.
+``--jobs N`` runs in parallel, for quality sweeps over many seeds (the times are then not the
+code's alone).
 """
 
 from __future__ import annotations
