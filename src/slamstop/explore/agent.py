@@ -8,10 +8,14 @@ One **active-SLAM step** = one goal chosen and driven to. At the start of a step
 3. finds frontier clusters with reachable goals (skipping blacklisted goals), keeps the
    ``max_candidates`` cheapest, and scores their paths with the D-optimality of the
    hypothetical graphs (:class:`~slamstop.explore.utility.UtilityModel`, one factorisation);
-   with no frontier left it scores revisits of old nodes instead (exploitation phase),
+   with no frontier left it scores revisits of old nodes instead (exploitation phase); if no
+   frontier is reachable keeping the safety margin but one is without it, the step plans and
+   drives with ``safety_margin = 0`` (``StepOutcome.safety_margin``),
 4. drives to the best with pure pursuit until the goal is reached, the frontier is seen
    (``explored``), the path is blocked and no new path exists, no progress is made, the step
-   times out, or the robot collides (then it backs up: recovery).
+   times out, or the robot collides (then it backs up: recovery). A safety stop checks every
+   motion against the mapped obstacles (:func:`_arc_unsafe`: never nearer than the margin,
+   and never nearer at all once inside it).
 
 Failed goals are blacklisted. Scans are taken (when the robot says one is due) only if the
 odometry moved enough for the front end to make a node, so every scan becomes a node.
