@@ -253,3 +253,26 @@ def test_a_door_too_narrow_for_the_margin_is_passed_without_it() -> None:
     # a relaxed step is followed by steps with the margin (it is per step, not sticky)
     k = margins.index(0.0)
     assert 0.3 in margins[k + 1:]
+
+
+def test_backing_up_stops_before_a_mapped_obstacle_behind() -> None:
+    """After a turn on the spot has mapped the wall behind the robot, the recovery back-up
+    (blind: the laser sees 180 degrees ahead) stops short of it instead of hitting it."""
+    from slamstop.bench.run import SimRobot
+    from slamstop.sim import Simulation
+
+    world = _two_rooms(0.8)
+    # 0.27 m from the left wall's face (x = 0.1), facing it; the wall is mapped by the first scan
+    sim = Simulation(world.with_start((0.37, 1.6, math.pi)), rng=np.random.default_rng(0))
+    robot = SimRobot(sim)
+    agent = ActiveSlamAgent(robot, ExploreConfig())
+    turned = 0.0
+    while turned < math.pi:  # turn around: the wall is now behind
+        agent._control(0.0, 0.8)
+        turned += 0.8 * sim.dt
+    x0 = sim.pose[0]
+    cfg = agent.cfg
+    assert cfg.recovery_backup > 0.1  # unchecked, it would back 0.15 m into the wall 0.07 m away
+    agent._backup()
+    assert sim.collisions == 0
+    assert 0.0 <= x0 - sim.pose[0] < 0.07 - cfg.safety_margin + 0.01
