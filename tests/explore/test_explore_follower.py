@@ -79,3 +79,21 @@ def test_errors() -> None:
         PurePursuit(np.zeros((0, 2)))
     with pytest.raises(ConfigError, match="lookahead"):
         PurePursuit(np.zeros((2, 2)), lookahead=0.0)
+
+
+def test_nearest_path_point_ahead_equals_the_numpy_window_search() -> None:
+    from slamstop.explore.follower import _nearest_ahead
+
+    rng = np.random.default_rng(5)
+    path = np.cumsum(rng.normal(0.0, 0.05, (400, 2)), axis=0)
+    path[100:110] = path[100]  # repeated points: the first of equals wins
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    for _ in range(500):
+        i0 = int(rng.integers(0, len(path)))
+        x, y = path[i0] + rng.normal(0.0, 0.3, 2)
+        reach = float(rng.choice([0.0, 1.2, 50.0]))
+        hi = max(int(np.searchsorted(cum, cum[i0] + reach, side="right")), i0 + 1)
+        seg = path[i0:hi]
+        want = i0 + int(np.argmin(np.hypot(seg[:, 0] - x, seg[:, 1] - y)))
+        assert _nearest_ahead(path, cum, i0, reach, x, y) == want
+    assert _nearest_ahead(path, cum, 100, 0.0, *path[100]) == 100

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
 from ..errors import ConfigError
@@ -58,11 +59,8 @@ class PurePursuit:
 
     def _nearest(self, pose: np.ndarray) -> int:
         # search forward from the last index within a window of 2 look-aheads of path length
-        i0 = self._index
-        hi = int(np.searchsorted(self._cum, self._cum[i0] + 2.0 * self.lookahead + 0.5, side="right"))
-        seg = self.path[i0:max(hi, i0 + 1)]
-        d = np.hypot(seg[:, 0] - pose[0], seg[:, 1] - pose[1])
-        self._index = i0 + int(np.argmin(d))
+        self._index = int(_nearest_ahead(self.path, self._cum, self._index, 2.0 * self.lookahead + 0.5,
+                                         float(pose[0]), float(pose[1])))
         return self._index
 
     def command(self, pose: np.ndarray) -> tuple[float, float]:
@@ -92,3 +90,20 @@ class PurePursuit:
             v = self.max_w / abs(kappa)
         w = v * kappa
         return float(min(v, self.max_v)), float(max(-self.max_w, min(self.max_w, w)))
+
+
+@nb.njit(cache=True)
+def _nearest_ahead(path, cum, i0, reach, x, y):
+    """Index of the path point nearest ``(x, y)`` among those from ``i0`` up to path length
+    ``cum[i0] + reach`` (at least ``i0`` itself); the first of equals, as ``np.argmin``."""
+    hi = np.searchsorted(cum, cum[i0] + reach, side="right")
+    if hi < i0 + 1:
+        hi = i0 + 1
+    best = np.inf
+    k = i0
+    for i in range(i0, hi):
+        d = np.hypot(path[i, 0] - x, path[i, 1] - y)
+        if d < best:
+            best = d
+            k = i
+    return k
