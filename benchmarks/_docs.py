@@ -18,6 +18,13 @@ def write_section(path: Path, section: str, body: str) -> None:
     path.write_text(text.rstrip() + "\n")
 
 
+def publish(body: str, path: Path | None, section: str) -> None:
+    """Print a benchmark's section body and, with ``path``, (re)write it there."""
+    print(body)
+    if path:
+        write_section(path, section, body)
+
+
 def git_commit() -> str:
     """Short id of the checked-out commit ("unknown" outside git)."""
     try:

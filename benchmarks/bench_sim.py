@@ -26,7 +26,7 @@ import numpy as np
 from slamstop.sim import Laser, Simulation, make_world
 from slamstop.sim import _kernels
 
-from _docs import write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _docs import publish  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SECTION = "## Simulator"
 COMMAND = ".venv/bin/python benchmarks/bench_sim.py --write docs/benchmarks.md"
@@ -190,9 +190,7 @@ def main() -> int:
     for name, value, t in truth:
         rows.append(f"| {name} | {value:.1f} | {t:.2f} |")
     body = "\n".join(rows)
-    print(body)
-    if args.write:
-        write_section(args.write, SECTION, body)
+    publish(body, args.write, SECTION)
     return 0
 
 

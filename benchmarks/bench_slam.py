@@ -33,7 +33,7 @@ from slamstop.io.relations import Relations, relation_error
 from slamstop.sim import Simulation, make_world
 from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, run_slam, write_outputs
 
-from _docs import write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _docs import publish  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SECTION = "## SLAM"
 COMMAND = ".venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md"
@@ -260,9 +260,7 @@ def main() -> int:
                      f"{r['rel_t']:.3f} ± {r['rel_t_std']:.3f} | {r['rel_r']:.2f} ± {r['rel_r_std']:.2f} | "
                      f"{r['wall']:.1f} | {r['cpu']:.1f} |")
     body = "\n".join(lines)
-    print(body)
-    if args.write:
-        write_section(args.write, SECTION, body)
+    publish(body, args.write, SECTION)
     return 0
 
 
