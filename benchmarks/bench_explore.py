@@ -33,7 +33,7 @@ from slamstop.bench.run import run_exploration
 from slamstop.explore import ExploreConfig
 from slamstop.sim import load_world
 
-from _docs import git_commit, write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _docs import git_commit, publish  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SECTION = "## Exploration"
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "maps"
@@ -129,6 +129,8 @@ def main() -> int:
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
+    if args.repeat < 1 or args.jobs < 1:
+        ap.error("--repeat and --jobs must be >= 1")
     rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM | load | steal |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     names = []
@@ -194,9 +196,7 @@ def main() -> int:
         "or busy neighbours on the host (which need not show as steal), make the same run's CPU time "
         f"up to about 1.8x longer, so compare runs measured together. Code: commit {git_commit()}.\n")
     body = "\n".join(head + rows + compare)
-    if args.write:
-        write_section(args.write, args.section, body)
-    print(body)
+    publish(body, args.write, args.section)
     return 0
 
 

@@ -1,0 +1,40 @@
+"""benchmarks/bench_explore.py: bad options, and the fastest-of-N reduction."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_explore.py"
+
+
+@pytest.mark.parametrize("opt", [["--repeat", "0"], ["--jobs", "0"]])
+def test_bad_counts_exit_2_with_one_line(opt: list[str]) -> None:
+    p = subprocess.run([sys.executable, str(SCRIPT), *opt], capture_output=True, text=True)
+    assert p.returncode == 2
+    last = p.stderr.strip().splitlines()[-1]
+    assert last == "bench_explore.py: error: --repeat and --jobs must be >= 1"
+
+
+def _load():
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import bench_explore
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    return bench_explore
+
+
+def test_best_of_keeps_the_fastest_run_and_the_slowest_time() -> None:
+    be = _load()
+    run = {"name": "house", "seed": 0, "coverage": 0.98, "ate": 0.04, "collisions": 0, "t85": "500",
+           "nodes": 900, "closures": 700, "sim": 1200.0, "wall": 20.0, "slam": 12.0, "load": 1.0, "steal": 0.0}
+    runs = [dict(run, cpu=c) for c in (21.0, 17.5, 25.0)]
+    best = be.best_of(runs)
+    assert best["cpu"] == 17.5 and best["cpu_max"] == 25.0
+    assert "(max 25.0)" in be.row(best)
+    with pytest.raises(SystemExit, match="differ: not deterministic"):
+        be.best_of([dict(run, cpu=20.0), dict(run, cpu=19.0, nodes=901)])
