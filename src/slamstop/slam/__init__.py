@@ -3,12 +3,13 @@ and GTSAM back end (see DESIGN.md and docs/slam.md)."""
 
 from .backend import GtsamBackend
 from .frontend import GraphSlam, LoopClosure, SlamConfig
-from .pipeline import SlamRun, interpolate_trajectory, plot_graph_map, run_slam, write_outputs
+from .pipeline import SlamRun, interpolate_trajectory, run_slam, write_outputs
+from .plot import plot_graph_map, save_graph_map
 from .grid import OccupancyGrid
 from .scanmatch import CorrelativeScanMatcher, MatchResult, covariance_in_body_frame, decimate_points, scan_to_points
 
 __all__ = [
     "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points", "covariance_in_body_frame",
     "OccupancyGrid", "GtsamBackend", "GraphSlam", "SlamConfig", "LoopClosure",
-    "SlamRun", "run_slam", "write_outputs", "plot_graph_map", "interpolate_trajectory",
+    "SlamRun", "run_slam", "write_outputs", "plot_graph_map", "save_graph_map", "interpolate_trajectory",
 ]

@@ -23,9 +23,11 @@ import numpy as np
 from ..errors import SlamstopError
 from ..graph import PoseGraph
 from ..graph.se2 import between, compose, wrap_angle
+from ..io.atomic import output_dir, write_text_atomic
 from ..io.carmen import CarmenLog
 from .frontend import GraphSlam, SlamConfig
 from .grid import OccupancyGrid
+from .plot import plot_graph_map, save_graph_map
 
 __all__ = [
     "SlamRun", "run_slam", "write_outputs", "slam_to_dir", "plot_graph_map", "interpolate_trajectory", "STEP_KEYS",
@@ -230,70 +232,25 @@ def _step_record(step: int, t: float, slam: GraphSlam, grid: OccupancyGrid) -> d
     }
 
 
-def plot_graph_map(ax: Any, grid: OccupancyGrid, graph: PoseGraph, *, node_size: float = 0.0) -> None:
-    """Draw the occupancy grid and the graph on ``ax`` (odometry edges red, loop closures blue)."""
-    from matplotlib.collections import LineCollection
-
-    if grid.log_odds.size:
-        img = np.full(grid.shape, 0.5)
-        p = grid.probabilities()
-        img[grid.known] = 1.0 - p[grid.known]
-        ax.imshow(img, cmap="gray", origin="lower", extent=grid.extent(), vmin=0.0, vmax=1.0, interpolation="nearest")
-    P = graph.poses
-    seg = np.stack([P[graph.edge_i, :2], P[graph.edge_j, :2]], axis=1)
-    lc = graph.is_loop_closure
-    ax.add_collection(LineCollection(seg[~lc], colors="red", linewidths=0.6, label="odometry"))
-    ax.add_collection(LineCollection(seg[lc], colors="blue", linewidths=0.5, alpha=0.8, label="loop closures"))
-    if np.any(lc):  # closures between nearby poses are short: mark their ends too
-        ends = np.unique(np.concatenate([graph.edge_i[lc], graph.edge_j[lc]]))
-        ax.plot(P[ends, 0], P[ends, 1], ".", color="blue", ms=1.5, alpha=0.8)
-    if node_size > 0:
-        ax.plot(P[:, 0], P[:, 1], "k.", ms=node_size)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-
-
 def write_outputs(run: SlamRun, out_dir: str | Path, *, png_dpi: int = 110) -> dict[str, Path]:
     """Write map.yaml/map.pgm, graph.g2o, trajectory.tum, steps.jsonl, map.png and config.yaml
     (the run's settings, plain data) into out_dir."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import yaml
 
     from ..graph import write_graph
     from ..io.steplog import write_steps
     from ..io.tum import write_tum
 
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SlamstopError(f"cannot create output folder {out}: {exc.strerror or exc}") from None
+    out = output_dir(out_dir)
     paths = {k: out / v for k, v in (("map", "map.yaml"), ("graph", "graph.g2o"), ("trajectory", "trajectory.tum"),
                                       ("steps", "steps.jsonl"), ("png", "map.png"), ("config", "config.yaml"))}
-    import yaml
-
-    tmp_cfg = paths["config"].with_name(".config.yaml.tmp")
-    tmp_cfg.write_text(yaml.safe_dump(run.config_dict(), sort_keys=False), encoding="utf-8")
-    tmp_cfg.replace(paths["config"])
+    write_text_atomic(paths["config"], yaml.safe_dump(run.config_dict(), sort_keys=False))
     run.grid.save(paths["map"])
     write_graph(run.graph, paths["graph"])
     t, poses = run.trajectory()
     write_tum(paths["trajectory"], t, poses)
     write_steps(paths["steps"], run.steps)
-    fig, ax = plt.subplots(figsize=(8, 8))
-    try:
-        plot_graph_map(ax, run.grid, run.graph)
-        g = run.graph
-        ax.set_title(f"{g.n_nodes} nodes, {g.n_edges - g.n_loop_closures} odometry edges (red), "
-                     f"{g.n_loop_closures} loop closures (blue)", fontsize=9)
-        tmp = paths["png"].with_name(".map.png.tmp.png")
-        fig.savefig(tmp, dpi=png_dpi, bbox_inches="tight")
-        tmp.replace(paths["png"])
-    finally:
-        plt.close(fig)
+    save_graph_map(paths["png"], run.grid, run.graph, dpi=png_dpi)
     paths["image"] = out / "map.pgm"
     return paths
 
