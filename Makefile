@@ -1,15 +1,16 @@
 # Two entry points: `make run` and `make test`. Both create .venv if missing.
+# `make lint` (ruff, then mypy --strict) uses the same .venv; CI runs it before the tests.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test bench clean
+.PHONY: run test lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,lint]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -18,6 +19,10 @@ run: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+lint: $(STAMP)   # ruff (rules in pyproject.toml), then mypy --strict over src/slamstop
+	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/mypy
+
 bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~25 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
@@ -25,4 +30,4 @@ bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmar
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
