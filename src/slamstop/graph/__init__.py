@@ -1,8 +1,8 @@
 """The pose graph and its optimality (see DESIGN.md, "The math")."""
 
 from .criteria import a_optimality, d_optimality, e_optimality, log_d_optimality
-from .fim import fim_d_optimality, fim_log_det, fisher_information
 from .files import read_graph, write_graph
+from .fim import fim_d_optimality, fim_log_det, fisher_information
 from .incremental import Candidate, SpanningTreeTracker, evaluate_candidates, log_t_candidates
 from .posegraph import Edge, PoseGraph
 from .spanning import graph_d_optimality, log_graph_d_optimality, log_spanning_trees, log_t_from_edges

@@ -24,7 +24,7 @@ def initial_guess(n: int, edge_i: np.ndarray, edge_j: np.ndarray, measurements: 
     Nodes of other components start their own search at the origin.
     """
     adj: list[list[tuple[int, int, bool]]] = [[] for _ in range(n)]
-    for k, (a, b) in enumerate(zip(np.asarray(edge_i).tolist(), np.asarray(edge_j).tolist())):
+    for k, (a, b) in enumerate(zip(np.asarray(edge_i).tolist(), np.asarray(edge_j).tolist(), strict=True)):
         adj[a].append((b, k, True))
         adj[b].append((a, k, False))
     poses = np.zeros((n, 3))

@@ -23,8 +23,8 @@ from ..errors import GraphError
 from .criteria import log_d_optimality
 from .posegraph import PoseGraph, _Growable
 from .reduce import contract_low_degree
-from .sparse import Cholesky, check_connected, reduced_laplacian
 from .spanning import log_graph_d_optimality, log_t_from_edges
+from .sparse import Cholesky, check_connected, reduced_laplacian
 
 __all__ = ["SpanningTreeTracker", "Candidate", "evaluate_candidates", "log_t_candidates"]
 
@@ -266,6 +266,17 @@ def _validate(c: Candidate, n: int) -> None:
             raise GraphError("loop-closure weights must be positive finite numbers")
 
 
+def _stamp(m: np.ndarray, p: int, q: int, w: float) -> None:
+    """Add an edge p-q of weight w to the Laplacian block m (an index < 0 is outside it)."""
+    if p >= 0:
+        m[p, p] += w
+    if q >= 0:
+        m[q, q] += w
+    if p >= 0 and q >= 0:
+        m[p, q] -= w
+        m[q, p] -= w
+
+
 def log_t_candidates(
     n: int,
     edge_i: np.ndarray,
@@ -292,9 +303,10 @@ def log_t_candidates(
         factor, log_t = None, offset
     cols: dict[int, np.ndarray] = {}
     for v in touched:  # column of the core's L^-1 for each touched node
+        assert factor is not None  # touched nodes are kept, so the core has node 0 and them
         e = np.zeros(n_core - 1)
         e[core_id[v] - 1] = 1.0
-        cols[v] = factor.solve(e)  # type: ignore[union-attr]
+        cols[v] = factor.solve(e)
 
     out = np.empty(len(candidates))
     for idx, c in enumerate(candidates):
@@ -312,21 +324,12 @@ def log_t_candidates(
             log_x = 2.0 * float(np.log(np.diag(cx)).sum())
             m[:n_t, :n_t] = np.linalg.inv(x)
 
-        def add(p: int, q: int, w: float) -> None:
-            if p >= 0:
-                m[p, p] += w
-            if q >= 0:
-                m[q, q] += w
-            if p >= 0 and q >= 0:
-                m[p, q] -= w
-                m[q, p] -= w
-
         prev = t_pos.get(c.attach, -1)
         for k, w in enumerate(c.weights):
-            add(prev, n_t + k, float(w))
+            _stamp(m, prev, n_t + k, float(w))
             prev = n_t + k
         for k, target, w in c.loop_closures:
-            add(n_t + k, t_pos.get(target, -1), float(w))
+            _stamp(m, n_t + k, t_pos.get(target, -1), float(w))
         cm = np.linalg.cholesky(m)
         out[idx] = log_t + 2.0 * float(np.log(np.diag(cm)).sum()) + log_x
     return log_t, out
@@ -338,4 +341,5 @@ def evaluate_candidates(graph: PoseGraph, candidates: Sequence[Candidate], *, ba
         graph.n_nodes, graph.edge_i, graph.edge_j, graph.weights, candidates, backend=backend
     )
     sizes = np.array([graph.n_nodes + c.n_new for c in candidates], dtype=float)
-    return np.exp((np.log(sizes) + log_ts) / sizes)
+    u: np.ndarray = np.exp((np.log(sizes) + log_ts) / sizes)
+    return u

@@ -36,7 +36,7 @@ class _Growable:
     """A NumPy array that grows along axis 0 with amortised O(1) appends."""
 
     def __init__(self, shape_tail: tuple[int, ...], dtype: type, capacity: int = 64):
-        self._data = np.zeros((capacity,) + shape_tail, dtype=dtype)
+        self._data: np.ndarray = np.zeros((capacity, *shape_tail), dtype=dtype)
         self.size = 0
 
     def append(self, value: object) -> None:
@@ -53,7 +53,7 @@ class _Growable:
         self.size += k
 
     def _reserve(self, capacity: int) -> None:
-        new = np.zeros((capacity,) + self._data.shape[1:], dtype=self._data.dtype)
+        new = np.zeros((capacity, *self._data.shape[1:]), dtype=self._data.dtype)
         new[: self.size] = self._data[: self.size]
         self._data = new
 
@@ -148,7 +148,7 @@ class PoseGraph:
         self._j.extend(ej)
         self._meas.extend(meas)
         self._info.extend(info)
-        self._logw.extend(log_d_optimality(info))
+        self._logw.extend(np.atleast_1d(log_d_optimality(info)))  # a stack: always an array
 
     def _check_ids(self, ei: np.ndarray, ej: np.ndarray) -> None:
         n = self.n_nodes
@@ -209,12 +209,14 @@ class PoseGraph:
     @property
     def weights(self) -> np.ndarray:
         """γ_j = D-opt(Φ_j) of every edge."""
-        return np.exp(self._logw.view)
+        w: np.ndarray = np.exp(self._logw.view)
+        return w
 
     @property
     def is_loop_closure(self) -> np.ndarray:
         """True for edges that are not odometry (odometry: |i - j| = 1)."""
-        return np.abs(self.edge_i - self.edge_j) != 1
+        closure: np.ndarray = np.abs(self.edge_i - self.edge_j) != 1
+        return closure
 
     @property
     def n_loop_closures(self) -> int:
@@ -227,7 +229,8 @@ class PoseGraph:
 
     def edges(self) -> Iterator[Edge]:
         for k in range(self.n_edges):
-            yield Edge(int(self.edge_i[k]), int(self.edge_j[k]), self.measurements[k].copy(), self.information[k].copy())
+            yield Edge(int(self.edge_i[k]), int(self.edge_j[k]),
+                       self.measurements[k].copy(), self.information[k].copy())
 
     def __len__(self) -> int:
         return self.n_nodes

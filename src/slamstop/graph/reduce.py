@@ -17,12 +17,15 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["contract_low_degree"]
 
 
 @numba.njit(cache=True)
-def _contract(n, ei, ej, w, keep):  # pragma: no cover - compiled
+def _contract(
+    n: int, ei: np.ndarray, ej: np.ndarray, w: np.ndarray, keep: np.ndarray
+) -> tuple[float, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     m = ei.shape[0]
     a = ei.copy()
     b = ej.copy()
@@ -124,7 +127,7 @@ def contract_low_degree(
     edge_i: np.ndarray,
     edge_j: np.ndarray,
     weights: np.ndarray,
-    keep: np.ndarray | None = None,
+    keep: npt.ArrayLike | None = None,
 ) -> tuple[float, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Eliminate leaves and degree-2 nodes exactly, never node 0 nor the ``keep`` nodes.
 
@@ -147,7 +150,7 @@ def contract_low_degree(
 
 
 @numba.njit(cache=True)
-def _count_components(n, ei, ej):  # pragma: no cover - compiled
+def _count_components(n: int, ei: np.ndarray, ej: np.ndarray) -> int:  # pragma: no cover - compiled
     parent = np.arange(n)
     count = n
     for e in range(ei.shape[0]):

@@ -7,8 +7,8 @@ import os
 from typing import Any
 
 from ..errors import GraphError
-from .fim import fim_d_optimality
 from .files import read_graph
+from .fim import fim_d_optimality
 from .posegraph import PoseGraph
 from .spanning import log_graph_d_optimality, log_spanning_trees
 from .synthetic import manhattan_graph

@@ -50,7 +50,7 @@ def adjoint(a: np.ndarray) -> np.ndarray:
     """
     a = np.asarray(a, dtype=float)
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
-    out = np.zeros(a.shape[:-1] + (3, 3))
+    out = np.zeros((*a.shape[:-1], 3, 3))
     out[..., 0, 0] = c
     out[..., 0, 1] = -s
     out[..., 0, 2] = a[..., 1]
@@ -84,7 +84,7 @@ def right_jacobian(xi: np.ndarray) -> np.ndarray:
     ts = np.where(small, 1.0, t)
     s, c = np.sin(ts), np.cos(ts)
     t2 = t * t
-    out = np.zeros(xi.shape[:-1] + (3, 3))
+    out = np.zeros((*xi.shape[:-1], 3, 3))
     out[..., 0, 0] = np.where(small, 1.0 - t2 / 6.0, s / ts)
     out[..., 0, 1] = np.where(small, t / 2.0 - t * t2 / 24.0, (1.0 - c) / ts)
     out[..., 1, 0] = -out[..., 0, 1]

@@ -131,10 +131,13 @@ class Cholesky:
     def solve(self, b: np.ndarray) -> np.ndarray:
         """x = A^-1 b for a vector (or the columns of a 2-D array)."""
         b = np.asarray(b, dtype=float)
+        x: np.ndarray
         if self.n == 0:
-            return b.copy()
-        if self.backend == "splu":
-            return self._lu.solve(b)
-        if b.ndim == 1:
-            return self._solver.solve(b)
-        return np.column_stack([self._solver.solve(np.ascontiguousarray(b[:, k])) for k in range(b.shape[1])])
+            x = b.copy()
+        elif self.backend == "splu":
+            x = self._lu.solve(b)
+        elif b.ndim == 1:
+            x = self._solver.solve(b)
+        else:
+            x = np.column_stack([self._solver.solve(np.ascontiguousarray(b[:, k])) for k in range(b.shape[1])])
+        return x

@@ -75,7 +75,7 @@ def manhattan_graph(
 
     poses = np.zeros((n, 3))
     odometry = np.flatnonzero(ej_a - ei_a == 1)
-    for k, e in zip(range(1, n), odometry):  # odometry dead reckoning: the drifting initial guess
+    for k, e in zip(range(1, n), odometry, strict=True):  # odometry dead reckoning: the drifting initial guess
         poses[k] = compose(poses[k - 1], meas[e])
     infos = np.broadcast_to(info, (len(ei_a), 3, 3))
     return PoseGraph.from_arrays(poses, ei_a, ej_a, meas, infos)
