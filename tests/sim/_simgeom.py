@@ -48,7 +48,7 @@ def occupied_rects(world: World) -> list[tuple[float, float, float, float]]:
     ox, oy = world.origin
     rows, cols = np.nonzero(world.occupied)
     rects = [(ox + c * res, oy + r * res, ox + (c + 1) * res, oy + (r + 1) * res)
-             for r, c in zip(rows, cols)]
+             for r, c in zip(rows, cols, strict=True)]
     x0, x1, y0, y1 = world.extent
     big = 1e3
     rects += [(x0 - big, y0 - big, x0, y1 + big), (x1, y0 - big, x1 + big, y1 + big),

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from slamstop import ConfigError
-from slamstop.sim import Laser, World, make_world
-from slamstop.sim import _kernels
+from slamstop.sim import Laser, World, _kernels, make_world
 
 from _simgeom import box_world, occupied_rects, ranges_rects
 
@@ -80,7 +79,7 @@ def test_corner_of_a_box_and_of_the_room_match_slab_intersection():
     boxes = [(1.0, 1.0, 1.6, 1.4)]
     world = box_world(4.0, 3.0, boxes=boxes)
     laser = Laser(beams=721)
-    rects = [(-1, -1, 0, 4), (4, -1, 5, 4), (-1, -1, 5, 0), (-1, 3, 5, 4)] + boxes
+    rects = [(-1, -1, 0, 4), (4, -1, 5, 4), (-1, -1, 5, 0), (-1, 3, 5, 4), *boxes]
     # looking at the box's corner (1.0, 1.0) from below-left, and into the room's corner
     for pose in [(0.503, 0.401, math.pi / 4), (3.71, 2.77, math.pi / 4),
                  (0.231, 0.187, -3 * math.pi / 4)]:

@@ -221,7 +221,7 @@ def test_seeded_simulations_are_identical():
 def test_noiseless_simulation_odometry_is_the_truth_and_scans_are_exact():
     world = make_world("room", 0)
     sim = Simulation(world, rng=None)
-    odo, scans, hits = _drive(sim, 300, np.random.default_rng(1))
+    _, scans, _ = _drive(sim, 300, np.random.default_rng(1))
     assert sim.odom_pose == pytest.approx(sim.pose, abs=1e-9)
     assert np.array_equal(sim.scan(), Laser().scan(world, sim.pose))
     assert len(scans) == 300 // 4
@@ -257,7 +257,7 @@ def test_simulation_errors():
         Simulation(make_world("room"), dt=0.0)
     with pytest.raises(ConfigError, match="scan_period"):
         Simulation(make_world("room"), scan_period=-1.0)
-    with pytest.raises(ConfigError, match="rng must be a numpy.random.Generator"):
+    with pytest.raises(ConfigError, match=r"rng must be a numpy\.random\.Generator"):
         Simulation(make_world("room"), rng=42)
     with pytest.raises(ConfigError, match="start pose"):
         Simulation(make_world("room"), start=(0.0, 0.0))

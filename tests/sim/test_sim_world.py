@@ -64,7 +64,7 @@ def test_bad_preset_seed(seed):
 def test_unknown_preset_and_world_spec(tmp_path):
     with pytest.raises(ConfigError, match="unknown world preset 'castle'"):
         make_world("castle")
-    with pytest.raises(ConfigError, match="unknown world 'castle'.*bookstore"):
+    with pytest.raises(ConfigError, match=r"unknown world 'castle'.*bookstore"):
         load_world("castle")
     with pytest.raises(ConfigError, match="map YAML file not found"):
         load_world(tmp_path / "nope.yaml")

@@ -26,7 +26,7 @@ _INF = np.inf
 
 
 @nb.njit(cache=True, nogil=True)
-def _ray(occ, skip, gx, gy, c, s, max_cells):
+def _ray(occ: np.ndarray, skip: np.ndarray, gx: float, gy: float, c: float, s: float, max_cells: float) -> float:
     """Parameter (in cells) where the ray from grid point (gx, gy) along the unit vector
     (c, s) enters its first obstacle cell; -1.0 if none within ``max_cells``."""
     ny, nx = occ.shape
@@ -43,7 +43,7 @@ def _ray(occ, skip, gx, gy, c, s, max_cells):
     t_my = _INF
     fresh = True
     while True:
-        jump = skip[iy, ix]
+        jump: float = skip[iy, ix]
         if jump >= 2.0:
             # no obstacle square within ``jump`` cells of any point of this cell
             t += jump
@@ -86,7 +86,10 @@ def _ray(occ, skip, gx, gy, c, s, max_cells):
 
 
 @nb.njit(cache=True, nogil=True)
-def cast_scan(occ, skip, ox, oy, res, px, py, theta, cos_a, sin_a, max_range, out):
+def cast_scan(
+    occ: np.ndarray, skip: np.ndarray, ox: float, oy: float, res: float, px: float, py: float, theta: float,
+    cos_a: np.ndarray, sin_a: np.ndarray, max_range: float, out: np.ndarray,
+) -> None:
     """Fill ``out[i]`` with the range of the beam at ``theta + a_i`` (max_range if none),
     given ``cos_a[i] = cos(a_i)`` and ``sin_a[i] = sin(a_i)`` of the beam angles."""
     max_cells = max_range / res
@@ -106,7 +109,9 @@ def cast_scan(occ, skip, ox, oy, res, px, py, theta, cos_a, sin_a, max_range, ou
 
 
 @nb.njit(cache=True, nogil=True)
-def cast_plain(occ, ox, oy, res, px, py, c, s, max_range):
+def cast_plain(
+    occ: np.ndarray, ox: float, oy: float, res: float, px: float, py: float, c: float, s: float, max_range: float
+) -> float:
     """One ray by the plain exact walk (no jumps); the reference of the accelerated one."""
     ny, nx = occ.shape
     gx = (px - ox) / res
@@ -148,7 +153,10 @@ def cast_plain(occ, ox, oy, res, px, py, c, s, max_range):
 
 
 @nb.njit(cache=True, nogil=True)
-def mark_visible(occ, ox, oy, res, xs, ys, angles, max_range, mark):
+def mark_visible(
+    occ: np.ndarray, ox: float, oy: float, res: float, xs: np.ndarray, ys: np.ndarray, angles: np.ndarray,
+    max_range: float, mark: np.ndarray,
+) -> None:
     """Set ``mark`` True on every cell a ray from any (xs[j], ys[j]) enters within max_range.
 
     Free cells crossed and the obstacle cell that stops the ray are marked (what a laser at
@@ -206,7 +214,7 @@ def mark_visible(occ, ox, oy, res, xs, ys, angles, max_range, mark):
 
 
 @nb.njit(cache=True, nogil=True)
-def disk_hits(occ, ox, oy, res, x, y, r):
+def disk_hits(occ: np.ndarray, ox: float, oy: float, res: float, x: float, y: float, r: float) -> bool:
     """True if the disk of radius r at (x, y) overlaps an obstacle cell (or leaves the grid)."""
     ny, nx = occ.shape
     c0 = int(math.floor((x - r - ox) / res))
@@ -237,7 +245,7 @@ def disk_hits(occ, ox, oy, res, x, y, r):
 
 
 @nb.njit(cache=True, nogil=True)
-def add_range_noise(out, noise, sigma, max_range):
+def add_range_noise(out: np.ndarray, noise: np.ndarray, sigma: float, max_range: float) -> None:
     """``out[i] += sigma * noise[i]`` for beams that hit (< max_range), clipped to [0, max]."""
     for i in range(out.shape[0]):
         r = out[i]
@@ -251,7 +259,7 @@ def add_range_noise(out, noise, sigma, max_range):
 
 
 @nb.njit(cache=True, nogil=True)
-def _arc(x, y, th, v, w, t):
+def _arc(x: float, y: float, th: float, v: float, w: float, t: float) -> tuple[float, float, float]:
     """Exact unicycle motion for time t (heading not wrapped)."""
     dth = w * t
     if abs(dth) < 1e-9:
@@ -263,7 +271,10 @@ def _arc(x, y, th, v, w, t):
 
 
 @nb.njit(cache=True, nogil=True)
-def move_disk(occ, ox, oy, res, x, y, th, v, w, dt, radius):
+def move_disk(
+    occ: np.ndarray, ox: float, oy: float, res: float, x: float, y: float, th: float, v: float, w: float, dt: float,
+    radius: float,
+) -> tuple[float, float, float, bool]:
     """Drive (v, w) for dt from (x, y, th) as a disk of ``radius``; stop before obstacles.
 
     Sub-steps of at most a quarter cell are checked; the first colliding one is refined by

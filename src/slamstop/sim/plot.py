@@ -5,19 +5,23 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import ConfigError
 from ..io.atomic import atomic_path
 from .laser import Laser
 from .world import World
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
 __all__ = ["plot_world", "plot_scan", "save_world_figure"]
 
 
-def plot_world(ax: Any, world: World, *, robot_radius: float = 0.2,
+def plot_world(ax: Axes, world: World, *, robot_radius: float = 0.2,
                pose: Sequence[float] | None = None) -> None:
     """Draw the world (free white, obstacles black, unknown-as-obstacle grey) and a robot.
 
@@ -39,7 +43,7 @@ def plot_world(ax: Any, world: World, *, robot_radius: float = 0.2,
     ax.set_ylabel("y [m]")
 
 
-def plot_scan(ax: Any, laser: Laser, pose: Sequence[float], ranges: np.ndarray) -> None:
+def plot_scan(ax: Axes, laser: Laser, pose: npt.ArrayLike, ranges: np.ndarray) -> None:
     """Draw one scan: faint beams, red hit points (max-range beams only as beams)."""
     p = np.asarray(pose, dtype=float)
     ends = laser.endpoints(p, ranges, hits_only=False)

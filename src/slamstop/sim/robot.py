@@ -141,7 +141,7 @@ class OdometryNoise:
         """Increments ``(..., 3)`` from ``(rot1, trans, rot2)`` (inverse of :meth:`decompose`)."""
         rot1 = np.asarray(rot1, dtype=float)
         trans = np.asarray(trans, dtype=float)
-        out = np.empty(np.broadcast_shapes(rot1.shape, trans.shape, np.shape(rot2)) + (3,))
+        out = np.empty((*np.broadcast_shapes(rot1.shape, trans.shape, np.shape(rot2)), 3))
         out[..., 0] = trans * np.cos(rot1)
         out[..., 1] = trans * np.sin(rot1)
         out[..., 2] = _wrap(rot1 + np.asarray(rot2, dtype=float))
@@ -150,7 +150,7 @@ class OdometryNoise:
     def variances(self, increment: np.ndarray) -> np.ndarray:
         """Variances of ``(rot1, trans, rot2)`` noise, shape ``(..., 3)``."""
         rot1, trans, rot2 = self.decompose(increment)
-        out = np.empty(np.shape(rot1) + (3,))
+        out = np.empty((*np.shape(rot1), 3))
         out[..., 0] = self.alpha1 * rot1**2 + self.alpha2 * trans**2
         out[..., 1] = self.alpha3 * trans**2 + self.alpha4 * (rot1**2 + rot2**2)
         out[..., 2] = self.alpha1 * rot2**2 + self.alpha2 * trans**2
@@ -196,11 +196,12 @@ class OdometryNoise:
         inc = np.asarray(increment, dtype=float)
         rot1, trans, _ = self.decompose(inc)
         var = self.variances(inc)
-        jac = np.zeros(np.shape(rot1) + (3, 3))
+        jac = np.zeros((*np.shape(rot1), 3, 3))
         jac[..., 0, 0] = -trans * np.sin(rot1)
         jac[..., 0, 1] = np.cos(rot1)
         jac[..., 1, 0] = trans * np.cos(rot1)
         jac[..., 1, 1] = np.sin(rot1)
         jac[..., 2, 0] = 1.0
         jac[..., 2, 2] = 1.0
-        return jac @ (var[..., :, None] * np.swapaxes(jac, -1, -2))
+        cov: np.ndarray = jac @ (var[..., :, None] * np.swapaxes(jac, -1, -2))
+        return cov

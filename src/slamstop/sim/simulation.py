@@ -78,7 +78,7 @@ class Simulation:
         self.dt = float(dt)
         self.scan_period = float(scan_period)
         self.rng = rng
-        pose = np.array(world.start if start is None else start, dtype=float).reshape(-1)
+        pose: np.ndarray = np.array(world.start if start is None else start, dtype=float).reshape(-1)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
             raise ConfigError(f"start pose must be (x, y, theta), got {start!r}")
         if world.disk_collides(pose[0], pose[1], self.robot.radius):
@@ -101,12 +101,14 @@ class Simulation:
     @property
     def pose(self) -> np.ndarray:
         """True pose ``(x, y, theta)`` (a copy)."""
-        return self._pose.copy()
+        pose: np.ndarray = self._pose.copy()
+        return pose
 
     @property
     def odom_pose(self) -> np.ndarray:
         """Integrated odometry pose (starts at the true start pose; a copy)."""
-        return self._odom.copy()
+        odom: np.ndarray = self._odom.copy()
+        return odom
 
     @property
     def scan_due(self) -> bool:
@@ -124,10 +126,7 @@ class Simulation:
         """
         new, collided = self.robot.move(self.world, self._pose, v, w, self.dt)
         true_inc = between_one(self._pose, new)
-        if self.rng is None:
-            odom = true_inc
-        else:
-            odom = self.odometry_noise.sample(true_inc, self.rng)
+        odom = true_inc if self.rng is None else self.odometry_noise.sample(true_inc, self.rng)
         self.distance += math.hypot(true_inc[0], true_inc[1])
         self._pose = new
         self._odom = compose_one(self._odom, odom)

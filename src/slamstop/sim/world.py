@@ -31,7 +31,8 @@ def disk_footprint(radius: float, resolution: float) -> np.ndarray:
     off = np.arange(-m, m + 1, dtype=float)
     # distance from the centre cell's centre to the nearest point of the offset cell's square
     d = np.maximum(np.abs(off) - 0.5, 0.0) * resolution
-    return d[None, :] ** 2 + d[:, None] ** 2 < radius**2
+    overlap: np.ndarray = d[None, :] ** 2 + d[:, None] ** 2 < radius**2
+    return overlap
 
 
 class World:
@@ -86,14 +87,12 @@ class World:
         self._res = float(resolution)
         self._origin = (org[0], org[1])
         self.name = str(name)
-        self._cache: dict[tuple, object] = {}
+        self._cache: dict[tuple[str | float, ...], np.ndarray] = {}  # truth masks by query
         # raycasting acceleration (see _kernels): safe travel from any point of a cell
         dist = ndimage.distance_transform_edt(np.pad(~occ, 1, constant_values=False))
         self._skip = np.maximum(dist[1:-1, 1:-1] - 1.5, 0.0)
         self._skip.setflags(write=False)
-        if start is None:
-            start = self._auto_start()
-        st = np.array(start, dtype=float).reshape(-1)
+        st = np.array(self._auto_start() if start is None else start, dtype=float).reshape(-1)
         if st.shape != (3,) or not np.all(np.isfinite(st)):
             raise ConfigError(f"start pose must be (x, y, theta), got {start!r}")
         if not self.is_free(st[0], st[1]):
@@ -136,7 +135,7 @@ class World:
     @property
     def shape(self) -> tuple[int, int]:
         """``(rows, cols)`` of the grid."""
-        return self._occ.shape  # type: ignore[return-value]
+        return self._occ.shape
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -204,7 +203,7 @@ class World:
                 mask = ~ndimage.binary_dilation(self._occ, structure=foot, border_value=1)
             mask.setflags(write=False)
             self._cache[key] = mask
-        return self._cache[key]  # type: ignore[return-value]
+        return self._cache[key]
 
     def reachable_mask(self, robot_radius: float = 0.0) -> np.ndarray:
         """Cells whose centre the robot's centre can reach from the start pose.
@@ -226,7 +225,7 @@ class World:
             mask = labels == labels[row, col]
             mask.setflags(write=False)
             self._cache[key] = mask
-        return self._cache[key]  # type: ignore[return-value]
+        return self._cache[key]
 
     def reachable_free_mask(self, robot_radius: float = 0.0) -> np.ndarray:
         """Free cells the robot's body can cover: reachable centres dilated by the radius."""
@@ -240,7 +239,7 @@ class World:
                 mask = centres.copy()
             mask.setflags(write=False)
             self._cache[key] = mask
-        return self._cache[key]  # type: ignore[return-value]
+        return self._cache[key]
 
     def reachable_free_area(self, robot_radius: float = 0.0) -> float:
         """Area (m^2) of :meth:`reachable_free_mask`: for radius 0, the free region of the start."""
@@ -280,7 +279,7 @@ class World:
                                   float(max_range), mark)
             mark.setflags(write=False)
             self._cache[key] = mark
-        return self._cache[key]  # type: ignore[return-value]
+        return self._cache[key]
 
     def observable_area(self, max_range: float = 5.0, robot_radius: float = 0.0,
                         spacing: float = 0.2) -> float:
@@ -314,7 +313,7 @@ class World:
         dist = ndimage.distance_transform_edt(np.pad(region, 1, constant_values=False))[1:-1, 1:-1]
         flat = int(np.argmax(dist))
         row, col = np.unravel_index(flat, dist.shape)
-        x, y = self.cell_center(row, col)
+        x, y = self.cell_center(int(row), int(col))
         return np.array([float(x), float(y), 0.0])
 
     @classmethod
@@ -412,7 +411,8 @@ def close_obstacles(occ: np.ndarray, width: float, resolution: float,
     """
     extent = int(math.floor(width / resolution + 1e-9)) + 1
     if extent < 2:
-        return occ.copy()
+        same: np.ndarray = occ.copy()
+        return same
     pad = extent + 2
     big = np.pad(occ, pad, constant_values=False)
     out = big.copy()
@@ -420,4 +420,5 @@ def close_obstacles(occ: np.ndarray, width: float, resolution: float,
         elem = _line_element(extent, math.pi * k / directions)
         dil = ndimage.binary_dilation(big, structure=elem)
         out |= ndimage.binary_erosion(dil, structure=elem, border_value=1)
-    return out[pad:-pad, pad:-pad] | occ
+    closed: np.ndarray = out[pad:-pad, pad:-pad] | occ
+    return closed
