@@ -16,7 +16,7 @@ from slamstop.io.relations import Relations
 def _relations_file(path: Path, t1, t2, motion) -> Path:
     with open(path, "w") as fh:
         fh.write("# t1 t2 x y z roll pitch yaw\n")
-        for a, b, m in zip(t1, t2, motion):
+        for a, b, m in zip(t1, t2, motion, strict=True):
             fh.write(f"{a:.6f} {b:.6f} {m[0]:.9f} {m[1]:.9f} 0 0 0 {m[2]:.9f}\n")
     return path
 

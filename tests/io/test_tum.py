@@ -36,7 +36,7 @@ def test_reads_general_quaternions(tmp_path: Path) -> None:
     p = tmp_path / "q.tum"
     # a non-normalised quaternion for a 90 degree yaw, and a comment and a blank line
     p.write_text("# c\n\n1.0 1 2 0.5 0 0 2 2\n")
-    t, poses = read_tum(p)
+    _, poses = read_tum(p)
     np.testing.assert_allclose(poses, [[1.0, 2.0, math.pi / 2]])
 
 

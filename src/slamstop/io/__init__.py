@@ -1,5 +1,12 @@
 """slamstop.io: file formats (see DESIGN.md). Submodules: steplog (JSON Lines step logs), ..."""
-from .mapserver import MapServerMap, read_map_yaml, write_map_yaml
 from .carmen import CarmenLog, read_carmen
+from .mapserver import MapServerMap, read_map_yaml, write_map_yaml
 from .relations import RelationError, Relations, evaluate_relations, read_relations, relation_error
 from .tum import read_tum, write_tum
+
+__all__ = [
+    "MapServerMap", "read_map_yaml", "write_map_yaml",
+    "CarmenLog", "read_carmen",
+    "RelationError", "Relations", "evaluate_relations", "read_relations", "relation_error",
+    "read_tum", "write_tum",
+]

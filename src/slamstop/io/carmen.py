@@ -139,7 +139,7 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                         if n_beams > 0 and n != n_beams:
                             raise ValueError(f"{n} beams, the log's first scan has {n_beams}")
                         r = np.array(f[2 : 2 + n], dtype=float)
-                        meta = tuple(float(v) for v in f[2 + n : 2 + n + 7]) + (float(f[2 + n + 8]),)
+                        meta = (*(float(v) for v in f[2 + n : 2 + n + 7]), float(f[2 + n + 8]))
                         if not (np.all(np.isfinite(r)) and all(map(math.isfinite, meta))):
                             raise ValueError("non-finite value")
                         if np.any(r < 0):

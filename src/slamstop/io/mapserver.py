@@ -11,11 +11,11 @@ The YAML fields are those of ROS ``map_server`` / ``nav2_map_server``:
 * ``mode`` (default ``trinary``): ``trinary``, ``scale`` or ``raw``.
 
 Pixels are turned into occupancy values as nav2's map_server does: the colour channels are
-averaged to ``c`` in 0..255 (alpha excluded), negated if asked (``c = 255 - c``), and ``p = (255 - c) / 255``; then ``p >
-occupied_thresh`` gives 100 (occupied), ``p < free_thresh`` gives 0 (free), otherwise -1
-(unknown) in trinary mode, or in scale mode ``1 + 98 (p - free) / (occ - free)`` (a fully
-transparent pixel is unknown in scale mode). In raw mode the pixel value is the occupancy
-value itself (values above 100 are unknown).
+averaged to ``c`` in 0..255 (alpha excluded), negated if asked (``c = 255 - c``), and
+``p = (255 - c) / 255``; then ``p > occupied_thresh`` gives 100 (occupied), ``p < free_thresh``
+gives 0 (free), otherwise -1 (unknown) in trinary mode, or in scale mode
+``1 + 98 (p - free) / (occ - free)`` (a fully transparent pixel is unknown in scale mode). In
+raw mode the pixel value is the occupancy value itself (values above 100 are unknown).
 
 The grid follows the ``nav_msgs/OccupancyGrid`` convention: ``int8`` values -1 (unknown) and
 0..100, indexed ``grid[row, col]`` with row 0 at the *bottom* of the image (the row of the
@@ -107,7 +107,7 @@ def _key_lines(text: str) -> dict[str, int]:
     return lines
 
 
-def _number(doc: dict, key: str, path: Path, lines: dict[str, int]) -> float:
+def _number(doc: dict[str, Any], key: str, path: Path, lines: dict[str, int]) -> float:
     value = doc[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise FormatError(f"field '{key}' must be a number, got {value!r}", path, lines.get(key))

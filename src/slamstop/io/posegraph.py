@@ -130,7 +130,7 @@ def parse_posegraph(path: str | os.PathLike[str]) -> PoseGraphData:
     if vertices:
         ids = np.array(sorted(vertices), dtype=np.int64)
         index = {v: k for k, v in enumerate(ids.tolist())}
-        for (a, b), ln in zip(e_ids, e_lines):
+        for (a, b), ln in zip(e_ids, e_lines, strict=True):
             for v in (a, b):
                 if v not in index:
                     raise FormatError(f"edge {a}->{b} names vertex {v}, which the file does not define", p, ln)
@@ -176,6 +176,7 @@ def format_posegraph(
         fields = info[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
     else:
         fields = info[:, [0, 0, 1, 2, 0, 1], [0, 1, 1, 2, 2, 2]]
-    for a, b, z, f in zip(edge_i.tolist(), edge_j.tolist(), np.asarray(measurements).tolist(), fields.tolist()):
+    for a, b, z, f in zip(edge_i.tolist(), edge_j.tolist(), np.asarray(measurements).tolist(), fields.tolist(),
+                          strict=True):
         out.append(f"{etag} {a} {b} " + " ".join(repr(v) for v in z + f))
     return "\n".join(out) + "\n"

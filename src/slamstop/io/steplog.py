@@ -47,6 +47,8 @@ def _convert_error(exc: SlamstopError) -> str:
 def iter_steps(path: PathLike) -> Iterator[dict[str, Any]]: ...
 @overload
 def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], T]) -> Iterator[T]: ...
+@overload
+def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None = None) -> Iterator[Any]: ...
 
 
 def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None = None) -> Iterator[Any]:
@@ -56,7 +58,7 @@ def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None =
     JSON object, or an error the converter raises (any :class:`SlamstopError`).
     """
     try:
-        handle = open(path, "rb")
+        handle = open(path, "rb")  # noqa: SIM115 (entered below: open errors and read errors differ)
     except OSError as exc:
         raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
     with handle:
@@ -95,6 +97,8 @@ def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None =
 def read_steps(path: PathLike) -> list[dict[str, Any]]: ...
 @overload
 def read_steps(path: PathLike, convert: Callable[[dict[str, Any]], T]) -> list[T]: ...
+@overload
+def read_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None = None) -> list[Any]: ...
 
 
 def read_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None = None) -> list[Any]:
@@ -130,7 +134,8 @@ class StepLogWriter:
     def __init__(self, path: PathLike, *, append: bool = False) -> None:
         self.path = Path(path)
         try:
-            self._handle: IO[str] | None = open(self.path, "a" if append else "w", encoding="utf-8")
+            self._handle: IO[str] | None = open(  # noqa: SIM115 (the writer owns it; close() / __exit__)
+                self.path, "a" if append else "w", encoding="utf-8")
         except OSError as exc:
             raise FormatError(f"cannot write step log: {exc.strerror or exc}", self.path) from None
         self.count = 0

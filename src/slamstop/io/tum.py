@@ -20,7 +20,7 @@ __all__ = ["write_tum", "read_tum", "yaw_to_quaternion", "quaternion_to_yaw"]
 def yaw_to_quaternion(yaw: np.ndarray) -> np.ndarray:
     """(..., 4) quaternions (qx, qy, qz, qw) of rotations by ``yaw`` about z."""
     yaw = np.asarray(yaw, dtype=float)
-    q = np.zeros(yaw.shape + (4,))
+    q = np.zeros((*yaw.shape, 4))
     q[..., 2] = np.sin(0.5 * yaw)
     q[..., 3] = np.cos(0.5 * yaw)
     return q
@@ -31,7 +31,8 @@ def quaternion_to_yaw(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     # scale-invariant form (the quaternion need not be normalised)
-    return np.arctan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
+    yaw: np.ndarray = np.arctan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
+    return yaw
 
 
 def write_tum(path: str | Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
