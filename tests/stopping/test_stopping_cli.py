@@ -6,10 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
-from _stopping_records import run_from_changes
 
 from slamstop.cli import main
 from slamstop.io.steplog import write_steps
+
+from _stopping_records import run_from_changes
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from _stopping_records import first_stop, record
 
 from slamstop.errors import ConfigError, FormatError
 from slamstop.stopping import (
@@ -20,6 +19,8 @@ from slamstop.stopping import (
     parse_criterion,
     sigma_bound,
 )
+
+from _stopping_records import first_stop, record
 
 
 def test_temporal_fires_at_first_time_reaching_the_limit() -> None:

@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
-from _stopping_records import first_stop, record, run_from_changes
 
 from slamstop.errors import ConfigError, FormatError
 from slamstop.stopping import Gamma, gamma_series, parse_criterion
+
+from _stopping_records import first_stop, record, run_from_changes
 
 
 def test_gamma_values_are_signed_du_plus_absolute_da() -> None:

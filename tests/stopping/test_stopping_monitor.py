@@ -6,7 +6,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from _stopping_records import first_stop, record, run_from_changes
 
 from slamstop.errors import ConfigError, FormatError
 from slamstop.io.steplog import StepLogWriter, read_steps
@@ -22,6 +21,8 @@ from slamstop.stopping import (
     parse_criterion,
     replay,
 )
+
+from _stopping_records import first_stop, record, run_from_changes
 
 
 def test_any_fires_at_the_first_child() -> None:

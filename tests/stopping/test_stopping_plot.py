@@ -5,12 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from _stopping_records import run_from_changes
 from matplotlib.figure import Figure
 
 from slamstop.bench.figures import plot_gamma
 from slamstop.errors import ConfigError
 from slamstop.stopping import replay
+
+from _stopping_records import run_from_changes
 
 
 def test_plot_gamma_lines_and_triggers(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ import math
 import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, Union, runtime_checkable
+from typing import ClassVar, Protocol, TypeAlias, runtime_checkable
 
 from ..errors import ConfigError
 from .record import StepRecord
@@ -21,7 +21,7 @@ from .record import StepRecord
 __all__ = ["Verdict", "Criterion", "Param", "ParamValue", "BaseCriterion"]
 
 #: The type of a criterion parameter value.
-ParamValue = Union[int, float, str]
+ParamValue: TypeAlias = int | float | str
 
 
 @dataclass(frozen=True)

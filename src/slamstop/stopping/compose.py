@@ -50,7 +50,7 @@ class Composite:
         verdicts = [child.update(record) for child in self.children]
         flags = [v.stop for v in verdicts]
         stop = self._combine(flags)
-        held = [f"{c.name}: {v.reason}" for c, v in zip(self.children, verdicts) if v.stop]
+        held = [f"{c.name}: {v.reason}" for c, v in zip(self.children, verdicts, strict=True) if v.stop]
         reason = (f"{sum(flags)}/{len(flags)} criteria hold"
                   + (" (" + "; ".join(held) + ")" if held else ""))
         return Verdict(stop, float(sum(flags)), reason)

@@ -16,6 +16,7 @@ Parameters left out take their defaults; :func:`format_criterion` writes every p
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 
 from ..errors import ConfigError
 from .base import BaseCriterion, Criterion, ParamValue
@@ -118,7 +119,7 @@ class _Parser:
             raise ConfigError(f"bad criterion spec {self.text!r}: {exc}") from None
 
 
-def build_criterion(name: str, params: dict[str, ParamValue]) -> BaseCriterion:
+def build_criterion(name: str, params: Mapping[str, ParamValue]) -> BaseCriterion:
     """Instantiate leaf criterion ``name`` from parameter values (text or Python values)."""
     cls = REGISTRY.get(name)
     if cls is None:
