@@ -7,7 +7,6 @@ exactly what GTSAM's ``BetweenFactorPose2`` (and g2o's EDGE_SE2) expect.
 
 from __future__ import annotations
 
-
 import gtsam
 import numpy as np
 
@@ -63,11 +62,12 @@ class GtsamBackend:
         self.n_optimizations = 0
         self._estimate: gtsam.Values | None = None
 
-    def _noise(self, information: np.ndarray, robust: bool):
+    def _noise(self, information: np.ndarray, robust: bool) -> gtsam.noiseModel.Base:
         info = 0.5 * (np.asarray(information, dtype=float) + np.asarray(information, dtype=float).T)
         base = gtsam.noiseModel.Gaussian.Information(info)
         if not robust or self._robust is None:
             return base
+        kernel: gtsam.noiseModel.mEstimator.Base
         if self._robust == "cauchy":
             kernel = gtsam.noiseModel.mEstimator.Cauchy.Create(self._robust_k)
         else:

@@ -31,7 +31,10 @@ __all__ = ["OccupancyGrid"]
 
 
 @nb.njit(cache=True)
-def _integrate(lo, ox, oy, res, sx, sy, ex, ey, hit, l_free, l_occ, l_min, l_max):
+def _integrate(
+    lo: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
+    hit: np.ndarray, l_free: float, l_occ: float, l_min: float, l_max: float,
+) -> None:
     ny, nx = lo.shape
     for k in range(sx.shape[0]):
         x0 = int(math.floor((sx[k] - ox) / res))
@@ -124,7 +127,9 @@ class OccupancyGrid:
         self.log_odds = new
         self.origin = new_lo
 
-    def integrate(self, pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None) -> None:
+    def integrate(
+        self, pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None
+    ) -> None:
         """Add one scan taken by a laser at world ``pose`` (x, y, theta).
 
         ``hits`` marks real returns (default: all); other beams only clear free space.
@@ -163,7 +168,13 @@ class OccupancyGrid:
                    np.ascontiguousarray(sx), np.ascontiguousarray(sy), ex, ey, hm,
                    self.l_free, self.l_occ, self.l_min, self.l_max)
 
-    def rebuild(self, poses: np.ndarray, ranges, angles: np.ndarray, hits=None) -> None:
+    def rebuild(
+        self,
+        poses: np.ndarray,
+        ranges: Sequence[np.ndarray] | np.ndarray,
+        angles: np.ndarray,
+        hits: Sequence[np.ndarray] | np.ndarray | None = None,
+    ) -> None:
         """Recompute the grid from scratch from the scans at ``poses``."""
         self.clear()
         self.integrate_many(poses, ranges, angles, hits)
@@ -171,7 +182,8 @@ class OccupancyGrid:
     # --- read access ------------------------------------------------------------------------
     @property
     def shape(self) -> tuple[int, int]:
-        return tuple(self.log_odds.shape)  # type: ignore[return-value]
+        rows, cols = self.log_odds.shape
+        return rows, cols
 
     @property
     def cell_area(self) -> float:
@@ -179,11 +191,13 @@ class OccupancyGrid:
 
     def probabilities(self) -> np.ndarray:
         """Occupancy probabilities (rows, cols); 0.5 where unknown."""
-        return 1.0 / (1.0 + np.exp(-self.log_odds.astype(float)))
+        p: np.ndarray = 1.0 / (1.0 + np.exp(-self.log_odds.astype(float)))
+        return p
 
     @property
     def known(self) -> np.ndarray:
-        return self.log_odds != 0
+        touched: np.ndarray = self.log_odds != 0
+        return touched
 
     @property
     def occupied(self) -> np.ndarray:

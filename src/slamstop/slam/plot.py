@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,10 +17,13 @@ from ..graph import PoseGraph
 from ..io.atomic import save_figure
 from .grid import OccupancyGrid
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
 __all__ = ["plot_graph_map", "save_graph_map"]
 
 
-def plot_graph_map(ax: Any, grid: OccupancyGrid, graph: PoseGraph, *, node_size: float = 0.0) -> None:
+def plot_graph_map(ax: Axes, grid: OccupancyGrid, graph: PoseGraph, *, node_size: float = 0.0) -> None:
     """Draw the occupancy grid and the graph on ``ax`` (odometry edges red, loop closures blue)."""
     from matplotlib.collections import LineCollection
 

@@ -27,11 +27,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 
 from ..errors import SlamstopError
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
+_Bounds = tuple[np.ndarray, np.ndarray]  # (min, max) per axis of a point set
+_Lattice = tuple[float, float, np.ndarray, np.ndarray, np.ndarray]  # ox, oy, hi, ixs, iys
 
 __all__ = [
     "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points",
@@ -43,7 +50,7 @@ __all__ = [
 # numba kernels
 # --------------------------------------------------------------------------------------------
 @nb.njit(cache=True)
-def _buckets(ref, ox, oy, cell):
+def _buckets(ref: np.ndarray, ox: float, oy: float, cell: float) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Reference points bucketed in square cells of size ``cell`` from ``(ox, oy)``:
     ``(order, starts, nbx, nby)`` with ``order`` the point indices sorted by bucket key
     ``bx * nby + by`` (stable: a counting sort, the order of ``argsort(key, kind="stable")``)
@@ -75,7 +82,10 @@ def _buckets(ref, ox, oy, cell):
 
 
 @nb.njit(cache=True)
-def _nearest_within(ref, order, starts, ox, oy, cell, nbx, nby, wx, wy):
+def _nearest_within(
+    ref: np.ndarray, order: np.ndarray, starts: np.ndarray, ox: float, oy: float, cell: float, nbx: int, nby: int,
+    wx: np.ndarray, wy: np.ndarray,
+) -> np.ndarray:
     """Index of the nearest reference point closer than ``cell`` (the gate) to each point
     (wx[i], wy[i]), -1 if none. The reference points are bucketed in cells of the gate's size
     (``order`` sorted by bucket, ``starts`` the offsets), so the 3 x 3 buckets around a point
@@ -107,7 +117,7 @@ def _nearest_within(ref, order, starts, ox, oy, cell, nbx, nby, wx, wy):
 
 
 @nb.njit(cache=True)
-def _bounds(pts):
+def _bounds(pts: np.ndarray) -> _Bounds:
     """(min, max) per column of (n, 2) points (n >= 1): the same values as
     ``pts.min(axis=0)`` / ``pts.max(axis=0)`` (min and max are exact), in one pass."""
     lo = np.empty(2)
@@ -129,7 +139,9 @@ def _bounds(pts):
 
 
 @nb.njit(cache=True)
-def _stamp_grid(cells_x, cells_y, sub, nx, ny, kernels):
+def _stamp_grid(
+    cells_x: np.ndarray, cells_y: np.ndarray, sub: np.ndarray, nx: int, ny: int, kernels: np.ndarray
+) -> np.ndarray:
     """Max-composite of precomputed kernels: reference point k lies in cell (cells_x[k],
     cells_y[k]) at sub-cell position ``sub[k]`` (index into ``kernels``)."""
     grid = np.zeros((nx, ny), dtype=np.float32)
@@ -153,7 +165,7 @@ def _stamp_grid(cells_x, cells_y, sub, nx, ny, kernels):
 
 
 @nb.njit(cache=True)
-def _pyramid(grid, n_levels):
+def _pyramid(grid: np.ndarray, n_levels: int) -> np.ndarray:
     """(n_levels + 1, nx, ny): level h holds the max over the 2^h x 2^h block starting at a cell
     (computed separably: a max along x, then along y, per level)."""
     nx, ny = grid.shape
@@ -184,7 +196,7 @@ def _pyramid(grid, n_levels):
 
 
 @nb.njit(cache=True)
-def _score(grid, ix, iy, sx, sy):
+def _score(grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, sx: int, sy: int) -> float:
     nx, ny = grid.shape
     s = 0.0
     for p in range(ix.shape[0]):
@@ -196,7 +208,7 @@ def _score(grid, ix, iy, sx, sy):
 
 
 @nb.njit(cache=True)
-def _penalty(x0, y0, size, k_xy, p_min):
+def _penalty(x0: int, y0: int, size: int, k_xy: float, p_min: float) -> float:
     """Largest distance penalty factor over the block of shifts [x0, x0+size) x [y0, y0+size):
     ``max(1 - k_xy * d^2, p_min)`` at the block's shift closest to zero (d in cells)."""
     if k_xy <= 0.0:
@@ -208,7 +220,10 @@ def _penalty(x0, y0, size, k_xy, p_min):
 
 
 @nb.njit(cache=True)
-def _branch_and_bound(levels, ixs, iys, wx, wy, min_score, ang_pen, k_xy, p_min):
+def _branch_and_bound(
+    levels: np.ndarray, ixs: np.ndarray, iys: np.ndarray, wx: int, wy: int, min_score: float, ang_pen: np.ndarray,
+    k_xy: float, p_min: float,
+) -> tuple[int, int, int, float]:
     """Best (angle index, sx, sy, score) over shifts [-wx, wx] x [-wy, wy] of every angle.
 
     Scores are multiplied by ``ang_pen[a]`` and by the distance penalty (see ``_penalty``),
@@ -306,7 +321,10 @@ def _branch_and_bound(levels, ixs, iys, wx, wy, min_score, ang_pen, k_xy, p_min)
 
 
 @nb.njit(cache=True)
-def _bilinear_response(grid, ox, oy, res, qx, qy, pose, want_grad):
+def _bilinear_response(
+    grid: np.ndarray, ox: float, oy: float, res: float, qx: np.ndarray, qy: np.ndarray, pose: np.ndarray,
+    want_grad: bool,
+) -> tuple[float, np.ndarray, np.ndarray]:
     """Mean bilinear lookup value of points q (scan frame) at pose, and its gradient."""
     nx, ny = grid.shape
     c = math.cos(pose[2])
@@ -352,7 +370,7 @@ def _bilinear_response(grid, ox, oy, res, qx, qy, pose, want_grad):
 
 
 @nb.njit(cache=True)
-def _surface(grid, ix, iy, sxs, sys_):
+def _surface(grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, sxs: np.ndarray, sys_: np.ndarray) -> np.ndarray:
     n_ang = ix.shape[0]
     out = np.empty((n_ang, sxs.shape[0], sys_.shape[0]))
     npts = ix.shape[1]
@@ -366,7 +384,9 @@ def _surface(grid, ix, iy, sxs, sys_):
 # --------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------
-def scan_to_points(ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None, min_range: float = 0.05) -> np.ndarray:
+def scan_to_points(
+    ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None, min_range: float = 0.05
+) -> np.ndarray:
     """(k, 2) end points (in the laser frame) of the returns of one scan."""
     r = np.asarray(ranges, dtype=float)
     a = np.asarray(angles, dtype=float)
@@ -383,10 +403,11 @@ def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
         return pts
     keys = np.floor(pts / cell).astype(np.int64)
     _, first = np.unique(keys[:, 0] * 73856093 ^ keys[:, 1] * 19349663, return_index=True)
-    return pts[np.sort(first)]
+    kept: np.ndarray = pts[np.sort(first)]
+    return kept
 
 
-def point_normals(points: np.ndarray, tree=None, k: int = 7) -> np.ndarray:
+def point_normals(points: np.ndarray, tree: cKDTree | None = None, k: int = 7) -> np.ndarray:
     """(n, 2) unit normals of 2D points: minor axis of each point's k-neighbourhood (PCA)."""
     from scipy.spatial import cKDTree
 
@@ -409,7 +430,8 @@ def covariance_in_body_frame(cov_world: np.ndarray, theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     J = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
     out = J @ np.asarray(cov_world) @ J.T
-    return 0.5 * (out + out.T)
+    sym: np.ndarray = 0.5 * (out + out.T)
+    return sym
 
 
 def transform_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -536,8 +558,8 @@ class CorrelativeScanMatcher:
         else:
             ang_pen = np.ones(len(dth))
             k_xy, p_min = 0.0, 1.0
-        a, sx, sy, best = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, float(min_score) * (p_min if penalize else 1.0),
-                                            ang_pen, k_xy, p_min)
+        floor = float(min_score) * (p_min if penalize else 1.0)
+        a, sx, sy, _ = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, floor, ang_pen, k_xy, p_min)
         if a < 0:
             return None
         pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])
@@ -604,7 +626,9 @@ class CorrelativeScanMatcher:
         sub = (fx - cx * S) * S + (fy - cy * S)
         return _stamp_grid(cx, cy, sub, nx, ny, ks)
 
-    def _levels_for(self, w: int, n_angles: int, n_points: int, ref: np.ndarray, q: np.ndarray, bounds=None) -> int:
+    def _levels_for(
+        self, w: int, n_angles: int, n_points: int, ref: np.ndarray, q: np.ndarray, bounds: _Bounds | None = None
+    ) -> int:
         """Number of coarse levels: balances building the levels (cost ~ levels x grid cells)
         against scoring the roots of the search (cost ~ angles x roots x points).
         ``bounds``: (min, max) of ``ref`` per axis if already known."""
@@ -620,7 +644,10 @@ class CorrelativeScanMatcher:
                 best_h, best_c = h, cost
         return best_h
 
-    def _lattice(self, ref, q, g, dth, w, H, bounds=None):
+    def _lattice(
+        self, ref: np.ndarray, q: np.ndarray, g: np.ndarray, dth: np.ndarray, w: int, H: int,
+        bounds: _Bounds | None = None,
+    ) -> _Lattice | None:
         """Grid origin and extent for a search, and the rasterised rotated query points.
 
         The grid covers where the query points can land (all angles, shifts up to ``w``
@@ -646,7 +673,9 @@ class CorrelativeScanMatcher:
         iys = np.floor((wy - oy) / res).astype(np.int64)
         return ox, oy, hi, ixs, iys
 
-    def _rasterise(self, q: np.ndarray, g: np.ndarray, dth: np.ndarray, ox: float, oy: float):
+    def _rasterise(
+        self, q: np.ndarray, g: np.ndarray, dth: np.ndarray, ox: float, oy: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         th = g[2] + dth
         c = np.cos(th)[:, None]
         s = np.sin(th)[:, None]
@@ -676,7 +705,7 @@ class CorrelativeScanMatcher:
         ref = np.ascontiguousarray(ref, dtype=float)
         lo = ref.min(axis=0) if ref_min is None else ref_min
         order, starts, nbx, nby = _buckets(ref, float(lo[0]), float(lo[1]), gate)
-        cur = pose.copy()
+        cur: np.ndarray = pose.copy()
         for _ in range(4):
             c, s_ = math.cos(cur[2]), math.sin(cur[2])
             wx = cur[0] + c * q[:, 0] - s_ * q[:, 1]
@@ -702,12 +731,13 @@ class CorrelativeScanMatcher:
             return pose
         return cur
 
-    def _cov_lattice(self):
+    def _cov_lattice(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(shifts, dth, X) of the covariance lattice: cell shifts, angle offsets and the
         (3, n) lattice points (x, y, theta offsets). They depend only on the matcher's
         settings, so they are built once (and again if a setting changes)."""
         key = (self.resolution, self.cov_window, self.cov_angle_steps, self.angle_resolution)
-        cached = getattr(self, "_cov_lattice_cache", None)
+        cached: tuple[tuple[float, float, int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = getattr(
+            self, "_cov_lattice_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
         res = self.resolution
@@ -723,7 +753,9 @@ class CorrelativeScanMatcher:
         self._cov_lattice_cache = (key, (shifts, dth, X))
         return shifts, dth, X
 
-    def _covariance(self, grid, ox, oy, q, pose, score):
+    def _covariance(
+        self, grid: np.ndarray, ox: float, oy: float, q: np.ndarray, pose: np.ndarray, score: float
+    ) -> np.ndarray:
         res = self.resolution
         shifts, dth, X = self._cov_lattice()
         ixs, iys = self._rasterise(q, pose, dth, ox, oy)
@@ -738,4 +770,5 @@ class CorrelativeScanMatcher:
         cov = (D * ww) @ D.T
         quant = np.diag([res**2 / 12.0, res**2 / 12.0, self.angle_resolution**2 / 12.0])
         cov = cov + quant
-        return 0.5 * (cov + cov.T)
+        sym: np.ndarray = 0.5 * (cov + cov.T)
+        return sym
