@@ -16,10 +16,10 @@ from slamstop.graph.se2 import compose
 from slamstop.io import read_carmen, read_map_yaml, read_tum
 from slamstop.sim import Laser
 from slamstop.slam import interpolate_trajectory, run_slam, write_outputs
-from slamstop.slam.pipeline import STEP_KEYS
+from slamstop.stopping import REQUIRED_KEYS
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _drive import ate_rmse, drive, loop_path, ring_world  # noqa: E402
+from _drive import ate_rmse, drive, loop_path, ring_world
 
 INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "intel.clf.bz2"
 
@@ -28,14 +28,14 @@ INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "inte
 def sim_log(tmp_path_factory) -> tuple[Path, np.ndarray]:
     """A CARMEN log of a simulated drive (180 beams over -90..89 deg, like the Intel log)."""
     laser = Laser(fov_deg=180.0, beams=181, max_range=5.0, noise_std=0.01)
-    T, O, R, H, ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
+    T, odo, R, _H, _ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
     path = tmp_path_factory.mktemp("log") / "sim.clf"
     t0 = 1000.0
     with open(path, "w") as fh:
         fh.write("# simulated\nPARAM robot_frontlaser_offset 0.0 nohost 0\n")
         for k in range(len(T)):
             r = " ".join(f"{v:.3f}" for v in R[k, :180])
-            o = O[k]
+            o = odo[k]
             fh.write(f"ODOM {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} 0 0 0 {t0 + 0.1 * k - 0.01:.6f} nohost 0\n")
             fh.write(f"FLASER 180 {r} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} "
                      f"{t0 + 0.1 * k:.6f} nohost {0.1 * k:.6f}\n")
@@ -90,7 +90,7 @@ def test_run_and_outputs(sim_log, tmp_path: Path) -> None:
     assert 90.0 < run.grid.known_area < 200.0
     # steps.jsonl: a record every 5 m with the explorer's keys
     recs = [json.loads(line) for line in paths["steps"].read_text().splitlines()]
-    assert [list(r) for r in recs] == [list(STEP_KEYS)] * len(recs)
+    assert [list(r) for r in recs] == [list(REQUIRED_KEYS)] * len(recs)
     dist = np.array([r["distance_m"] for r in recs])
     assert len(recs) == int(run.slam.distance // 5.0)
     assert np.all(np.diff(dist) > 4.5) and 5.0 <= dist[0] < 5.3
@@ -101,7 +101,8 @@ def test_run_and_outputs(sim_log, tmp_path: Path) -> None:
                                 g.measurements[: r["edges"]], g.information[: r["edges"]])
     assert r["log_spanning_trees"] == pytest.approx(log_spanning_trees(sub), rel=1e-9)
     assert r["loop_closures"] == sub.n_loop_closures
-    assert r["d_opt"] == pytest.approx(math.exp((math.log(r["nodes"]) + r["log_spanning_trees"]) / r["nodes"]), rel=1e-9)
+    log_u = (math.log(r["nodes"]) + r["log_spanning_trees"]) / r["nodes"]
+    assert r["d_opt"] == pytest.approx(math.exp(log_u), rel=1e-9)
     assert all(recs[k]["known_area_m2"] <= recs[k + 1]["known_area_m2"] * 1.05 for k in range(len(recs) - 1))
     # map.png with the graph drawn
     from PIL import Image

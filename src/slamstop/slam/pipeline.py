@@ -1,10 +1,12 @@
 """Offline pipeline: run graph SLAM over a laser log and write its results.
 
 :func:`run_slam` feeds every scan of a :class:`~slamstop.io.carmen.CarmenLog` to
-:class:`~slamstop.slam.GraphSlam`, records a step every ``step_distance`` metres travelled
-(the keys of the explorer's step records, so the stopping criteria replay on real logs), and
-builds the occupancy grid from the optimised node poses (rebuilt whenever an optimisation
-moved the nodes). :func:`write_outputs` writes ``map.yaml``/``map.pgm``, ``graph.g2o``,
+:class:`~slamstop.slam.GraphSlam` and records a :class:`~slamstop.stopping.StepRecord` every
+``step_distance`` metres travelled (:func:`slamstop.slam.records.step_record`, the explorer's
+records without its optional fields, so the stopping criteria replay on real logs). The
+occupancy grid of the optimised node poses is kept by a lazy
+:class:`~slamstop.slam.mapkeeper.MapKeeper` (rebuilt when an optimisation moved a node by more
+than half a cell). :func:`write_outputs` writes ``map.yaml``/``map.pgm``, ``graph.g2o``,
 ``trajectory.tum``, ``steps.jsonl`` and ``map.png``.
 """
 
@@ -25,78 +27,16 @@ from ..graph import PoseGraph
 from ..graph.se2 import between, compose, wrap_angle
 from ..io.atomic import output_dir, write_text_atomic
 from ..io.carmen import CarmenLog
+from ..stopping import StepRecord
 from .frontend import GraphSlam, SlamConfig
 from .grid import OccupancyGrid
+from .mapkeeper import MapKeeper
 from .plot import plot_graph_map, save_graph_map
+from .records import step_record
 
 __all__ = [
-    "SlamRun", "run_slam", "write_outputs", "slam_to_dir", "plot_graph_map", "interpolate_trajectory", "STEP_KEYS",
+    "SlamRun", "run_slam", "write_outputs", "slam_to_dir", "plot_graph_map", "interpolate_trajectory",
 ]
-
-#: keys of every record in steps.jsonl (the explorer's StepRecord keys)
-STEP_KEYS = ("step", "time_s", "distance_m", "nodes", "edges", "loop_closures", "optimizations",
-             "log_spanning_trees", "d_opt", "known_area_m2", "entropy")
-
-
-def _graph_optimality(graph: PoseGraph) -> tuple[float, float]:
-    """log t(G) and the graph D-optimality U (slamstop.graph)."""
-    from ..graph import graph_d_optimality, log_spanning_trees
-
-    return float(log_spanning_trees(graph)), float(graph_d_optimality(graph))
-
-
-class _MapKeeper:
-    """The occupancy grid of the node scans, rebuilt after optimisations.
-
-    Rebuilds are lazy (when a step record or the output needs the grid) and skipped when no
-    integrated node moved by more than half a cell (rotations count by the distance they move
-    the farthest beam end), so the grid is always within half a cell of a rebuild from the
-    current estimate; ``update(force=True)`` rebuilds exactly.
-    """
-
-    def __init__(self, slam: GraphSlam, grid: OccupancyGrid, no_return_range: float) -> None:
-        self.slam = slam
-        self.grid = grid
-        self.no_return_range = float(no_return_range)
-        self.n_integrated = 0
-        self.version = -1
-        self.n_rebuilds = 0
-        self.built = np.zeros((0, 3))        # the poses the integrated scans were drawn at
-        self.reach = 0.0                     # the longest beam integrated (m)
-
-    def _ranges(self, k0: int, k1: int) -> np.ndarray:
-        """Node ranges with no-return beams shortened to ``no_return_range``."""
-        r = np.array(self.slam.node_ranges[k0:k1], dtype=float).reshape(k1 - k0, -1)
-        h = np.array(self.slam.node_hits[k0:k1], dtype=bool).reshape(r.shape)
-        return np.where(h, r, np.minimum(r, self.no_return_range))
-
-    def _moved(self, poses: np.ndarray) -> bool:
-        k = len(self.built)
-        if k == 0:
-            return False
-        d = poses[:k] - self.built
-        shift = np.hypot(d[:, 0], d[:, 1]) + np.abs(wrap_angle(d[:, 2])) * self.reach
-        return bool(np.max(shift) > 0.5 * self.grid.resolution)
-
-    def update(self, force: bool = False) -> OccupancyGrid:
-        s = self.slam
-        n = s.n_nodes
-        poses = s.graph.poses
-        if force or (s.poses_version != self.version and self._moved(poses)):
-            r = self._ranges(0, n)
-            self.grid.rebuild(poses, r, s.angles, s.node_hits)
-            self.built = poses[:n].copy()
-            self.reach = float(r.max()) if r.size else 0.0
-            self.n_rebuilds += 1
-        elif n > self.n_integrated:
-            k0 = self.n_integrated
-            r = self._ranges(k0, n)
-            self.grid.integrate_many(poses[k0:n], r, s.angles, s.node_hits[k0:n])
-            self.built = np.vstack([self.built, poses[k0:n]])
-            self.reach = max(self.reach, float(r.max()) if r.size else 0.0)
-        self.version = s.poses_version
-        self.n_integrated = n
-        return self.grid
 
 
 @dataclass
@@ -108,7 +48,7 @@ class SlamRun:
     timestamps: np.ndarray          # (n_scans,) ipc timestamps
     scan_odometry: np.ndarray       # (n_scans, 3) odometry at each scan
     scan_node: np.ndarray           # (n_scans,) last node at or before each scan
-    steps: list[dict[str, Any]] = field(default_factory=list)
+    steps: list[StepRecord] = field(default_factory=list)   # one per step_distance travelled
     elapsed_s: float = 0.0
     max_range: float = math.inf
     params: dict[str, Any] = field(default_factory=dict)   # run_slam's arguments
@@ -147,16 +87,16 @@ def interpolate_trajectory(node_poses: np.ndarray, node_odom: np.ndarray, scan_n
     k and k+1, so the trajectory passes through every optimised node.
     """
     P = np.asarray(node_poses, float)
-    O = np.asarray(node_odom, float)
+    odo = np.asarray(node_odom, float)
     k = np.asarray(scan_node, np.int64)
     so = np.asarray(scan_odom, float)
-    pred = compose(P[k], between(O[k], so))
+    pred = compose(P[k], between(odo[k], so))
     nxt = np.minimum(k + 1, len(P) - 1)
     has_next = nxt > k
-    pred_next = compose(P[k], between(O[k], O[nxt]))
+    pred_next = compose(P[k], between(odo[k], odo[nxt]))
     err = between(pred_next, P[nxt])               # correction at the next node (its frame)
-    d_tot = np.hypot(*(O[nxt, :2] - O[k, :2]).T) + np.abs(wrap_angle(O[nxt, 2] - O[k, 2]))
-    d_cur = np.hypot(*(so[:, :2] - O[k, :2]).T) + np.abs(wrap_angle(so[:, 2] - O[k, 2]))
+    d_tot = np.hypot(*(odo[nxt, :2] - odo[k, :2]).T) + np.abs(wrap_angle(odo[nxt, 2] - odo[k, 2]))
+    d_cur = np.hypot(*(so[:, :2] - odo[k, :2]).T) + np.abs(wrap_angle(so[:, 2] - odo[k, 2]))
     f = np.where(has_next & (d_tot > 1e-9), np.clip(d_cur / np.maximum(d_tot, 1e-9), 0.0, 1.0), 0.0)
     return compose(pred, err * f[:, None])
 
@@ -189,10 +129,13 @@ def run_slam(
     t0 = time.perf_counter()
     slam = GraphSlam(log.angles, config)
     grid = OccupancyGrid(resolution=grid_resolution)
-    keeper = _MapKeeper(slam, grid, no_return_range)
+    # lazy rebuilds (only when a record or the output needs the grid), skipped when no node
+    # moved by more than half a cell (rotations by the distance they move the longest beam
+    # end): the grid of a record is within half a cell of a rebuild from its estimate
+    keeper = MapKeeper(slam, grid, no_return_range=no_return_range, tolerance=0.5, rotation_arm=None, lazy=True)
     n = log.n_scans
     scan_node = np.zeros(n, dtype=np.int64)
-    steps: list[dict[str, Any]] = []
+    steps: list[StepRecord] = []
     next_step = step_distance
     t_first = float(log.timestamps[0]) if n else 0.0
     chunk = 0
@@ -200,7 +143,8 @@ def run_slam(
         slam.add_scan(log.odometry[s], log.ranges[s], log.hits[s], float(log.timestamps[s]))
         scan_node[s] = slam.n_nodes - 1
         if slam.distance >= next_step:
-            steps.append(_step_record(len(steps), float(log.timestamps[s]) - t_first, slam, keeper.update()))
+            steps.append(step_record(slam, keeper.update(), step=len(steps),
+                                     time_s=float(log.timestamps[s]) - t_first, decimals=6))
             while next_step <= slam.distance:
                 next_step += step_distance
         chunk += 1
@@ -216,20 +160,6 @@ def run_slam(
     return SlamRun(slam=slam, grid=grid, timestamps=log.timestamps.copy(), scan_odometry=log.odometry.copy(),
                    scan_node=scan_node, steps=steps, elapsed_s=time.perf_counter() - t0, max_range=log.max_range,
                    params=params)
-
-
-def _step_record(step: int, t: float, slam: GraphSlam, grid: OccupancyGrid) -> dict[str, Any]:
-    g = slam.graph
-    if g.n_nodes >= 2:
-        log_t, d_opt = _graph_optimality(g)
-    else:
-        log_t, d_opt = 0.0, 0.0
-    return {
-        "step": step, "time_s": round(t, 6), "distance_m": round(slam.distance, 6),
-        "nodes": g.n_nodes, "edges": g.n_edges, "loop_closures": g.n_loop_closures,
-        "optimizations": slam.n_optimizations, "log_spanning_trees": log_t, "d_opt": d_opt,
-        "known_area_m2": grid.known_area, "entropy": grid.entropy(),
-    }
 
 
 def write_outputs(run: SlamRun, out_dir: str | Path, *, png_dpi: int = 110) -> dict[str, Path]:

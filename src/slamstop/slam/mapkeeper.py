@@ -1,0 +1,130 @@
+"""The occupancy grid of a graph-SLAM run, kept in step with the graph's node estimates.
+
+:class:`MapKeeper` draws every node scan of a :class:`~slamstop.slam.GraphSlam` into an
+:class:`~slamstop.slam.OccupancyGrid` at the node's estimated pose. New nodes are integrated
+into the grid as they come; when an optimisation has moved the nodes already drawn, the grid
+is rebuilt from all node scans at their current estimates, but only if some node moved by
+more than ``tolerance`` cells. A node's movement is ``|Δxy| + arm · |Δθ|``: a rotation counts
+by how far it moves a beam end at distance ``arm`` (``rotation_arm`` if given, else the
+longest beam integrated so far).
+
+Both users of the grid are parameterisations of the one keeper:
+
+* the explorer (:class:`slamstop.explore.mapper.Mapper`): ``beam_step`` decimation, no
+  shortening of no-return beams, ``tolerance=1`` cell, ``rotation_arm=max_range``, and
+  ``lazy=False`` (the movement is checked at every :meth:`MapKeeper.update`; new nodes are
+  integrated with ``update(check=False)`` as soon as they are made);
+* the log pipeline (:func:`slamstop.slam.run_slam`): every beam, no-return beams shortened to
+  ``no_return_range``, ``tolerance=0.5`` cell, the rotation weighted by the longest beam
+  integrated, and ``lazy=True`` (the movement is only checked when the graph's
+  ``poses_version`` changed since the last update).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..graph.se2 import wrap_angle
+from .frontend import GraphSlam
+from .grid import OccupancyGrid
+
+__all__ = ["MapKeeper"]
+
+
+class MapKeeper:
+    """Keeps ``grid`` equal (within ``tolerance`` cells) to a rebuild from ``slam``'s nodes.
+
+    Args:
+        slam: the SLAM front end whose node scans and estimates are drawn.
+        grid: the grid to draw into (cleared on every rebuild).
+        beam_step: every ``beam_step``-th beam goes into the grid.
+        no_return_range: beams without a return are shortened to this range (m); ``None``
+            draws them whole.
+        tolerance: rebuild when a node moved by more than this many cells (> 0).
+        rotation_arm: metres a rotation of one radian counts for; ``None``: the longest
+            (shortened) beam integrated so far.
+        lazy: check the movement only when ``slam.poses_version`` changed since the last
+            :meth:`update`; else at every checking update.
+
+    Attributes:
+        revision: bumped whenever the grid changes (integration or rebuild), so views of the
+            grid can be cached.
+        n_rebuilds: number of rebuilds so far.
+    """
+
+    def __init__(self, slam: GraphSlam, grid: OccupancyGrid, *, beam_step: int = 1,
+                 no_return_range: float | None = None, tolerance: float = 0.5,
+                 rotation_arm: float | None = None, lazy: bool = True) -> None:
+        if isinstance(beam_step, bool) or not isinstance(beam_step, int) or beam_step < 1:
+            raise ConfigError(f"beam_step must be an integer >= 1, got {beam_step!r}")
+        if no_return_range is not None and not no_return_range > 0:
+            raise ConfigError(f"no_return_range must be > 0, got {no_return_range!r}")
+        if not tolerance > 0:
+            raise ConfigError(f"tolerance must be > 0 cells, got {tolerance!r}")
+        if rotation_arm is not None and not rotation_arm >= 0:
+            raise ConfigError(f"rotation_arm must be >= 0 m, got {rotation_arm!r}")
+        self.slam = slam
+        self.grid = grid
+        self.beam_step = beam_step
+        self.no_return_range = None if no_return_range is None else float(no_return_range)
+        self.tolerance = float(tolerance)
+        self.rotation_arm = None if rotation_arm is None else float(rotation_arm)
+        self.lazy = bool(lazy)
+        self.angles = slam.angles[::beam_step]
+        self.n_integrated = 0
+        self.version = -1                    # slam.poses_version at the last update
+        self.n_rebuilds = 0
+        self.revision = 0
+        self.built = np.zeros((0, 3))        # the poses the integrated scans were drawn at
+        self.reach = 0.0                     # the longest beam integrated (m)
+
+    def _scans(self, k0: int, k1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Ranges (decimated; no-return beams shortened) and hits of nodes ``k0 .. k1-1``."""
+        s = self.slam
+        b = len(s.angles)
+        r = np.array(s.node_ranges[k0:k1], dtype=float).reshape(k1 - k0, b)[:, :: self.beam_step]
+        h = np.array(s.node_hits[k0:k1], dtype=bool).reshape(k1 - k0, b)[:, :: self.beam_step]
+        if self.no_return_range is not None:
+            r = np.where(h, r, np.minimum(r, self.no_return_range))
+        return np.ascontiguousarray(r), np.ascontiguousarray(h)
+
+    def moved(self) -> bool:
+        """True if a node drawn into the grid is now more than ``tolerance`` cells from where
+        it was drawn."""
+        k = len(self.built)
+        if k == 0:
+            return False
+        d = self.slam.graph.poses[:k] - self.built
+        arm = self.reach if self.rotation_arm is None else self.rotation_arm
+        shift = np.hypot(d[:, 0], d[:, 1]) + np.abs(wrap_angle(d[:, 2])) * arm
+        return bool(np.max(shift) > self.tolerance * self.grid.resolution)
+
+    def update(self, *, check: bool = True, force: bool = False) -> OccupancyGrid:
+        """Bring the grid up to date and return it.
+
+        Rebuilds from every node when ``force``, or when ``check`` and :meth:`moved` (with
+        ``lazy``: only if the poses changed since the last update); otherwise integrates the
+        nodes made since the last update.
+        """
+        s = self.slam
+        n = s.n_nodes
+        poses = s.graph.poses
+        recheck = check and (not self.lazy or s.poses_version != self.version)
+        if force or (recheck and self.moved()):
+            r, h = self._scans(0, n)
+            self.grid.rebuild(poses[:n], r, self.angles, h)
+            self.built = poses[:n].copy()
+            self.reach = float(r.max()) if r.size else 0.0
+            self.n_rebuilds += 1
+            self.revision += 1
+        elif n > self.n_integrated:
+            k0 = self.n_integrated
+            r, h = self._scans(k0, n)
+            self.grid.integrate_many(poses[k0:n], r, self.angles, h)
+            self.built = np.vstack([self.built, poses[k0:n]])
+            self.reach = max(self.reach, float(r.max()) if r.size else 0.0)
+            self.revision += 1
+        self.version = s.poses_version
+        self.n_integrated = n
+        return self.grid
