@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -36,7 +37,7 @@ def _drive(path: np.ndarray, pose: np.ndarray, t_max: float = 200.0, dt: float =
 
 def _densify(corners: list[tuple[float, float]], step: float = 0.05) -> np.ndarray:
     pts = [np.array(corners[0], float)]
-    for a, b in zip(corners[:-1], corners[1:]):
+    for a, b in itertools.pairwise(corners):
         a, b = np.array(a, float), np.array(b, float)
         n = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
         pts.extend(a + (b - a) * k / n for k in range(1, n + 1))

@@ -71,7 +71,7 @@ def test_clusters_are_8_connected_components_with_min_size() -> None:
     mask = frontier_cells(view)
     from scipy import ndimage
 
-    lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
+    lab, _n = ndimage.label(mask, structure=np.ones((3, 3)))
     sizes = sorted(np.bincount(lab.ravel())[1:].tolist(), reverse=True)
     fr = find_frontiers(view, min_cells=1)
     assert [f.size for f in fr] == sizes

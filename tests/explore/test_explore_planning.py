@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -61,7 +62,7 @@ def test_astar_is_optimal_against_scipy_dijkstra(seed: int) -> None:
     # the path is valid and its cost is what astar says
     assert tuple(path[0]) == tuple(s) and tuple(path[-1]) == tuple(t)
     total = 0.0
-    for a, b in zip(path[:-1], path[1:]):
+    for a, b in itertools.pairwise(path):
         d = b - a
         assert max(abs(d)) == 1 and np.isfinite(cost[tuple(b)])
         if d[0] and d[1]:
@@ -164,7 +165,7 @@ def test_smoothed_paths_stay_in_cheap_cells_and_are_not_longer() -> None:
         assert keep[0] == 0 and keep[-1] == len(cells) - 1 and np.all(np.diff(keep) > 0)
         pts = cells[keep] + 0.5
         # every point of every segment (sampled densely) lies in a traversable cell
-        for a, b in zip(pts[:-1], pts[1:]):
+        for a, b in itertools.pairwise(pts):
             t = np.linspace(0.0, 1.0, 400)[:, None]
             q = a + t * (b - a)
             assert np.all(np.isfinite(cost[np.floor(q[:, 0]).astype(int), np.floor(q[:, 1]).astype(int)]))

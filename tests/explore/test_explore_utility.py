@@ -21,7 +21,7 @@ def _line_graph(n: int = 31, spacing: float = 0.3) -> tuple[PoseGraph, list[np.n
     pts = []
     for k in range(n):
         g.add_node((k * spacing, 0.0, 0.0))
-        pts.append(ring + [k * spacing, 0.0])
+        pts.append(ring + [k * spacing, 0.0])  # noqa: RUF005 (numpy: a shift, not a concatenation)
         if k:
             g.add_edge(k - 1, k, (spacing, 0.0, 0.0), np.diag([400.0, 400.0, 900.0]))
     travel = spacing * np.arange(n)
@@ -85,12 +85,12 @@ def test_utilities_equal_those_of_rebuilt_hypothetical_graphs() -> None:
     gamma_odo = d_optimality(ODO)
     assert m.gamma_odo == pytest.approx(gamma_odo)
     assert m.gamma_match == pytest.approx(d_optimality(np.diag([400.0, 400.0, 900.0])))
-    for p, s in zip(paths, scored):
+    for p, s in zip(paths, scored, strict=True):
         pts, _ = resample_path(p, 0.3)
         c = s.candidate
         assert len(c.weights) == len(pts) and c.attach == 30
         # predicted weights from the known fraction, counted by brute force
-        for (x, y), w in zip(pts, c.weights):
+        for (x, y), w in zip(pts, c.weights, strict=True):
             rc = view.cell_of(np.array([[x, y]]))[0]
             h = 30  # 1.5 m / 0.05
             win = view.known[max(rc[0] - h, 0):rc[0] + h + 1, max(rc[1] - h, 0):rc[1] + h + 1]
@@ -100,7 +100,7 @@ def test_utilities_equal_those_of_rebuilt_hypothetical_graphs() -> None:
         g = m.graph.copy()
         prev = c.attach
         ids = []
-        for (x, y), w in zip(pts, c.weights):
+        for (x, y), w in zip(pts, c.weights, strict=True):
             k = g.add_node((x, y, 0.0))
             g.add_edge(prev, k, (0.3, 0.0, 0.0), np.eye(3) * w)
             ids.append(k)

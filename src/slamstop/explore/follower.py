@@ -45,7 +45,14 @@ class PurePursuit:
 
     @property
     def goal(self) -> np.ndarray:
-        return self.path[-1]
+        """The path's last point."""
+        return np.asarray(self.path[-1])
+
+    @property
+    def path_ahead(self) -> np.ndarray:
+        """The rest of the path: from the point nearest the robot at the last
+        :meth:`command` / :meth:`remaining` (the whole path before the first) to the end."""
+        return np.asarray(self.path[self._index:])
 
     def remaining(self, pose: np.ndarray) -> float:
         """Path length (m) from the robot's nearest path point to the end, plus its offset."""
@@ -93,7 +100,7 @@ class PurePursuit:
 
 
 @nb.njit(cache=True)
-def _nearest_ahead(path, cum, i0, reach, x, y):
+def _nearest_ahead(path: np.ndarray, cum: np.ndarray, i0: int, reach: float, x: float, y: float) -> int:
     """Index of the path point nearest ``(x, y)`` among those from ``i0`` up to path length
     ``cum[i0] + reach`` (at least ``i0`` itself); the first of equals, as ``np.argmin``."""
     hi = np.searchsorted(cum, cum[i0] + reach, side="right")

@@ -123,7 +123,8 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
                 order = np.lexsort((costs[gr, gc], d))
                 best = gcells[order[0]]
                 goal = (int(best[0]), int(best[1]))
-                goal_xy = tuple(float(v) for v in view.center_of(best)[0])  # type: ignore[assignment]
+                gxy = view.center_of(best)[0]
+                goal_xy = (float(gxy[0]), float(gxy[1]))
                 goal_cost = float(reach_cost[goal])
         first = cells[0]
         out.append((-int(sizes[lab]), int(first[0]) * nx + int(first[1]),
@@ -160,7 +161,8 @@ class Blacklist:
             return np.zeros(len(q), dtype=bool)
         pts = np.asarray(self._points)
         d = np.hypot(pts[None, :, 0] - q[:, None, 0], pts[None, :, 1] - q[:, None, 1])
-        return np.any(d < self.radius, axis=1)
+        near: np.ndarray = np.any(d < self.radius, axis=1)
+        return near
 
     def clear(self) -> None:
         """Forget every blacklisted point."""

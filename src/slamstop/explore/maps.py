@@ -111,12 +111,13 @@ class MapView:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.free.shape  # type: ignore[return-value]
+        return self.free.shape
 
     @property
     def unknown(self) -> np.ndarray:
         """Cells neither free nor occupied."""
-        return ~(self.free | self.occupied)
+        unknown: np.ndarray = ~(self.free | self.occupied)
+        return unknown
 
     def cell_of(self, xy: np.ndarray) -> np.ndarray:
         """``(k, 2)`` int array of (row, col) of world points (may lie outside the grid)."""

@@ -15,6 +15,7 @@ resamples the result for the follower.
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 
 import numba as nb
@@ -30,7 +31,8 @@ _DC = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
 
 
 @nb.njit(cache=True)
-def _search(cost, start, goal, dr, dc):
+def _search(cost: np.ndarray, start: int, goal: int, dr: np.ndarray,
+            dc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ny, nx = cost.shape
     n = ny * nx
     g = np.full(n, np.inf)
@@ -87,7 +89,7 @@ def _check(cost: np.ndarray, cell: tuple[int, int], what: str) -> int:
     r, c = int(cell[0]), int(cell[1])
     if not (0 <= r < ny and 0 <= c < nx):
         raise ConfigError(f"{what} cell {cell} is outside the {ny}x{nx} costmap")
-    return r * nx + c
+    return int(r * nx + c)
 
 
 def dijkstra(cost: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -143,7 +145,7 @@ def path_length(xy: np.ndarray) -> float:
 
 
 @nb.njit(cache=True)
-def _blocked(occ, rows, cols, reach, d2):
+def _blocked(occ: np.ndarray, rows: np.ndarray, cols: np.ndarray, reach: int, d2: float) -> int:
     ny, nx = occ.shape
     for k in range(rows.shape[0]):
         r0 = rows[k]
@@ -171,7 +173,7 @@ def path_blocked(occupied: np.ndarray, cells: np.ndarray, distance_cells: float)
 
 
 @nb.njit(cache=True)
-def _segment_ok(cost, r0, c0, r1, c1, max_cost):
+def _segment_ok(cost: np.ndarray, r0: int, c0: int, r1: int, c1: int, max_cost: float) -> bool:
     """Every cell of the supercover of the segment between two cell centres has a cost of at
     most ``max_cost`` (so the straight line never crosses a worse or blocked cell)."""
     dr = r1 - r0
@@ -195,7 +197,7 @@ def _segment_ok(cost, r0, c0, r1, c1, max_cost):
 
 
 @nb.njit(cache=True)
-def _shortcut(cost, rows, cols, max_cost):
+def _shortcut(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray, max_cost: float) -> np.ndarray:
     n = rows.shape[0]
     keep = [0]
     i = 0
@@ -216,19 +218,22 @@ def smooth_path(cells: np.ndarray, cost: np.ndarray, max_cost: float) -> np.ndar
     c = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
     if len(c) <= 2:
         return np.arange(len(c), dtype=np.int64)
-    return _shortcut(np.ascontiguousarray(cost, dtype=float), np.ascontiguousarray(c[:, 0]),
-                     np.ascontiguousarray(c[:, 1]), float(max_cost))
+    keep: np.ndarray = _shortcut(np.ascontiguousarray(cost, dtype=float), np.ascontiguousarray(c[:, 0]),
+                                 np.ascontiguousarray(c[:, 1]), float(max_cost))
+    return keep
 
 
 def densify(xy: np.ndarray, step: float) -> np.ndarray:
     """A polyline resampled so that consecutive points are at most ``step`` apart (the
     original vertices are kept)."""
-    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    p: np.ndarray = np.asarray(xy, dtype=float).reshape(-1, 2)
     if len(p) < 2:
-        return p.copy()
+        same: np.ndarray = p.copy()
+        return same
     out = [p[:1]]
-    for a, b in zip(p[:-1], p[1:]):
+    for a, b in itertools.pairwise(p):
         n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / step)))
         t = (np.arange(1, n + 1) / n)[:, None]
         out.append(a + t * (b - a))
-    return np.vstack(out)
+    dense: np.ndarray = np.vstack(out)
+    return dense

@@ -80,7 +80,7 @@ def odometry_information(slam: object, distance: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _line_clear(occ, r0, c0, r1, c1):
+def _line_clear(occ: np.ndarray, r0: int, c0: int, r1: int, c1: int) -> bool:
     ny, nx = occ.shape
     dx = abs(c1 - c0)
     dy = -abs(r1 - r0)
@@ -103,7 +103,7 @@ def _line_clear(occ, r0, c0, r1, c1):
 
 
 @nb.njit(cache=True)
-def _in_view(pts, x, y, heading, max_range, half_fov):
+def _in_view(pts: np.ndarray, x: float, y: float, heading: float, max_range: float, half_fov: float) -> int:
     n = 0
     for k in range(pts.shape[0]):
         dx = pts[k, 0] - x
@@ -190,7 +190,8 @@ class UtilityModel:
         c1 = np.clip(rc[:, 1] + half + 1, 0, nx)
         s = self._sat
         cnt = s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0]
-        return cnt / float((2 * half + 1) ** 2)
+        frac: np.ndarray = cnt / float((2 * half + 1) ** 2)
+        return frac
 
     def overlap(self, node: int, xy: np.ndarray, heading: float) -> float:
         """Fraction of ``node``'s scan points within range and field of view of a laser at
@@ -220,7 +221,7 @@ class UtilityModel:
         poses = self.graph.poses
         for j in range(len(pts)):
             limit = self.travel + self.spacing * (j + 1) - self.exclude
-            for d, i in zip(dist[j], idx[j]):
+            for d, i in zip(dist[j], idx[j], strict=True):
                 if not math.isfinite(d) or i >= n:
                     break
                 i = int(i)
@@ -254,7 +255,7 @@ class UtilityModel:
         lengths = [max(float(np.hypot(*np.diff(np.asarray(p).reshape(-1, 2), axis=0).T).sum()), self.spacing)
                    for p in paths]
         out = []
-        for k, (p, c, uk, L) in enumerate(zip(paths, cands, u, lengths)):
+        for k, (p, c, uk, L) in enumerate(zip(paths, cands, u, lengths, strict=True)):
             out.append(ScoredCandidate(np.asarray(p), c, float(uk), self._rank_score(float(uk), L), L,
                                        kinds[k] if kinds else "frontier", goals[k] if goals else None))
         return out
