@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -79,7 +80,7 @@ def test_failed_goals_are_blacklisted_and_not_chosen_again() -> None:
     assert np.all(np.abs(cmds[:, 0]) <= 0.2 + 1e-12) and np.all(np.abs(cmds[:, 1]) <= 0.8 + 1e-12)
     # one record per step, increasing steps and times
     assert [r.step for r in agent.records] == list(range(4))
-    assert all(a.time_s <= b.time_s for a, b in zip(agent.records, agent.records[1:]))
+    assert all(a.time_s <= b.time_s for a, b in itertools.pairwise(agent.records))
 
 
 def test_blacklist_is_cleared_for_a_retry_when_every_frontier_failed() -> None:
@@ -91,7 +92,7 @@ def test_blacklist_is_cleared_for_a_retry_when_every_frontier_failed() -> None:
         sizes.append(len(agent.blacklist))
     drops = [k for k in range(1, len(sizes)) if sizes[k] < sizes[k - 1]]
     assert drops, sizes                    # the blacklist was cleared (and goals retried)
-    assert all(b - a >= cfg.blacklist_retry_steps for a, b in zip(drops, drops[1:]))
+    assert all(b - a >= cfg.blacklist_retry_steps for a, b in itertools.pairwise(drops))
     assert all(o.kind == "frontier" for o in agent.outcomes if o.goal is not None)
 
 
@@ -152,7 +153,7 @@ def _brute_clearance(occ, res, px, py):
 
 
 def test_clearance_is_the_distance_to_the_nearest_occupied_square() -> None:
-    from slamstop.explore.agent import _clearance
+    from slamstop.explore.driver import _clearance
 
     occ, res = _wall_grid()
     rng = np.random.default_rng(1)
@@ -164,7 +165,7 @@ def test_clearance_is_the_distance_to_the_nearest_occupied_square() -> None:
 
 
 def test_safety_stop_on_arcs_against_brute_force() -> None:
-    from slamstop.explore.agent import _arc_unsafe
+    from slamstop.explore.driver import _arc_unsafe
 
     occ, res = _wall_grid()
 
@@ -195,7 +196,7 @@ def test_safety_stop_on_arcs_against_brute_force() -> None:
 
 
 def test_safety_stop_near_a_wall_allows_away_and_along_but_not_nearer() -> None:
-    from slamstop.explore.agent import _arc_unsafe
+    from slamstop.explore.driver import _arc_unsafe
 
     occ, res = _wall_grid()
     x, y = 1.85, 1.5  # 0.15 m from the wall's face at x = 2.0: already inside 0.22 m
@@ -268,11 +269,11 @@ def test_backing_up_stops_before_a_mapped_obstacle_behind() -> None:
     agent = ActiveSlamAgent(robot, ExploreConfig())
     turned = 0.0
     while turned < math.pi:  # turn around: the wall is now behind
-        agent._control(0.0, 0.8)
+        agent.motion.control(0.0, 0.8)
         turned += 0.8 * sim.dt
     x0 = sim.pose[0]
     cfg = agent.cfg
     assert cfg.recovery_backup > 0.1  # unchecked, it would back 0.15 m into the wall 0.07 m away
-    agent._backup()
+    agent.recovery.backup()
     assert sim.collisions == 0
     assert 0.0 <= x0 - sim.pose[0] < 0.07 - cfg.safety_margin + 0.01

@@ -1,0 +1,125 @@
+"""The explorer's belief: graph SLAM, the occupancy grid kept in step with it, the map view and
+the pose estimate (:class:`Mapper`).
+
+* **Sensing.** The robot's odometry increments are accumulated into the odometry pose
+  (:meth:`Mapper.advance`); a scan is taken when the robot says one is due *and* the odometry
+  moved enough since the last node for the front end to make a node of it
+  (``node_distance`` / ``node_angle``), so every scan becomes a node. The first scan is taken
+  when the mapper is made.
+* **Map upkeep.** Each new node's scan is integrated into the grid at once (every
+  ``beam_step``-th beam, no-return beams whole); :meth:`Mapper.refresh` rebuilds the grid from
+  all node scans if an optimisation moved a node by more than one cell (rotations weighted
+  by the laser range) since it was drawn (:class:`~slamstop.slam.mapkeeper.MapKeeper`).
+* **Map view.** :attr:`Mapper.view` is the grid as free / occupied / known layers
+  (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed.
+* **Pose.** :meth:`Mapper.pose_estimate`: the last node's estimate composed with the odometry
+  since that node.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..graph.se2 import between_one, compose_one
+from ..slam import GraphSlam, OccupancyGrid, SlamConfig
+from ..slam.mapkeeper import MapKeeper
+from .maps import MapView
+from .robot import RobotInterface
+
+__all__ = ["Mapper"]
+
+
+class Mapper:
+    """SLAM and map upkeep for a robot.
+
+    Args:
+        robot: the robot (its laser geometry, scans, time).
+        slam_config: settings of the SLAM front end.
+        grid_resolution: occupancy grid cell size (m).
+        beam_step: every ``beam_step``-th beam goes into the grid (matching uses all).
+        occupied_above: occupancy probability above which a cell of the view is an obstacle.
+    """
+
+    def __init__(self, robot: RobotInterface, slam_config: SlamConfig | None = None, *,
+                 grid_resolution: float = 0.05, beam_step: int = 3, occupied_above: float = 0.5) -> None:
+        angles = np.asarray(robot.angles, dtype=float)
+        self.robot = robot
+        self.slam = GraphSlam(angles, slam_config)
+        self.grid = OccupancyGrid(resolution=grid_resolution)
+        #: laser range (m) and field of view (rad)
+        self.max_range = float(robot.max_range)
+        self.fov = float(angles.max() - angles.min()) if len(angles) > 1 else 0.0
+        self.occupied_above = float(occupied_above)
+        self.keeper = MapKeeper(self.slam, self.grid, beam_step=beam_step, no_return_range=None,
+                                tolerance=1.0, rotation_arm=self.max_range, lazy=False)
+        #: odometry pose (the composition of every increment the robot reported)
+        self.odom = np.zeros(3)
+        #: robot time and odometry pose of every scan (every scan is a node)
+        self.scan_times: list[float] = []
+        self.scan_odometry: list[np.ndarray] = []
+        #: wall-clock seconds spent in the SLAM front end (``GraphSlam.add_scan``), for profiling
+        self.slam_seconds = 0.0
+        self._view: MapView | None = None
+        self._view_revision = -1
+        self.sense(force=True)
+
+    @property
+    def time(self) -> float:
+        """The robot's time (s)."""
+        return float(self.robot.time)
+
+    # ------------------------------------------------------------------ sensing
+    def node_due(self) -> bool:
+        """True if the odometry moved enough since the last node for the front end to make one."""
+        d = between_one(self.slam.nodes[-1].odom, self.odom)
+        sc = self.slam.config
+        return not (math.hypot(d[0], d[1]) < sc.node_distance and abs(d[2]) < sc.node_angle)
+
+    def sense(self, force: bool = False) -> bool:
+        """Take a scan if one is due and the front end would make a node of it (always with
+        ``force``); True if a node was made (its scan is then in the grid)."""
+        if not force and not (self.robot.scan_due and self.node_due()):
+            return False
+        ranges = np.asarray(self.robot.scan(), dtype=float)
+        hits = ranges < self.max_range
+        t0 = time.perf_counter()
+        made = self.slam.add_scan(self.odom.copy(), ranges, hits, self.time)
+        self.slam_seconds += time.perf_counter() - t0
+        if made:
+            self.scan_times.append(self.time)
+            self.scan_odometry.append(self.odom.copy())
+            self.keeper.update(check=False)
+        return made
+
+    def advance(self, odometry: np.ndarray) -> bool:
+        """Add the odometry increment of one control period, then :meth:`sense`."""
+        self.odom = compose_one(self.odom, odometry)
+        return self.sense()
+
+    # ------------------------------------------------------------------ map
+    def refresh(self) -> MapView:
+        """Rebuild the grid if a node moved more than a cell since it was drawn (and integrate
+        any new node); the current view."""
+        self.keeper.update()
+        return self.view
+
+    @property
+    def view(self) -> MapView:
+        """The grid as a :class:`MapView` (cached until the grid changes)."""
+        if self._view is None or self._view_revision != self.keeper.revision:
+            self._view = MapView.from_grid(self.grid, occupied_above=self.occupied_above)
+            self._view_revision = self.keeper.revision
+        return self._view
+
+    # ------------------------------------------------------------------ pose
+    def pose_estimate(self) -> np.ndarray:
+        """The robot's pose in the map frame: last node's estimate ⊕ odometry since it."""
+        k = self.slam.n_nodes - 1
+        return compose_one(self.slam.graph.poses[k], between_one(self.slam.nodes[k].odom, self.odom))
+
+    def node_trajectory(self) -> tuple[np.ndarray, np.ndarray]:
+        """Times and current pose estimates of every scan (every scan is a node)."""
+        return np.asarray(self.scan_times), self.slam.graph.poses.copy()
