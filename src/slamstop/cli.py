@@ -9,10 +9,48 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from .errors import SlamstopError
 
+if TYPE_CHECKING:
+    from .config import RunConfig
+
 EXIT_USAGE = 2
+
+
+def _add_config_args(p: argparse.ArgumentParser, *, preset: bool = False) -> None:
+    """``--config FILE`` (and ``--preset NAME``) and repeatable ``--set KEY=VALUE``."""
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="run configuration: a run folder's config.yaml or one from `slamstop config dump`")
+    if preset:
+        p.add_argument("--preset", default=None, metavar="NAME",
+                       help="named configuration (`slamstop config dump --preset NAME` shows it)")
+    p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="override one key, e.g. --set slam.loop_min_score=0.6 (repeatable; values are YAML)")
+
+
+def _config(args: argparse.Namespace, flags: dict[str, object] | None = None,
+            preset: str | None = None) -> RunConfig:
+    """The command's RunConfig: ``--config`` or ``--preset`` (else ``preset``, else the
+    defaults), then the command's ``flags`` (``{"sim.world": value}``; None skipped), then ``--set``."""
+    from .config import resolve_config
+
+    return resolve_config(config_file=args.config, preset=getattr(args, "preset", None) or (
+        None if args.config else preset), flags=flags, overrides=args.overrides)
+
+
+def _json_safe(value: object) -> object:
+    """NaN / inf as null, recursively (strict JSON)."""
+    import math
+
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def _add_dopt(sub: argparse._SubParsersAction) -> None:
@@ -46,9 +84,10 @@ def _add_replay(sub: argparse._SubParsersAction) -> None:
     p.add_argument("steps", help="step log (JSON Lines, one step record per line)")
     p.add_argument("--criterion", "-c", dest="criteria", action="extend", nargs="+",
                    metavar="SPEC", help="criterion spec, e.g. gamma:threshold=2,window=3 "
-                   "(repeatable; default: gamma)")
+                   "(repeatable; default: the config's stopping criteria, else gamma)")
     p.add_argument("--json", action="store_true",
                    help='print a JSON list of {"criterion", "step", "time_s"} (null: never fired)')
+    _add_config_args(p)
     p.set_defaults(func=_run_replay)
 
 
@@ -58,7 +97,8 @@ def _run_replay(args: argparse.Namespace) -> int:
     from .io.steplog import read_steps
     from .stopping import Monitor, StepRecord, replay
 
-    specs = [s.strip() for s in (args.criteria or ["gamma"])]
+    cfg = _config(args)
+    specs = [s.strip() for s in (args.criteria or cfg.stopping.monitored() or ["gamma"])]
     Monitor(specs)  # parse and check every spec before reading the log
     records = read_steps(args.steps, StepRecord.from_dict)
     triggers = replay(records, specs)
@@ -81,8 +121,9 @@ def _add_slam(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", help="CARMEN log (.clf, .clf.bz2)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-range", type=float, default=None,
-                   help="laser range limit in m; readings beyond are max-range (default: the log's 80 m)")
+                   help="laser range limit in m; readings beyond are max-range (default: the log's; slam.max_range)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _add_config_args(p)
     p.set_defaults(func=_run_slam)
 
 
@@ -91,14 +132,23 @@ def _run_slam(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from .config import dump_config
+    from .io.atomic import output_dir, write_text_atomic
     from .io.carmen import read_carmen
-    from .slam.pipeline import slam_to_dir
+    from .slam.pipeline import run_slam, write_outputs
 
-    log = read_carmen(args.log, max_range=args.max_range)
+    cfg = _config(args, {"slam.max_range": args.max_range})
+    log = read_carmen(args.log, max_range=cfg.slam.max_range)
+    out = output_dir(args.out)
     with tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar:
-        summary = slam_to_dir(log, args.out, progress=bar.update)
+        run = run_slam(log, cfg.slam, step_distance=cfg.stopping.step_distance,
+                       grid_resolution=cfg.slam.grid_resolution, no_return_range=cfg.slam.no_return_range,
+                       final_batch=cfg.slam.final_batch, progress=bar.update)
+    paths = write_outputs(run, out)
+    write_text_atomic(paths["config"], dump_config(cfg))  # the complete RunConfig: --config repeats the run
+    summary = {**run.summary(), "max_range_m": log.max_range, "outputs": {k: str(v) for k, v in paths.items()}}
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(_json_safe(summary)))
     else:
         print(" ".join(f"{k}={v}" for k, v in summary.items() if k != "outputs"))
         print(f"wrote {', '.join(sorted(summary['outputs']))} to {args.out}")
@@ -185,58 +235,66 @@ def _add_explore(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("explore", help="one simulated active graph-SLAM exploration; writes steps, "
                        "graph, map, trajectories, run.json and figures",
                        description="Explore a simulated world with the D-optimality frontier explorer "
-                       "(docs/explore.md).")
-    p.add_argument("--world", default="bookstore", metavar="WORLD_OR_YAML",
-                   help="preset (bookstore, house, room) or map_server .yaml (default bookstore)")
-    p.add_argument("--seed", type=int, default=0, help="world layout and noise seed (default 0)")
-    p.add_argument("--max-time", type=float, default=1200.0, metavar="S",
-                   help="simulated seconds to explore (default 1200)")
+                       "(docs/explore.md). Settings: --config FILE, then the flags, then --set.")
+    p.add_argument("--world", default=None, metavar="WORLD_OR_YAML",
+                   help="preset (bookstore, house, room) or map_server .yaml (sim.world; default bookstore)")
+    p.add_argument("--seed", type=int, default=None, help="world layout and noise seed (sim.seed; default 0)")
+    p.add_argument("--max-time", type=float, default=None, metavar="S",
+                   help="simulated seconds to explore (sim.max_time; default 1200)")
     p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
-                   help="candidate ranking (default per_metre; dopt = argmax U)")
+                   help="candidate ranking (explore.utility; default per_metre; dopt = argmax U)")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
     p.add_argument("--stop", metavar="SPEC", default=None,
-                   help="end the run when this criterion fires, e.g. gamma:threshold=2,window=3")
-    p.add_argument("--criteria", nargs="+", metavar="SPEC", default=None,
-                   help="criteria recorded during the run by the Monitor (triggers in run.json)")
+                   help="end the run when this criterion fires, e.g. gamma:threshold=2,window=3 (stopping.stop)")
+    p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
+                   help="criteria recorded during the run by the Monitor (triggers in run.json; repeatable)")
+    p.add_argument("--json", action="store_true",
+                   help="print the run's summary and triggers as one JSON object (the human summary goes to stderr)")
+    _add_config_args(p)
     p.set_defaults(func=_run_explore)
 
 
 def _run_explore(args: argparse.Namespace) -> int:
-    import dataclasses
+    import json
 
     from tqdm import tqdm
 
-    from .bench.run import explore_to_dir
-    from .explore import ExploreConfig
+    from .bench.run import ExplorationResult, explore_to_dir
+    from .stopping import StepRecord
 
-    if args.seed < 0:
+    if args.seed is not None and args.seed < 0:
         raise SlamstopError(f"--seed must be >= 0, got {args.seed}")
-    if not args.max_time > 0:
-        raise SlamstopError(f"--max-time must be > 0, got {args.max_time}")
-    cfg = ExploreConfig() if args.utility is None else dataclasses.replace(ExploreConfig(), utility=args.utility)
-    bar = tqdm(total=round(args.max_time), unit="s", desc=f"explore {args.world}",
+    if args.max_time is not None and not 0 < args.max_time < float("inf"):
+        raise SlamstopError(f"--max-time must be a positive number of seconds, got {args.max_time}")
+    cfg = _config(args, {"sim.world": args.world, "sim.seed": args.seed, "sim.max_time": args.max_time,
+                         "explore.utility": args.utility, "stopping.stop": args.stop,
+                         "stopping.criteria": args.criteria})
+    bar = tqdm(total=round(cfg.sim.max_time), unit="s", desc=f"explore {cfg.sim.world}",
                disable=not sys.stderr.isatty(), leave=False)
 
-    def progress(result, record) -> None:
+    def progress(result: ExplorationResult, record: StepRecord) -> None:
         bar.update(round(record.time_s) - bar.n)
         cov = record.truth.get("coverage") if record.truth else None
         bar.set_postfix(coverage=f"{100 * cov:.1f}%" if cov is not None else "-", nodes=record.nodes)
 
     try:
-        result = explore_to_dir(args.world, args.out, seed=args.seed, max_time=args.max_time,
-                                config=cfg, progress=progress, criteria=args.criteria, stop=args.stop)
+        result = explore_to_dir(cfg, args.out, progress=progress)
     finally:
         bar.close()
-    s = result.summary()
-    cov = s["truth"]["coverage"] if s["truth"] else float("nan")
-    print(f"{s['world']} seed {s['seed']}: {s['steps']} steps, coverage {100 * cov:.1f} %, "
-          f"{s['nodes']} nodes, {s['loop_closures']} loop closures, {s['collisions']} collisions, "
-          f"{s['sim_time_s']:.0f} s simulated in {s['wall_time_s']:.1f} s (x{s['real_time_factor']:.1f})")
+    s = result.summary(args.out)
     monitor = result.agent.monitor
-    for trig in monitor.triggers if monitor is not None else ():
+    triggers = [] if monitor is None else monitor.triggers
+    human = sys.stderr if args.json else sys.stdout
+    cov = s.truth["coverage"] if s.truth else float("nan")
+    print(f"{s.world} seed {s.seed}: {s.steps} steps, coverage {100 * cov:.1f} %, "
+          f"{s.nodes} nodes, {s.loop_closures} loop closures, {s.collisions} collisions, "
+          f"{s.sim_time_s:.0f} s simulated in {s.wall_time_s:.1f} s (x{s.real_time_factor:.1f})", file=human)
+    for trig in triggers:
         when = f"step {trig.step} at {trig.time_s:.0f} s" if trig.fired else "never fired"
-        print(f"  {trig.criterion}: {when}")
-    print(f"wrote {args.out}")
+        print(f"  {trig.criterion}: {when}", file=human)
+    print(f"wrote {args.out}", file=human)
+    if args.json:
+        print(json.dumps(_json_safe({"summary": s.to_dict(), "triggers": [t.to_dict() for t in triggers]})))
     return 0
 
 
@@ -244,56 +302,71 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="the paper's experiment: explorations over worlds and seeds with all "
                        "criteria monitored; writes results.csv, table.md/.tex and figures",
                        description="Run explorations of every world with every seed in parallel, all "
-                       "criteria monitored in the same run (docs/results.md).")
-    p.add_argument("--preset", default="paper", help="named experiment (slamstop config dump --preset NAME; "
-                   "default paper: both AWS worlds or both presets, temporal 600 s, coverage 90/99 %%, gamma)")
-    p.add_argument("--world", nargs="+", metavar="WORLD_OR_YAML", default=None, help="worlds (override the preset)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per world (seeds 0..N-1)")
-    p.add_argument("--criteria", nargs="+", metavar="SPEC", default=None, help="criteria (override the preset)")
-    p.add_argument("--max-time", type=float, default=None, metavar="S", help="hard limit per run (s)")
-    p.add_argument("--jobs", type=int, default=None, help="parallel processes")
-    p.add_argument("--utility", choices=("per_metre", "dopt"), default=None, help="explorer candidate ranking")
+                       "criteria monitored in the same run (docs/results.md). Settings: --preset NAME "
+                       "(default paper) or --config FILE, then the flags, then --set.")
+    p.add_argument("--world", action="extend", nargs="+", metavar="WORLD_OR_YAML", default=None,
+                   help="worlds (bench.worlds; repeatable)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per world, seeds 0..N-1 (bench.seeds)")
+    p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
+                   help="criteria (stopping.criteria; repeatable)")
+    p.add_argument("--max-time", type=float, default=None, metavar="S", help="hard limit per run (sim.max_time)")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes (bench.jobs)")
+    p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
+                   help="explorer candidate ranking (explore.utility)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--json", action="store_true",
+                   help="print the runs and result rows as one JSON object (the table goes to stderr)")
+    _add_config_args(p, preset=True)
     p.set_defaults(func=_run_bench)
 
 
 def _run_bench(args: argparse.Namespace) -> int:
+    import json
+
     from tqdm import tqdm
 
+    from .bench.run import RunSummary
     from .bench.sweep import run_bench
     from .bench.table import aggregate, format_markdown
-    from .config import get_preset
 
-    cfg = get_preset(args.preset).with_(
-        worlds=tuple(args.world) if args.world else None, seeds=args.seeds,
-        criteria=tuple(args.criteria) if args.criteria else None, max_time=args.max_time, jobs=args.jobs,
-        utility=args.utility)
-    bar = tqdm(total=len(cfg.worlds) * cfg.seeds, unit="run", desc="bench", disable=not sys.stderr.isatty())
+    cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "stopping.criteria": args.criteria,
+                         "sim.max_time": args.max_time, "bench.jobs": args.jobs, "explore.utility": args.utility},
+                  preset="paper")
+    bar = tqdm(total=len(cfg.bench.worlds) * cfg.bench.seeds, unit="run", desc="bench",
+               disable=not sys.stderr.isatty())
+    summaries: list[RunSummary] = []
 
-    def progress(summary: dict) -> None:
+    def progress(summary: RunSummary) -> None:
+        summaries.append(summary)
         bar.update(1)
-        bar.set_postfix(last=f"{summary['world']}/{summary['seed']}")
+        bar.set_postfix(last=f"{summary.world}/{summary.seed}")
 
     try:
         rows = run_bench(cfg, args.out, progress=progress)
     finally:
         bar.close()
-    print(format_markdown(aggregate(rows)), end="")
-    print(f"wrote {args.out}/results.csv, table.md, table.tex, figures/")
+    human = sys.stderr if args.json else sys.stdout
+    print(format_markdown(aggregate(rows)), end="", file=human)
+    print(f"wrote {args.out}/results.csv, table.md, table.tex, figures/", file=human)
+    if args.json:
+        runs = [r.to_dict() for r in sorted(summaries, key=lambda r: (r.world, r.seed))]
+        print(json.dumps(_json_safe({"out": args.out, "runs": runs, "rows": rows})))
     return 0
 
 
 def _add_config(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("config", help="print configurations")
-    p.add_argument("action", choices=("dump",), help="dump: print a preset and the default sections as YAML")
-    p.add_argument("--preset", default="paper", help="named experiment preset (default paper)")
+    p = sub.add_parser("config", help="print a complete, loadable run configuration (YAML)",
+                       description="Print a run configuration with every key and its meaning: the "
+                       "defaults, a preset, or a file with --set overrides applied.")
+    p.add_argument("action", choices=("dump",), help="dump: print the configuration as YAML")
+    _add_config_args(p, preset=True)
     p.set_defaults(func=_run_config)
 
 
 def _run_config(args: argparse.Namespace) -> int:
     from .config import dump_config
 
-    print(dump_config(args.preset), end="")
+    print(dump_config(_config(args)), end="")
     return 0
 
 
@@ -303,12 +376,24 @@ _COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
 ]
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("slamstop")
+    except PackageNotFoundError:  # running from a source tree
+        from . import __version__
+
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="slamstop",
         description="slamstop: uncertainty-driven stopping criteria for active graph-SLAM "
         "(Placed & Castellanos, IAV 2022). See README.md and docs/.",
     )
+    parser.add_argument("--version", action="version", version=f"slamstop {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in _COMMANDS:
         add(sub)

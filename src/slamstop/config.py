@@ -1,21 +1,178 @@
-"""Typed configurations and the named experiment presets.
+"""The one configuration tree of a run, its YAML form, command-line overrides and presets.
 
-Each section of a run has its own frozen dataclass next to the code it configures
-(:class:`slamstop.explore.ExploreConfig`, :class:`slamstop.slam.SlamConfig`); this module
-holds the experiment-level one, :class:`BenchConfig`, and the named presets (plain entries of
-:data:`PRESETS`, as in nerfstudio). ``slamstop config dump [--preset NAME]`` prints one as YAML.
+A :class:`RunConfig` has five sections, each a frozen dataclass whose fields declare their
+constraints (:mod:`slamstop.settings`):
+
+* ``sim`` (:class:`SimConfig`): the world, the seed, the simulated time and the simulated
+  robot, laser and odometry noise;
+* ``slam`` (:class:`slamstop.slam.SlamConfig`): the graph-SLAM front end, back end and map;
+* ``explore`` (:class:`slamstop.explore.ExploreConfig`): the explorer;
+* ``stopping`` (:class:`StoppingConfig`): the criteria monitored, the one that ends a run,
+  and how steps are cut on a log;
+* ``bench`` (:class:`BenchConfig`): the worlds and seeds of an experiment.
+
+Every run folder holds its ``config.yaml`` (:func:`dump_config`); :func:`load_config` reads
+one back, so ``slamstop explore --config RUN/config.yaml`` repeats that run bit for bit.
+:func:`apply_overrides` applies ``--set key.path=value`` overrides. Named presets are plain
+entries of :data:`PRESETS` (``slamstop config dump --preset NAME``).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+import os
+import re
+import textwrap
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
-from .errors import ConfigError
+import yaml
 
-__all__ = ["BenchConfig", "PRESETS", "PAPER_CRITERIA", "get_preset", "paper_worlds", "dump_config"]
+from .errors import ConfigError, FormatError
+from .explore.config import ExploreConfig
+from .settings import (
+    Check,
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    PositiveInt,
+    Range,
+    Seconds,
+    Section,
+    field_docs,
+    unknown_key_message,
+)
+from .slam.config import SlamConfig
 
+__all__ = [
+    "RunConfig", "SimConfig", "StoppingConfig", "BenchConfig", "ExploreConfig", "SlamConfig",
+    "PRESETS", "PAPER_CRITERIA", "get_preset", "paper_worlds", "load_config", "dump_config", "parse_config",
+    "apply_overrides", "resolve_config", "yaml_load",
+]
+
+
+# ---------------------------------------------------------------------------- sections
+def _spec_problem(spec: str) -> str | None:
+    from .stopping import parse_criterion
+
+    try:
+        parse_criterion(spec)
+    except ConfigError as exc:
+        return f"is not a valid criterion ({exc})"
+    return None
+
+
+def _not_empty(text: str) -> str | None:
+    return "must not be empty" if not text.strip() else None
+
+
+def _not_empty_list(items: tuple[Any, ...]) -> str | None:
+    return "must list at least one entry" if not items else None
+
+
+CriterionSpec = Annotated[str, Check(_spec_problem)]
+WorldSpec = Annotated[str, Check(_not_empty)]
+
+
+@dataclass(frozen=True)
+class SimConfig(Section):
+    """The simulated run: world, seed, duration, robot, laser and odometry noise.
+
+    The defaults are the paper's robot: a 0.2 m disc at 0.2 m/s and 0.8 rad/s, with a 180°,
+    1500-beam, 5 m laser scanning every 0.2 s, driven every 0.05 s.
+    """
+
+    _section: ClassVar[str] = "sim"
+
+    #: a world preset (``slamstop worlds``) or a map_server ``.yaml`` file (ignored by
+    #: ``slamstop bench``, which takes ``bench.worlds``)
+    world: WorldSpec = "bookstore"
+    #: seeds the preset's layout and the one random generator of the simulation (odometry and
+    #: range noise): the same seed gives the same run bit for bit (``bench``: seeds 0..N-1)
+    seed: NonNegativeInt = 0
+    #: simulated seconds to explore (a run may also end earlier by ``stopping``)
+    max_time: Seconds = 1200.0
+    #: for a map_server map: close wall gaps up to this width (m)
+    close_gaps: NonNegative = 0.5
+    #: control period (s) and time between laser scans (s)
+    dt: Positive = 0.05
+    scan_period: Positive = 0.2
+    #: laser: field of view (deg), beams, range (m), range noise standard deviation (m)
+    laser_fov_deg: Annotated[float, Range(gt=0, le=360)] = 180.0
+    laser_beams: Annotated[int, Range(ge=2)] = 1500
+    laser_max_range: Positive = 5.0
+    laser_noise_std: NonNegative = 0.01
+    #: robot: body radius (m, must equal ``explore.robot_radius``), speed limits (m/s, rad/s)
+    robot_radius: Positive = 0.2
+    robot_max_v: Positive = 0.2
+    robot_max_w: Positive = 0.8
+    #: odometry motion noise alpha1..alpha4 (Thrun et al., see ``slamstop.sim.OdometryNoise``)
+    odometry_noise: tuple[NonNegative, NonNegative, NonNegative, NonNegative] = (0.05, 0.01, 0.01, 0.001)
+
+
+@dataclass(frozen=True)
+class StoppingConfig(Section):
+    """When to stop: criteria as ``name:param=value,...`` specs (docs/stopping.md)."""
+
+    _section: ClassVar[str] = "stopping"
+
+    #: criteria monitored during a run (their triggers go to run.json and the bench table);
+    #: ``slamstop replay`` replays them (default there: ``gamma``)
+    criteria: tuple[CriterionSpec, ...] = ()
+    #: the criterion that ends a run when it fires (monitored too); null: run to sim.max_time
+    stop: CriterionSpec | None = None
+    #: end a run once every monitored criterion has fired (the paper's protocol in ``bench``)
+    stop_when_done: bool = False
+    #: logs (``slamstop slam``): a step record every this many metres travelled
+    step_distance: Positive = 5.0
+
+    def monitored(self) -> tuple[str, ...]:
+        """The specs a run monitors: ``criteria`` plus ``stop`` (once)."""
+        specs = tuple(c.strip() for c in self.criteria)
+        if self.stop is not None and self.stop.strip() not in specs:
+            specs += (self.stop.strip(),)
+        return specs
+
+
+@dataclass(frozen=True)
+class BenchConfig(Section):
+    """An experiment (``slamstop bench``): every world with every seed, every criterion."""
+
+    _section: ClassVar[str] = "bench"
+
+    #: world presets or map_server ``.yaml`` files
+    worlds: Annotated[tuple[WorldSpec, ...], Check(_not_empty_list)] = ("bookstore", "house")
+    #: seeds per world (seeds 0..seeds-1)
+    seeds: PositiveInt = 5
+    #: parallel processes
+    jobs: PositiveInt = 2
+
+
+@dataclass(frozen=True)
+class RunConfig(Section):
+    """Everything a run is made from (see the module docstring)."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    explore: ExploreConfig = field(default_factory=ExploreConfig)
+    stopping: StoppingConfig = field(default_factory=StoppingConfig)
+    bench: BenchConfig = field(default_factory=BenchConfig)
+
+    def validate(self) -> None:
+        if self.explore.robot_radius != self.sim.robot_radius:
+            raise ConfigError(f"explore.robot_radius ({self.explore.robot_radius}) must equal "
+                              f"sim.robot_radius ({self.sim.robot_radius})")
+
+    def with_values(self, values: Mapping[str, Any]) -> RunConfig:
+        """A copy with ``{"section.key": value}`` changes (checked; unknown keys refused)."""
+        data = self.to_dict()
+        for path, value in values.items():
+            _set_path(data, path, value)
+        return RunConfig.from_dict(data)
+
+
+# ---------------------------------------------------------------------------- presets
 #: The paper's Table 2 criteria: temporal 10 min, coverage 90 % and 99 %, Γ < 2 % over 3 steps.
 PAPER_CRITERIA: tuple[str, ...] = (
     "temporal:limit_s=600",
@@ -37,86 +194,154 @@ def paper_worlds(maps_dir: Path | None = None) -> tuple[str, ...]:
     return ("bookstore", "house")
 
 
-@dataclass(frozen=True)
-class BenchConfig:
-    """One experiment: explorations of every world with every seed, all criteria monitored.
-
-    Attributes:
-        worlds: preset names (``slamstop worlds``) or map_server YAML paths.
-        seeds: number of seeds per world (seeds 0..seeds-1).
-        criteria: criterion specs monitored during each run (``name:param=value,...``).
-        max_time: hard limit of simulated time per run (s); a run also ends once every
-            criterion has fired (the paper's protocol: all criteria are checked in one run).
-        jobs: parallel processes.
-        utility: the explorer's candidate ranking (``slamstop.explore`` utility modes).
-    """
-
-    worlds: tuple[str, ...] = ("bookstore", "house")
-    seeds: int = 5
-    criteria: tuple[str, ...] = PAPER_CRITERIA
-    max_time: float = 1800.0
-    jobs: int = 2
-    utility: str | None = None
-
-    def __post_init__(self) -> None:
-        if not self.worlds:
-            raise ConfigError("bench: give at least one world")
-        if self.seeds < 1:
-            raise ConfigError(f"bench: seeds must be >= 1, got {self.seeds}")
-        if not self.criteria:
-            raise ConfigError("bench: give at least one criterion")
-        if not self.max_time > 0:
-            raise ConfigError(f"bench: max_time must be > 0, got {self.max_time}")
-        if self.jobs < 1:
-            raise ConfigError(f"bench: jobs must be >= 1, got {self.jobs}")
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["worlds"], d["criteria"] = list(self.worlds), list(self.criteria)
-        return d
-
-    def with_(self, **changes: Any) -> BenchConfig:
-        """A copy with some fields changed (None values are ignored)."""
-        return replace(self, **{k: v for k, v in changes.items() if v is not None})
+def _paper() -> RunConfig:
+    return RunConfig(sim=SimConfig(max_time=1800.0),
+                     stopping=StoppingConfig(criteria=PAPER_CRITERIA, stop_when_done=True),
+                     bench=BenchConfig(worlds=paper_worlds(), seeds=5))
 
 
-def _paper() -> BenchConfig:
-    return BenchConfig(worlds=paper_worlds(), seeds=5, criteria=PAPER_CRITERIA, max_time=1800.0)
+def _paper_all() -> RunConfig:
+    paper = _paper()
+    return paper.replace(stopping=paper.stopping.replace(criteria=(*PAPER_CRITERIA, "frontiers")))
 
 
-def _paper_all() -> BenchConfig:
-    extra = ("frontiers",)
-    return replace(_paper(), criteria=PAPER_CRITERIA + extra)
+def _smoke() -> RunConfig:
+    return RunConfig(sim=SimConfig(max_time=120.0),
+                     stopping=StoppingConfig(criteria=("temporal:limit_s=60", "frontiers", "gamma:threshold=2,window=3"),
+                                             stop_when_done=True),
+                     bench=BenchConfig(worlds=("room",), seeds=2))
 
 
-def _smoke() -> BenchConfig:
-    return BenchConfig(worlds=("room",), seeds=2, criteria=("temporal:limit_s=60", "frontiers",
-                       "gamma:threshold=2,window=3"), max_time=120.0)
-
-
-#: Named presets: name -> factory (factories, so paths are looked up when asked for).
-PRESETS: dict[str, Any] = {
+#: Named presets: name -> factory (factories, so map paths are looked up when asked for).
+#: ``default`` is :class:`RunConfig` as it is.
+PRESETS: dict[str, Callable[[], RunConfig]] = {
+    "default": RunConfig,
     "paper": _paper,
     "paper-all": _paper_all,
     "smoke": _smoke,
 }
 
 
-def get_preset(name: str) -> BenchConfig:
-    """A named experiment preset."""
+def get_preset(name: str) -> RunConfig:
+    """A named preset."""
     try:
-        return PRESETS[name]()
+        factory = PRESETS[name]
     except KeyError:
         raise ConfigError(f"unknown preset {name!r} (have: {', '.join(PRESETS)})") from None
+    return factory()
 
 
-def dump_config(name: str) -> str:
-    """The preset ``name`` as YAML, together with the explorer's and SLAM's default sections."""
-    import yaml
+# ---------------------------------------------------------------------------- YAML
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 safe loading, plus floats in exponent form without a dot (``1e-3``), which
+    plain PyYAML reads as strings."""
 
-    from .explore import ExploreConfig
-    from .slam import SlamConfig
 
-    doc = {"bench": get_preset(name).to_dict(), "explore": ExploreConfig().to_dict(),
-           "slam": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(SlamConfig()).items()}}
-    return yaml.safe_dump(doc, sort_keys=False)
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def yaml_load(text: str) -> Any:
+    """Parse YAML text with the project's loader (raises ``yaml.YAMLError``)."""
+    return yaml.load(text, Loader=_Loader)  # noqa: S506  # a SafeLoader subclass
+
+
+def parse_config(text: str, source: str = "<config>") -> RunConfig:
+    """A RunConfig from YAML text; errors are prefixed with ``source``."""
+    try:
+        data = yaml_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = None if mark is None else mark.line + 1
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise FormatError(f"invalid YAML: {problem}", source, line) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise FormatError("a config file must be a YAML mapping of sections "
+                          f"({', '.join(RunConfig.field_names())})", source)
+    try:
+        return RunConfig.from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | os.PathLike[str]) -> RunConfig:
+    """Read a ``config.yaml`` (a run folder's, or one from ``slamstop config dump``)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "config.yaml"
+    if not p.is_file():
+        raise FormatError("no such config file" if not p.exists() else "not a regular file", p)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FormatError(f"cannot read config: {getattr(exc, 'strerror', None) or exc}", p) from None
+    return parse_config(text, str(p))
+
+
+def dump_config(config: RunConfig | str = "default") -> str:
+    """A complete, loadable YAML file of ``config`` (or of the preset of that name), every key
+    with the comment its field has in the source."""
+    cfg = get_preset(config) if isinstance(config, str) else config
+    out = ["# slamstop run configuration: `slamstop explore --config FILE` (or slam, bench, replay);",
+           "# change single keys with --set section.key=value. Every key is listed."]
+    for name in RunConfig.field_names():
+        section = getattr(cfg, name)
+        out += ["", f"{name}:"]
+        docs = field_docs(type(section))
+        for key, value in section.to_dict().items():
+            if key in docs:
+                out += [f"  # {line}" for line in textwrap.wrap(docs[key], 94)]
+            text = yaml.safe_dump({key: value}, default_flow_style=True, width=10**6).strip()
+            out.append(f"  {text[1:-1]}")  # {key: value} -> key: value
+    return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------- overrides
+def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
+    keys = path.split(".")
+    if len(keys) != 2 or not all(keys):
+        raise ConfigError(f"bad key {path!r}: give section.key (sections: {', '.join(RunConfig.field_names())})")
+    section, key = keys
+    if section not in data:
+        raise ConfigError(unknown_key_message(section, section, RunConfig.field_names()))
+    if key not in data[section]:
+        raise ConfigError(unknown_key_message(path, key, tuple(data[section])))
+    data[section][key] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"slam.loop_min_score=0.6"`` -> ``("slam.loop_min_score", 0.6)`` (the value is YAML:
+    numbers, ``true``/``false``, ``null``, ``[a, b]`` lists, else a string)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"bad --set {text!r}: give KEY=VALUE, e.g. slam.loop_min_score=0.6")
+    try:
+        value = yaml_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw  # not YAML: take the text as it is (the field's type check decides)
+    return key.strip(), value
+
+
+def apply_overrides(config: RunConfig, overrides: Sequence[str]) -> RunConfig:
+    """``config`` with ``--set`` overrides applied in order (each checked)."""
+    if not overrides:
+        return config
+    return config.with_values(dict(parse_override(o) for o in overrides))
+
+
+def resolve_config(*, config_file: str | None = None, preset: str | None = None,
+                   flags: Mapping[str, Any] | None = None, overrides: Sequence[str] = ()) -> RunConfig:
+    """The configuration of a command: a file or a preset (else the defaults), then the
+    command's own flags (``{"sim.world": ..., ...}``, ``None`` values skipped), then ``--set``."""
+    if config_file is not None and preset is not None:
+        raise ConfigError("give --config FILE or --preset NAME, not both")
+    base = load_config(config_file) if config_file is not None else get_preset(preset or "default")
+    given = {k: v for k, v in (flags or {}).items() if v is not None}
+    if given:
+        base = base.with_values(given)
+    return apply_overrides(base, overrides)

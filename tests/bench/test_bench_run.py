@@ -38,15 +38,16 @@ def test_explore_to_dir_writes_every_output(tmp_path) -> None:
     run = json.loads((out / "run.json").read_text())
     assert run["seed"] == 1 and run["world"] == "room"
     assert run["sim_time_s"] == pytest.approx(25.0)
-    assert run["wall_time_s"] > 0 and run["explore_config"]["utility"] == "per_metre"
+    assert run["wall_time_s"] > 0 and run["config"]["explore"]["utility"] == "per_metre"
     assert len(run["outcomes"]) == len(recs)
-    import yaml
+    # the start pose in the world frame: the first scan was taken there
+    assert run["start_pose_world"] == pytest.approx(list(res.robot.scan_truth[0]))
+    assert run["summary"] == res.summary(str(out)).to_dict()
+    from slamstop.config import load_config
 
-    from slamstop.explore import ExploreConfig
-
-    conf = yaml.safe_load((out / "config.yaml").read_text())
-    assert ExploreConfig(**conf["explore"]) == res.agent.cfg
-    assert conf["slam"]["node_distance"] == res.agent.slam.config.node_distance
+    conf = load_config(out / "config.yaml")
+    assert conf == res.config and conf.explore == res.agent.cfg and conf.slam == res.agent.slam.config
+    assert conf.sim.world == "room" and conf.sim.seed == 1 and conf.sim.max_time == 25.0
 
 
 def test_cli_explore(tmp_path, capsys) -> None:

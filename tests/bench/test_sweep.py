@@ -6,7 +6,7 @@ import pytest
 from slamstop import ConfigError, FormatError
 from slamstop.bench.sweep import criterion_slug, run_bench, world_label
 from slamstop.bench.table import read_csv
-from slamstop.config import BenchConfig, PAPER_CRITERIA, dump_config, get_preset, paper_worlds
+from slamstop.config import PAPER_CRITERIA, BenchConfig, RunConfig, dump_config, get_preset, paper_worlds, parse_config
 from slamstop.io.steplog import read_steps
 from slamstop.stopping import StepRecord, replay
 
@@ -16,7 +16,9 @@ CRITERIA = ("temporal:limit_s=30", "frontiers", "coverage:fraction=0.999", "gamm
 @pytest.fixture(scope="module")
 def small_bench(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    cfg = BenchConfig(worlds=("room",), seeds=2, criteria=CRITERIA, max_time=45.0, jobs=2)
+    cfg = RunConfig().with_values({"bench.worlds": ["room"], "bench.seeds": 2, "bench.jobs": 2,
+                                   "stopping.criteria": list(CRITERIA), "stopping.stop_when_done": True,
+                                   "sim.max_time": 45.0})
     rows = run_bench(cfg, out)
     return out, rows
 
@@ -63,21 +65,27 @@ def test_trigger_snapshots_saved(small_bench):
 
 
 def test_bad_bench_configs():
-    with pytest.raises(ConfigError, match="seeds must be >= 1"):
+    with pytest.raises(ConfigError, match=r"bench.seeds must be an integer >= 1, got 0"):
         BenchConfig(seeds=0)
-    with pytest.raises(ConfigError, match="at least one criterion"):
-        BenchConfig(criteria=())
+    with pytest.raises(ConfigError, match="bench.worlds must list at least one entry"):
+        BenchConfig(worlds=())
     with pytest.raises(ConfigError, match="unknown preset 'nope'"):
         get_preset("nope")
     with pytest.raises(ConfigError, match="window"):
-        run_bench(BenchConfig(worlds=("room",), seeds=1, criteria=("gamma:window=0",)), "/nonexistent/never")
+        RunConfig().with_values({"stopping.criteria": ["gamma:window=0"]})
+    with pytest.raises(ConfigError, match="at least one criterion"):
+        run_bench(RunConfig().with_values({"bench.worlds": ["room"], "bench.seeds": 1}), "/nonexistent/never")
     with pytest.raises((ConfigError, FormatError), match="nowhere"):
-        run_bench(BenchConfig(worlds=("nowhere.yaml",), seeds=1), "/nonexistent/never")
+        run_bench(RunConfig().with_values({"bench.worlds": ["nowhere.yaml"], "stopping.criteria": ["gamma"]}),
+                  "/nonexistent/never")
 
 
 def test_presets_and_dump(tmp_path):
     paper = get_preset("paper")
-    assert paper.criteria == PAPER_CRITERIA and paper.seeds >= 5
+    assert paper.stopping.criteria == PAPER_CRITERIA and paper.bench.seeds >= 5 and paper.sim.max_time == 1800.0
+    assert paper.stopping.stop_when_done  # the paper's protocol: every criterion checked in the same run
+    assert get_preset("paper-all").stopping.criteria == (*PAPER_CRITERIA, "frontiers")
+    assert parse_config(dump_config("paper")) == paper
     assert paper_worlds(tmp_path) == ("bookstore", "house")  # no AWS maps there: the look-alike presets
     assert "gamma:threshold=2,window=3" in dump_config("paper")
     assert world_label("/x/aws_bookstore/map.yaml") == "aws_bookstore" and world_label("house") == "house"

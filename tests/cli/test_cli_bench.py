@@ -38,13 +38,13 @@ def test_bench_cli_errors(tmp_path, capsys):
     assert main(["bench", "--preset", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown preset 'nope'" in capsys.readouterr().err
     assert main(["bench", "--preset", "smoke", "--seeds", "0", "--out", str(tmp_path)]) == 2
-    assert "seeds must be >= 1" in capsys.readouterr().err
+    assert "bench.seeds must be an integer >= 1, got 0" in capsys.readouterr().err
 
 
 def test_config_dump(capsys):
     assert main(["config", "dump", "--preset", "paper"]) == 0
     doc = yaml.safe_load(capsys.readouterr().out)
-    assert doc["bench"]["criteria"] == ["temporal:limit_s=600", "coverage:fraction=0.9", "coverage:fraction=0.99",
+    assert doc["stopping"]["criteria"] == ["temporal:limit_s=600", "coverage:fraction=0.9", "coverage:fraction=0.99",
                                         "gamma:threshold=2,window=3"]
     assert doc["explore"]["max_v"] == 0.2
     assert isinstance(doc["slam"], dict) and len(doc["slam"]) > 5
@@ -53,4 +53,4 @@ def test_config_dump(capsys):
 def test_config_dump_unknown_preset_is_one_line_exit_2(capsys):
     assert main(["config", "dump", "--preset", "nope"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "unknown preset 'nope' (have: paper" in err
+    assert err.count("\n") == 1 and "unknown preset 'nope' (have: default, paper" in err

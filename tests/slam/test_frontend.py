@@ -75,15 +75,15 @@ def test_information_matrices_are_symmetric_positive_definite(loop_drive) -> Non
 
 
 def test_config_and_input_errors() -> None:
-    with pytest.raises(ConfigError, match="slam.node_distance must be a positive number"):
+    with pytest.raises(ConfigError, match=r"slam.node_distance must be a finite number > 0, got 0"):
         SlamConfig(node_distance=0)
-    with pytest.raises(ConfigError, match="slam.loop_exclude_distance must be >= 0"):
+    with pytest.raises(ConfigError, match=r"slam.loop_exclude_distance must be a finite number >= 0, got -1"):
         SlamConfig(loop_exclude_distance=-1)
-    with pytest.raises(ConfigError, match="local_map_nodes and slam.loop_chain_min must be >= 1"):
+    with pytest.raises(ConfigError, match=r"slam.loop_chain_min must be an integer >= 1, got 0"):
         SlamConfig(loop_chain_min=0)
-    with pytest.raises(ConfigError, match="slam.loop_near_window_xy and slam.loop_near_window_theta must be >= 0"):
+    with pytest.raises(ConfigError, match=r"slam.loop_near_window_xy must be a finite number >= 0, got -0.1"):
         SlamConfig(loop_near_window_xy=-0.1)
-    with pytest.raises(ConfigError, match="slam.match_max_range must be a positive number"):
+    with pytest.raises(ConfigError, match=r"slam.match_max_range must be a finite number > 0, got 0.0"):
         SlamConfig(match_max_range=0.0)
     s = GraphSlam(np.linspace(-math.pi / 2, math.pi / 2, 10))
     with pytest.raises(SlamstopError, match="scan has 3 ranges, the laser has 10 beams"):

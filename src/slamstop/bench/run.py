@@ -1,38 +1,44 @@
-"""One simulated exploration: world -> Simulation -> ActiveSlamAgent, with ground truth.
+"""One simulated exploration: RunConfig -> world -> Simulation -> ActiveSlamAgent, with truth.
 
 * :class:`SimRobot` adapts :class:`slamstop.sim.Simulation` to
   :class:`slamstop.explore.RobotInterface` and remembers the true pose of every scan.
-* :func:`run_exploration` runs one exploration and returns an :class:`ExplorationResult`; every
+* :func:`run_exploration` runs one exploration from a :class:`~slamstop.config.RunConfig`
+  (or a world name plus keyword overrides) and returns an :class:`ExplorationResult`; every
   step record carries ``truth``: ``coverage`` (fraction of the observable area known),
   ``ate_rmse_m`` / ``ate_max_m`` (node estimates vs truth in the start frame), ``collisions``,
   ``true_distance_m``, ``map_rmse_m`` / ``map_max_m`` (estimated obstacles vs true ones).
-* :func:`write_exploration` writes a run folder: ``steps.jsonl`` (flushed every step while
-  the run goes), ``graph.g2o``, ``map.yaml``/``map.pgm``, ``trajectory.tum`` (estimate),
-  ``truth.tum`` (truth in the start frame), ``run.json``, ``config.yaml`` (the explorer's and
-  the SLAM front end's settings as plain data) and ``figures/``.
+* :func:`explore_to_dir` writes a run folder: ``config.yaml`` first (the complete RunConfig:
+  ``slamstop explore --config DIR/config.yaml`` repeats the run bit for bit), ``steps.jsonl``
+  (flushed every step while the run goes), then :func:`write_exploration`: ``graph.g2o``,
+  ``map.yaml``/``map.pgm``, ``trajectory.tum`` (estimate), ``truth.tum`` (truth in the start
+  frame; ``run.json`` has the start pose in the world frame), ``run.json`` and ``figures/``.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, SlamstopError
+from ..config import RunConfig, SimConfig, dump_config
+from ..errors import ConfigError
 from ..explore import ActiveSlamAgent, ExploreConfig
-from ..sim import Simulation, World, load_world
+from ..io.atomic import output_dir, save_figure, write_text_atomic
+from ..sim import DiffDriveRobot, Laser, OdometryNoise, Simulation, World, load_world
 from ..slam import SlamConfig
 from ..stopping import Monitor, StepRecord
 from .metrics import ate_rmse, coverage, map_error, to_start_frame
 
-__all__ = ["SimRobot", "ExplorationResult", "run_exploration", "write_exploration", "explore_to_dir"]
+__all__ = ["SimRobot", "ExplorationResult", "RunSummary", "run_exploration", "write_exploration", "explore_to_dir",
+           "make_simulation", "as_run_config"]
+
+WorldArg = RunConfig | World | str | os.PathLike[str]
 
 
 class SimRobot:
@@ -71,6 +77,29 @@ class SimRobot:
         return self.sim.scan()
 
 
+@dataclass(frozen=True)
+class RunSummary:
+    """What one exploration came to (``run.json``'s ``summary``, a row of ``bench.json``)."""
+
+    world: str
+    seed: int
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    real_time_factor: float
+    nodes: int
+    edges: int
+    loop_closures: int
+    collisions: int
+    #: the ``truth`` of the last step record (simulation only)
+    truth: dict[str, Any] | None = None
+    #: the run folder, when the run was written to one
+    out_dir: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
 @dataclass
 class ExplorationResult:
     """What :func:`run_exploration` returns."""
@@ -79,9 +108,13 @@ class ExplorationResult:
     sim: Simulation
     robot: SimRobot
     agent: ActiveSlamAgent
-    seed: int
+    config: RunConfig
     wall_time_s: float = 0.0
     records: list[StepRecord] = field(default_factory=list)
+
+    @property
+    def seed(self) -> int:
+        return self.config.sim.seed
 
     @property
     def sim_time_s(self) -> float:
@@ -91,20 +124,24 @@ class ExplorationResult:
     def real_time_factor(self) -> float:
         return self.sim.time / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
+    @property
+    def start_pose(self) -> np.ndarray:
+        """The true pose of the first scan in the world frame (the origin of the estimate)."""
+        return np.asarray(self.robot.scan_truth[0] if self.robot.scan_truth else self.world.start, dtype=float)
+
     def truth(self) -> dict[str, Any]:
         """Ground-truth metrics of the current state."""
         return truth_metrics(self.world, self.sim, self.robot, self.agent)
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self, out_dir: str | None = None) -> RunSummary:
         last = self.records[-1] if self.records else None
         g = self.agent.slam.graph
-        return {
-            "world": self.world.name, "seed": self.seed, "steps": len(self.records),
-            "sim_time_s": round(self.sim.time, 3), "wall_time_s": round(self.wall_time_s, 3),
-            "real_time_factor": round(self.real_time_factor, 2), "nodes": g.n_nodes, "edges": g.n_edges,
-            "loop_closures": g.n_loop_closures, "collisions": self.sim.collisions,
-            "truth": None if last is None else last.truth,
-        }
+        return RunSummary(
+            world=self.world.name, seed=self.seed, steps=len(self.records), sim_time_s=round(self.sim.time, 3),
+            wall_time_s=round(self.wall_time_s, 3), real_time_factor=round(self.real_time_factor, 2),
+            nodes=g.n_nodes, edges=g.n_edges, loop_closures=g.n_loop_closures, collisions=self.sim.collisions,
+            truth=None if last is None else last.truth, out_dir=out_dir,
+        )
 
 
 def truth_metrics(world: World, sim: Simulation, robot: SimRobot, agent: ActiveSlamAgent) -> dict[str, Any]:
@@ -119,50 +156,96 @@ def truth_metrics(world: World, sim: Simulation, robot: SimRobot, agent: ActiveS
             "true_distance_m": sim.distance, "map_rmse_m": m_rmse, "map_max_m": m_max}
 
 
+def make_simulation(world: World, sim: SimConfig) -> Simulation:
+    """The simulation ``sim`` describes, in ``world``, with its one generator seeded by ``sim.seed``."""
+    return Simulation(
+        world,
+        robot=DiffDriveRobot(sim.robot_radius, sim.robot_max_v, sim.robot_max_w),
+        laser=Laser(sim.laser_fov_deg, sim.laser_beams, sim.laser_max_range, sim.laser_noise_std),
+        odometry_noise=OdometryNoise(*sim.odometry_noise),
+        dt=sim.dt, scan_period=sim.scan_period, rng=np.random.default_rng(sim.seed),
+    )
+
+
+def as_run_config(world: WorldArg = "bookstore", *, seed: int | None = None, max_time: float | None = None,
+                  config: ExploreConfig | None = None, slam_config: SlamConfig | None = None,
+                  criteria: Sequence[str] | None = None, stop: str | None = None,
+                  stop_when_done: bool | None = None) -> tuple[RunConfig, World | None]:
+    """The RunConfig of a run given as a RunConfig, a World or a world name, with keyword
+    overrides (``None``: keep); and the World object when one was given."""
+    base = world if isinstance(world, RunConfig) else RunConfig()
+    world_obj = world if isinstance(world, World) else None
+    values: dict[str, Any] = {}
+    if not isinstance(world, RunConfig):
+        values["sim.world"] = world.name if isinstance(world, World) else os.fspath(world)
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
+        values["sim.seed"] = int(seed)
+    if max_time is not None:
+        values["sim.max_time"] = max_time
+    if criteria is not None:
+        values["stopping.criteria"] = list(criteria)
+    if stop is not None:
+        values["stopping.stop"] = stop
+    if stop_when_done is not None:
+        values["stopping.stop_when_done"] = stop_when_done
+    run = base.with_values(values) if values else base
+    if config is not None or slam_config is not None:
+        run = run.replace(explore=config or run.explore, slam=slam_config or run.slam)
+    return run, world_obj
+
+
+def _prepare(run: RunConfig, world: World | None) -> tuple[World, Monitor | None]:
+    """Load the world and build the monitor (so bad input fails before anything runs)."""
+    w = world if world is not None else load_world(run.sim.world, run.sim.seed, close_gaps=run.sim.close_gaps)
+    specs = run.stopping.monitored()
+    return w, (Monitor(list(specs)) if specs else None)
+
+
 def run_exploration(
-    world: World | str | os.PathLike[str] = "bookstore",
+    world: WorldArg = "bookstore",
     *,
-    seed: int = 0,
-    max_time: float = 1200.0,
+    seed: int | None = None,
+    max_time: float | None = None,
     config: ExploreConfig | None = None,
     slam_config: SlamConfig | None = None,
-    criteria: list[str] | None = None,
-    truth_every_step: bool = True,
-    stop_when_done: bool = False,
+    criteria: Sequence[str] | None = None,
     stop: str | None = None,
+    stop_when_done: bool | None = None,
+    truth_every_step: bool = True,
     on_step: Callable[[ExplorationResult, StepRecord], None] | None = None,
 ) -> ExplorationResult:
-    """Explore ``world`` (a World, a preset name or a map YAML) for ``max_time`` simulated s.
+    """Explore for ``sim.max_time`` simulated seconds (or until ``stopping`` ends the run).
 
-    ``seed`` seeds the preset's layout (presets only) and the one Generator of the simulation
-    (odometry and range noise): the same seed gives the same run bit for bit.
-    ``criteria`` (specs) are monitored online (``result.agent.monitor``); with
-    ``stop_when_done`` the run ends once every criterion has fired (else at ``max_time``).
-    ``stop`` (a spec) ends the run when that one criterion fires (it is monitored too).
-    ``on_step(result, record)`` is called after every step (e.g. to write the log).
+    ``world`` is a :class:`~slamstop.config.RunConfig`, or a World / preset name / map YAML
+    with the defaults; the keywords override single fields (``seed`` -> ``sim.seed``,
+    ``max_time`` -> ``sim.max_time``, ``config`` -> ``explore``, ``slam_config`` -> ``slam``,
+    ``criteria`` / ``stop`` / ``stop_when_done`` -> ``stopping``). The same configuration gives
+    the same run bit for bit. Criteria are monitored online (``result.agent.monitor``); with
+    ``stopping.stop_when_done`` the run ends once every criterion has fired, and it ends when
+    ``stopping.stop`` fires. ``on_step(result, record)`` is called after every step.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
-    w = world if isinstance(world, World) else load_world(world, int(seed))
-    cfg = config or ExploreConfig()
-    sim = Simulation(w, rng=np.random.default_rng(int(seed)))
-    if abs(sim.robot.radius - cfg.robot_radius) > 1e-12:
-        raise ConfigError(f"explore.robot_radius {cfg.robot_radius} != the simulated robot's {sim.robot.radius}")
+    run, world_obj = as_run_config(world, seed=seed, max_time=max_time, config=config, slam_config=slam_config,
+                                   criteria=criteria, stop=stop, stop_when_done=stop_when_done)
+    w, monitor = _prepare(run, world_obj)
+    return _explore(run, w, monitor, truth_every_step=truth_every_step, on_step=on_step)
+
+
+def _explore(run: RunConfig, w: World, monitor: Monitor | None, *, truth_every_step: bool = True,
+             on_step: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
+    sim = make_simulation(w, run.sim)
     robot = SimRobot(sim)
-    if stop is not None:
-        stop = stop.strip()
-        criteria = _with_stop(criteria, stop)
-    monitor = Monitor(criteria) if criteria else None
-    holder: dict[str, ExplorationResult] = {}
+    stop = None if run.stopping.stop is None else run.stopping.stop.strip()
 
     def truth_fn(agent: ActiveSlamAgent) -> dict[str, Any]:
         return truth_metrics(w, sim, robot, agent)
 
     t0 = time.perf_counter()
-    agent = ActiveSlamAgent(robot, cfg, slam_config, monitor=monitor,
-                            truth_fn=truth_fn if truth_every_step else None)
-    result = ExplorationResult(w, sim, robot, agent, int(seed))
-    holder["r"] = result
+    agent = ActiveSlamAgent(robot, run.explore, run.slam, monitor=monitor,
+                            truth_fn=truth_fn if truth_every_step else None,
+                            grid_resolution=run.slam.grid_resolution, beam_step=run.explore.map_beam_step)
+    result = ExplorationResult(w, sim, robot, agent, run)
 
     def progress(a: ActiveSlamAgent) -> None:
         result.records = a.records
@@ -171,128 +254,95 @@ def run_exploration(
             on_step(result, a.records[-1])
 
     def should_stop(a: ActiveSlamAgent) -> bool:
-        return stop is not None and a.monitor is not None and a.monitor.trigger(stop).fired
+        return stop is not None and monitor is not None and monitor.trigger(stop).fired
 
-    agent.run(max_time, progress=progress, stop_when_done=stop_when_done, should_stop=should_stop)
+    agent.run(run.sim.max_time, progress=progress, stop_when_done=run.stopping.stop_when_done,
+              should_stop=should_stop)
     result.records = agent.records
     result.wall_time_s = time.perf_counter() - t0
     return result
 
 
 def _save_figures(result: ExplorationResult, folder: Path) -> list[Path]:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from ..slam import plot_graph_map
+    from ..slam import save_graph_map
+    from ..slam.plot import graph_map_title
     from .figures import plot_step_series
 
     folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    fig, ax = plt.subplots(figsize=(8, 8))
-    try:
-        plot_graph_map(ax, result.agent.grid, result.agent.slam.graph)
-        g = result.agent.slam.graph
-        ax.set_title(f"{result.world.name} seed {result.seed}: {g.n_nodes} nodes, "
-                     f"{g.n_edges - g.n_loop_closures} odometry edges (red), "
-                     f"{g.n_loop_closures} loop closures (blue)", fontsize=9)
-        p = folder / "map_graph.png"
-        fig.savefig(p, dpi=110, bbox_inches="tight")
-        out.append(p)
-    finally:
-        plt.close(fig)
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    try:
-        plot_step_series(axes[0], result.records, "d_opt", label="U (graph D-opt)", colour="tab:blue")
-        plot_step_series(axes[1], result.records, "known_area_m2", label="known area (m²)", colour="tab:red")
-        axes[0].set_xlabel("")
-        p = folder / "utility_area.png"
-        fig.savefig(p, dpi=110, bbox_inches="tight")
-        out.append(p)
-    finally:
-        plt.close(fig)
-    return out
+    g = result.agent.slam.graph
+    out = save_graph_map(folder / "map_graph.png", result.agent.grid, g,
+                         title=graph_map_title(g, f"{result.world.name} seed {result.seed}"))
+    fig = Figure(figsize=(8, 6))
+    axes = fig.subplots(2, 1, sharex=True)
+    plot_step_series(axes[0], result.records, "d_opt", label="U (graph D-opt)", colour="tab:blue")
+    plot_step_series(axes[1], result.records, "known_area_m2", label="known area (m²)", colour="tab:red")
+    axes[0].set_xlabel("")
+    return out + save_figure(fig, folder / "utility_area.png")
 
 
 def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str], *,
-                      config_extra: dict[str, Any] | None = None) -> dict[str, Path]:
-    """Write the run folder (all files but ``steps.jsonl``, which is written while running)."""
+                      extra: Mapping[str, Any] | None = None) -> dict[str, Path]:
+    """Write the run folder (all files but ``steps.jsonl``, which is written while running):
+    ``config.yaml``, graph, map, trajectories, ``run.json``, figures."""
+    import json
+
     from ..graph import write_graph
     from ..io.tum import write_tum
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out_dir)
     agent = result.agent
     paths = {"graph": out / "graph.g2o", "map": out / "map.yaml", "trajectory": out / "trajectory.tum",
-             "truth": out / "truth.tum", "run": out / "run.json"}
+             "truth": out / "truth.tum", "run": out / "run.json", "config": out / "config.yaml"}
+    write_text_atomic(paths["config"], dump_config(result.config))
     write_graph(agent.slam.graph, paths["graph"])
     if agent.grid.log_odds.size:
         agent.grid.save(paths["map"])
     t, est = agent.node_trajectory()
     write_tum(paths["trajectory"], t, est)
-    tru = to_start_frame(np.asarray(result.robot.scan_truth[0]), np.asarray(result.robot.scan_truth)[: len(est)])
+    tru = to_start_frame(result.start_pose, np.asarray(result.robot.scan_truth)[: len(est)])
     write_tum(paths["truth"], t, tru)
     run = {
         "world": result.world.name, "seed": result.seed,
-        "explore_config": agent.cfg.to_dict(),
-        "slam_config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(agent.slam.config).items()},
+        #: the start pose (x, y, theta) in the world (map) frame: trajectory.tum, truth.tum and
+        #: the map are in the frame of this pose
+        "start_pose_world": [float(v) for v in result.start_pose],
+        "config": result.config.to_dict(),
         "wall_time_s": result.wall_time_s, "sim_time_s": result.sim_time_s,
-        "real_time_factor": result.real_time_factor, "summary": result.summary(),
+        "real_time_factor": result.real_time_factor, "summary": result.summary(str(out)).to_dict(),
         "outcomes": [vars(o) for o in agent.outcomes],
         "triggers": None if agent.monitor is None else [t.to_dict() for t in agent.monitor.triggers],
     }
-    if config_extra:
-        run.update(config_extra)
-    import yaml
-
-    config_doc = {"world": result.world.name, "seed": result.seed, "explore": run["explore_config"],
-                  "slam": run["slam_config"]}
-    paths["config"] = out / "config.yaml"
-    paths["config"].write_text(yaml.safe_dump(config_doc, sort_keys=False), encoding="utf-8")
-    tmp = paths["run"].with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(run, indent=2, default=float) + "\n", encoding="utf-8")
-    tmp.replace(paths["run"])
+    if extra:
+        run.update(extra)
+    write_text_atomic(paths["run"], json.dumps(run, indent=2, default=float) + "\n")
     for p in _save_figures(result, out / "figures"):
         paths[p.stem] = p
     return paths
 
 
-def _with_stop(criteria: list[str] | None, stop: str | None) -> list[str] | None:
-    """The monitored specs: ``criteria`` plus ``stop`` (once)."""
-    specs = [c.strip() for c in (criteria or [])]
-    if stop is not None and stop.strip() not in specs:
-        specs.append(stop.strip())
-    return specs or None
-
-
-def explore_to_dir(world: str | os.PathLike[str], out_dir: str | os.PathLike[str], *, seed: int = 0, max_time: float = 1200.0,
-                   config: ExploreConfig | None = None, criteria: list[str] | None = None,
-                   stop_when_done: bool = False, stop: str | None = None,
+def explore_to_dir(world: WorldArg, out_dir: str | os.PathLike[str], *, seed: int | None = None,
+                   max_time: float | None = None, config: ExploreConfig | None = None,
+                   slam_config: SlamConfig | None = None, criteria: Sequence[str] | None = None,
+                   stop: str | None = None, stop_when_done: bool | None = None,
                    progress: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
-    """:func:`run_exploration` writing ``steps.jsonl`` as it goes, then :func:`write_exploration`."""
+    """:func:`run_exploration` into a run folder: ``config.yaml`` first, ``steps.jsonl`` as it
+    goes, then :func:`write_exploration`. The world and criteria are checked before anything
+    is written."""
     from ..io.steplog import StepLogWriter
 
-    # load (and so check) the world before anything is written
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
-    w = load_world(world, int(seed))
-    criteria = _with_stop(criteria, stop)
-    if criteria:
-        Monitor(criteria)  # check the specs too
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SlamstopError(f"cannot create output folder {out}: {exc.strerror or exc}") from None
+    run, world_obj = as_run_config(world, seed=seed, max_time=max_time, config=config, slam_config=slam_config,
+                                   criteria=criteria, stop=stop, stop_when_done=stop_when_done)
+    w, monitor = _prepare(run, world_obj)
+    out = output_dir(out_dir)
+    write_text_atomic(out / "config.yaml", dump_config(run))
     with StepLogWriter(out / "steps.jsonl") as log:
         def on_step(res: ExplorationResult, rec: StepRecord) -> None:
             log.write(rec)
             if progress is not None:
                 progress(res, rec)
 
-        result = run_exploration(w, seed=seed, max_time=max_time, config=config, criteria=criteria,
-                                 stop_when_done=stop_when_done, stop=stop, on_step=on_step)
-    write_exploration(result, out, config_extra={"command": {"world": str(world), "seed": seed,
-                                                             "max_time": max_time}})
+        result = _explore(run, w, monitor, on_step=on_step)
+    write_exploration(result, out)
     return result

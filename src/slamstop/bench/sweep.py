@@ -23,19 +23,23 @@ import json
 import math
 import os
 import re
-import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import BenchConfig
-from ..errors import ConfigError, SlamstopError
-from ..stopping import StepRecord, gamma_series, parse_criterion
+from ..config import RunConfig
+from ..errors import ConfigError
+from ..io.atomic import output_dir, save_figure
+from ..stopping import StepRecord, Trigger, gamma_series, parse_criterion
+from .run import ExplorationResult, RunSummary
 from .table import aggregate, format_latex, format_markdown, rows_from_records, write_csv
 
-__all__ = ["RunSpec", "world_label", "run_one", "run_bench", "tables_from_runs", "criterion_slug", "save_gamma_figure"]
+__all__ = ["RunSpec", "world_label", "run_one", "run_bench", "bench_runs", "tables_from_runs", "criterion_slug",
+           "save_gamma_figure"]
+
+_FORMATS = ("png", "svg")
 
 
 def world_label(world: str) -> str:
@@ -53,76 +57,58 @@ def criterion_slug(spec: str) -> str:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One exploration of the experiment."""
+    """One exploration of the experiment: its complete configuration and its folder."""
 
-    world: str
-    seed: int
-    criteria: tuple[str, ...]
-    max_time: float
+    config: RunConfig
     out_dir: str
-    utility: str | None = None
+
+    @property
+    def label(self) -> str:
+        return world_label(self.config.sim.world)
 
 
-def _snapshot_figure(path: Path, grid: Any, graph: Any, title: str) -> None:
-    from matplotlib.figure import Figure
-
-    from ..io.atomic import atomic_path
-    from ..slam import plot_graph_map
-
-    fig = Figure(figsize=(6, 6))
-    ax = fig.subplots()
-    plot_graph_map(ax, grid, graph)
-    ax.set_title(title, fontsize=9)
-    ax.set_aspect("equal")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
+def bench_runs(config: RunConfig, out_dir: str | os.PathLike[str]) -> list[RunSpec]:
+    """The runs of an experiment: every ``bench.worlds`` entry with seeds 0..``bench.seeds``-1,
+    each a RunConfig with ``sim.world`` and ``sim.seed`` set, in ``OUT/<world>/seed_<k>``."""
+    out = Path(out_dir)
+    return [RunSpec(config.with_values({"sim.world": w, "sim.seed": seed}), str(out / world_label(w) / f"seed_{seed}"))
+            for w in config.bench.worlds for seed in range(config.bench.seeds)]
 
 
-def run_one(spec: RunSpec) -> dict[str, Any]:
-    """Run one exploration (in this process); returns a JSON-able summary.
+Snapshot = tuple[Any, Any, StepRecord]
+
+
+def run_one(spec: RunSpec) -> RunSummary:
+    """Run one exploration (in this process) into its folder; returns its summary.
 
     Saves the map and graph at each criterion's first trigger to ``triggers/``.
     """
+    from ..slam import save_graph_map
     from .run import explore_to_dir
 
-    out = Path(spec.out_dir)
+    out = output_dir(spec.out_dir)
     (out / "triggers").mkdir(parents=True, exist_ok=True)
-    snapshots: dict[str, tuple[Any, Any, StepRecord]] = {}
+    snapshots: dict[str, Snapshot] = {}
 
-    def on_step(result: Any, rec: StepRecord) -> None:
+    def on_step(result: ExplorationResult, rec: StepRecord) -> None:
         monitor = result.agent.monitor
         for trig in monitor.triggers if monitor is not None else ():
             if trig.fired and trig.step == rec.step and trig.criterion not in snapshots:
                 grid, graph = copy.deepcopy(result.agent.grid), result.agent.slam.graph.copy()
                 snapshots[trig.criterion] = (grid, graph, rec)
                 title = f"{trig.criterion}: step {rec.step}, {rec.time_s:.0f} s, {rec.known_area_m2:.1f} m²"
-                _snapshot_figure(out / "triggers" / f"{criterion_slug(trig.criterion)}.png", grid, graph, title)
+                save_graph_map(out / "triggers" / f"{criterion_slug(trig.criterion)}.png", grid, graph, title=title,
+                               size=6.0, dpi=100)
 
-    kwargs: dict[str, Any] = {}
-    if spec.utility is not None:
-        from ..explore import ExploreConfig
-
-        kwargs["config"] = ExploreConfig(utility=spec.utility)
-    t0 = time.perf_counter()
-    result = explore_to_dir(spec.world, out, seed=spec.seed, max_time=spec.max_time,
-                            criteria=list(spec.criteria), stop_when_done=True, progress=on_step, **kwargs)
-    _run_figures(out, result.records, result.agent.monitor.triggers, snapshots, world_label(spec.world), spec.seed,
-                 result.agent)
-    return {"world": world_label(spec.world), "seed": spec.seed, "out_dir": str(out),
-            "sim_time_s": result.sim_time_s, "wall_time_s": time.perf_counter() - t0,
-            "steps": len(result.records)}
+    result = explore_to_dir(spec.config, out, progress=on_step)
+    triggers = [] if result.agent.monitor is None else result.agent.monitor.triggers
+    _run_figures(out, result, triggers, snapshots, spec.label)
+    summary = result.summary(str(out))
+    return RunSummary(**{**summary.to_dict(), "world": spec.label})
 
 
-def _save(fig: Any, base: Path) -> None:
-    from ..io.atomic import atomic_path
-
-    for ext in ("png", "svg"):
-        with atomic_path(base.with_suffix(f".{ext}")) as tmp:
-            fig.savefig(tmp, dpi=110, format=ext, bbox_inches="tight")
-
-
-def save_gamma_figure(records: list[StepRecord], triggers: list[Any], world: str, seed: int, figs: Path) -> None:
+def save_gamma_figure(records: list[StepRecord], triggers: Sequence[Trigger], world: str, seed: int,
+                      figs: Path) -> None:
     """``figs/<world>_seed<k>_gamma.{png,svg}``: ΔD-opt and ΔA per step with the triggers."""
     from matplotlib.figure import Figure
 
@@ -132,45 +118,44 @@ def save_gamma_figure(records: list[StepRecord], triggers: list[Any], world: str
     gamma = next((parse_criterion(t.criterion) for t in triggers if t.criterion.startswith("gamma")), None)
     fig = Figure(figsize=(8, 3.5))
     ax = fig.subplots()
-    plot_gamma(ax, records, triggers, threshold=None if gamma is None else gamma.params["threshold"])
+    threshold = None if gamma is None else gamma.params["threshold"]
+    plot_gamma(ax, records, list(triggers), threshold=None if threshold is None else float(threshold))
     title = f"{world}, seed {seed}: ΔD-opt and ΔA per step"
     finite = [v for t in gamma_series(records) for v in (t.delta_u, t.delta_a) if math.isfinite(v)]
     if finite and max(finite) > 60.0:  # the first steps (U from a handful of nodes) dwarf the rest
         ax.set_ylim(min(-10.0, min(finite) - 2.0), 60.0)
         title += " (axis clipped at 60 %)"
     ax.set_title(title, fontsize=10)
-    _save(fig, figs / f"{world}_seed{seed}_gamma")
+    save_figure(fig, figs / f"{world}_seed{seed}_gamma", formats=_FORMATS)
 
 
-def _run_figures(out: Path, records: list[StepRecord], triggers: list[Any],
-                 snapshots: dict[str, tuple[Any, Any, StepRecord]], world: str, seed: int, agent: Any) -> None:
+def _run_figures(out: Path, result: ExplorationResult, triggers: Sequence[Trigger],
+                 snapshots: dict[str, Snapshot], world: str) -> None:
     from matplotlib.figure import Figure
 
-    from ..slam import plot_graph_map
+    from ..slam import plot_graph_map, save_graph_map
 
+    seed = result.seed
     figs = out.parent.parent / "figures"
-    save_gamma_figure(records, triggers, world, seed, figs)
+    save_gamma_figure(result.records, triggers, world, seed, figs)
 
     if snapshots:
         k = len(snapshots)
         fig = Figure(figsize=(4.2 * k, 4.4))
         axes = fig.subplots(1, k, squeeze=False)[0]
         order = sorted(snapshots.items(), key=lambda kv: kv[1][2].step)
-        for ax, (label, (grid, graph, rec)) in zip(axes, order):
+        for ax, (label, (grid, graph, rec)) in zip(axes, order, strict=True):
             plot_graph_map(ax, grid, graph)
             cov = (rec.truth or {}).get("coverage")
             cov_s = "" if cov is None else f", {100 * cov:.1f} %"
             ax.set_title(f"{label}\n{rec.time_s:.0f} s, {rec.known_area_m2:.1f} m²{cov_s}", fontsize=8)
             ax.set_aspect("equal")
         fig.tight_layout()
-        _save(fig, figs / f"{world}_seed{seed}_triggers")
+        save_figure(fig, figs / f"{world}_seed{seed}_triggers", formats=_FORMATS)
 
-    fig = Figure(figsize=(6, 6))
-    ax = fig.subplots()
-    plot_graph_map(ax, agent.grid, agent.slam.graph, node_size=4.0)
-    ax.set_title(f"{world}, seed {seed}: trajectory, odometry (red) and loop closures (blue)", fontsize=9)
-    ax.set_aspect("equal")
-    _save(fig, figs / f"{world}_seed{seed}_trajectory")
+    save_graph_map(figs / f"{world}_seed{seed}_trajectory", result.agent.grid, result.agent.slam.graph,
+                   title=f"{world}, seed {seed}: trajectory, odometry (red) and loop closures (blue)",
+                   size=6.0, node_size=4.0, formats=_FORMATS)
 
 
 def tables_from_runs(out_dir: str | os.PathLike[str], runs: list[tuple[str, int, Path]],
@@ -191,48 +176,44 @@ def tables_from_runs(out_dir: str | os.PathLike[str], runs: list[tuple[str, int,
     return rows
 
 
-def run_bench(config: BenchConfig, out_dir: str | os.PathLike[str], *,
-              progress: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+def run_bench(config: RunConfig, out_dir: str | os.PathLike[str], *,
+              progress: Callable[[RunSummary], None] | None = None) -> list[dict[str, Any]]:
     """Run the whole experiment; returns the result rows (one per world, seed and criterion).
 
-    Criteria and worlds are checked before anything runs. ``progress(summary)`` is called as
-    each run finishes.
+    Every run monitors ``stopping.monitored()`` (at least one criterion is needed). Criteria
+    and worlds are checked before anything runs. ``progress(summary)`` is called as each run
+    finishes. ``OUT/bench.json`` holds the configuration and the run summaries.
     """
+    from ..io.atomic import write_text_atomic
     from ..sim import load_world
 
-    for spec in config.criteria:
-        c = parse_criterion(spec)  # raises ConfigError with the reason
-        del c
-    for w in config.worlds:
-        load_world(w)  # raises FormatError / ConfigError naming the world
-    labels = [world_label(w) for w in config.worlds]
+    criteria = config.stopping.monitored()
+    if not criteria:
+        raise ConfigError("bench: give at least one criterion (stopping.criteria)")
+    for spec in criteria:
+        parse_criterion(spec)  # raises ConfigError with the reason
+    for w in config.bench.worlds:
+        load_world(w, close_gaps=config.sim.close_gaps)  # raises FormatError / ConfigError naming the world
+    labels = [world_label(w) for w in config.bench.worlds]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"two worlds share a name: {labels}")
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SlamstopError(f"cannot create output folder {out}: {exc.strerror or exc}") from None
-    specs = [RunSpec(w, seed, tuple(config.criteria), config.max_time, str(out / world_label(w) / f"seed_{seed}"),
-                     config.utility)
-             for w in config.worlds for seed in range(config.seeds)]
-    summaries: list[dict[str, Any]] = []
-    if config.jobs == 1:
+    out = output_dir(out_dir)
+    specs = bench_runs(config, out)
+    summaries: list[RunSummary] = []
+    if config.bench.jobs == 1:
         for s in specs:
             summaries.append(run_one(s))
             if progress:
                 progress(summaries[-1])
     else:
-        with ProcessPoolExecutor(max_workers=config.jobs) as pool:
+        with ProcessPoolExecutor(max_workers=config.bench.jobs) as pool:
             futures = [pool.submit(run_one, s) for s in specs]
             for f in as_completed(futures):
                 summaries.append(f.result())
                 if progress:
                     progress(summaries[-1])
-    runs = [(world_label(s.world), s.seed, Path(s.out_dir)) for s in specs]
-    rows = tables_from_runs(out, runs, tuple(config.criteria))
-    from ..io.atomic import write_text_atomic
-
-    write_text_atomic(out / "bench.json", json.dumps({"config": config.to_dict(), "runs": sorted(
-        summaries, key=lambda s: (s["world"], s["seed"]))}, indent=2) + "\n")
+    runs = [(s.label, s.config.sim.seed, Path(s.out_dir)) for s in specs]
+    rows = tables_from_runs(out, runs, criteria)
+    write_text_atomic(out / "bench.json", json.dumps({"config": config.to_dict(), "runs": [
+        s.to_dict() for s in sorted(summaries, key=lambda s: (s.world, s.seed))]}, indent=2, default=float) + "\n")
     return rows

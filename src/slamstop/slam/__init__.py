@@ -2,7 +2,8 @@
 and GTSAM back end (see DESIGN.md and docs/slam.md)."""
 
 from .backend import GtsamBackend
-from .frontend import GraphSlam, LoopClosure, SlamConfig
+from .config import SlamConfig
+from .frontend import GraphSlam, LoopClosure
 from .pipeline import SlamRun, interpolate_trajectory, run_slam, write_outputs
 from .plot import plot_graph_map, save_graph_map
 from .grid import OccupancyGrid

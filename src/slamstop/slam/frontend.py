@@ -28,10 +28,11 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from ..errors import ConfigError, SlamstopError
+from ..errors import SlamstopError
 from ..graph import PoseGraph
 from ..graph.se2 import between, compose, wrap_angle
 from .backend import GtsamBackend, edge_chi2
+from .config import SlamConfig
 from .scanmatch import (
     CorrelativeScanMatcher,
     covariance_in_body_frame,
@@ -41,83 +42,6 @@ from .scanmatch import (
 )
 
 __all__ = ["SlamConfig", "GraphSlam", "LoopClosure"]
-
-
-@dataclass(frozen=True)
-class SlamConfig:
-    """Settings of the graph-SLAM system (defaults: Karto's, as used by the paper)."""
-
-    #: travel (m) / rotation (rad) of the odometry since the last node that creates a node
-    node_distance: float = 0.3
-    node_angle: float = 0.3
-    #: voxel size (m) of the query point decimation (makes cost independent of beam count)
-    point_cell: float = 0.05
-    #: returns farther than this (m) are not used for matching (they still go into the map);
-    #: keeps the lookup grids of long-range (unclipped) scans small
-    match_max_range: float = 10.0
-    #: local map for sequential matching: scans of the last N nodes
-    local_map_nodes: int = 6
-    #: sequential search window: half sizes (m, rad)
-    seq_window_xy: float = 0.25
-    seq_window_theta: float = math.radians(8.0)
-    #: minimum response of a sequential match (else the edge is odometry only)
-    seq_min_score: float = 0.3
-    #: odometry noise model (used when a sequential match fails, and as the prior that keeps
-    #: a degenerate match, e.g. along a corridor, near the odometry): translation sigma =
-    #: a + b * distance (m); rotation sigma = a + b * |turn| + c * distance (rad)
-    odom_sigma_xy: tuple[float, float] = (0.05, 0.3)
-    odom_sigma_theta: tuple[float, float, float] = (math.radians(3.0), 0.3, 0.1)
-    #: also fuse the odometry's rotation with the match (off: wheel odometry headings are
-    #: biased, e.g. on the Intel log, and a rotation is always well observed by a 180 deg scan)
-    odom_prior_rotation: bool = False
-    #: loop-closure search radius (m) around the new node
-    loop_radius: float = 4.0
-    #: minimum chain size (consecutive nodes within the radius)
-    loop_chain_min: int = 15
-    #: nodes less than this path distance (m) behind the new node are the recent chain
-    loop_exclude_distance: float = 6.0
-    #: loop-closure search window: half sizes (m, rad)
-    loop_window_xy: float = 1.5
-    loop_window_theta: float = math.radians(15.0)
-    #: a smaller window tried first (0 = off); the full window only if its optimum is on
-    #: the small window's border or below the minimum response
-    loop_near_window_xy: float = 0.4
-    loop_near_window_theta: float = math.radians(5.0)
-    #: verification: minimum response, maximum translational sigma (m), consistency gate
-    loop_min_score: float = 0.55
-    loop_max_sigma: float = 0.1
-    loop_chi2_gate: float = 30.0
-    #: at most this many closures per new node (the nearest chains first); the next node
-    #: tries again, so one is enough to close a loop, and it halves the search cost
-    loop_max_per_node: int = 1
-    #: scan matcher settings
-    match_resolution: float = 0.02
-    match_smear_sigma: float = 0.04
-    match_angle_resolution: float = math.radians(0.5)
-    match_point_correlation: float = 4.0
-    #: back end
-    robust_kernel: str | None = "cauchy"
-    robust_k: float = 3.0
-
-    def __post_init__(self) -> None:
-        for name in ("node_distance", "node_angle", "point_cell", "match_max_range", "seq_window_xy", "seq_window_theta",
-                     "loop_radius", "loop_window_xy", "loop_window_theta", "loop_max_sigma",
-                     "loop_chi2_gate", "match_resolution", "match_smear_sigma", "match_angle_resolution"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"slam.{name} must be a positive number, got {v!r}")
-        if self.local_map_nodes < 1 or self.loop_chain_min < 1 or self.loop_max_per_node < 0:
-            raise ConfigError("slam.local_map_nodes and slam.loop_chain_min must be >= 1, loop_max_per_node >= 0")
-        if self.loop_near_window_xy < 0 or self.loop_near_window_theta < 0:
-            raise ConfigError("slam.loop_near_window_xy and slam.loop_near_window_theta must be >= 0")
-        if self.loop_exclude_distance < 0:
-            raise ConfigError(f"slam.loop_exclude_distance must be >= 0, got {self.loop_exclude_distance!r}")
-
-    def matcher(self) -> CorrelativeScanMatcher:
-        return CorrelativeScanMatcher(
-            resolution=self.match_resolution, smear_sigma=self.match_smear_sigma,
-            angle_resolution=self.match_angle_resolution, point_correlation=self.match_point_correlation,
-        )
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,95 @@
+"""Settings of the graph-SLAM system: the ``slam`` section of :class:`slamstop.config.RunConfig`.
+
+One frozen dataclass, every field documented and constrained (see :mod:`slamstop.settings`).
+The front end (:class:`slamstop.slam.GraphSlam`) reads the matching, node and loop-closure
+fields; the map keepers read ``grid_resolution``; ``slamstop slam`` also reads the log fields
+(``no_return_range``, ``final_batch``, ``max_range``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated, ClassVar, Literal
+
+from ..settings import Fraction, NonNegative, NonNegativeInt, Positive, PositiveInt, Range, Section
+from .scanmatch import CorrelativeScanMatcher
+
+__all__ = ["SlamConfig"]
+
+
+@dataclass(frozen=True)
+class SlamConfig(Section):
+    """Settings of the graph-SLAM system (defaults: Karto's, as used by the paper)."""
+
+    _section: ClassVar[str] = "slam"
+
+    #: travel (m) / rotation (rad) of the odometry since the last node that creates a node
+    node_distance: Positive = 0.3
+    node_angle: Positive = 0.3
+    #: voxel size (m) of the query point decimation (makes cost independent of beam count)
+    point_cell: Positive = 0.05
+    #: returns farther than this (m) are not used for matching (they still go into the map);
+    #: keeps the lookup grids of long-range (unclipped) scans small
+    match_max_range: Positive = 10.0
+    #: local map for sequential matching: scans of the last N nodes
+    local_map_nodes: PositiveInt = 6
+    #: sequential search window: half sizes (m, rad)
+    seq_window_xy: Positive = 0.25
+    seq_window_theta: Positive = math.radians(8.0)
+    #: minimum response of a sequential match (else the edge is odometry only)
+    seq_min_score: Fraction = 0.3
+    #: odometry noise model (used when a sequential match fails, and as the prior that keeps
+    #: a degenerate match, e.g. along a corridor, near the odometry): translation sigma =
+    #: a + b * distance (m); rotation sigma = a + b * |turn| + c * distance (rad)
+    odom_sigma_xy: tuple[Positive, NonNegative] = (0.05, 0.3)
+    odom_sigma_theta: tuple[Positive, NonNegative, NonNegative] = (math.radians(3.0), 0.3, 0.1)
+    #: also fuse the odometry's rotation with the match (off: wheel odometry headings are
+    #: biased, e.g. on the Intel log, and a rotation is always well observed by a 180 deg scan)
+    odom_prior_rotation: bool = False
+    #: loop-closure search radius (m) around the new node
+    loop_radius: Positive = 4.0
+    #: minimum chain size (consecutive nodes within the radius)
+    loop_chain_min: PositiveInt = 15
+    #: nodes less than this path distance (m) behind the new node are the recent chain
+    loop_exclude_distance: NonNegative = 6.0
+    #: loop-closure search window: half sizes (m, rad)
+    loop_window_xy: Positive = 1.5
+    loop_window_theta: Positive = math.radians(15.0)
+    #: a smaller window tried first (0 = off); the full window only if its optimum is on
+    #: the small window's border or below the minimum response
+    loop_near_window_xy: NonNegative = 0.4
+    loop_near_window_theta: NonNegative = math.radians(5.0)
+    #: verification: minimum response, maximum translational sigma (m), consistency gate
+    loop_min_score: Fraction = 0.55
+    loop_max_sigma: Positive = 0.1
+    loop_chi2_gate: Positive = 30.0
+    #: at most this many closures per new node (the nearest chains first); the next node
+    #: tries again, so one is enough to close a loop, and it halves the search cost
+    loop_max_per_node: NonNegativeInt = 1
+    #: scan matcher settings (``match_point_correlation``: how many query points count as one
+    #: independent measurement in the match covariance, >= 1)
+    match_resolution: Positive = 0.02
+    match_smear_sigma: Positive = 0.04
+    match_angle_resolution: Positive = math.radians(0.5)
+    match_point_correlation: Annotated[float, Range(ge=1)] = 4.0
+    #: back end
+    robust_kernel: Literal["cauchy", "huber"] | None = "cauchy"
+    robust_k: Positive = 3.0
+    #: occupancy grid cell size (m) of the map built from the node scans
+    grid_resolution: Positive = 0.05
+    #: logs (``slamstop slam``): beams without a return (max-range readings) clear free space
+    #: up to this range only (m); with the paper's 5 m laser this is the whole beam, for an
+    #: 80 m log it keeps no-return readings from erasing the map through glass
+    no_return_range: Positive = 5.0
+    #: logs: one Levenberg-Marquardt batch optimisation at the end of the log
+    final_batch: bool = True
+    #: logs: laser range limit (m); readings beyond are no-return (``None``: the log's own)
+    max_range: Positive | None = None
+
+    def matcher(self) -> CorrelativeScanMatcher:
+        """The scan matcher these settings describe."""
+        return CorrelativeScanMatcher(
+            resolution=self.match_resolution, smear_sigma=self.match_smear_sigma,
+            angle_resolution=self.match_angle_resolution, point_correlation=self.match_point_correlation,
+        )
