@@ -33,7 +33,7 @@ from slamstop.bench.run import run_exploration
 from slamstop.explore import ExploreConfig
 from slamstop.sim import load_world
 
-from _docs import git_commit, publish  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _docs import git_commit, publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## Exploration"
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "maps"
@@ -61,7 +61,7 @@ def one(name: str, seed: int, utility: str, max_time: float) -> dict:
     t85: list[float] = []
     spent = [0.0, 0.0]
 
-    def on_step(res, rec, t85=t85, spent=spent) -> None:  # noqa: ANN001
+    def on_step(res, rec, t85=t85, spent=spent) -> None:
         # coverage after every step for the time to 85 %; its cost is subtracted below
         t, c = time.perf_counter(), time.process_time()
         if not t85 and res.truth()["coverage"] >= 0.85:
@@ -109,7 +109,8 @@ def row(r: dict) -> str:
     return (f"| {r['name']} | {r['seed']} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} | "
             f"{r['nodes']} | {r['closures']} | {r['ate']:.3f} | {r['sim']:.0f} | {r['wall']:.1f} | "
             f"{r['sim'] / r['wall']:.1f} | {r['cpu']:.1f}{_spread(r)} | {r['sim'] / r['cpu']:.1f} | "
-            f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | {r['load']:.1f} | "
+            f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | "
+            f"{r['load']:.1f} | "
             f"{100 * r['steal']:.0f} % |")
 
 
@@ -131,7 +132,9 @@ def main() -> int:
     args = ap.parse_args()
     if args.repeat < 1 or args.jobs < 1:
         ap.error("--repeat and --jobs must be >= 1")
-    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) | sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM | load | steal |",
+    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) "
+            "| sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM "
+            "| load | steal |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     names = []
     for name in args.worlds:
@@ -186,11 +189,14 @@ def main() -> int:
     head.append(
         "Columns: coverage = fraction of the world's observable cells known in the SLAM map "
         "(`slamstop.bench.metrics.coverage`); wall time = the exploration's own (the per-step coverage "
-        "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; ATE = RMS "
-        "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in `GraphSlam.add_scan` (sequential and "
+        "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; "
+        "ATE = RMS "
+        "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in "
+        "`GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "
         "i.e. simulator + mapping + explorer; with `--repeat N` all jobs run in N rounds and every row is "
-        "the fastest of a job's N identical runs (the slowest CPU time in brackets); load = the machine's 1-minute load average at the end of the "
+        "the fastest of a job's N identical runs (the slowest CPU time in brackets); load = the machine's "
+        "1-minute load average at the end of the "
         "run; steal = share of the machine's CPU time the hypervisor gave to other guests during the run "
         "(`/proc/stat`). The machine is a 2-CPU virtual machine on a shared host: a second busy process, "
         "or busy neighbours on the host (which need not show as steal), make the same run's CPU time "

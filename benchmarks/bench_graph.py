@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import statistics
 import sys
 import tempfile
 import time
@@ -74,15 +73,16 @@ def graphs(tmp: Path) -> list[tuple[str, object]]:
 
 def bench_log_t(rows: list[str], tmp: Path, dense_up_to: int) -> None:
     rows.append("### log t(G) of freshly read graphs\n")
-    rows.append("| graph | n | edges | d = 2E/n | log t(G) sparse (ms) | dense slogdet (ms) | speed-up | U | D-opt(FIM) | U / FIM |")
+    rows.append("| graph | n | edges | d = 2E/n | log t(G) sparse (ms) | dense slogdet (ms) | speed-up | U "
+                "| D-opt(FIM) | U / FIM |")
     rows.append("|---|---|---|---|---|---|---|---|---|---|")
     for name, g in graphs(tmp):
         log_spanning_trees(g)  # JIT warm-up of the contraction on first use
-        t_sparse = best_of(lambda: log_spanning_trees(g), 7)
+        t_sparse = best_of(lambda g=g: log_spanning_trees(g), 7)
         value = log_spanning_trees(g)
         dense = speed = "—"
         if g.n_nodes <= dense_up_to:
-            t_dense = best_of(lambda: dense_log_t(g), 1)
+            t_dense = best_of(lambda g=g: dense_log_t(g), 1)
             ref = dense_log_t(g)
             assert abs(ref - value) <= 1e-8 * abs(ref), (name, ref, value)
             dense, speed = f"{t_dense * 1e3:.0f}", f"{t_dense / t_sparse:.0f}x"
@@ -104,7 +104,7 @@ def bench_tracker(rows: list[str], n: int) -> None:
     tracker = SpanningTreeTracker()
     t0 = time.perf_counter()
     t_last = None
-    for a, b, x in zip(ei, ej, w):
+    for a, b, x in zip(ei, ej, w, strict=True):
         if b == tracker.n_nodes:
             tracker.add_node(a, x)
             if tracker.n_nodes == n - 1000:
@@ -117,10 +117,12 @@ def bench_tracker(rows: list[str], n: int) -> None:
     # the alternative: recompute log t(G) from scratch after every node (sampled at n)
     t_full = best_of(lambda: log_spanning_trees(g), 5)
     rows.append("### Incremental tracker\n")
-    rows.append("| n | loop closures | mean per node, 0..n (ms) | mean per node, last 1000 (ms) | full recompute at n (ms) | refactorisations | rel. error vs full |")
+    rows.append("| n | loop closures | mean per node, 0..n (ms) | mean per node, last 1000 (ms) "
+                "| full recompute at n (ms) | refactorisations | rel. error vs full |")
     rows.append("|---|---|---|---|---|---|---|")
     rows.append(
-        f"| {n} | {g.n_loop_closures} | {(t1 - t0) / n * 1e3:.3f} | {(t1 - t_last) / 1000 * 1e3:.3f} | {t_full * 1e3:.2f} "
+        f"| {n} | {g.n_loop_closures} | {(t1 - t0) / n * 1e3:.3f} | {(t1 - t_last) / 1000 * 1e3:.3f} "
+        f"| {t_full * 1e3:.2f} "
         f"| {tracker.refactorizations} | {rel:.1e} |"
     )
     rows.append("")
@@ -147,7 +149,7 @@ def bench_candidates(rows: list[str], n: int, count: int = 50) -> None:
         out = []
         for c in cands:
             k = c.n_new
-            ei = np.r_[g.edge_i, [c.attach] + list(range(n, n + k - 1)), [n + a for a, _, _ in c.loop_closures]]
+            ei = np.r_[g.edge_i, [c.attach, *range(n, n + k - 1)], [n + a for a, _, _ in c.loop_closures]]
             ej = np.r_[g.edge_j, list(range(n, n + k)), [b for _, b, _ in c.loop_closures]]
             ww = np.r_[w, c.weights, [x for *_, x in c.loop_closures]]
             out.append(log_t_from_edges(n + k, ei, ej, np.log(ww), reduce=reduce))

@@ -23,10 +23,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from slamstop.sim import Laser, Simulation, make_world
-from slamstop.sim import _kernels
+from slamstop.sim import Laser, Simulation, _kernels, make_world
 
-from _docs import publish  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _docs import publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## Simulator"
 COMMAND = ".venv/bin/python benchmarks/bench_sim.py --write docs/benchmarks.md"

@@ -33,7 +33,7 @@ from slamstop.io.relations import Relations, relation_error
 from slamstop.sim import Simulation, make_world
 from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, run_slam, write_outputs
 
-from _docs import publish  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
+from _docs import publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## SLAM"
 COMMAND = ".venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md"
@@ -53,8 +53,9 @@ def reference_intel(start: np.ndarray) -> np.ndarray | None:
     for k, p in enumerate(g.poses):
         values.insert(k, gtsam.Pose2(*p))
     graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(*g.poses[0]), gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-3))))
-    for i, j, z, info in zip(g.edge_i, g.edge_j, g.measurements, g.information):
-        graph.add(gtsam.BetweenFactorPose2(int(i), int(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Information(info)))
+    for i, j, z, info in zip(g.edge_i, g.edge_j, g.measurements, g.information, strict=True):
+        noise = gtsam.noiseModel.Gaussian.Information(info)
+        graph.add(gtsam.BetweenFactorPose2(int(i), int(j), gtsam.Pose2(*z), noise))
     P = gtsam.utilities.extractPose2(gtsam.LevenbergMarquardtOptimizer(graph, values).optimize())
     return compose(compose(start, inverse(P[0])), P)
 
@@ -93,7 +94,8 @@ def bench_intel(max_range: float | None, out: Path) -> dict:
     _, traj = run.trajectory()
     s.update(sag_left=corridor_sag(traj, -9.0, -4.0), sag_right=corridor_sag(traj, 10.5, 15.0),
              start=traj[0].copy())
-    s.update(read_s=t1 - t0, slam_s=t2 - t1, slam_cpu_s=c2 - c1, write_s=t3 - t2, total_s=t3 - t0, max_range=log.max_range,
+    s.update(read_s=t1 - t0, slam_s=t2 - t1, slam_cpu_s=c2 - c1, write_s=t3 - t2, total_s=t3 - t0,
+             max_range=log.max_range,
              duration_s=log.duration, rebuild_note="")
     return s
 
@@ -106,11 +108,13 @@ def wander_drive(world_name: str, seed: int, seconds: float):
     ang = sim.laser.angles
     front = np.abs(ang) < math.radians(35)
     left, right = ang > math.radians(20), ang < -math.radians(20)
-    T, O, R = [], [], []
+    T, odo, scans = [], [], []
     v, w, turn = 0.2, 0.0, 0
     steps = int(round(seconds / sim.dt))
     ranges = sim.scan()
-    T.append(sim.pose); O.append(sim.odom_pose); R.append(ranges)
+    T.append(sim.pose)
+    odo.append(sim.odom_pose)
+    scans.append(ranges)
     for k in range(steps):
         if turn > 0:
             turn -= 1
@@ -129,9 +133,11 @@ def wander_drive(world_name: str, seed: int, seconds: float):
             w = 0.8 if rng.random() < 0.5 else -0.8
         if sim.scan_due:
             ranges = sim.scan()
-            T.append(sim.pose); O.append(sim.odom_pose); R.append(ranges)
-    R = np.array(R)
-    return np.array(T), np.array(O), R, R < sim.laser.max_range, ang, sim.distance
+            T.append(sim.pose)
+            odo.append(sim.odom_pose)
+            scans.append(ranges)
+    scans = np.array(scans)
+    return np.array(T), np.array(odo), scans, scans < sim.laser.max_range, ang, sim.distance
 
 
 def ate(est: np.ndarray, truth: np.ndarray) -> float:
@@ -150,24 +156,25 @@ def truth_relations(T: np.ndarray, t: np.ndarray, seed: int, n: int = 2000) -> R
 
 
 def bench_sim(world_name: str, seed: int, seconds: float) -> dict:
-    T, O, R, H, ang, dist = wander_drive(world_name, seed, seconds)
+    T, odo, R, H, ang, dist = wander_drive(world_name, seed, seconds)
     t0 = time.perf_counter()
     c0 = time.process_time()
     s = GraphSlam(ang, SlamConfig())
     scan_node = np.zeros(len(T), dtype=np.int64)
     for k in range(len(T)):
-        s.add_scan(O[k], R[k], H[k], 0.2 * k)
+        s.add_scan(odo[k], R[k], H[k], 0.2 * k)
         scan_node[k] = s.n_nodes - 1
     s.finish()
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
-    est = interpolate_trajectory(s.graph.poses, s.node_odometry, scan_node, O)
+    est = interpolate_trajectory(s.graph.poses, s.node_odometry, scan_node, odo)
     t = 0.2 * np.arange(len(T))
     rel = relation_error(t, est, truth_relations(T, t, seed))
-    return {"rel_t": rel.trans_mean, "rel_t_std": rel.trans_std, "rel_r": rel.rot_mean_deg, "rel_r_std": rel.rot_std_deg,
-            "n_rel": rel.n_relations, "world": world_name, "seed": seed, "scans": len(T), "distance": dist, "nodes": s.n_nodes,
+    return {"rel_t": rel.trans_mean, "rel_t_std": rel.trans_std, "rel_r": rel.rot_mean_deg,
+            "rel_r_std": rel.rot_std_deg, "n_rel": rel.n_relations, "world": world_name, "seed": seed,
+            "scans": len(T), "distance": dist, "nodes": s.n_nodes,
             "loops": s.graph.n_loop_closures, "opt": s.n_optimizations, "ate": ate(est, T),
-            "ate_odo": ate(O, T), "final": float(np.hypot(*(est[-1, :2] - T[-1, :2]))), "wall": wall,
+            "ate_odo": ate(odo, T), "final": float(np.hypot(*(est[-1, :2] - T[-1, :2]))), "wall": wall,
             "cpu": cpu}
 
 
@@ -216,15 +223,16 @@ def main() -> int:
                 "### Intel Research Lab (CARMEN log, 13 631 scans, 2 691 s)", "",
                 "`slamstop slam ../shared/data/logs/intel.clf.bz2 --out DIR [--max-range 5]` does the same "
                 "(plus tqdm on a terminal).", "",
-                "| range limit | nodes | edges | loop closures | rejected | optimisations | distance (m) | known area (m2) "
-                "| read (s) | SLAM (s) | SLAM CPU (s) | write (s) | total (s) |",
+                "| range limit | nodes | edges | loop closures | rejected | optimisations | distance (m) "
+                "| known area (m2) | read (s) | SLAM (s) | SLAM CPU (s) | write (s) | total (s) |",
                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for r in rows:
                 lines.append(
                     f"| {r['max_range']:g} m | {r['nodes']} | {r['edges']} | {r['loop_closures']} | "
                     f"{r['rejected_loop_closures']} | {r['optimizations']} | {r['distance_m']:.1f} | "
-                    f"{r['known_area_m2']:.1f} | {r['read_s']:.1f} | {r['slam_s']:.1f} | {r['slam_cpu_s']:.1f} | {r['write_s']:.1f} | "
+                    f"{r['known_area_m2']:.1f} | {r['read_s']:.1f} | {r['slam_s']:.1f} | {r['slam_cpu_s']:.1f} | "
+                    f"{r['write_s']:.1f} | "
                     f"{r['total_s']:.1f} |")
             ref = reference_intel(rows[0]["start"])
             if ref is not None:
