@@ -5,6 +5,11 @@ with exactly the keys of :data:`REQUIRED_KEYS` plus, optionally, those of
 :data:`OPTIONAL_KEYS`. Records written by ``slamstop slam`` have no ``frontiers`` /
 ``best_utility``; only simulated runs carry ``truth``.
 
+The dataclass is the one declaration of the schema: the key lists, which keys are integers
+and which are numbers, the checks of :meth:`StepRecord.__post_init__`, the reader
+(:meth:`StepRecord.from_dict`) and the writer (:meth:`StepRecord.to_dict`) are all derived
+from its fields (a field without a default is required, one with a default is optional).
+
 Parsing lives here (:meth:`StepRecord.from_dict`), not in :mod:`slamstop.io.steplog`: the io
 module reads and writes JSON Lines of plain dicts and never imports :mod:`slamstop.stopping`;
 callers join the two with ``read_steps(path, StepRecord.from_dict)``.
@@ -13,25 +18,16 @@ callers join the two with ``read_steps(path, StepRecord.from_dict)``.
 from __future__ import annotations
 
 import numbers
+import types
+import typing
 from collections.abc import Mapping
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import FormatError
 
 __all__ = ["StepRecord", "REQUIRED_KEYS", "OPTIONAL_KEYS"]
-
-_INT_KEYS = ("step", "nodes", "edges", "loop_closures", "optimizations")
-_FLOAT_KEYS = ("time_s", "distance_m", "log_spanning_trees", "d_opt", "known_area_m2", "entropy")
-
-#: Keys every record has, in their canonical order.
-REQUIRED_KEYS: tuple[str, ...] = (
-    "step", "time_s", "distance_m", "nodes", "edges", "loop_closures", "optimizations",
-    "log_spanning_trees", "d_opt", "known_area_m2", "entropy",
-)
-#: Keys only some records have (explorer logs; simulation).
-OPTIONAL_KEYS: tuple[str, ...] = ("frontiers", "best_utility", "truth")
-
 
 def _type_name(value: object) -> str:
     return "null" if value is None else type(value).__name__
@@ -104,13 +100,13 @@ class StepRecord:
         # Normalise and check every field, whoever built the record (numpy scalars become
         # Python numbers, so the record is always JSON data).
         for key in _INT_KEYS:
-            object.__setattr__(self, key, _as_int(key, getattr(self, key)))
+            value = getattr(self, key)
+            if value is not None or key in REQUIRED_KEYS:
+                object.__setattr__(self, key, _as_int(key, value))
         for key in _FLOAT_KEYS:
-            object.__setattr__(self, key, _as_float(key, getattr(self, key)))
-        if self.frontiers is not None:
-            object.__setattr__(self, "frontiers", _as_int("frontiers", self.frontiers))
-        if self.best_utility is not None:
-            object.__setattr__(self, "best_utility", _as_float("best_utility", self.best_utility))
+            value = getattr(self, key)
+            if value is not None or key in REQUIRED_KEYS:
+                object.__setattr__(self, key, _as_float(key, value))
         truth = self.truth
         if truth is not None:
             if not isinstance(truth, Mapping):
@@ -140,10 +136,30 @@ class StepRecord:
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of this record; optional keys that are ``None`` are left out."""
         out: dict[str, Any] = {key: getattr(self, key) for key in REQUIRED_KEYS}
-        if self.frontiers is not None:
-            out["frontiers"] = self.frontiers
-        if self.best_utility is not None:
-            out["best_utility"] = self.best_utility
-        if self.truth is not None:
-            out["truth"] = dict(self.truth)
+        for key in OPTIONAL_KEYS:
+            value = getattr(self, key)
+            if value is not None:
+                out[key] = dict(value) if isinstance(value, Mapping) else value
         return out
+
+
+def _schema() -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+    """Required keys, optional keys, integer keys and number keys, from StepRecord's fields."""
+    hints = typing.get_type_hints(StepRecord)
+    fields = dataclasses.fields(StepRecord)
+    required = tuple(f.name for f in fields if f.default is dataclasses.MISSING
+                     and f.default_factory is dataclasses.MISSING)
+    optional = tuple(f.name for f in fields if f.name not in required)
+
+    def base(hint: Any) -> Any:
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        return args[0] if typing.get_origin(hint) in (typing.Union, types.UnionType) and len(args) == 1 else hint
+
+    ints = tuple(f.name for f in fields if base(hints[f.name]) is int)
+    floats = tuple(f.name for f in fields if base(hints[f.name]) is float)
+    return required, optional, ints, floats
+
+
+#: Keys every record has, in their canonical order; keys only some records have (explorer
+#: logs; simulation); the integer and the number keys. All derived from StepRecord's fields.
+REQUIRED_KEYS, OPTIONAL_KEYS, _INT_KEYS, _FLOAT_KEYS = _schema()
