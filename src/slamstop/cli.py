@@ -18,6 +18,8 @@ if TYPE_CHECKING:
 
 EXIT_USAGE = 2
 
+Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]  # what add_subparsers() returns
+
 
 def _add_config_args(p: argparse.ArgumentParser, *, preset: bool = False) -> None:
     """``--config FILE`` (and ``--preset NAME``) and repeatable ``--set KEY=VALUE``."""
@@ -53,7 +55,7 @@ def _json_safe(value: object) -> object:
     return value
 
 
-def _add_dopt(sub: argparse._SubParsersAction) -> None:
+def _add_dopt(sub: Subparsers) -> None:
     p = sub.add_parser("dopt", help="graph D-optimality of a pose graph file (g2o / TORO)")
     p.add_argument("file", nargs="?", help="pose graph file (.g2o, TORO .graph)")
     p.add_argument("--example", action="store_true", help="use the built-in example graph")
@@ -77,7 +79,7 @@ def _run_dopt(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_replay(sub: argparse._SubParsersAction) -> None:
+def _add_replay(sub: Subparsers) -> None:
     p = sub.add_parser("replay", help="replay stopping criteria on a steps.jsonl log",
                        description="Print when each stopping criterion fires on a recorded run "
                        "(the steps.jsonl of `slamstop explore` or `slamstop slam`).")
@@ -116,7 +118,7 @@ def _run_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_slam(sub: argparse._SubParsersAction) -> None:
+def _add_slam(sub: Subparsers) -> None:
     p = sub.add_parser("slam", help="graph SLAM over a CARMEN log; writes map, graph, trajectory, steps")
     p.add_argument("log", help="CARMEN log (.clf, .clf.bz2)")
     p.add_argument("--out", required=True, help="output folder")
@@ -143,7 +145,7 @@ def _run_slam(args: argparse.Namespace) -> int:
     with tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar:
         run = run_slam(log, cfg.slam, step_distance=cfg.stopping.step_distance,
                        grid_resolution=cfg.slam.grid_resolution, no_return_range=cfg.slam.no_return_range,
-                       final_batch=cfg.slam.final_batch, progress=bar.update)
+                       final_batch=cfg.slam.final_batch, progress=bar.update)  # type: ignore[arg-type]  # returns bool|None
     paths = write_outputs(run, out)
     write_text_atomic(paths["config"], dump_config(cfg))  # the complete RunConfig: --config repeats the run
     summary = {**run.summary(), "max_range_m": log.max_range, "outputs": {k: str(v) for k, v in paths.items()}}
@@ -155,7 +157,7 @@ def _run_slam(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+def _add_evaluate(sub: Subparsers) -> None:
     p = sub.add_parser("evaluate", help="evaluate a trajectory")
     what = p.add_subparsers(dest="metric", required=True)
     r = what.add_parser("relations", help="relation error of Kuemmerle et al. 2009 (mean/std, m and deg)")
@@ -181,7 +183,7 @@ def _run_evaluate_relations(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_worlds(sub: argparse._SubParsersAction) -> None:
+def _add_worlds(sub: Subparsers) -> None:
     p = sub.add_parser("worlds", help="list the procedural world presets of the simulator")
     p.add_argument("--seed", type=int, default=0, help="preset seed (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON list")
@@ -204,7 +206,7 @@ def _run_worlds(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_world(sub: argparse._SubParsersAction) -> None:
+def _add_world(sub: Subparsers) -> None:
     p = sub.add_parser("world", help="look at a simulator world (a preset or a map_server YAML)")
     what = p.add_subparsers(dest="world_command", required=True)
     s = what.add_parser("show", help="draw the world, the start pose and one laser scan")
@@ -231,7 +233,7 @@ def _run_world_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_explore(sub: argparse._SubParsersAction) -> None:
+def _add_explore(sub: Subparsers) -> None:
     p = sub.add_parser("explore", help="one simulated active graph-SLAM exploration; writes steps, "
                        "graph, map, trajectories, run.json and figures",
                        description="Explore a simulated world with the D-optimality frontier explorer "
@@ -298,7 +300,7 @@ def _run_explore(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_bench(sub: argparse._SubParsersAction) -> None:
+def _add_bench(sub: Subparsers) -> None:
     p = sub.add_parser("bench", help="the paper's experiment: explorations over worlds and seeds with all "
                        "criteria monitored; writes results.csv, table.md/.tex and figures",
                        description="Run explorations of every world with every seed in parallel, all "
@@ -354,7 +356,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_config(sub: argparse._SubParsersAction) -> None:
+def _add_config(sub: Subparsers) -> None:
     p = sub.add_parser("config", help="print a complete, loadable run configuration (YAML)",
                        description="Print a run configuration with every key and its meaning: the "
                        "defaults, a preset, or a file with --set overrides applied.")
@@ -370,7 +372,7 @@ def _run_config(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+_COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
     _add_config,
 ]

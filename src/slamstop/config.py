@@ -206,9 +206,8 @@ def _paper_all() -> RunConfig:
 
 
 def _smoke() -> RunConfig:
-    return RunConfig(sim=SimConfig(max_time=120.0),
-                     stopping=StoppingConfig(criteria=("temporal:limit_s=60", "frontiers", "gamma:threshold=2,window=3"),
-                                             stop_when_done=True),
+    smoke = ("temporal:limit_s=60", "frontiers", "gamma:threshold=2,window=3")
+    return RunConfig(sim=SimConfig(max_time=120.0), stopping=StoppingConfig(criteria=smoke, stop_when_done=True),
                      bench=BenchConfig(worlds=("room",), seeds=2))
 
 
@@ -246,7 +245,7 @@ _Loader.add_implicit_resolver(
 
 def yaml_load(text: str) -> Any:
     """Parse YAML text with the project's loader (raises ``yaml.YAMLError``)."""
-    return yaml.load(text, Loader=_Loader)  # noqa: S506  # a SafeLoader subclass
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
 
 
 def parse_config(text: str, source: str = "<config>") -> RunConfig:

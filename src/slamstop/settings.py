@@ -171,7 +171,7 @@ class Section:
 
     def replace(self: S, **changes: Any) -> S:
         """A copy with some fields changed (checked like any construction)."""
-        return dataclasses.replace(self, **changes)  # type: ignore[type-var]  # Section subclasses are dataclasses
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]  # subclasses are dataclasses
 
 
 def unknown_key_message(path: str, key: str, known: tuple[str, ...]) -> str:
@@ -187,7 +187,7 @@ def _hints(cls: type) -> dict[str, Any]:
     """Field name -> resolved type hint (with ``Annotated`` extras), cached per class."""
     if cls not in _HINTS:
         all_hints = typing.get_type_hints(cls, include_extras=True)
-        _HINTS[cls] = {f.name: all_hints[f.name] for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        _HINTS[cls] = {f.name: all_hints[f.name] for f in dataclasses.fields(cls)}
     return _HINTS[cls]
 
 

@@ -4,9 +4,9 @@ and GTSAM back end (see DESIGN.md and docs/slam.md)."""
 from .backend import GtsamBackend
 from .config import SlamConfig
 from .frontend import GraphSlam, LoopClosure
+from .grid import OccupancyGrid
 from .pipeline import SlamRun, interpolate_trajectory, run_slam, write_outputs
 from .plot import plot_graph_map, save_graph_map
-from .grid import OccupancyGrid
 from .scanmatch import CorrelativeScanMatcher, MatchResult, covariance_in_body_frame, decimate_points, scan_to_points
 
 __all__ = [

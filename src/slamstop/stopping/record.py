@@ -17,11 +17,11 @@ callers join the two with ``read_steps(path, StepRecord.from_dict)``.
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 import types
 import typing
 from collections.abc import Mapping
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
