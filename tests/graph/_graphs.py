@@ -33,7 +33,7 @@ def random_connected(n: int, extra: int, rng: np.random.Generator, *, repeats: b
 
 def dense_laplacian(n: int, ei, ej, w) -> np.ndarray:
     lap = np.zeros((n, n))
-    for a, b, x in zip(ei, ej, w):
+    for a, b, x in zip(ei, ej, w, strict=True):
         lap[a, a] += x
         lap[b, b] += x
         lap[a, b] -= x
@@ -47,22 +47,23 @@ def dense_log_t(n: int, ei, ej, w) -> float:
     return float(logdet)
 
 
+def _find(parent: list[int], x: int) -> int:
+    """Union-find root of x (with path halving)."""
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]
+        x = parent[x]
+    return x
+
+
 def brute_force_t(n: int, ei, ej, w) -> float:
     """Kirchhoff by enumeration: sum over all spanning trees of the product of edge weights."""
     total = 0.0
     m = len(ei)
     for subset in itertools.combinations(range(m), n - 1):
         parent = list(range(n))
-
-        def find(x: int) -> int:
-            while parent[x] != x:
-                parent[x] = parent[parent[x]]
-                x = parent[x]
-            return x
-
         ok = True
         for e in subset:
-            ra, rb = find(ei[e]), find(ej[e])
+            ra, rb = _find(parent, ei[e]), _find(parent, ej[e])
             if ra == rb:
                 ok = False
                 break

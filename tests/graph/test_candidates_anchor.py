@@ -35,4 +35,4 @@ def test_candidate_attached_to_node_zero_matches_dense(n: int) -> None:
     ext = edges + [(0, n, 5.0), (n, n + 1, 7.0)] + [(n + 1, t, w) for _, t, w in closures]
     got = evaluate_candidates(g, [cand, Candidate(0, [2.0])])
     assert got[0] == pytest.approx(_dense_u(n + 2, ext), rel=1e-10)
-    assert got[1] == pytest.approx(_dense_u(n + 1, edges + [(0, n, 2.0)]), rel=1e-10)
+    assert got[1] == pytest.approx(_dense_u(n + 1, [*edges, (0, n, 2.0)]), rel=1e-10)

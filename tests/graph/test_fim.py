@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from slamstop import fim_d_optimality, graph_d_optimality, read_graph
-from slamstop.graph import fisher_information, fim_log_det
+from slamstop.graph import fim_log_det, fisher_information
 
 from _graphs import random_connected
 
@@ -17,8 +17,9 @@ def _gtsam_hessian(g):
     for k, p in enumerate(g.poses):
         values.insert(k, gtsam.Pose2(*p))
     fg.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(*g.poses[0]), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
-    for i, j, z, info in zip(g.edge_i, g.edge_j, g.measurements, g.information):
-        fg.add(gtsam.BetweenFactorPose2(int(i), int(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Information(info)))
+    for i, j, z, info in zip(g.edge_i, g.edge_j, g.measurements, g.information, strict=True):
+        noise = gtsam.noiseModel.Gaussian.Information(info)
+        fg.add(gtsam.BetweenFactorPose2(int(i), int(j), gtsam.Pose2(*z), noise))
     ordering = gtsam.Ordering()
     for k in range(g.n_nodes):
         ordering.push_back(k)

@@ -38,7 +38,7 @@ def test_tracker_matches_dense_recompute(refactor_every, max_active):
     edges = []
     for _ in range(20):
         edges += _grow(t, rng, 10, t.n_nodes)
-        ei, ej, w = (np.array(x) for x in zip(*edges))
+        ei, ej, w = (np.array(x) for x in zip(*edges, strict=True))
         expected = dense_log_t(t.n_nodes, ei, ej, w)
         assert t.log_t == pytest.approx(expected, rel=1e-9)
     assert t.full_log_t() == pytest.approx(t.log_t, rel=1e-9)
@@ -51,9 +51,9 @@ def test_tracker_from_graph_then_grow():
     g = random_connected(80, 40, rng)
     t = SpanningTreeTracker.from_graph(g, refactor_every=50, max_active=30)
     assert t.log_t == pytest.approx(dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights), rel=1e-10)
-    edges = list(zip(g.edge_i.tolist(), g.edge_j.tolist(), g.weights.tolist()))
+    edges = list(zip(g.edge_i.tolist(), g.edge_j.tolist(), g.weights.tolist(), strict=True))
     edges += _grow(t, rng, 150, t.n_nodes)
-    ei, ej, w = (np.array(x) for x in zip(*edges))
+    ei, ej, w = (np.array(x) for x in zip(*edges, strict=True))
     assert t.log_t == pytest.approx(dense_log_t(t.n_nodes, ei, ej, w), rel=1e-9)
     n = t.n_nodes
     assert t.d_opt == pytest.approx(math.exp((math.log(n) + t.log_t) / n), rel=1e-12)
@@ -137,7 +137,7 @@ def test_candidates_equal_rebuilt_graphs(seed):
     g = random_connected(int(rng.integers(30, 200)), int(rng.integers(5, 60)), rng)
     cands = _random_candidates(g, rng, 15)
     got = evaluate_candidates(g, cands)
-    for c, u in zip(cands, got):
+    for c, u in zip(cands, got, strict=True):
         n = g.n_nodes + c.n_new
         expected = math.exp((math.log(n) + _rebuilt_log_t(g, c)) / n)
         assert u == pytest.approx(expected, rel=1e-9)

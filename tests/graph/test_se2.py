@@ -2,7 +2,15 @@ import numpy as np
 import pytest
 
 from slamstop.graph.se2 import (
-    adjoint, between, between_one, compose, compose_one, inverse, log_map, right_jacobian, wrap_angle,
+    adjoint,
+    between,
+    between_one,
+    compose,
+    compose_one,
+    inverse,
+    log_map,
+    right_jacobian,
+    wrap_angle,
 )
 
 gtsam = pytest.importorskip("gtsam")
@@ -43,7 +51,9 @@ def test_right_jacobian_small_angles_by_finite_differences(scale):
     for k in range(3):
         d = np.zeros(3)
         d[k] = h
-        num[:, k] = (gtsam.Pose2.Logmap(exp(xi).between(exp(xi + d))) - gtsam.Pose2.Logmap(exp(xi).between(exp(xi - d)))) / (2 * h)
+        fwd = gtsam.Pose2.Logmap(exp(xi).between(exp(xi + d)))
+        bwd = gtsam.Pose2.Logmap(exp(xi).between(exp(xi - d)))
+        num[:, k] = (fwd - bwd) / (2 * h)
     np.testing.assert_allclose(right_jacobian(xi), num, atol=1e-8)
 
 

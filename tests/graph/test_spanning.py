@@ -81,7 +81,8 @@ def test_disconnected_names_components():
     g.add_edge(0, 1, (1, 0, 0), np.eye(3))
     g.add_edge(1, 2, (1, 0, 0), np.eye(3))
     g.add_edge(3, 4, (1, 0, 0), np.eye(3))
-    with pytest.raises(GraphError, match=r"disconnected: 3 components: \[0-2\] \(3 nodes\); \[3-4\] \(2 nodes\); \[5\]"):
+    expected = r"disconnected: 3 components: \[0-2\] \(3 nodes\); \[3-4\] \(2 nodes\); \[5\]"
+    with pytest.raises(GraphError, match=expected):
         log_spanning_trees(g)
     with pytest.raises(GraphError, match="no nodes"):
         log_spanning_trees(PoseGraph())
@@ -92,7 +93,7 @@ def test_contraction_keeps_requested_nodes_and_is_exact():
     g = random_connected(60, 10, rng)
     keep = [5, 17, 42]
     off, k, ci, cj, cw, core_id = contract_low_degree(g.n_nodes, g.edge_i, g.edge_j, g.weights, keep=keep)
-    assert all(core_id[v] >= 0 for v in keep + [0])
+    assert all(core_id[v] >= 0 for v in [*keep, 0])
     assert core_id[0] == 0
     assert k < g.n_nodes
     full = dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights)
