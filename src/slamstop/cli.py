@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeAlias
 
 from .errors import SlamstopError
 
@@ -18,7 +18,8 @@ if TYPE_CHECKING:
 
 EXIT_USAGE = 2
 
-Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]  # what add_subparsers() returns
+#: what add_subparsers() returns (generic only for type checkers, so a string here)
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 
 def _add_config_args(p: argparse.ArgumentParser, *, preset: bool = False) -> None:
