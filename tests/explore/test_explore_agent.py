@@ -277,3 +277,40 @@ def test_backing_up_stops_before_a_mapped_obstacle_behind() -> None:
     agent.recovery.backup()
     assert sim.collisions == 0
     assert 0.0 <= x0 - sim.pose[0] < 0.07 - cfg.safety_margin + 0.01
+
+
+def test_the_protocol_includes_the_control_period() -> None:
+    class Bare:
+        """StuckRobot's members but dt."""
+
+        time = 0.0
+        angles = np.zeros(3)
+        max_range = 5.0
+        scan_due = True
+
+        def step(self, v: float, w: float) -> tuple[np.ndarray, bool]:
+            return np.zeros(3), False
+
+        def scan(self) -> np.ndarray:
+            return np.ones(3)
+
+    assert not isinstance(Bare(), RobotInterface)
+    with pytest.raises(ConfigError, match="RobotInterface"):
+        ActiveSlamAgent(Bare())  # type: ignore[arg-type]
+
+
+def test_the_agent_state_is_that_of_its_parts() -> None:
+    from slamstop.stopping import Monitor
+
+    agent = ActiveSlamAgent(StuckRobot(), ExploreConfig(progress_timeout=2.0), beam_step=1)
+    agent.step()
+    assert agent.slam is agent.mapper.slam and agent.grid is agent.mapper.grid
+    assert agent.view is agent.mapper.view and agent.blacklist is agent.planner.blacklist
+    assert agent.records is agent.emitter.records and len(agent.records) == len(agent.outcomes) == 1
+    assert agent.scan_times == agent.mapper.scan_times and agent.collisions == agent.motion.collisions == 0
+    np.testing.assert_array_equal(agent.pose_estimate(), agent.mapper.pose_estimate())
+    assert agent.monitor is None
+    m = Monitor(["frontiers"])
+    agent.monitor = m
+    agent.step()
+    assert agent.emitter.monitor is m and m.records_seen == 1

@@ -16,7 +16,7 @@ from slamstop.graph.se2 import compose
 from slamstop.io import read_carmen, read_map_yaml, read_tum
 from slamstop.sim import Laser
 from slamstop.slam import interpolate_trajectory, run_slam, write_outputs
-from slamstop.stopping import REQUIRED_KEYS
+from slamstop.stopping import REQUIRED_KEYS, StepRecord
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _drive import ate_rmse, drive, loop_path, ring_world
@@ -91,6 +91,8 @@ def test_run_and_outputs(sim_log, tmp_path: Path) -> None:
     # steps.jsonl: a record every 5 m with the explorer's keys
     recs = [json.loads(line) for line in paths["steps"].read_text().splitlines()]
     assert [list(r) for r in recs] == [list(REQUIRED_KEYS)] * len(recs)
+    assert all(isinstance(s, StepRecord) for s in run.steps) and [s.to_dict() for s in run.steps] == recs
+    assert all(r["time_s"] == round(r["time_s"], 6) and r["distance_m"] == round(r["distance_m"], 6) for r in recs)
     dist = np.array([r["distance_m"] for r in recs])
     assert len(recs) == int(run.slam.distance // 5.0)
     assert np.all(np.diff(dist) > 4.5) and 5.0 <= dist[0] < 5.3

@@ -1,0 +1,148 @@
+"""Motion and Driver: safety stop, collision counting, following a path, frontier checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _fakes import ScriptedRobot, SimLike, box_world
+
+from slamstop.explore import ExploreConfig
+from slamstop.explore.driver import Driver, Motion, _arc_unsafe, arc_unsafe, frontier_near, make_follower
+from slamstop.explore.frontiers import Frontier, frontier_cells
+from slamstop.explore.mapper import Mapper
+from slamstop.explore.maps import MapView
+from slamstop.explore.planning import densify
+from slamstop.sim import Laser
+
+
+def _wall_view() -> MapView:
+    """4 x 3 m of free space with a wall at x = 3.0 .. 3.05 (cells of 5 cm)."""
+    free = np.ones((60, 80), dtype=bool)
+    occ = np.zeros_like(free)
+    occ[:, 60] = True
+    free[occ] = False
+    return MapView(free, occ, free | occ, 0.05, (0.0, 0.0))
+
+
+def test_arc_unsafe_is_the_kernel_with_the_body_plus_margin() -> None:
+    view = _wall_view()
+    cfg = ExploreConfig(safety_margin=0.05)
+    rng = np.random.default_rng(2)
+    seen = set()
+    for _ in range(200):
+        pose = np.array([rng.uniform(2.3, 2.95), rng.uniform(0.5, 2.5), rng.uniform(-math.pi, math.pi)])
+        v, w = rng.uniform(-0.2, 0.2), rng.choice([0.0, rng.uniform(-0.8, 0.8)])
+        want = bool(_arc_unsafe(view.occupied, 0.0, 0.0, 0.05, *pose, v, w, cfg.safety_horizon,
+                                cfg.robot_radius + cfg.safety_margin))
+        assert arc_unsafe(view, pose, v, w, cfg) is want
+        seen.add(want)
+    assert seen == {True, False}
+
+
+def _motion(robot: ScriptedRobot | SimLike, cfg: ExploreConfig | None = None) -> Motion:
+    return Motion(robot, Mapper(robot, beam_step=1), cfg or ExploreConfig())
+
+
+def test_safe_command_turns_instead_of_driving_at_a_wall() -> None:
+    robot = ScriptedRobot(ranges=np.full(181, 0.35))      # a wall all around 0.35 m ahead
+    motion = _motion(robot)
+    pose = np.zeros(3)
+    assert motion.unsafe(pose, 0.2, 0.0)
+    assert motion.safe_command(pose, 0.2, 0.0) == (0.0, 0.3)
+    assert motion.safe_command(pose, 0.2, -0.1) == (0.0, -0.3)
+    assert motion.safe_command(pose, 0.2, 0.6) == (0.0, 0.6)
+    assert motion.safe_command(pose, -0.05, 0.0) == (-0.05, 0.0)     # backwards: not checked here
+    far = _motion(ScriptedRobot(ranges=np.full(181, 4.0)))
+    assert far.safe_command(pose, 0.2, 0.1) == (0.2, 0.1)
+
+
+def test_control_counts_collisions_move_does_not() -> None:
+    robot = ScriptedRobot(collide_at=(1, 2), odometry=(0.01, 0.0, 0.0))
+    motion = _motion(robot)
+    assert not motion.control(0.1, 0.0)
+    assert motion.control(0.1, 0.0)
+    assert motion.move(0.1, 0.0)
+    assert motion.collisions == 1 and robot.commands == [(0.1, 0.0)] * 3
+    np.testing.assert_allclose(motion.mapper.odom, [0.03, 0.0, 0.0], atol=1e-12)
+    assert motion.dt == 0.05 and not motion.time_up()
+    motion.deadline = robot.time
+    assert motion.time_up()
+
+
+def _driver(robot: ScriptedRobot | SimLike, cfg: ExploreConfig | None = None) -> tuple[Driver, list[int]]:
+    cfg = cfg or ExploreConfig()
+    motion = _motion(robot, cfg)
+    calls: list[int] = []
+    return Driver(motion, cfg, on_collision=lambda: calls.append(len(calls))), calls
+
+
+def test_follow_reaches_the_goal_of_a_straight_path() -> None:
+    robot = SimLike(box_world(4.0, 3.0, start=(1.0, 1.5, 0.0)), laser=Laser(beams=181))
+    driver, calls = _driver(robot)
+    path = densify(np.array([[0.0, 0.0], [1.5, 0.0]]), 0.05)  # in the map frame (the start pose)
+    assert driver.drive(path, None) == "reached"
+    true = robot.sim.pose
+    assert math.hypot(true[0] - 2.5, true[1] - 1.5) < driver.cfg.goal_tolerance + 0.05
+    assert calls == [] and driver.motion.collisions == 0
+    # about 1.5 m at <= 0.2 m/s
+    assert 1.5 / 0.2 - 1.0 <= robot.time <= 1.5 / 0.2 + 5.0
+
+
+def test_follow_gives_up_without_progress_and_at_the_deadline() -> None:
+    robot = ScriptedRobot(ranges=np.full(181, 4.0))          # the wheels spin, nothing moves
+    cfg = ExploreConfig(progress_timeout=2.0)
+    driver, _ = _driver(robot, cfg)
+    path = densify(np.array([[0.0, 0.0], [1.0, 0.0]]), 0.05)
+    assert driver.follow(path, None) == "no_progress"
+    # progress is checked every 10 periods, from the first check on (t = 10 dt)
+    assert 2.0 + 10 * robot.dt < robot.time <= 2.0 + 20 * robot.dt + 1e-9
+    robot2 = ScriptedRobot(ranges=np.full(181, 4.0))
+    driver2, _ = _driver(robot2)
+    driver2.motion.deadline = 1.0
+    assert driver2.follow(path, None) == "time_limit"
+    assert robot2.time == pytest.approx(1.0)
+
+
+def test_a_collision_ends_the_step_after_the_recovery_hook() -> None:
+    robot = ScriptedRobot(ranges=np.full(181, 4.0), collide_at=(3,))
+    driver, calls = _driver(robot)
+    path = densify(np.array([[0.0, 0.0], [1.0, 0.0]]), 0.05)
+    assert driver.follow(path, None) == "collision"
+    assert calls == [0] and len(robot.commands) == 4 and driver.motion.collisions == 1
+
+
+def test_frontier_near_against_brute_force() -> None:
+    rows = ["?" * 30] * 5 + ["." * 30] * 25          # unknown above y = 2.5 m (cells of 0.1 m)
+    view = MapView.from_strings(rows, resolution=0.1)
+    fc = np.argwhere(frontier_cells(view))
+    centres = view.center_of(fc)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        target = np.array([rng.uniform(0.5, 2.5), rng.uniform(1.0, 2.9)])
+        want = bool(np.min(np.hypot(*(centres - target).T)) <= 0.5)
+        assert frontier_near(view, target, 0.5) is want
+
+
+def test_look_at_turns_to_the_frontier() -> None:
+    robot = SimLike(box_world(4.0, 3.0, start=(1.0, 1.5, 0.0)), laser=Laser(beams=181))
+    driver, _ = _driver(robot)
+    # a (made-up) frontier straight behind the robot: it turns about pi - (fov/2 - 0.35)
+    cells = np.array([[30, 0], [31, 0]])
+    frontier = Frontier(cells, (-1.0, 0.0), None, None, math.inf)
+    status = driver.look_at(frontier)
+    assert status == "reached"                          # no frontier cell is left near it
+    heading = driver.mapper.pose_estimate()[2]
+    off = abs((math.pi - heading + math.pi) % (2 * math.pi) - math.pi)
+    assert off < max(0.1, 0.5 * driver.mapper.fov - 0.35) + 0.1
+    assert robot.time < (math.pi / driver.cfg.max_w) + 1.0
+
+
+def test_path_ahead_is_the_rest_of_the_path() -> None:
+    path = densify(np.array([[0.0, 0.0], [2.0, 0.0]]), 0.05)
+    f = make_follower(path, ExploreConfig())
+    np.testing.assert_array_equal(f.path_ahead, path)
+    f.command(np.array([1.02, 0.01, 0.0]))
+    k = int(np.argmin(np.hypot(path[:, 0] - 1.02, path[:, 1] - 0.01)))
+    np.testing.assert_array_equal(f.path_ahead, path[k:])

@@ -1,0 +1,86 @@
+"""Mapper: first scan, scans only when a node is due, map upkeep, view cache, pose estimate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _fakes import ScriptedRobot, SimLike, box_world
+
+from slamstop.explore.mapper import Mapper
+from slamstop.explore.maps import MapView
+from slamstop.sim import Laser
+from slamstop.slam import OccupancyGrid
+
+
+def test_first_scan_is_taken_at_construction() -> None:
+    robot = ScriptedRobot()
+    m = Mapper(robot, beam_step=1)
+    assert robot.scans == 1 and m.slam.n_nodes == 1 and m.scan_times == [0.0]
+    assert m.keeper.n_integrated == 1 and m.grid.known_area > 0
+    assert m.fov == pytest.approx(math.pi) and m.max_range == 5.0
+    np.testing.assert_array_equal(m.pose_estimate(), np.zeros(3))
+
+
+def test_a_scan_is_taken_only_when_due_and_a_node_would_be_made() -> None:
+    robot = ScriptedRobot(odometry=(0.05, 0.0, 0.0))   # 5 cm of odometry per control period
+    m = Mapper(robot, beam_step=1)
+    node_distance = m.slam.config.node_distance
+    made = []
+    for _ in range(20):
+        odom, _ = robot.step(0.2, 0.0)
+        made.append(m.advance(odom))
+    # a node every node_distance of odometry (the scan is the same: scan matching agrees)
+    every = int(round(node_distance / 0.05))
+    assert [k + 1 for k, x in enumerate(made) if x] == list(range(every, 21, every))
+    assert robot.scans == 1 + 20 // every == m.slam.n_nodes == len(m.scan_times) == len(m.scan_odometry)
+    np.testing.assert_allclose(m.scan_odometry[-1], [0.05 * every * (20 // every), 0.0, 0.0], atol=1e-12)
+    robot.due = False
+    for _ in range(10):
+        assert not m.advance(robot.step(0.2, 0.0)[0])
+    assert robot.scans == 1 + 20 // every
+    np.testing.assert_allclose(m.odom, [1.5, 0.0, 0.0], atol=1e-12)
+    assert m.slam_seconds > 0
+
+
+def test_the_grid_follows_the_nodes_and_the_view_is_cached() -> None:
+    robot = SimLike(box_world(), laser=Laser(beams=181))
+    m = Mapper(robot, beam_step=3)
+    v0 = m.view
+    assert m.view is v0 and m.refresh() is v0            # nothing changed: the same view
+    n0 = m.slam.n_nodes
+    while m.slam.n_nodes == n0:
+        m.advance(robot.step(0.2, 0.0)[0])
+    assert m.keeper.n_integrated == m.slam.n_nodes       # integrated at once
+    v1 = m.view
+    assert v1 is not v0
+    # the grid is the node scans (every 3rd beam) drawn at the node estimates
+    fresh = OccupancyGrid(resolution=0.05)
+    fresh.rebuild(m.slam.graph.poses, [r[::3] for r in m.slam.node_ranges], m.slam.angles[::3],
+                  [h[::3] for h in m.slam.node_hits])
+    assert m.grid.known_area == pytest.approx(fresh.known_area, rel=0.05)
+    want = MapView.from_grid(m.grid, occupied_above=m.occupied_above)
+    np.testing.assert_array_equal(v1.occupied, want.occupied)
+    np.testing.assert_array_equal(v1.free, want.free)
+
+
+def test_pose_estimate_composes_the_last_node_with_the_odometry_since() -> None:
+    robot = ScriptedRobot(odometry=(0.02, 0.0, 0.01))
+    m = Mapper(robot, beam_step=1)
+    for _ in range(5):
+        m.advance(robot.step(0.0, 0.0)[0])
+    assert m.slam.n_nodes == 1                            # 10 cm, 0.05 rad: no node yet
+    # move the node's estimate (as an optimisation would) and compose by hand
+    x, y, th = 1.0, -2.0, 0.5
+    m.slam.graph.poses[0] = (x, y, th)
+    o0, o = m.slam.nodes[0].odom, m.odom
+    c0 = math.cos(o0[2])
+    s0 = math.sin(o0[2])
+    dx, dy = o[0] - o0[0], o[1] - o0[1]
+    lx, ly, lth = c0 * dx + s0 * dy, -s0 * dx + c0 * dy, o[2] - o0[2]
+    want = [x + math.cos(th) * lx - math.sin(th) * ly, y + math.sin(th) * lx + math.cos(th) * ly, th + lth]
+    np.testing.assert_allclose(m.pose_estimate(), want, atol=1e-12)
+    t, poses = m.node_trajectory()
+    np.testing.assert_array_equal(t, [0.0])
+    np.testing.assert_array_equal(poses, [[x, y, th]])
