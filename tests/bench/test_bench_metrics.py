@@ -40,7 +40,7 @@ def test_coverage_against_explicit_rotation(theta: float) -> None:
     rows, cols = np.nonzero(obs)
     hit = 0
     c, s = math.cos(theta), math.sin(theta)
-    for r_, c_ in zip(rows, cols):
+    for r_, c_ in zip(rows, cols, strict=True):
         x = (c_ + 0.5) * 0.05 - 1.0
         y = (r_ + 0.5) * 0.05 - 0.8
         lx, ly = c * x + s * y, -s * x + c * y     # world -> start frame
@@ -62,7 +62,7 @@ def test_coverage_of_an_empty_grid_and_no_observable_cells() -> None:
 
 def test_ate() -> None:
     est = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
-    tru = est + [[0.0, 0.0, 0.0], [0.3, 0.4, 0.1], [0.0, -1.0, 0.0]]
+    tru = est + np.array([[0.0, 0.0, 0.0], [0.3, 0.4, 0.1], [0.0, -1.0, 0.0]])
     rmse, mx = ate_rmse(est, tru)
     assert rmse == pytest.approx(math.sqrt((0.25 + 1.0) / 3))
     assert mx == pytest.approx(1.0)

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -21,8 +19,8 @@ from slamstop.stopping import StepRecord
 def test_explore_to_dir_writes_every_output(tmp_path) -> None:
     out = tmp_path / "run"
     res = explore_to_dir("room", out, seed=1, max_time=25.0)
-    for name in ("steps.jsonl", "config.yaml", "graph.g2o", "map.yaml", "map.pgm", "trajectory.tum", "truth.tum", "run.json",
-                 "figures/map_graph.png", "figures/utility_area.png"):
+    for name in ("steps.jsonl", "config.yaml", "graph.g2o", "map.yaml", "map.pgm", "trajectory.tum", "truth.tum",
+                 "run.json", "figures/map_graph.png", "figures/utility_area.png"):
         assert (out / name).is_file(), name
     recs = read_steps(out / "steps.jsonl", StepRecord.from_dict)
     assert [r.to_dict() for r in recs] == [r.to_dict() for r in res.records]

@@ -8,7 +8,7 @@ from slamstop.stopping import StepRecord
 
 def _records(times, d_opts, areas, coverages):
     out = []
-    for k, (t, u, a, c) in enumerate(zip(times, d_opts, areas, coverages)):
+    for k, (t, u, a, c) in enumerate(zip(times, d_opts, areas, coverages, strict=True)):
         out.append(StepRecord.from_dict({
             "step": k, "time_s": t, "distance_m": t * 0.1, "nodes": 10 * (k + 1), "edges": 12 * (k + 1),
             "loop_closures": k, "optimizations": k // 2, "log_spanning_trees": 1.0, "d_opt": u,
@@ -50,7 +50,9 @@ def test_rows_hold_the_metrics_at_the_trigger():
 def test_aggregate_orders_by_time_and_marks_never_fired():
     table = aggregate(_two_seeds())
     # mean trigger times: temporal (300 + 350)/2, coverage 500 (one seed), gamma (500 + 550)/2
-    assert [a.criterion for a in table] == ["temporal:limit_s=300", "coverage:fraction=0.9", "gamma:threshold=2,window=2"]
+    assert [a.criterion for a in table] == [
+        "temporal:limit_s=300", "coverage:fraction=0.9", "gamma:threshold=2,window=2",
+    ]
     temporal = table[0]
     assert temporal.fired == 2 and temporal.mean["time_s"] == pytest.approx(325.0)  # 300 and 350
     assert temporal.std["time_s"] == pytest.approx(math.sqrt(2 * 25.0**2))
@@ -75,7 +77,7 @@ def test_csv_round_trip(tmp_path):
     write_csv(tmp_path / "results.csv", rows)
     back = read_csv(tmp_path / "results.csv")
     assert len(back) == len(rows)
-    for a, b in zip(rows, back):
+    for a, b in zip(rows, back, strict=True):
         for k, v in a.items():
             if isinstance(v, float) and math.isnan(v):
                 assert math.isnan(b[k])

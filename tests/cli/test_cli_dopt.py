@@ -13,7 +13,7 @@ from slamstop.graph import manhattan_graph, write_graph
 
 def _dense_log_t(g):
     lap = np.zeros((g.n_nodes, g.n_nodes))
-    for a, b, w in zip(g.edge_i, g.edge_j, g.weights):
+    for a, b, w in zip(g.edge_i, g.edge_j, g.weights, strict=True):
         lap[a, a] += w
         lap[b, b] += w
         lap[a, b] -= w

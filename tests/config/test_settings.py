@@ -83,7 +83,7 @@ def test_conversions_and_round_trip() -> None:
     assert Outer.from_dict(None) == Outer()
     # replace() checks like any construction; dataclasses.replace does too
     assert o.replace(mode="b").mode == "b"
-    with pytest.raises(ConfigError, match="outer.mode"):
+    with pytest.raises(ConfigError, match=r"outer\.mode"):
         dataclasses.replace(o, mode="z")
 
 

@@ -12,7 +12,10 @@ def box(x0: float, y0: float, x1: float, y1: float) -> list[tuple[float, float, 
 
 def corridor(length: float = 30.0, width: float = 2.0) -> np.ndarray:
     """Two long parallel walls along x: no structure along the corridor."""
-    return np.array([(-length / 2, -width / 2, length / 2, -width / 2), (-length / 2, width / 2, length / 2, width / 2)])
+    return np.array([
+        (-length / 2, -width / 2, length / 2, -width / 2),
+        (-length / 2, width / 2, length / 2, width / 2),
+    ])
 
 
 def corner_room() -> np.ndarray:

@@ -74,7 +74,7 @@ def test_chain_is_the_composition_of_its_measurements() -> None:
 def test_loop_matches_dense_gauss_newton_and_counts_optimisations() -> None:
     rng = np.random.default_rng(1)
     truth = [np.zeros(3)]
-    for k in range(1, 12):
+    for _ in range(1, 12):
         truth.append(compose(truth[-1], np.array([1.0, 0.0, math.pi / 6])))
     truth = np.array(truth)
     info = np.array([[300.0, 20.0, 0.0], [20.0, 200.0, 5.0], [0.0, 5.0, 900.0]])

@@ -13,17 +13,17 @@ from slamstop.errors import ConfigError, SlamstopError
 from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _drive import ate_rmse, drive, loop_path, ring_world  # noqa: E402
+from _drive import ate_rmse, drive, loop_path, ring_world
 
 
-def _run(T, O, R, H, ang, config):
+def _run(T, odom, R, H, ang, config):
     s = GraphSlam(ang, config)
     scan_node = []
     for k in range(len(T)):
-        s.add_scan(O[k], R[k], H[k], time=0.1 * k)
+        s.add_scan(odom[k], R[k], H[k], time=0.1 * k)
         scan_node.append(s.n_nodes - 1)
     s.finish()
-    est = interpolate_trajectory(s.graph.poses, s.node_odometry, np.array(scan_node), O)
+    est = interpolate_trajectory(s.graph.poses, s.node_odometry, np.array(scan_node), odom)
     return s, est
 
 
@@ -35,20 +35,21 @@ def loop_drive():
 
 
 def test_loop_closure_removes_drift(loop_drive) -> None:
-    T, O, R, H, ang = loop_drive
-    s, est = _run(T, O, R, H, ang, SlamConfig())
-    odo = ate_rmse(O, T)
+    T, odom, R, H, ang = loop_drive
+    s, est = _run(T, odom, R, H, ang, SlamConfig())
+    odo = ate_rmse(odom, T)
     ate = ate_rmse(est, T)
     assert odo > 1.0                            # odometry alone drifts by metres
     assert ate < 0.10 and ate < odo / 20        # ... SLAM stays within centimetres
     assert s.graph.n_loop_closures >= 10 and s.n_optimizations >= 5
     # closures join the end of the drive to its start (more than loop_exclude_distance apart)
     lc = s.graph.is_loop_closure
-    gap = np.array([s.nodes[j].distance - s.nodes[i].distance for i, j in zip(s.graph.edge_i[lc], s.graph.edge_j[lc])])
+    gap = np.array([s.nodes[j].distance - s.nodes[i].distance
+                    for i, j in zip(s.graph.edge_i[lc], s.graph.edge_j[lc], strict=True)])
     assert np.all(gap > s.config.loop_exclude_distance) and gap.max() > 35.0
     # the graph the optimality code reads: odometry chain plus closures, poses = estimate
     assert s.graph.n_edges == s.graph.n_nodes - 1 + s.graph.n_loop_closures
-    nodes_truth = T[[np.flatnonzero(np.abs(O - s.nodes[k].odom).sum(axis=1) < 1e-12)[0] for k in range(s.n_nodes)]]
+    nodes_truth = T[[np.flatnonzero(np.abs(odom - s.nodes[k].odom).sum(axis=1) < 1e-12)[0] for k in range(s.n_nodes)]]
     assert np.sqrt(np.mean(np.sum((s.graph.poses[:, :2] - nodes_truth[:, :2]) ** 2, axis=1))) < 0.1
     # new node every 0.3 m or 0.3 rad of odometry
     d = np.hypot(*np.diff(s.node_odometry[:, :2], axis=0).T)
@@ -57,9 +58,9 @@ def test_loop_closure_removes_drift(loop_drive) -> None:
 
 
 def test_without_loop_closures_the_drift_stays(loop_drive) -> None:
-    T, O, R, H, ang = loop_drive
-    s, est = _run(T, O, R, H, ang, SlamConfig(loop_max_per_node=0))
-    _, est_lc = _run(T, O, R, H, ang, SlamConfig())
+    T, odom, R, H, ang = loop_drive
+    s, est = _run(T, odom, R, H, ang, SlamConfig(loop_max_per_node=0))
+    _, est_lc = _run(T, odom, R, H, ang, SlamConfig())
     assert s.graph.n_loop_closures == 0 and s.n_optimizations == 0
     assert ate_rmse(est_lc, T) < ate_rmse(est, T)
     # the end of the drive: closures pull it back onto the truth
@@ -67,8 +68,8 @@ def test_without_loop_closures_the_drift_stays(loop_drive) -> None:
 
 
 def test_information_matrices_are_symmetric_positive_definite(loop_drive) -> None:
-    T, O, R, H, ang = loop_drive
-    s, _ = _run(T[:200], O[:200], R[:200], H[:200], ang, SlamConfig())
+    T, odom, R, H, ang = loop_drive
+    s, _ = _run(T[:200], odom[:200], R[:200], H[:200], ang, SlamConfig())
     info = s.graph.information
     np.testing.assert_allclose(info, np.transpose(info, (0, 2, 1)))
     assert np.all(np.linalg.eigvalsh(info) > 0)

@@ -93,7 +93,7 @@ def test_save_as_map_server(tmp_path: Path) -> None:
 def test_errors(tmp_path: Path) -> None:
     with pytest.raises(SlamstopError, match="need resolution > 0"):
         OccupancyGrid(resolution=0.0)
-    with pytest.raises(SlamstopError, match="free_thresh < 0.5 < occupied_thresh"):
+    with pytest.raises(SlamstopError, match=r"free_thresh < 0\.5 < occupied_thresh"):
         OccupancyGrid(occupied_thresh=0.4)
     with pytest.raises(SlamstopError, match="cannot save an empty occupancy grid"):
         OccupancyGrid().save(tmp_path / "m.yaml")

@@ -16,7 +16,7 @@ from slamstop.slam import CorrelativeScanMatcher, covariance_in_body_frame, deci
 from slamstop.slam.scanmatch import transform_points
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _worlds import corner_room, corridor, raycast  # noqa: E402
+from _worlds import corner_room, corridor, raycast
 
 
 def _sim_pair(world_name: str, p0, offset, seed=0):
@@ -33,7 +33,12 @@ def _sim_pair(world_name: str, p0, offset, seed=0):
 
 @pytest.mark.parametrize(
     "offset",
-    [(0.15, -0.10, 0.0), (0.0, 0.0, math.radians(6.0)), (-0.12, 0.18, math.radians(-4.0)), (0.21, 0.05, math.radians(8.5))],
+    [
+        (0.15, -0.10, 0.0),
+        (0.0, 0.0, math.radians(6.0)),
+        (-0.12, 0.18, math.radians(-4.0)),
+        (0.21, 0.05, math.radians(8.5)),
+    ],
 )
 def test_recovers_known_offsets_on_simulated_scans(offset) -> None:
     p0 = np.array([-5.0, -2.0, 0.3])
@@ -104,7 +109,7 @@ def _match_static(segments, pose, rng):
     r1 = raycast(segments, pose, ang, 5.0) + rng.normal(0.0, 0.01, len(ang))
     ref = transform_points(scan_to_points(r0, ang, r0 < 5.0), pose)
     q = decimate_points(scan_to_points(r1, ang, r1 < 4.99), 0.05)
-    return CorrelativeScanMatcher().match(ref, q, np.asarray(pose, float) + [0.05, -0.04, 0.02])
+    return CorrelativeScanMatcher().match(ref, q, np.asarray(pose, float) + np.array([0.05, -0.04, 0.02]))
 
 
 def test_covariance_is_large_along_a_corridor_and_small_in_a_corner() -> None:
@@ -134,7 +139,7 @@ def test_covariance_follows_the_corridor_direction() -> None:
     R = np.array([[c, -s], [s, c]])
     rot = np.column_stack([segs[:, 0:2] @ R.T, segs[:, 2:4] @ R.T])
     m = _match_static(rot, (0.0, 0.0, th), rng)
-    w, v = np.linalg.eigh(m.covariance[:2, :2])
+    _, v = np.linalg.eigh(m.covariance[:2, :2])
     major = v[:, -1]
     assert abs(major @ [c, s]) > 0.99
     # in the body frame of the matched pose, the corridor is the x axis again
@@ -214,7 +219,7 @@ def test_stamp_grid_is_the_max_of_the_kernels_placed_at_the_points() -> None:
     cy = rng.integers(-5, ny + 5, 200)
     sub = rng.integers(0, 16, 200)
     want = np.zeros((nx + 2 * 8, ny + 2 * 8), dtype=np.float32)  # padded: 8 > r + 5
-    for x, y, k in zip(cx, cy, sub):
+    for x, y, k in zip(cx, cy, sub, strict=True):
         win = want[x + 8 - r: x + 8 + r + 1, y + 8 - r: y + 8 + r + 1]
         np.maximum(win, kernels[k], out=win)
     got = _stamp_grid(cx, cy, sub, nx, ny, kernels)

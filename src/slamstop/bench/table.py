@@ -71,7 +71,9 @@ def trigger_row(world: str, seed: int, trigger: Trigger) -> dict[str, Any]:
     return row
 
 
-def rows_from_records(world: str, seed: int, records: Iterable[StepRecord], criteria: Sequence[str]) -> list[dict[str, Any]]:
+def rows_from_records(
+    world: str, seed: int, records: Iterable[StepRecord], criteria: Sequence[str]
+) -> list[dict[str, Any]]:
     """Replay one run's records with the criteria: one row per criterion."""
     return [trigger_row(world, seed, t) for t in replay(records, list(criteria))]
 
@@ -163,7 +165,7 @@ def format_latex(table: Sequence[AggregateRow]) -> str:
             lines.append(r"\hline")
         cells = [_cell(a, c, d, r" $\pm$ ", r"$\infty$", "--") for c, _, d in METRICS]
         lines.append(" & ".join([_tex(a.world if a.world != prev else ""), r"\texttt{" + _tex(a.criterion) + "}",
-                                 f"{a.fired}/{a.runs}"] + cells) + r" \\")
+                                 f"{a.fired}/{a.runs}", *cells]) + r" \\")
         prev = a.world
     lines.append(r"\end{tabular}")
     return "\n".join(lines) + "\n"

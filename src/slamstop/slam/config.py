@@ -36,7 +36,7 @@ class SlamConfig(Section):
     local_map_nodes: PositiveInt = 6
     #: sequential search window: half sizes (m, rad)
     seq_window_xy: Positive = 0.25
-    seq_window_theta: Positive = math.radians(8.0)
+    seq_window_theta: Positive = math.radians(8.0)  # noqa: RUF009 (an immutable float)
     #: minimum response of a sequential match (else the edge is odometry only)
     seq_min_score: Fraction = 0.3
     #: odometry noise model (used when a sequential match fails, and as the prior that keeps
@@ -55,11 +55,11 @@ class SlamConfig(Section):
     loop_exclude_distance: NonNegative = 6.0
     #: loop-closure search window: half sizes (m, rad)
     loop_window_xy: Positive = 1.5
-    loop_window_theta: Positive = math.radians(15.0)
+    loop_window_theta: Positive = math.radians(15.0)  # noqa: RUF009 (an immutable float)
     #: a smaller window tried first (0 = off); the full window only if its optimum is on
     #: the small window's border or below the minimum response
     loop_near_window_xy: NonNegative = 0.4
-    loop_near_window_theta: NonNegative = math.radians(5.0)
+    loop_near_window_theta: NonNegative = math.radians(5.0)  # noqa: RUF009 (an immutable float)
     #: verification: minimum response, maximum translational sigma (m), consistency gate
     loop_min_score: Fraction = 0.55
     loop_max_sigma: Positive = 0.1
@@ -71,7 +71,7 @@ class SlamConfig(Section):
     #: independent measurement in the match covariance, >= 1)
     match_resolution: Positive = 0.02
     match_smear_sigma: Positive = 0.04
-    match_angle_resolution: Positive = math.radians(0.5)
+    match_angle_resolution: Positive = math.radians(0.5)  # noqa: RUF009 (an immutable float)
     match_point_correlation: Annotated[float, Range(ge=1)] = 4.0
     #: back end
     robust_kernel: Literal["cauchy", "huber"] | None = "cauchy"

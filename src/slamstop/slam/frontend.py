@@ -23,6 +23,7 @@ are the latest estimate.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numba as nb
@@ -34,7 +35,6 @@ from ..graph.se2 import between, compose, wrap_angle
 from .backend import GtsamBackend, edge_chi2
 from .config import SlamConfig
 from .scanmatch import (
-    CorrelativeScanMatcher,
     covariance_in_body_frame,
     decimate_points,
     point_normals,
@@ -132,12 +132,14 @@ class GraphSlam:
         self._world_pts[k] = (self.poses_version, pts, nrm)
         return pts, nrm
 
-    def _reference(self, nodes) -> tuple[np.ndarray, np.ndarray]:
+    def _reference(self, nodes: Iterable[int]) -> tuple[np.ndarray, np.ndarray]:
         parts = [self._world(int(k)) for k in nodes]
         return np.vstack([p[0] for p in parts]), np.vstack([p[1] for p in parts])
 
     # ----------------------------------------------------------------------------------------
-    def add_scan(self, odometry: np.ndarray, ranges: np.ndarray, hits: np.ndarray | None = None, time: float = 0.0) -> bool:
+    def add_scan(
+        self, odometry: np.ndarray, ranges: np.ndarray, hits: np.ndarray | None = None, time: float = 0.0
+    ) -> bool:
         """Process one scan taken at odometry pose ``odometry`` (of the laser).
 
         Returns True when the scan became a node.
@@ -194,7 +196,10 @@ class GraphSlam:
         use = h & (r <= self.config.match_max_range)
         return decimate_points(scan_to_points(r, self.angles, use), self.config.point_cell)
 
-    def _new_node(self, pose, odom, r, h, time, pts=None) -> int:
+    def _new_node(
+        self, pose: np.ndarray, odom: np.ndarray, r: np.ndarray, h: np.ndarray, time: float,
+        pts: np.ndarray | None = None,
+    ) -> int:
         if pts is None:
             pts = self._points(r, h)
         k = self.graph.add_node(pose)
@@ -268,7 +273,7 @@ class GraphSlam:
         poses = self.backend.poses()
         bad = []
         keep = []
-        for (i, meas, info, score), fid in zip(added, factor_ids):
+        for (i, meas, info, score), fid in zip(added, factor_ids, strict=True):
             if edge_chi2(poses[i], poses[k], meas, info) > cfg.loop_chi2_gate:
                 bad.append(fid)
             else:
@@ -291,7 +296,9 @@ class GraphSlam:
 
 
 @nb.njit(cache=True)
-def _transform_with_normals(points, normals, x, y, th):
+def _transform_with_normals(
+    points: np.ndarray, normals: np.ndarray, x: float, y: float, th: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Points (n, 2) and their unit normals of a frame at pose (x, y, th), in the world frame
     (one compiled loop: this runs for every scan of every local map and loop chain)."""
     c = math.cos(th)
@@ -310,14 +317,16 @@ def _transform_with_normals(points, normals, x, y, th):
 
 
 def _sym(m: np.ndarray) -> np.ndarray:
-    return 0.5 * (m + m.T)
+    sym: np.ndarray = 0.5 * (m + m.T)
+    return sym
 
 
 def _world_cov(odo_cov_body: np.ndarray, prev_pose: np.ndarray, guess: np.ndarray) -> np.ndarray:
     """Odometry covariance (frame of the new pose) in world-additive coordinates."""
     c, s = math.cos(guess[2]), math.sin(guess[2])
     J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return J @ odo_cov_body @ J.T
+    cov: np.ndarray = J @ odo_cov_body @ J.T
+    return cov
 
 
 def _fuse(m: np.ndarray, cov_m: np.ndarray, g: np.ndarray, cov_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
