@@ -126,13 +126,13 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert summary["max_range_m"] == 5.0 and summary["loop_closures"] > 0
     for name in ("map.yaml", "map.pgm", "graph.g2o", "trajectory.tum", "steps.jsonl", "map.png", "config.yaml"):
         assert (out / name).is_file(), name
-    import yaml
+    import dataclasses
 
+    from slamstop.config import load_config
     from slamstop.slam import SlamConfig
 
-    cfg = yaml.safe_load((out / "config.yaml").read_text())
-    assert cfg["laser"] == {"max_range": 5.0, "beams": 180} and cfg["pipeline"]["step_distance"] == 5.0
-    assert SlamConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg["slam"].items()}) == SlamConfig()
+    cfg = load_config(out / "config.yaml")      # the run's complete configuration (the CLI writes it)
+    assert cfg.slam == dataclasses.replace(SlamConfig(), max_range=5.0) and cfg.stopping.step_distance == 5.0
     assert main(["slam", str(tmp_path / "missing.clf"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("slamstop slam: error: ") and "no such file" in err and err.count("\n") == 1
