@@ -90,7 +90,7 @@ def bench_intel(max_range: float | None, out: Path) -> dict:
     c2 = time.process_time()
     write_outputs(run, out)
     t3 = time.perf_counter()
-    s = run.summary()
+    s = run.summary().to_dict()
     _, traj = run.trajectory()
     s.update(sag_left=corridor_sag(traj, -9.0, -4.0), sag_right=corridor_sag(traj, 10.5, 15.0),
              start=traj[0].copy())

@@ -136,20 +136,15 @@ def _run_slam(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .config import dump_config
-    from .io.atomic import output_dir, write_text_atomic
     from .io.carmen import read_carmen
-    from .slam.pipeline import run_slam, write_outputs
+    from .slam.pipeline import slam_to_dir
 
     cfg = _config(args, {"slam.max_range": args.max_range})
     log = read_carmen(args.log, max_range=cfg.slam.max_range)
-    out = output_dir(args.out)
     with tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar:
-        run = run_slam(log, cfg.slam, step_distance=cfg.stopping.step_distance,
-                       grid_resolution=cfg.slam.grid_resolution, no_return_range=cfg.slam.no_return_range,
-                       final_batch=cfg.slam.final_batch, progress=bar.update)  # type: ignore[arg-type]  # returns bool|None
-    paths = write_outputs(run, out)
-    write_text_atomic(paths["config"], dump_config(cfg))  # the complete RunConfig: --config repeats the run
-    summary = {**run.summary(), "max_range_m": log.max_range, "outputs": {k: str(v) for k, v in paths.items()}}
+        result, paths = slam_to_dir(log, args.out, cfg.slam, step_distance=cfg.stopping.step_distance,
+                                    config_yaml=dump_config(cfg), progress=bar.update)  # type: ignore[arg-type]
+    summary = {**result.to_dict(), "outputs": {k: str(v) for k, v in paths.items()}}
     if args.json:
         print(json.dumps(_json_safe(summary)))
     else:

@@ -14,6 +14,7 @@ from slamstop.cli import main
 from slamstop.graph import PoseGraph, log_spanning_trees, read_graph
 from slamstop.graph.se2 import compose
 from slamstop.io import read_carmen, read_map_yaml, read_tum
+from slamstop.io.steplog import read_steps
 from slamstop.sim import Laser
 from slamstop.slam import interpolate_trajectory, run_slam, write_outputs
 from slamstop.stopping import REQUIRED_KEYS, StepRecord
@@ -133,6 +134,19 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
     cfg = load_config(out / "config.yaml")      # the run's complete configuration (the CLI writes it)
     assert cfg.slam == dataclasses.replace(SlamConfig(), max_range=5.0) and cfg.stopping.step_distance == 5.0
+    run_doc = json.loads((out / "run.json").read_text())
+    assert run_doc["log"] == str(path) and run_doc["summary"]["beams"] == 180
+    assert {k: v for k, v in run_doc["summary"].items() if k != "elapsed_s"} == \
+        {k: v for k, v in summary.items() if k not in ("elapsed_s", "outputs")}
+    # the config file repeats the run byte for byte; a changed key changes it
+    again, other = tmp_path / "again", tmp_path / "other"
+    assert main(["slam", str(path), "--config", str(out / "config.yaml"), "--out", str(again)]) == 0
+    assert main(["slam", str(path), "--config", str(out), "--set", "stopping.step_distance=2.5",
+                 "--out", str(other)]) == 0
+    capsys.readouterr()
+    for name in ("steps.jsonl", "trajectory.tum", "graph.g2o", "config.yaml"):
+        assert (out / name).read_bytes() == (again / name).read_bytes(), name
+    assert len(read_steps(other / "steps.jsonl")) > len(read_steps(out / "steps.jsonl"))
     assert main(["slam", str(tmp_path / "missing.clf"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("slamstop slam: error: ") and "no such file" in err and err.count("\n") == 1

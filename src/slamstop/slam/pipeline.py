@@ -35,7 +35,7 @@ from .plot import plot_graph_map, save_graph_map
 from .records import step_record
 
 __all__ = [
-    "SlamRun", "run_slam", "write_outputs", "slam_to_dir", "plot_graph_map", "interpolate_trajectory",
+    "SlamRun", "SlamSummary", "run_slam", "write_outputs", "slam_to_dir", "plot_graph_map", "interpolate_trajectory",
 ]
 
 
@@ -51,13 +51,13 @@ class SlamRun:
     steps: list[StepRecord] = field(default_factory=list)   # one per step_distance travelled
     elapsed_s: float = 0.0
     max_range: float = math.inf
-    params: dict[str, Any] = field(default_factory=dict)   # run_slam's arguments
+    step_distance: float = 5.0     # a step record every this many metres
+    log_path: str | None = None
 
     def config_dict(self) -> dict[str, Any]:
-        """The run's settings as plain data (what ``config.yaml`` holds)."""
-        slam = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self.slam.config).items()}
-        return {"slam": slam, "pipeline": dict(self.params), "laser": {"max_range": self.max_range,
-                                                                        "beams": int(len(self.slam.angles))}}
+        """The run's settings as the ``slam`` and ``stopping`` sections of a run configuration
+        (plain data; ``slamstop.config.RunConfig.from_dict`` reads it, other sections default)."""
+        return {"slam": self.slam.config.to_dict(), "stopping": {"step_distance": self.step_distance}}
 
     @property
     def graph(self) -> PoseGraph:
@@ -68,14 +68,35 @@ class SlamRun:
         return self.timestamps, interpolate_trajectory(
             self.graph.poses, self.slam.node_odometry, self.scan_node, self.scan_odometry)
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> SlamSummary:
         g = self.graph
-        return {
-            "scans": int(len(self.timestamps)), "nodes": g.n_nodes, "edges": g.n_edges,
-            "loop_closures": g.n_loop_closures, "rejected_loop_closures": self.slam.n_rejected_loops,
-            "optimizations": self.slam.n_optimizations, "distance_m": round(self.slam.distance, 3),
-            "known_area_m2": round(self.grid.known_area, 3), "elapsed_s": round(self.elapsed_s, 3),
-        }
+        return SlamSummary(
+            scans=int(len(self.timestamps)), nodes=g.n_nodes, edges=g.n_edges, loop_closures=g.n_loop_closures,
+            rejected_loop_closures=self.slam.n_rejected_loops, optimizations=self.slam.n_optimizations,
+            distance_m=round(self.slam.distance, 3), known_area_m2=round(self.grid.known_area, 3),
+            elapsed_s=round(self.elapsed_s, 3), max_range_m=self.max_range, beams=int(len(self.slam.angles)),
+        )
+
+
+@dataclass(frozen=True)
+class SlamSummary:
+    """What a log run came to (``run.json``'s ``summary``; ``slamstop slam --json``)."""
+
+    scans: int
+    nodes: int
+    edges: int
+    loop_closures: int
+    rejected_loop_closures: int
+    optimizations: int
+    distance_m: float
+    known_area_m2: float
+    elapsed_s: float
+    #: the laser: range limit used (m) and beams per scan
+    max_range_m: float
+    beams: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
 
 
 def interpolate_trajectory(node_poses: np.ndarray, node_odom: np.ndarray, scan_node: np.ndarray,
@@ -106,33 +127,31 @@ def run_slam(
     config: SlamConfig | None = None,
     *,
     step_distance: float = 5.0,
-    grid_resolution: float = 0.05,
-    no_return_range: float = 5.0,
-    final_batch: bool = True,
     progress: Callable[[int], None] | None = None,
 ) -> SlamRun:
     """Run graph SLAM over every scan of ``log``.
 
     Args:
-        step_distance: a step record every this many metres of odometry travel.
-        grid_resolution: occupancy grid cell size (m).
-        no_return_range: beams without a return (max-range readings) clear free space up to
-            this range only (m); with the paper's 5 m limit this is the whole beam, without a
-            limit it keeps 80 m no-return readings from erasing the map through glass.
-        final_batch: run one Levenberg-Marquardt optimisation at the end.
+        config: the SLAM settings; besides the front end's, the log run reads
+            ``grid_resolution`` (cell size, m), ``no_return_range`` (beams without a return
+            clear free space up to this range only, m: with the paper's 5 m limit this is the
+            whole beam, without a limit it keeps 80 m no-return readings from erasing the map
+            through glass) and ``final_batch`` (one Levenberg-Marquardt optimisation at the end).
+            ``max_range`` is applied when the log is read (``read_carmen(max_range=...)``).
+        step_distance: a step record every this many metres of odometry travel
+            (``stopping.step_distance``).
         progress: called with the number of scans processed since the last call.
     """
-    if not step_distance > 0:
-        raise SlamstopError(f"step_distance must be > 0, got {step_distance!r}")
-    if not no_return_range > 0:
-        raise SlamstopError(f"no_return_range must be > 0, got {no_return_range!r}")
+    cfg = config or SlamConfig()
+    if not (isinstance(step_distance, (int, float)) and math.isfinite(step_distance) and step_distance > 0):
+        raise SlamstopError(f"step_distance must be a finite number > 0, got {step_distance!r}")
     t0 = time.perf_counter()
-    slam = GraphSlam(log.angles, config)
-    grid = OccupancyGrid(resolution=grid_resolution)
+    slam = GraphSlam(log.angles, cfg)
+    grid = OccupancyGrid(resolution=cfg.grid_resolution)
     # lazy rebuilds (only when a record or the output needs the grid), skipped when no node
     # moved by more than half a cell (rotations by the distance they move the longest beam
     # end): the grid of a record is within half a cell of a rebuild from its estimate
-    keeper = MapKeeper(slam, grid, no_return_range=no_return_range, tolerance=0.5, rotation_arm=None, lazy=True)
+    keeper = MapKeeper(slam, grid, no_return_range=cfg.no_return_range, tolerance=0.5, rotation_arm=None, lazy=True)
     n = log.n_scans
     scan_node = np.zeros(n, dtype=np.int64)
     steps: list[StepRecord] = []
@@ -151,20 +170,24 @@ def run_slam(
         if progress is not None and chunk >= 200:
             progress(chunk)
             chunk = 0
-    slam.finish(batch=final_batch)
+    slam.finish(batch=cfg.final_batch)
     keeper.update(force=True)
     if progress is not None and chunk:
         progress(chunk)
-    params = {"log": log.path, "step_distance": float(step_distance), "grid_resolution": float(grid_resolution),
-              "no_return_range": float(no_return_range), "final_batch": bool(final_batch)}
     return SlamRun(slam=slam, grid=grid, timestamps=log.timestamps.copy(), scan_odometry=log.odometry.copy(),
                    scan_node=scan_node, steps=steps, elapsed_s=time.perf_counter() - t0, max_range=log.max_range,
-                   params=params)
+                   step_distance=float(step_distance), log_path=None if log.path is None else str(log.path))
 
 
-def write_outputs(run: SlamRun, out_dir: str | Path, *, png_dpi: int = 110) -> dict[str, Path]:
-    """Write map.yaml/map.pgm, graph.g2o, trajectory.tum, steps.jsonl, map.png and config.yaml
-    (the run's settings, plain data) into out_dir."""
+def write_outputs(run: SlamRun, out_dir: str | Path, *, config_yaml: str | None = None,
+                  png_dpi: int = 110) -> dict[str, Path]:
+    """Write map.yaml/map.pgm, graph.g2o, trajectory.tum, steps.jsonl, map.png, run.json (the
+    log, the summary) and config.yaml into out_dir. ``config_yaml`` is the text of the run's
+    complete configuration (``slamstop slam`` passes ``slamstop.config.dump_config(cfg)``, so
+    ``--config DIR/config.yaml`` repeats the run); without it the file holds the ``slam`` and
+    ``stopping`` sections only (:meth:`SlamRun.config_dict`, loadable too)."""
+    import json
+
     import yaml
 
     from ..graph import write_graph
@@ -173,24 +196,27 @@ def write_outputs(run: SlamRun, out_dir: str | Path, *, png_dpi: int = 110) -> d
 
     out = output_dir(out_dir)
     paths = {k: out / v for k, v in (("map", "map.yaml"), ("graph", "graph.g2o"), ("trajectory", "trajectory.tum"),
-                                      ("steps", "steps.jsonl"), ("png", "map.png"), ("config", "config.yaml"))}
-    write_text_atomic(paths["config"], yaml.safe_dump(run.config_dict(), sort_keys=False))
+                                      ("steps", "steps.jsonl"), ("png", "map.png"), ("config", "config.yaml"),
+                                      ("run", "run.json"))}
+    text = config_yaml if config_yaml is not None else yaml.safe_dump(run.config_dict(), sort_keys=False)
+    write_text_atomic(paths["config"], text)
     run.grid.save(paths["map"])
     write_graph(run.graph, paths["graph"])
     t, poses = run.trajectory()
     write_tum(paths["trajectory"], t, poses)
     write_steps(paths["steps"], run.steps)
     save_graph_map(paths["png"], run.grid, run.graph, dpi=png_dpi)
+    doc = {"log": run.log_path, "summary": run.summary().to_dict()}
+    write_text_atomic(paths["run"], json.dumps(doc, indent=2, default=float) + "\n")
     paths["image"] = out / "map.pgm"
     return paths
 
 
 def slam_to_dir(log: CarmenLog, out_dir: str | Path, config: SlamConfig | None = None, *,
-                progress: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """:func:`run_slam` then :func:`write_outputs`; returns the run's summary (with file paths)."""
-    run = run_slam(log, config, progress=progress)
-    paths = write_outputs(run, out_dir)
-    summary = run.summary()
-    summary["max_range_m"] = log.max_range
-    summary["outputs"] = {k: str(v) for k, v in paths.items()}
-    return summary
+                step_distance: float = 5.0, config_yaml: str | None = None,
+                progress: Callable[[int], None] | None = None) -> tuple[SlamSummary, dict[str, Path]]:
+    """:func:`run_slam` then :func:`write_outputs` (the folder is created first, so a bad
+    ``out_dir`` fails before the log is processed); returns the summary and the files."""
+    output_dir(out_dir)
+    run = run_slam(log, config, step_distance=step_distance, progress=progress)
+    return run.summary(), write_outputs(run, out_dir, config_yaml=config_yaml)
