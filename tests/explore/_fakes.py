@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from slamstop.bench.run import SimRobot
 from slamstop.sim import Simulation, World
 
 
@@ -22,40 +23,16 @@ def box_world(width: float = 3.0, height: float = 3.0, res: float = 0.05,
     return World(occ, res, (0.0, 0.0), start=start, name="box")
 
 
-class SimLike:
-    """A :class:`~slamstop.sim.Simulation` behind the RobotInterface (as bench's SimRobot)."""
+class SimLike(SimRobot):
+    """bench's SimRobot (a Simulation behind the RobotInterface) that counts its scans."""
 
     def __init__(self, world: World, seed: int = 0, **kwargs: object) -> None:
-        self.sim = Simulation(world, rng=np.random.default_rng(seed), **kwargs)  # type: ignore[arg-type]
+        super().__init__(Simulation(world, rng=np.random.default_rng(seed), **kwargs))  # type: ignore[arg-type]
         self.scans = 0
-
-    @property
-    def time(self) -> float:
-        return self.sim.time
-
-    @property
-    def dt(self) -> float:
-        return self.sim.dt
-
-    @property
-    def angles(self) -> np.ndarray:
-        return self.sim.laser.angles
-
-    @property
-    def max_range(self) -> float:
-        return self.sim.laser.max_range
-
-    @property
-    def scan_due(self) -> bool:
-        return self.sim.scan_due
-
-    def step(self, v: float, w: float) -> tuple[np.ndarray, bool]:
-        s = self.sim.step(v, w)
-        return s.odometry, s.collided
 
     def scan(self) -> np.ndarray:
         self.scans += 1
-        return self.sim.scan()
+        return super().scan()
 
 
 class ScriptedRobot:
