@@ -28,6 +28,8 @@ SAMPLES: dict[str, dict[str, object]] = {
     "gamma": {"threshold": 1.5, "window": 5, "mode": "mean"},
     "dopt": {"target": 3000.0},
     "sigma": {"target_m": 0.05},
+    "gamma_span": {"threshold": 1.5, "span": 12.5, "unit": "distance"},
+    "gamma_smooth": {"threshold": 2.5, "alpha": 0.25, "window": 3},
 }
 
 

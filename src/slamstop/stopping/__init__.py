@@ -24,11 +24,13 @@ from .criteria import (
 from .monitor import Monitor, Trigger, replay
 from .record import OPTIONAL_KEYS, REQUIRED_KEYS, StepRecord
 from .spec import COMBINATORS, REGISTRY, build_criterion, criterion_names, format_criterion, parse_criterion
+from .variants import GammaSmooth, GammaSpan
 
 __all__ = [
     "StepRecord", "REQUIRED_KEYS", "OPTIONAL_KEYS",
     "Verdict", "Criterion", "Param", "ParamValue", "BaseCriterion",
     "Temporal", "Coverage", "Frontiers", "Entropy", "Gain", "Gamma", "DOpt", "Sigma",
+    "GammaSpan", "GammaSmooth",
     "AnyOf", "AllOf", "Composite",
     "GammaTerm", "gamma_series", "percent_change", "sigma_bound",
     "REGISTRY", "COMBINATORS", "parse_criterion", "format_criterion", "build_criterion",

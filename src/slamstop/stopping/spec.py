@@ -22,6 +22,7 @@ from ..errors import ConfigError
 from .base import BaseCriterion, Criterion, ParamValue
 from .compose import AllOf, AnyOf, Composite
 from .criteria import Coverage, DOpt, Entropy, Frontiers, Gain, Gamma, Sigma, Temporal
+from .variants import GammaSmooth, GammaSpan
 
 __all__ = ["REGISTRY", "COMBINATORS", "parse_criterion", "format_criterion", "criterion_names"]
 
@@ -33,6 +34,8 @@ REGISTRY: dict[str, type[BaseCriterion]] = {
     "entropy": Entropy,
     "gain": Gain,
     "gamma": Gamma,
+    "gamma_span": GammaSpan,
+    "gamma_smooth": GammaSmooth,
     "dopt": DOpt,
     "sigma": Sigma,
 }
