@@ -122,16 +122,21 @@ class StoppingConfig(Section):
     criteria: tuple[CriterionSpec, ...] = ()
     #: the criterion that ends a run when it fires (monitored too); null: run to sim.max_time
     stop: CriterionSpec | None = None
+    #: "stop or switch" (the paper's future work): when this criterion fires the explorer
+    #: switches from exploration to active loop closing (revisits only) and the run goes on
+    #: until ``stop`` (or sim.max_time); null: no switch
+    switch: CriterionSpec | None = None
     #: end a run once every monitored criterion has fired (the paper's protocol in ``bench``)
     stop_when_done: bool = False
     #: logs (``slamstop slam``): a step record every this many metres travelled
     step_distance: Positive = 5.0
 
     def monitored(self) -> tuple[str, ...]:
-        """The specs a run monitors: ``criteria`` plus ``stop`` (once)."""
+        """The specs a run monitors: ``criteria`` plus ``switch`` and ``stop`` (once each)."""
         specs = tuple(c.strip() for c in self.criteria)
-        if self.stop is not None and self.stop.strip() not in specs:
-            specs += (self.stop.strip(),)
+        for extra in (self.switch, self.stop):
+            if extra is not None and extra.strip() not in specs:
+                specs += (extra.strip(),)
         return specs
 
 

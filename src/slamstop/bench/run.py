@@ -247,9 +247,13 @@ def _explore(run: RunConfig, w: World, monitor: Monitor | None, *, truth_every_s
                             grid_resolution=run.slam.grid_resolution, beam_step=run.explore.map_beam_step)
     result = ExplorationResult(w, sim, robot, agent, run)
 
+    switch = None if run.stopping.switch is None else run.stopping.switch.strip()
+
     def progress(a: ActiveSlamAgent) -> None:
         result.records = a.records
         result.wall_time_s = time.perf_counter() - t0
+        if switch is not None and monitor is not None and not a.exploiting and monitor.trigger(switch).fired:
+            a.exploit()  # stop or switch: from the next step on, active loop closing only
         if on_step is not None:
             on_step(result, a.records[-1])
 

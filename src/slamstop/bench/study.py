@@ -299,3 +299,38 @@ def run_study(config: RunConfig, out_dir: str | os.PathLike[str], *,
     fig.tight_layout()
     save_figure(fig, out / "figures" / "tradeoff", formats=("png", "svg"))
     return aggs
+
+
+@dataclass(frozen=True)
+class SwitchGain:
+    """"Stop or switch": the state when the switch criterion fired against the run's end
+    (after active loop closing until the stop criterion or the time limit)."""
+
+    world: str
+    seed: int
+    switch_time_s: float
+    end_time_s: float
+    ate_at_switch_m: float
+    ate_at_end_m: float
+    map_rmse_at_switch_m: float
+    map_rmse_at_end_m: float
+    d_opt_at_switch: float
+    d_opt_at_end: float
+    coverage_at_switch: float
+    coverage_at_end: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def switch_gain(run: RecordedRun, switch: str) -> SwitchGain | None:
+    """What the time after the switch bought (``None`` if the switch never fired)."""
+    recs = list(run.records)
+    trig = replay(recs, [switch])[0]
+    if not trig.fired or trig.step is None or not recs:
+        return None
+    at = next(r for r in recs if r.step == trig.step)
+    end = recs[-1]
+    return SwitchGain(run.world, run.seed, at.time_s, end.time_s, _truth(at, "ate_rmse_m"), _truth(end, "ate_rmse_m"),
+                      _truth(at, "map_rmse_m"), _truth(end, "map_rmse_m"), at.d_opt, end.d_opt,
+                      _truth(at, "coverage"), _truth(end, "coverage"))

@@ -119,6 +119,16 @@ class ActiveSlamAgent:
                                truth=self._truth)
 
     # ------------------------------------------------------------------ the loop
+    def exploit(self) -> None:
+        """From the next step on, only revisit old nodes (active loop closing), never explore
+        frontiers: the "stop or switch" mode's second phase."""
+        self.planner.exploit = True
+
+    @property
+    def exploiting(self) -> bool:
+        """True once :meth:`exploit` was called."""
+        return self.planner.exploit
+
     def run(self, max_time: float, *, stop_when_done: bool = False,
             progress: Callable[[ActiveSlamAgent], None] | None = None,
             should_stop: Callable[[ActiveSlamAgent], bool] | None = None) -> list[StepRecord]:

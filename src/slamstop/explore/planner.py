@@ -4,7 +4,8 @@
 cell, finds the frontier clusters with reachable goals, skips blacklisted goals (when every
 reachable goal is blacklisted, the blacklist is cleared and they are retried, at most once
 every ``blacklist_retry_steps`` steps) and keeps the ``max_candidates`` cheapest. With no
-frontier goal left it plans revisits of old nodes instead (exploitation). If no frontier is
+frontier goal left, or once :attr:`Planner.exploit` is set, it plans revisits of old nodes
+instead (exploitation). If no frontier is
 reachable keeping the safety margin but one is without it (a door narrower than the margin
 allows), the plan is made on the map's exact geometry (``safety_margin = 0``; the
 :class:`Plan` records the settings it was made with).
@@ -120,6 +121,9 @@ class Planner:
         self.max_range = float(max_range)
         self.blacklist = Blacklist(config.blacklist_radius)
         self.last_clear = 0
+        #: exploitation only: plan revisits of old nodes (active loop closing), never frontiers
+        #: (set by :meth:`ActiveSlamAgent.exploit`, the "stop or switch" mode)
+        self.exploit = False
 
     def plan(self, view: MapView, start: tuple[int, int], pose: np.ndarray, step: int) -> Plan:
         """The plan of step ``step`` from the robot at ``pose`` (in cell ``start``), relaxing
@@ -143,8 +147,8 @@ class Planner:
         reach, parent = dijkstra(cm.cost, start)
         frontiers = find_frontiers(view, min_cells=cfg.min_frontier_cells, reach_cost=reach,
                                    preferred=cm.preferred, search_radius=cfg.goal_search_radius)
-        goals = [f for f in frontiers if f.goal is not None and f.goal_xy not in self.blacklist]
-        if not goals and any(f.goal is not None for f in frontiers) and \
+        goals = [] if self.exploit else [f for f in frontiers if f.goal is not None and f.goal_xy not in self.blacklist]
+        if not goals and not self.exploit and any(f.goal is not None for f in frontiers) and \
                 step - self.last_clear >= cfg.blacklist_retry_steps:
             # every reachable frontier failed once: forget the failures and retry them (the
             # map has changed since), at most once every blacklist_retry_steps steps
