@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bz2
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from slamstop.io import read_carmen
 INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "intel.clf.bz2"
 
 
-def _flaser(ranges, laser, odom, t, lt):
+def _flaser(ranges: Sequence[float], laser: Sequence[float], odom: Sequence[float], t: float, lt: float) -> str:
     r = " ".join(f"{v:.2f}" for v in ranges)
     return f"FLASER {len(ranges)} {r} {laser[0]} {laser[1]} {laser[2]} {odom[0]} {odom[1]} {odom[2]} {t} nohost {lt}\n"
 
@@ -28,7 +29,7 @@ LINES = [
     "ODOM 0.5 0.1 0.2 0 0 0 100.5 nohost 0.5\n",
     "FLASER 4 1.0 2.0 3.0 0.5 0.1 0.2 0.5 0.1 0.2 100.6 nohost\n",          # malformed: field count
     "ODOM 0.7 abc 0.2 0 0 0 100.7 nohost 0.7\n",                             # malformed: not a number
-    _flaser([1.0, 2.0, 3.0], (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 100.8, 0.8),  # malformed: 3 beams
+    _flaser([1.0, -2.0, 3.0, 4.0], (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 100.8, 0.8),  # malformed: negative
     _flaser([0.5, 5.0, 6.0, 2.5], (1.0, 0.2, 0.3), (1.1, 0.2, 0.3), 101.0, 1.0),
     "RLASER 0\n",
 ]
@@ -91,7 +92,7 @@ def test_errors(tmp_path: Path) -> None:
         read_carmen(tmp_path / "missing.clf")
     empty = tmp_path / "empty.clf"
     empty.write_text("# nothing\nODOM 0 0 0 0 0 0 1.0 nohost 0\n")
-    with pytest.raises(FormatError, match="no valid FLASER line"):
+    with pytest.raises(FormatError, match="no valid FLASER or ROBOTLASER1 line in the log"):
         read_carmen(empty)
     with pytest.raises(FormatError, match="max_range must be a positive number"):
         read_carmen(empty, max_range=-1)
@@ -99,6 +100,23 @@ def test_errors(tmp_path: Path) -> None:
     bad.write_bytes(b"this is not bzip2")
     with pytest.raises(FormatError, match="cannot read the log"):
         read_carmen(bad)
+
+
+def test_flaser_beam_counts_must_agree(tmp_path: Path) -> None:
+    p = tmp_path / "two_lasers.clf"
+    p.write_text(LINES[3] + LINES[3] + _flaser([1.0, 2.0, 3.0], (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 100.8, 0.8))
+    with pytest.raises(FormatError, match=r"two_lasers.clf:3: FLASER line has 3 beams, line 1 has 4: "
+                                          r"the log holds scans of different lasers") as exc:
+        read_carmen(p)
+    assert exc.value.line == 3
+
+
+def test_flaser_has_no_mount_and_no_angle_offsets(clf: Path) -> None:
+    with pytest.warns(RuntimeWarning):
+        log = read_carmen(clf, max_range=5.0)
+    assert log.scan_type == "FLASER" and log.laser_mount is None
+    assert log.angle_offsets is not None
+    np.testing.assert_array_equal(log.angle_offsets, [0.0, 0.0])
 
 
 def test_only_malformed_lines_never_crash(tmp_path: Path) -> None:

@@ -1,17 +1,63 @@
-"""CARMEN log reader (``.clf`` and ``.clf.bz2``): FLASER laser scans with the odometry at scan
-time, and ODOM lines.
+"""CARMEN log reader (``.clf`` and ``.clf.bz2``): laser scans (FLASER or ROBOTLASER1 lines)
+with the odometry of the laser at scan time, and ODOM lines.
 
 Line formats (CARMEN logger)::
 
     FLASER n r_1 ... r_n x y theta odom_x odom_y odom_theta ipc_timestamp ipc_hostname logger_timestamp
+    ROBOTLASER1 laser_type start_angle fov angular_resolution max_range accuracy remission_mode
+        n r_1 ... r_n n_rem rem_1 ... rem_n_rem laser_x laser_y laser_theta robot_x robot_y robot_theta
+        tv rv forward_safety_dist side_safety_dist turn_axis ipc_timestamp ipc_hostname logger_timestamp
     ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp
 
 Readings at or beyond the range limit (``max_range``) are *max-range* readings: they are
 clipped to ``max_range`` and flagged as no-return (``hits`` is False), so a map builder uses
-them to clear free space but never as an obstacle. Malformed FLASER/ODOM lines (wrong field
-count, non-numbers, non-finite values, a beam count different from the first scan) are counted,
-skipped and reported with one :mod:`warnings` warning; they never stop the reader. Other
-message types (PARAM, SYNC, RLASER, TRUEPOS, ...) are ignored.
+them to clear free space but never as an obstacle. Malformed FLASER/ROBOTLASER1/ODOM lines
+(wrong field count, non-numbers, non-finite values, negative ranges, an impossible laser
+geometry) are counted, skipped and reported with one :mod:`warnings` warning; they never stop
+the reader. A log whose scans come from different lasers (different beam counts or angular
+resolutions) is a :class:`~slamstop.errors.FormatError`. Other message types (PARAM, SYNC,
+RLASER, TRUEPOS, ...) are ignored.
+
+**One scan stream.** Some loggers write the same scans twice, as FLASER and as ROBOTLASER1.
+The reader never interleaves the two: it uses the stream with more valid lines (ROBOTLASER1 on
+a tie, as it states its own geometry and range limit), ignores the other and says so with a
+warning.
+
+**FLASER** (unchanged): beam i is at ``-fov/2 + i * fov / n`` (``fov_deg``, default 180°),
+``laser_poses`` = ``x y theta``, ``odometry`` = ``odom_x odom_y odom_theta`` as logged,
+``max_range`` = the argument (default :data:`DEFAULT_LASER_MAX_RANGE`).
+
+**ROBOTLASER1**, field by field:
+
+* beam angles: beam i is at ``start_angle + i * angular_resolution`` (CARMEN's definition;
+  ``fov`` only checks that the beams fit: ``(n - 1) * resolution <= fov``). Nothing assumes
+  180°. (``angular_resolution`` is logged to 6 decimals: when ``fov`` is a whole number k of
+  steps to within that rounding, the step is ``fov / k``, e.g. 3.141593 / 180 for 0.017453.)
+  All lines must share ``angular_resolution`` and ``fov``; their ``start_angle`` may
+  differ by less than one resolution step, as with an *interlaced* SICK (the Freiburg clinic
+  log cycles through -90°, -89.75°, -89.5°, -89.25°, with 181, 180, 180, 180 beams). Such a
+  line is put on the common beam grid ``angles = s0 + i * resolution`` (``s0`` the smallest
+  start angle) by rotating its sensor frame by ``delta = start_angle - s0`` (< one step):
+  that is exact, the world direction of every beam is unchanged. ``angle_offsets`` holds
+  ``delta`` per scan, and the common grid keeps the smallest beam count of the log (a line
+  with one beam more loses its last beam). Beam counts that differ by more than one, or
+  start angles a step or more apart, are a FormatError.
+* ``max_range``: the log's own ``max_range`` field caps the limit: the limit applied is
+  ``min(max_range argument or DEFAULT_LASER_MAX_RANGE, smallest max_range of the lines)``;
+  readings at or beyond it are no-return. (The SICK's error codes 81.83 lie below the 81.9
+  such logs state, so the default 80 m still applies to them.)
+* ``laser_poses`` = ``laser_x laser_y laser_theta`` as logged.
+* ``odometry`` = the odometry of the laser frame: ``robot_pose ⊕ mount ⊕ (0, 0, delta)``,
+  where ``mount`` (``laser_mount``) is the per-component median over the lines of
+  ``robot_pose⁻¹ ⊕ laser_pose``. For a consistent line ``robot_pose ⊕ mount`` is
+  ``laser_x laser_y laser_theta`` (to the 6 printed decimals); it is composed from the robot
+  pose rather than copied from the laser pose so that the odometry stays the raw odometry even
+  in a log whose laser poses were replaced by corrected ones, the way corrected CARMEN logs
+  do. A mount that is not constant (spread > 1 mm or 1 mrad) is reported with a warning.
+  ``odometry[:, 2] - angle_offsets`` is the physical laser frame's heading.
+* ``timestamps`` = ``ipc_timestamp``, ``logger_timestamps`` = ``logger_timestamp``;
+  ``laser_type``, ``accuracy``, ``remission_mode``, the remissions, ``tv rv``, the safety
+  distances and ``turn_axis`` are read past and not kept.
 """
 
 from __future__ import annotations
@@ -34,24 +80,40 @@ __all__ = ["CarmenLog", "read_carmen", "DEFAULT_LASER_MAX_RANGE"]
 #: no-return as values just above 80 m (81.83 in the Intel log).
 DEFAULT_LASER_MAX_RANGE = 80.0
 
+#: Two ROBOTLASER1 angles (rad) that differ by less than this are the same (6 decimals logged).
+_ANGLE_TOL = 1e-5
+#: The resolution is logged to 6 decimals: when ``fov`` is a whole number k of steps to within
+#: this (rad), the step is taken as ``fov / k``.
+_RES_ROUNDING = 1e-6
+#: Spread of the per-line laser mount beyond which it is reported as not constant (m, rad).
+_MOUNT_TOL = 1e-3
+
 
 @dataclass(frozen=True)
 class CarmenLog:
-    """The laser scans and odometry of a CARMEN log, as arrays (one row per FLASER line).
+    """The laser scans and odometry of a CARMEN log, as arrays (one row per scan line).
 
     Attributes:
         path: the file read.
         ranges: (n_scans, n_beams) ranges in m, clipped to ``max_range``.
         hits: (n_scans, n_beams) True where the reading is a real return (< ``max_range``).
-        angles: (n_beams,) beam angles in the laser frame (rad), ``-fov/2 + i * fov / n``.
+        angles: (n_beams,) beam angles in the laser frame (rad): FLASER ``-fov/2 + i * fov / n``,
+            ROBOTLASER1 ``s0 + i * angular_resolution`` (see the module docstring).
         laser_poses: (n_scans, 3) the logged laser pose (x, y, theta).
-        odometry: (n_scans, 3) the raw odometry (x, y, theta) at scan time.
+        odometry: (n_scans, 3) the odometry (x, y, theta) at scan time of the frame the scan is
+            measured in: FLASER the logged ``odom_*``, ROBOTLASER1 robot pose ⊕ laser mount
+            ⊕ (0, 0, ``angle_offsets``).
         timestamps: (n_scans,) the ipc timestamps (s, the first timestamp field).
         logger_timestamps: (n_scans,) the logger timestamps (s since the log began).
         odom_poses: (n_odom, 3) the ODOM lines' (x, y, theta).
         odom_timestamps: (n_odom,) the ODOM lines' ipc timestamps.
         max_range: the range limit applied (m).
-        n_malformed: how many FLASER/ODOM lines were skipped as malformed.
+        n_malformed: how many FLASER/ROBOTLASER1/ODOM lines were skipped as malformed.
+        scan_type: the line type the scans come from, ``"FLASER"`` or ``"ROBOTLASER1"``.
+        laser_mount: ROBOTLASER1: the laser's pose on the robot (x, y, theta), the median of
+            ``robot_pose⁻¹ ⊕ laser_pose``; FLASER: None (the lines do not say).
+        angle_offsets: (n_scans,) the rotation (rad) of each scan's frame against the physical
+            laser that puts its beams on ``angles`` (ROBOTLASER1 interlaced scans; 0 otherwise).
     """
 
     path: str
@@ -66,6 +128,9 @@ class CarmenLog:
     odom_timestamps: np.ndarray
     max_range: float
     n_malformed: int
+    scan_type: str = "FLASER"
+    laser_mount: tuple[float, float, float] | None = None
+    angle_offsets: np.ndarray | None = None
 
     @property
     def n_scans(self) -> int:
@@ -89,7 +154,25 @@ class CarmenLog:
             self.path, self.ranges[:n], self.hits[:n], self.angles, self.laser_poses[:n],
             self.odometry[:n], self.timestamps[:n], self.logger_timestamps[:n],
             self.odom_poses[:k], self.odom_timestamps[:k], self.max_range, self.n_malformed,
+            self.scan_type, self.laser_mount,
+            None if self.angle_offsets is None else self.angle_offsets[:n],
         )
+
+
+@dataclass(frozen=True)
+class _Scan:
+    """One valid scan line: its ranges and the numbers the arrays are built from."""
+
+    lineno: int
+    ranges: np.ndarray
+    laser: tuple[float, float, float]
+    odom: tuple[float, float, float]  # FLASER odom_*, ROBOTLASER1 robot_*
+    t: float
+    lt: float
+    start: float = math.nan  # ROBOTLASER1 geometry
+    fov: float = math.nan
+    res: float = math.nan
+    max_range: float = math.nan
 
 
 def _open_text(path: Path) -> io.TextIOBase:
@@ -101,17 +184,122 @@ def _open_text(path: Path) -> io.TextIOBase:
     return open(path, encoding="ascii", errors="replace")
 
 
+def _checked_ranges(fields: list[str]) -> np.ndarray:
+    r = np.array(fields, dtype=float)
+    if not np.all(np.isfinite(r)):
+        raise ValueError("non-finite value")
+    if np.any(r < 0):
+        raise ValueError("negative range")
+    return r
+
+
+def _parse_flaser(f: list[str], lineno: int) -> _Scan:
+    n = int(f[1])
+    if n <= 0 or len(f) != 2 + n + 9:
+        raise ValueError(f"expected {2 + max(n, 0) + 9} fields, got {len(f)}")
+    r = np.array(f[2 : 2 + n], dtype=float)
+    meta = (*(float(v) for v in f[2 + n : 2 + n + 7]), float(f[2 + n + 8]))
+    if not (np.all(np.isfinite(r)) and all(map(math.isfinite, meta))):
+        raise ValueError("non-finite value")
+    if np.any(r < 0):
+        raise ValueError("negative range")
+    return _Scan(lineno, r, (meta[0], meta[1], meta[2]), (meta[3], meta[4], meta[5]), meta[6], meta[7])
+
+
+def _parse_robotlaser(f: list[str], lineno: int) -> _Scan:
+    if len(f) < 10:
+        raise ValueError(f"expected at least 24 fields, got {len(f)}")
+    start, fov, res, max_range = (float(v) for v in f[2:6])
+    n = int(f[8])
+    if n <= 0:
+        raise ValueError(f"{n} readings")
+    k = 9 + n
+    if len(f) <= k:
+        raise ValueError(f"expected at least {k + 15} fields, got {len(f)}")
+    n_rem = int(f[k])
+    if n_rem < 0 or len(f) != k + 1 + n_rem + 14:
+        raise ValueError(f"expected {k + 1 + max(n_rem, 0) + 14} fields, got {len(f)}")
+    r = _checked_ranges(f[9:k])
+    np.array(f[k + 1 : k + 1 + n_rem], dtype=float)  # the remissions must be numbers
+    tail = f[k + 1 + n_rem :]
+    meta = (*(float(v) for v in tail[0:6]), float(tail[11]), float(tail[13]))
+    if not all(map(math.isfinite, (start, fov, res, max_range, *meta))):
+        raise ValueError("non-finite value")
+    if not (res > 0 and 0 < fov <= 2 * math.pi + _ANGLE_TOL and max_range > 0):
+        raise ValueError(f"impossible laser: fov {fov}, resolution {res}, max_range {max_range}")
+    if (n - 1) * res > fov + 0.5 * res:
+        raise ValueError(f"{n} beams every {math.degrees(res):.3f} deg do not fit a {math.degrees(fov):.3f} deg fov")
+    return _Scan(lineno, r, (meta[0], meta[1], meta[2]), (meta[3], meta[4], meta[5]), meta[6], meta[7],
+                 start=start, fov=fov, res=res, max_range=max_range)
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """SE(2) ``a ⊕ b`` row by row ((n, 3) or (3,) each); the heading wrapped to [-pi, pi)."""
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    th = np.mod(a[..., 2] + b[..., 2] + math.pi, 2 * math.pi) - math.pi
+    return np.stack([x, y, th], axis=-1)
+
+
+def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """SE(2) ``a⁻¹ ⊕ b`` row by row; the heading wrapped to [-pi, pi)."""
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    th = np.mod(b[..., 2] - a[..., 2] + math.pi, 2 * math.pi) - math.pi
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, th], axis=-1)
+
+
+def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """The common beam grid of ROBOTLASER1 scans: (angles, per-scan offsets, beams kept)."""
+    first = scans[0]
+    for s in scans:
+        for what, mine, theirs in (("angular resolution", s.res, first.res), ("fov", s.fov, first.fov)):
+            if abs(mine - theirs) > _ANGLE_TOL:
+                raise FormatError(
+                    f"ROBOTLASER1 {what} {math.degrees(mine):.4f} deg, line {first.lineno} has "
+                    f"{math.degrees(theirs):.4f} deg: the log holds scans of different lasers", p, s.lineno)
+    starts = np.array([s.start for s in scans])
+    counts = np.array([len(s.ranges) for s in scans])
+    lo, hi = int(np.argmin(starts)), int(np.argmax(starts))
+    if starts[hi] - starts[lo] >= first.res - _ANGLE_TOL:
+        a, b = sorted((scans[lo], scans[hi]), key=lambda s: s.lineno)
+        raise FormatError(
+            f"ROBOTLASER1 start angle {math.degrees(b.start):.4f} deg, line {a.lineno} has "
+            f"{math.degrees(a.start):.4f} deg: a step ({math.degrees(first.res):.4f} deg) or more "
+            "apart, the beams do not share one grid", p, b.lineno)
+    nlo, nhi = int(np.argmin(counts)), int(np.argmax(counts))
+    if counts[nhi] - counts[nlo] > 1:
+        a, b = sorted((scans[nlo], scans[nhi]), key=lambda s: s.lineno)
+        raise FormatError(
+            f"ROBOTLASER1 line has {len(b.ranges)} beams, line {a.lineno} has {len(a.ranges)}: "
+            "the log holds scans of different lasers", p, b.lineno)
+    n_beams = int(counts[nlo])
+    s0 = float(starts[lo])
+    res = first.res
+    steps = round(first.fov / res)
+    if steps > 0 and abs(first.fov / steps - res) <= _RES_ROUNDING:
+        res = first.fov / steps  # 0.017453 logged, 3.141593 / 180 meant
+    return s0 + res * np.arange(n_beams), starts - s0, n_beams
+
+
 def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float = 180.0) -> CarmenLog:
-    """Read the FLASER and ODOM lines of a CARMEN log.
+    """Read the scan lines (FLASER or ROBOTLASER1) and ODOM lines of a CARMEN log.
+
+    See the module docstring for how each field of a line maps onto the arrays.
 
     Args:
         path: a ``.clf`` file, optionally compressed (``.bz2``, ``.gz``).
         max_range: range limit in m (default :data:`DEFAULT_LASER_MAX_RANGE`); readings at or
-            beyond it become max-range readings (clipped, ``hits`` False).
-        fov_deg: the laser's field of view; beam i is at ``-fov/2 + i * fov / n``.
+            beyond it become max-range readings (clipped, ``hits`` False). ROBOTLASER1 lines'
+            own ``max_range`` caps it.
+        fov_deg: FLASER only: the laser's field of view; beam i is at ``-fov/2 + i * fov / n``.
+            (ROBOTLASER1 lines state their own geometry.)
 
     Raises:
-        FormatError: the file cannot be read, or it holds no valid FLASER line.
+        FormatError: the file cannot be read, it holds no valid FLASER or ROBOTLASER1 line, or
+            the scans of the stream used come from different lasers (beam counts, angular
+            resolutions).
     """
     p = Path(path)
     limit = DEFAULT_LASER_MAX_RANGE if max_range is None else float(max_range)
@@ -122,34 +310,23 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
     if not p.is_file():
         raise FormatError("no such file", p)
 
-    scans: list[np.ndarray] = []
-    scan_meta: list[tuple[float, ...]] = []
+    flaser: list[_Scan] = []
+    robotlaser: list[_Scan] = []
     odom: list[tuple[float, ...]] = []
-    n_beams = -1
     malformed: list[tuple[int, str]] = []
     try:
         with _open_text(p) as fh:
             for lineno, line in enumerate(fh, start=1):
                 if line.startswith("FLASER"):
-                    f = line.split()
                     try:
-                        n = int(f[1])
-                        if n <= 0 or len(f) != 2 + n + 9:
-                            raise ValueError(f"expected {2 + max(n, 0) + 9} fields, got {len(f)}")
-                        if n_beams > 0 and n != n_beams:
-                            raise ValueError(f"{n} beams, the log's first scan has {n_beams}")
-                        r = np.array(f[2 : 2 + n], dtype=float)
-                        meta = (*(float(v) for v in f[2 + n : 2 + n + 7]), float(f[2 + n + 8]))
-                        if not (np.all(np.isfinite(r)) and all(map(math.isfinite, meta))):
-                            raise ValueError("non-finite value")
-                        if np.any(r < 0):
-                            raise ValueError("negative range")
+                        flaser.append(_parse_flaser(line.split(), lineno))
                     except (ValueError, IndexError) as exc:
                         malformed.append((lineno, f"FLASER: {exc}"))
-                        continue
-                    n_beams = n
-                    scans.append(r)
-                    scan_meta.append(meta)
+                elif line.startswith("ROBOTLASER1"):
+                    try:
+                        robotlaser.append(_parse_robotlaser(line.split(), lineno))
+                    except (ValueError, IndexError) as exc:
+                        malformed.append((lineno, f"ROBOTLASER1: {exc}"))
                 elif line.startswith("ODOM"):
                     f = line.split()
                     try:
@@ -171,22 +348,67 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
             f"{p}: skipped {len(malformed)} malformed line(s); first at line {first_line}: {why}",
             RuntimeWarning, stacklevel=2,
         )
-    if not scans:
-        raise FormatError("no valid FLASER line in the log", p)
+    if not (flaser or robotlaser):
+        raise FormatError("no valid FLASER or ROBOTLASER1 line in the log", p)
+    scan_type = "ROBOTLASER1" if len(robotlaser) >= len(flaser) else "FLASER"
+    scans = robotlaser if scan_type == "ROBOTLASER1" else flaser
+    if flaser and robotlaser:
+        other, n_other = ("FLASER", len(flaser)) if scan_type == "ROBOTLASER1" else ("ROBOTLASER1", len(robotlaser))
+        warnings.warn(
+            f"{p}: {len(scans)} {scan_type} and {n_other} {other} lines; using the {scan_type} "
+            f"lines (the stream with more lines), ignoring the {other} lines",
+            RuntimeWarning, stacklevel=2,
+        )
 
-    raw = np.vstack(scans)
-    meta_a = np.array(scan_meta, dtype=float)
-    hits = raw < limit
-    ranges = np.minimum(raw, limit)
-    fov = math.radians(fov_deg)
-    angles = -0.5 * fov + fov * np.arange(n_beams) / n_beams
     odom_a = np.array(odom, dtype=float).reshape(-1, 4)
     order = np.argsort(odom_a[:, 3], kind="stable")
     odom_a = odom_a[order]
+    laser_poses = np.array([s.laser for s in scans], dtype=float)
+    timestamps = np.array([s.t for s in scans], dtype=float)
+    logger_timestamps = np.array([s.lt for s in scans], dtype=float)
+    base = np.array([s.odom for s in scans], dtype=float)
+
+    if scan_type == "FLASER":
+        n_beams = len(scans[0].ranges)
+        for s in scans:
+            if len(s.ranges) != n_beams:
+                raise FormatError(
+                    f"FLASER line has {len(s.ranges)} beams, line {scans[0].lineno} has {n_beams}: "
+                    "the log holds scans of different lasers", p, s.lineno)
+        raw = np.vstack([s.ranges for s in scans])
+        fov = math.radians(fov_deg)
+        angles = -0.5 * fov + fov * np.arange(n_beams) / n_beams
+        odometry = base
+        offsets = np.zeros(len(scans))
+        mount: tuple[float, float, float] | None = None
+    else:
+        angles, offsets, n_beams = _geometry(scans, p)
+        raw = np.vstack([s.ranges[:n_beams] for s in scans])
+        limit = min(limit, min(s.max_range for s in scans))
+        per_line = _between(base, laser_poses)
+        m = np.median(per_line, axis=0)
+        mount = (float(m[0]), float(m[1]), float(m[2]))
+        dev = np.abs(per_line - m)
+        dev[:, 2] = np.abs(np.mod(dev[:, 2] + math.pi, 2 * math.pi) - math.pi)
+        if dev[:, :2].max() > _MOUNT_TOL or dev[:, 2].max() > _MOUNT_TOL:
+            worst = int(np.argmax(dev.max(axis=1)))
+            warnings.warn(
+                f"{p}:{scans[worst].lineno}: the laser pose is not a fixed mount on the robot pose "
+                f"(up to {dev[:, :2].max():.4f} m / {math.degrees(dev[:, 2].max()):.3f} deg from the median "
+                f"mount {mount[0]:.4f} {mount[1]:.4f} {mount[2]:.4f}); the odometry uses the median mount",
+                RuntimeWarning, stacklevel=2,
+            )
+        spin = np.zeros((len(scans), 3))
+        spin[:, 2] = offsets
+        odometry = _compose(_compose(base, np.broadcast_to(m, base.shape)), spin)
+
+    hits = raw < limit
+    ranges = np.minimum(raw, limit)
     return CarmenLog(
         path=str(p), ranges=ranges, hits=hits, angles=angles,
-        laser_poses=meta_a[:, 0:3].copy(), odometry=meta_a[:, 3:6].copy(),
-        timestamps=meta_a[:, 6].copy(), logger_timestamps=meta_a[:, 7].copy(),
+        laser_poses=laser_poses, odometry=odometry,
+        timestamps=timestamps, logger_timestamps=logger_timestamps,
         odom_poses=odom_a[:, 0:3].copy(), odom_timestamps=odom_a[:, 3].copy(),
         max_range=limit, n_malformed=len(malformed),
+        scan_type=scan_type, laser_mount=mount, angle_offsets=offsets,
     )
