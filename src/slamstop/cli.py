@@ -352,6 +352,50 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_study(sub: Subparsers) -> None:
+    p = sub.add_parser("study", help="which criterion, which threshold: explorations over worlds and seeds, "
+                       "then the quality of every criterion's stop (stops.csv, study.md, figures)",
+                       description="Run explorations as `bench` does (each to sim.max_time, every criterion "
+                       "monitored), then judge each criterion's stop against the truth: coverage, waste after "
+                       "95 %% of the final coverage, premature stops, with bootstrap intervals, and the "
+                       "Γ_th x w sensitivity (docs/study.md). Settings: --preset NAME (default study) or "
+                       "--config FILE, then the flags, then --set.")
+    p.add_argument("--world", action="extend", nargs="+", metavar="WORLD_OR_YAML", default=None,
+                   help="worlds (bench.worlds; repeatable)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per world, seeds 0..N-1 (bench.seeds)")
+    p.add_argument("--max-time", type=float, default=None, metavar="S", help="simulated time per run (sim.max_time)")
+    p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
+                   help="criteria to judge (stopping.criteria; repeatable)")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes (bench.jobs)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    _add_config_args(p, preset=True)
+    p.set_defaults(func=_run_study)
+
+
+def _run_study(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .bench.run import RunSummary
+    from .bench.study import format_study_markdown, run_study
+
+    cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "sim.max_time": args.max_time,
+                         "stopping.criteria": args.criteria, "bench.jobs": args.jobs}, preset="study")
+    bar = tqdm(total=len(cfg.bench.worlds) * cfg.bench.seeds, unit="run", desc="study",
+               disable=not sys.stderr.isatty())
+
+    def progress(summary: RunSummary) -> None:
+        bar.update(1)
+        bar.set_postfix(last=f"{summary.world}/{summary.seed}")
+
+    try:
+        aggs = run_study(cfg, args.out, progress=progress)
+    finally:
+        bar.close()
+    print(format_study_markdown(aggs), end="")
+    print(f"wrote {args.out}/stops.csv, study.md, figures/tradeoff.png")
+    return 0
+
+
 def _add_config(sub: Subparsers) -> None:
     p = sub.add_parser("config", help="print a complete, loadable run configuration (YAML)",
                        description="Print a run configuration with every key and its meaning: the "
@@ -370,7 +414,7 @@ def _run_config(args: argparse.Namespace) -> int:
 
 _COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
-    _add_config,
+    _add_study, _add_config,
 ]
 
 

@@ -47,8 +47,8 @@ from .slam.config import SlamConfig
 
 __all__ = [
     "RunConfig", "SimConfig", "StoppingConfig", "BenchConfig", "ExploreConfig", "SlamConfig",
-    "PRESETS", "PAPER_CRITERIA", "get_preset", "paper_worlds", "load_config", "dump_config", "parse_config",
-    "apply_overrides", "resolve_config", "yaml_load",
+    "PRESETS", "PAPER_CRITERIA", "STUDY_CRITERIA", "get_preset", "paper_worlds", "load_config", "dump_config",
+    "parse_config", "apply_overrides", "resolve_config", "yaml_load",
 ]
 
 
@@ -216,6 +216,25 @@ def _smoke() -> RunConfig:
                      bench=BenchConfig(worlds=("room",), seeds=2))
 
 
+#: The criteria of the stop-quality study (docs/study.md): the paper's, frontier exhaustion and
+#: the Γ variants (window in time and in travel, smoothed).
+STUDY_CRITERIA: tuple[str, ...] = (
+    *PAPER_CRITERIA,
+    "frontiers",
+    "gamma_span:threshold=2,span=60,unit=time",
+    "gamma_span:threshold=2,span=10,unit=distance",
+    "gamma_smooth:threshold=2,alpha=0.5,window=2",
+)
+
+
+def _study() -> RunConfig:
+    worlds = paper_worlds()
+    if worlds != ("bookstore", "house"):
+        worlds = (*worlds, "bookstore", "house")
+    return RunConfig(sim=SimConfig(max_time=1800.0), stopping=StoppingConfig(criteria=STUDY_CRITERIA),
+                     bench=BenchConfig(worlds=worlds, seeds=20))
+
+
 #: Named presets: name -> factory (factories, so map paths are looked up when asked for).
 #: ``default`` is :class:`RunConfig` as it is.
 PRESETS: dict[str, Callable[[], RunConfig]] = {
@@ -223,6 +242,7 @@ PRESETS: dict[str, Callable[[], RunConfig]] = {
     "paper": _paper,
     "paper-all": _paper_all,
     "smoke": _smoke,
+    "study": _study,
 }
 
 

@@ -109,3 +109,19 @@ def test_run_study_writes_stops_csv(tmp_path) -> None:
     assert {a.criterion for a in aggs} == {"temporal:limit_s=20", "gamma", "gamma_smooth"}
     assert "| room | `gamma` | 2 |" in (tmp_path / "study.md").read_text()
     assert (tmp_path / "figures" / "tradeoff.svg").stat().st_size > 1000
+
+
+def test_study_cli_and_preset(tmp_path, capsys) -> None:
+    from slamstop.cli import main
+    from slamstop.config import STUDY_CRITERIA, get_preset
+
+    study = get_preset("study")
+    assert study.stopping.criteria == STUDY_CRITERIA and not study.stopping.stop_when_done  # runs go to the end
+    assert study.bench.seeds >= 20 and len(study.bench.worlds) in (2, 4)
+    out = tmp_path / "s"
+    assert main(["study", "--world", "room", "--seeds", "1", "--max-time", "25", "--jobs", "1",
+                 "--criteria", "temporal:limit_s=10", "--out", str(out)]) == 0
+    assert "| room | `temporal:limit_s=10` | 1 |" in capsys.readouterr().out
+    assert (out / "stops.csv").read_text().count("\n") == 2
+    assert main(["study", "--seeds", "0", "--out", str(tmp_path / "bad")]) == 2
+    assert "bench.seeds must be an integer >= 1, got 0" in capsys.readouterr().err
