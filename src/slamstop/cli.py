@@ -120,11 +120,23 @@ def _run_replay(args: argparse.Namespace) -> int:
 
 
 def _add_slam(sub: Subparsers) -> None:
-    p = sub.add_parser("slam", help="graph SLAM over a CARMEN log; writes map, graph, trajectory, steps")
-    p.add_argument("log", help="CARMEN log (.clf, .clf.bz2)")
+    p = sub.add_parser("slam", help="graph SLAM over a CARMEN log or a ROS bag; writes map, graph, trajectory, steps",
+                       description="Graph SLAM over a CARMEN log or a ROS bag (ROS 1 .bag, ROS 2 bag folder with "
+                       "sqlite3 or MCAP storage, bare .mcap): LaserScan + Odometry or /tf (docs/bags.md).")
+    p.add_argument("log", help="CARMEN log (.clf, .clf.bz2) or bag (.bag, ROS 2 bag folder, .mcap, .db3)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--max-range", type=float, default=None,
                    help="laser range limit in m; readings beyond are max-range (default: the log's; slam.max_range)")
+    b = p.add_argument_group("bags", "where a bag's scans and odometry are (topics found by type when unique)")
+    b.add_argument("--scan-topic", default=None, metavar="TOPIC", help="the sensor_msgs/LaserScan topic")
+    b.add_argument("--odom-topic", default=None, metavar="TOPIC",
+                   help="the nav_msgs/Odometry topic, or /tf for the tf chain (default: the only Odometry, else /tf)")
+    b.add_argument("--laser-frame", default=None, metavar="FRAME", help="the laser's tf frame (default: the scans')")
+    b.add_argument("--base-frame", default=None, metavar="FRAME",
+                   help="the frame the odometry moves (default: the Odometry's child_frame_id, base_link for /tf)")
+    b.add_argument("--odom-frame", default=None, metavar="FRAME", help="the tf chain's fixed frame (default odom)")
+    b.add_argument("--laser-mount", default=None, metavar="X,Y,YAW",
+                   help="the laser's pose in the base frame (m, m, rad) instead of /tf_static")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _add_config_args(p)
     p.set_defaults(func=_run_slam)
@@ -136,11 +148,23 @@ def _run_slam(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .config import dump_config
+    from .io.bags import is_bag, read_bag
     from .io.carmen import read_carmen
     from .slam.pipeline import slam_to_dir
 
     cfg = _config(args, {"slam.max_range": args.max_range})
-    log = read_carmen(args.log, max_range=cfg.slam.max_range)
+    bag_options = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic, "laser_frame": args.laser_frame,
+                   "base_frame": args.base_frame, "odom_frame": args.odom_frame}
+    mount = None if args.laser_mount is None else _floats(args.laser_mount, 3, "--laser-mount X,Y,YAW")
+    if is_bag(args.log):
+        log = read_bag(args.log, max_range=cfg.slam.max_range, laser_mount=mount, **bag_options)
+    else:
+        given = [f"--{k.replace('_', '-')}" for k, v in bag_options.items() if v is not None]
+        if mount is not None:
+            given.append("--laser-mount")
+        if given:
+            raise SlamstopError(f"{', '.join(given)}: for bags only ({args.log} is read as a CARMEN log)")
+        log = read_carmen(args.log, max_range=cfg.slam.max_range)
     with tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar:
         result, paths = slam_to_dir(log, args.out, cfg.slam, step_distance=cfg.stopping.step_distance,
                                     config_yaml=dump_config(cfg), progress=bar.update)  # type: ignore[arg-type]
@@ -151,6 +175,19 @@ def _run_slam(args: argparse.Namespace) -> int:
         print(" ".join(f"{k}={v}" for k, v in summary.items() if k != "outputs"))
         print(f"wrote {', '.join(sorted(summary['outputs']))} to {args.out}")
     return 0
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    """``"1,2,3"`` as n finite floats, else a one-line error naming ``what``."""
+    import math
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n or not all(map(math.isfinite, values)):
+        raise SlamstopError(f"{what}: expected {n} numbers separated by commas, got {text!r}")
+    return values
 
 
 def _add_evaluate(sub: Subparsers) -> None:
@@ -248,6 +285,9 @@ def _add_explore(sub: Subparsers) -> None:
                    help="criteria recorded during the run by the Monitor (triggers in run.json; repeatable)")
     p.add_argument("--json", action="store_true",
                    help="print the run's summary and triggers as one JSON object (the human summary goes to stderr)")
+    p.add_argument("--bag", metavar="FILE.mcap", default=None,
+                   help="record /scan, /odom, /tf, /tf_static and /truth as a ROS 2 MCAP bag (Foxglove, "
+                   "ros2 bag, slamstop slam; docs/bags.md)")
     _add_config_args(p)
     p.set_defaults(func=_run_explore)
 
@@ -276,7 +316,7 @@ def _run_explore(args: argparse.Namespace) -> int:
         bar.set_postfix(coverage=f"{100 * cov:.1f}%" if cov is not None else "-", nodes=record.nodes)
 
     try:
-        result = explore_to_dir(cfg, args.out, progress=progress)
+        result = explore_to_dir(cfg, args.out, progress=progress, bag=args.bag)
     finally:
         bar.close()
     s = result.summary(args.out)
@@ -290,7 +330,7 @@ def _run_explore(args: argparse.Namespace) -> int:
     for trig in triggers:
         when = f"step {trig.step} at {trig.time_s:.0f} s" if trig.fired else "never fired"
         print(f"  {trig.criterion}: {when}", file=human)
-    print(f"wrote {args.out}", file=human)
+    print(f"wrote {args.out}" + (f" and {args.bag}" if args.bag else ""), file=human)
     if args.json:
         print(json.dumps(_json_safe({"summary": s.to_dict(), "triggers": [t.to_dict() for t in triggers]})))
     return 0

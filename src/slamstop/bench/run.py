@@ -12,6 +12,8 @@
   (flushed every step while the run goes), then :func:`write_exploration`: ``graph.g2o``,
   ``map.yaml``/``map.pgm``, ``trajectory.tum`` (estimate), ``truth.tum`` (truth in the start
   frame; ``run.json`` has the start pose in the world frame), ``run.json`` and ``figures/``.
+* :class:`SimBagRecorder` records a run as a ROS 2 MCAP bag while it goes (``bag=`` of
+  :func:`run_exploration` / :func:`explore_to_dir`; ``slamstop explore --bag``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,17 +37,88 @@ from ..slam import SlamConfig
 from ..stopping import Monitor, StepRecord
 from .metrics import ate_rmse, coverage, map_error, to_start_frame
 
-__all__ = ["SimRobot", "ExplorationResult", "RunSummary", "run_exploration", "write_exploration", "explore_to_dir",
-           "make_simulation", "as_run_config"]
+if TYPE_CHECKING:
+    from ..io.mcap_writer import McapBagWriter
+
+__all__ = ["SimRobot", "SimBagRecorder", "ExplorationResult", "RunSummary", "run_exploration", "write_exploration",
+           "explore_to_dir", "make_simulation", "as_run_config"]
 
 WorldArg = RunConfig | World | str | os.PathLike[str]
 
 
-class SimRobot:
-    """A :class:`~slamstop.sim.Simulation` seen through :class:`~slamstop.explore.RobotInterface`."""
+class SimBagRecorder:
+    """Records a simulated run into a ROS 2 bag while it goes (``slamstop explore --bag``).
 
-    def __init__(self, sim: Simulation) -> None:
+    Topics (frames ``world``, ``odom``, ``base_link``, ``laser``, ``truth``):
+
+    * ``/odom`` (``nav_msgs/msg/Odometry``, ``odom -> base_link``) and ``/tf`` (``odom ->
+      base_link`` and ``world -> truth``) after every control step, and at time 0. The odometry
+      is the composition of the robot's odometry increments from zero, as the explorer's
+      mapper composes them (bit for bit).
+    * ``/truth`` (``geometry_msgs/msg/PoseStamped`` in ``world``): the true pose (not an
+      Odometry, so ``/odom`` stays the bag's only odometry topic).
+    * ``/tf_static``: ``base_link -> laser`` (the simulated laser is at the robot's centre)
+      and ``world -> odom`` (the true start pose: odometry and truth in one picture).
+    * ``/scan`` (``sensor_msgs/msg/LaserScan``) every ``sim.scan_period``: each scan the
+      explorer takes (the same ranges), and where it took none, one cast by the recorder with
+      its own generator ``rng``, so the run itself is unchanged by recording.
+
+    Stamps are the simulated time (s since the start). Hooks: :meth:`fill` before each control
+    step and at the end, :meth:`moved` after each step, :meth:`scanned` after each scan.
+    """
+
+    def __init__(self, writer: McapBagWriter, sim: Simulation, rng: np.random.Generator) -> None:
+        from ..io.mcap_writer import stamp_ns
+
+        self.writer = writer
         self.sim = sim
+        self.rng = rng
+        self._stamp = stamp_ns
+        self.odom = np.zeros(3)
+        self.n_scans = 0
+        self._last_scan_step: int | None = None
+        writer.transforms("/tf_static", stamp_ns(sim.time), [("base_link", "laser", (0.0, 0.0, 0.0)),
+                                                             ("world", "odom", tuple(sim.pose))])
+        self.moved(np.zeros(3))
+
+    def moved(self, increment: np.ndarray) -> None:
+        """After a control step with odometry ``increment`` (at time 0: zero)."""
+        from ..graph.se2 import compose_one
+
+        sim, w = self.sim, self.writer
+        if sim.steps:
+            self.odom = compose_one(self.odom, increment)
+        t = self._stamp(sim.time)
+        truth = sim.pose
+        w.odometry("/odom", t, "odom", "base_link", self.odom, twist=np.asarray(increment, float) / sim.dt)
+        w.transforms("/tf", t, [("odom", "base_link", self.odom), ("world", "truth", truth)])
+        w.pose_stamped("/truth", t, "world", truth)
+
+    def scanned(self, ranges: np.ndarray) -> None:
+        """After the robot took a scan (``ranges``) at the current time."""
+        laser = self.sim.laser
+        self.writer.laser_scan("/scan", self._stamp(self.sim.time), "laser", ranges, angle_min=laser.angle_min,
+                               angle_increment=laser.angle_increment, angle_max=laser.angle_max, range_min=0.0,
+                               range_max=laser.max_range, scan_time=self.sim.scan_period)
+        self._last_scan_step = self.sim.steps
+        self.n_scans += 1
+
+    def fill(self) -> None:
+        """A scan of the recorder's own at the current time if one is due and the robot took none."""
+        sim = self.sim
+        if self._last_scan_step == sim.steps:
+            return
+        if self._last_scan_step is None or (sim.steps - self._last_scan_step) * sim.dt >= sim.scan_period - 1e-9:
+            self.scanned(sim.laser.scan(sim.world, sim.pose, self.rng))
+
+
+class SimRobot:
+    """A :class:`~slamstop.sim.Simulation` seen through :class:`~slamstop.explore.RobotInterface`
+    (with a :class:`SimBagRecorder`, everything it senses is recorded)."""
+
+    def __init__(self, sim: Simulation, recorder: SimBagRecorder | None = None) -> None:
+        self.sim = sim
+        self.recorder = recorder
         self.scan_truth: list[np.ndarray] = []
 
     @property
@@ -69,12 +142,19 @@ class SimRobot:
         return self.sim.scan_due
 
     def step(self, v: float, w: float) -> tuple[np.ndarray, bool]:
+        if self.recorder is not None:
+            self.recorder.fill()
         s = self.sim.step(v, w)
+        if self.recorder is not None:
+            self.recorder.moved(s.odometry)
         return s.odometry, s.collided
 
     def scan(self) -> np.ndarray:
         self.scan_truth.append(self.sim.pose)
-        return self.sim.scan()
+        ranges = self.sim.scan()
+        if self.recorder is not None:
+            self.recorder.scanned(ranges)
+        return ranges
 
 
 @dataclass(frozen=True)
@@ -215,6 +295,7 @@ def run_exploration(
     stop_when_done: bool | None = None,
     truth_every_step: bool = True,
     on_step: Callable[[ExplorationResult, StepRecord], None] | None = None,
+    bag: str | os.PathLike[str] | None = None,
 ) -> ExplorationResult:
     """Explore for ``sim.max_time`` simulated seconds (or until ``stopping`` ends the run).
 
@@ -224,18 +305,49 @@ def run_exploration(
     ``criteria`` / ``stop`` / ``stop_when_done`` -> ``stopping``). The same configuration gives
     the same run bit for bit. Criteria are monitored online (``result.agent.monitor``); with
     ``stopping.stop_when_done`` the run ends once every criterion has fired, and it ends when
-    ``stopping.stop`` fires. ``on_step(result, record)`` is called after every step.
+    ``stopping.stop`` fires. ``on_step(result, record)`` is called after every step. With
+    ``bag`` (a ``.mcap`` file), the run is recorded into it as it goes (:class:`SimBagRecorder`;
+    the file appears when the run ends, complete).
     """
     run, world_obj = as_run_config(world, seed=seed, max_time=max_time, config=config, slam_config=slam_config,
                                    criteria=criteria, stop=stop, stop_when_done=stop_when_done)
     w, monitor = _prepare(run, world_obj)
-    return _explore(run, w, monitor, truth_every_step=truth_every_step, on_step=on_step)
+    writer = _bag_writer(bag)
+    return _explore_recorded(run, w, monitor, writer, truth_every_step=truth_every_step, on_step=on_step)
+
+
+def _bag_writer(bag: str | os.PathLike[str] | None) -> McapBagWriter | None:
+    """The bag to record into (checked and opened before the run starts)."""
+    if bag is None:
+        return None
+    from ..io.mcap_writer import McapBagWriter
+
+    if Path(bag).suffix.lower() != ".mcap":
+        raise ConfigError(f"the bag must be a .mcap file (a ROS 2 MCAP bag), got {os.fspath(bag)!r}")
+    return McapBagWriter(bag)
+
+
+def _explore_recorded(run: RunConfig, w: World, monitor: Monitor | None, writer: McapBagWriter | None,
+                      **kwargs: Any) -> ExplorationResult:
+    """:func:`_explore`, recording into ``writer`` (closed at the end; dropped on an error)."""
+    if writer is None:
+        return _explore(run, w, monitor, **kwargs)
+    try:
+        result = _explore(run, w, monitor, bag=writer, **kwargs)
+    except BaseException:
+        writer.abort()
+        raise
+    writer.close()
+    return result
 
 
 def _explore(run: RunConfig, w: World, monitor: Monitor | None, *, truth_every_step: bool = True,
-             on_step: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
+             on_step: Callable[[ExplorationResult, StepRecord], None] | None = None,
+             bag: McapBagWriter | None = None) -> ExplorationResult:
     sim = make_simulation(w, run.sim)
-    robot = SimRobot(sim)
+    # the recorder's own scans draw from their own generator: recording changes nothing of the run
+    recorder = None if bag is None else SimBagRecorder(bag, sim, np.random.default_rng([run.sim.seed, 0x626167]))
+    robot = SimRobot(sim, recorder)
     stop = None if run.stopping.stop is None else run.stopping.stop.strip()
 
     def truth_fn(agent: ActiveSlamAgent) -> dict[str, Any]:
@@ -262,6 +374,8 @@ def _explore(run: RunConfig, w: World, monitor: Monitor | None, *, truth_every_s
 
     agent.run(run.sim.max_time, progress=progress, stop_when_done=run.stopping.stop_when_done,
               should_stop=should_stop)
+    if recorder is not None:
+        recorder.fill()
     result.records = agent.records
     result.wall_time_s = time.perf_counter() - t0
     return result
@@ -330,23 +444,31 @@ def explore_to_dir(world: WorldArg, out_dir: str | os.PathLike[str], *, seed: in
                    max_time: float | None = None, config: ExploreConfig | None = None,
                    slam_config: SlamConfig | None = None, criteria: Sequence[str] | None = None,
                    stop: str | None = None, stop_when_done: bool | None = None,
-                   progress: Callable[[ExplorationResult, StepRecord], None] | None = None) -> ExplorationResult:
+                   progress: Callable[[ExplorationResult, StepRecord], None] | None = None,
+                   bag: str | os.PathLike[str] | None = None) -> ExplorationResult:
     """:func:`run_exploration` into a run folder: ``config.yaml`` first, ``steps.jsonl`` as it
-    goes, then :func:`write_exploration`. The world and criteria are checked before anything
-    is written."""
+    goes, then :func:`write_exploration`. The world, criteria and ``bag`` are checked before
+    anything is written; the bag (``bag``, see :func:`run_exploration`) is complete when the run
+    folder is."""
     from ..io.steplog import StepLogWriter
 
     run, world_obj = as_run_config(world, seed=seed, max_time=max_time, config=config, slam_config=slam_config,
                                    criteria=criteria, stop=stop, stop_when_done=stop_when_done)
     w, monitor = _prepare(run, world_obj)
-    out = output_dir(out_dir)
-    write_text_atomic(out / "config.yaml", dump_config(run))
+    writer = _bag_writer(bag)
+    try:
+        out = output_dir(out_dir)
+        write_text_atomic(out / "config.yaml", dump_config(run))
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     with StepLogWriter(out / "steps.jsonl") as log:
         def on_step(res: ExplorationResult, rec: StepRecord) -> None:
             log.write(rec)
             if progress is not None:
                 progress(res, rec)
 
-        result = _explore(run, w, monitor, on_step=on_step)
+        result = _explore_recorded(run, w, monitor, writer, on_step=on_step)
     write_exploration(result, out)
     return result

@@ -265,8 +265,14 @@ class _Geometry:
     n: int
     angle_min: float
     angle_increment: float
+    angle_max: float
 
     def angles(self) -> np.ndarray:
+        """``angle_min + i * angle_increment``; when ``angle_max`` is the last beam's angle (to
+        1 % of a beam), ``linspace(angle_min, angle_max, n)``, the same angles without the
+        float32 rounding of the increment growing with i."""
+        if abs((self.angle_max - self.angle_min) / self.angle_increment + 1.0 - self.n) < 0.01:
+            return np.linspace(self.angle_min, self.angle_max, self.n)
         a: np.ndarray = self.angle_min + self.angle_increment * np.arange(self.n)
         return a
 
@@ -283,7 +289,7 @@ def _scan_geometry(msg: Any) -> _Geometry:
     if abs(n - expected) > 1.0 + 1e-3:
         raise ValueError(f"{n} ranges, but angle_min {a0:.6g} .. angle_max {a1:.6g} by angle_increment {inc:.6g} "
                          f"make {expected:.1f} beams")
-    return _Geometry(n, a0, inc)
+    return _Geometry(n, a0, inc, a1)
 
 
 def _scan_ranges(msg: Any, limit: float) -> tuple[np.ndarray, np.ndarray]:

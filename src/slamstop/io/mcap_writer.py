@@ -7,8 +7,8 @@ is written under a temporary name beside the target and renamed into place by
 :meth:`McapBagWriter.close`: it is complete or absent (:meth:`McapBagWriter.abort`, or an
 exception inside ``with``, removes it).
 
-The messages are the standard ones: ``sensor_msgs/msg/LaserScan``, ``nav_msgs/msg/Odometry``
-and ``tf2_msgs/msg/TFMessage`` (``/tf``; ``/tf_static`` with the transient-local QoS that
+The messages are the standard ones: ``sensor_msgs/msg/LaserScan``, ``nav_msgs/msg/Odometry``,
+``geometry_msgs/msg/PoseStamped`` and ``tf2_msgs/msg/TFMessage`` (``/tf``; ``/tf_static`` with the transient-local QoS that
 ``ros2 bag play`` needs for it). Poses are planar ``(x, y, yaw)``; stamps are integer
 nanoseconds, and each message is logged at its header stamp, so playback follows the robot's
 clock. Needs the ``bags`` extra (``pip install 'slamstop[bags]'``: ``rosbags`` serialises the
@@ -157,6 +157,14 @@ class McapBagWriter:
                                                    angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=w)),
                 covariance=zero36.copy()))
         self._write(topic, "nav_msgs/msg/Odometry", stamp, msg)
+
+    def pose_stamped(self, topic: str, stamp: int, frame_id: str, pose: Pose2) -> None:
+        """A ``geometry_msgs/msg/PoseStamped``: ``pose`` in ``frame_id``."""
+        t = self._types
+        point, quat = self._pose3(pose)
+        msg = t["geometry_msgs/msg/PoseStamped"](header=self._header(stamp, frame_id),
+                                                 pose=t["geometry_msgs/msg/Pose"](position=point, orientation=quat))
+        self._write(topic, "geometry_msgs/msg/PoseStamped", stamp, msg)
 
     def transforms(self, topic: str, stamp: int, links: Iterable[tuple[str, str, Pose2]], *,
                    latched: bool | None = None) -> None:
