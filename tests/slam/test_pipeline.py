@@ -159,7 +159,7 @@ def test_intel_prefix(tmp_path: Path) -> None:
     g = run.graph
     assert g.n_loop_closures >= 40 and run.slam.n_optimizations >= 20
     assert run.slam.n_sequential_fallbacks == 0
-    assert run.slam.n_rejected_loops <= 0.1 * g.n_loop_closures
+    assert run.slam.loop_rejections["residual"] <= 0.1 * g.n_loop_closures
     # every accepted closure agrees with the optimised graph (consistency)
     from slamstop.slam.backend import edge_chi2
 

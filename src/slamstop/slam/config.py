@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Annotated, ClassVar, Literal
 
-from ..settings import Fraction, NonNegative, NonNegativeInt, Positive, PositiveInt, Range, Section
+from ..settings import Fraction, NonNegative, NonNegativeInt, OpenFraction, Positive, PositiveInt, Range, Section
 from .scanmatch import CorrelativeScanMatcher
 
 __all__ = ["SlamConfig"]
@@ -67,6 +67,30 @@ class SlamConfig(Section):
     #: at most this many closures per new node (the nearest chains first); the next node
     #: tries again, so one is enough to close a loop, and it halves the search cost
     loop_max_per_node: NonNegativeInt = 1
+    #: loop-closure search: ``"fixed"`` (the windows above around the estimate, candidates
+    #: within ``loop_radius``) or ``"adaptive"`` (candidate region and window sized by the
+    #: uncertainty of the relative pose, each match gated against the prediction and accepted
+    #: only with a pairwise-consistent partner; docs/slam.md, "Adaptive loop search")
+    loop_search: Literal["fixed", "adaptive"] = "fixed"
+    #: adaptive: the window's half sizes and the candidate region's margin are this many
+    #: standard deviations of the relative pose (3: 99.7 % per axis)
+    loop_sigma_k: Positive = 3.0
+    #: adaptive: caps of the window's half sizes (m, rad) and of the region's margin (m)
+    loop_max_window_xy: Positive = 15.0
+    loop_max_window_theta: Positive = math.radians(45.0)  # noqa: RUF009 (an immutable float)
+    #: adaptive: unmodelled drift added to every edge's covariance per metre of the edge
+    #: (translational variance m^2/m, heading variance rad^2/m); the scan-match covariances
+    #: alone describe random error, not the systematic error that makes real drift
+    loop_drift_xy: NonNegative = 0.002
+    loop_drift_theta: NonNegative = 1e-4
+    #: adaptive: confidence of the chi-square gates (the Mahalanobis test of a match against
+    #: the predicted relative pose; the pairwise consistency of two closures), 3 dof
+    loop_gate_confidence: OpenFraction = 0.99
+    #: adaptive: closures found at the last N nodes are compared pairwise; a closure is
+    #: accepted once it belongs to a mutually consistent set of at least ``loop_pcm_min``
+    #: closures, and rejected if it leaves the window without one
+    loop_pcm_window: PositiveInt = 10
+    loop_pcm_min: PositiveInt = 2
     #: scan matcher settings (``match_point_correlation``: how many query points count as one
     #: independent measurement in the match covariance, >= 1)
     match_resolution: Positive = 0.02
@@ -87,9 +111,11 @@ class SlamConfig(Section):
     #: logs: laser range limit (m); readings beyond are no-return (``None``: the log's own)
     max_range: Positive | None = None
 
-    def matcher(self) -> CorrelativeScanMatcher:
-        """The scan matcher these settings describe."""
+    def matcher(self, levels: int = 4) -> CorrelativeScanMatcher:
+        """The scan matcher these settings describe (``levels``: the most coarse levels of
+        its branch and bound; the adaptive loop search uses more for its large windows)."""
         return CorrelativeScanMatcher(
             resolution=self.match_resolution, smear_sigma=self.match_smear_sigma,
             angle_resolution=self.match_angle_resolution, point_correlation=self.match_point_correlation,
+            levels=levels,
         )

@@ -34,6 +34,7 @@ from ..graph import PoseGraph
 from ..graph.se2 import between, compose, wrap_angle
 from .backend import GtsamBackend, edge_chi2
 from .config import SlamConfig
+from .loops import EdgeCovariances, chi2_quantile, innovation_chi2, max_consistent_set, pair_chi2
 from .scanmatch import (
     covariance_in_body_frame,
     decimate_points,
@@ -41,7 +42,18 @@ from .scanmatch import (
     scan_to_points,
 )
 
-__all__ = ["SlamConfig", "GraphSlam", "LoopClosure"]
+__all__ = ["SlamConfig", "GraphSlam", "LoopClosure", "REJECTION_REASONS"]
+
+#: why a loop-closure match was not kept: ``ambiguous`` (translational sigma above
+#: ``loop_max_sigma``), ``innovation`` (adaptive: Mahalanobis test against the predicted
+#: relative pose), ``inconsistent`` (adaptive: left the consistency window without a
+#: pairwise-consistent set of ``loop_pcm_min`` closures), ``residual`` (chi2 after the
+#: optimisation above ``loop_chi2_gate``)
+REJECTION_REASONS = ("ambiguous", "innovation", "inconsistent", "residual")
+
+# coarse levels of the branch and bound for the adaptive (large) loop windows: 2^8 cells =
+# 5 m blocks at 2 cm, so a 15 m window has few roots; the matcher picks fewer when cheaper
+_WIDE_LEVELS = 8
 
 
 @dataclass(frozen=True)
@@ -51,6 +63,19 @@ class LoopClosure:
     i: int
     j: int
     score: float
+
+
+@dataclass
+class _Hypothesis:
+    """A loop-closure match waiting for (or having passed) the consistency check."""
+
+    i: int                 # old node
+    k: int                 # new node
+    meas: np.ndarray       # T_ik
+    info: np.ndarray       # information (tangent space of k)
+    cov: np.ndarray        # its inverse
+    score: float
+    accepted: bool = False
 
 
 @dataclass
@@ -85,8 +110,16 @@ class GraphSlam:
         self.graph = PoseGraph()
         self.nodes: list[_Node] = []
         self.loop_closures: list[LoopClosure] = []
-        self.n_rejected_loops = 0
+        #: loop-closure matches not kept, by reason (see ``REJECTION_REASONS``)
+        self.loop_rejections: dict[str, int] = dict.fromkeys(REJECTION_REASONS, 0)
         self.n_sequential_fallbacks = 0
+        #: adaptive search: matches tried in a window larger than the near one
+        self.n_wide_searches = 0
+        self._edges = EdgeCovariances(self.config.loop_drift_xy, self.config.loop_drift_theta)
+        self._hyps: list[_Hypothesis] = []
+        self._pair_cache: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
+        self._wide_matcher = self.config.matcher(levels=_WIDE_LEVELS)
+        self._gate = chi2_quantile(self.config.loop_gate_confidence, 3)
         self.poses_version = 0      # bumps whenever existing node poses change (optimisation)
         self._world_pts: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         self._distance = 0.0
@@ -96,6 +129,11 @@ class GraphSlam:
     @property
     def n_nodes(self) -> int:
         return self.graph.n_nodes
+
+    @property
+    def n_rejected_loops(self) -> int:
+        """Loop-closure matches not kept, all reasons (``loop_rejections``)."""
+        return sum(self.loop_rejections.values())
 
     @property
     def n_optimizations(self) -> int:
@@ -188,7 +226,11 @@ class GraphSlam:
         k = self._new_node(pose, odom, r, h, time, pts)
         self.graph.add_edge(k_prev, k, meas, _sym(info))
         self.backend.add_edge(k_prev, k, meas, _sym(info))
-        self._close_loops(k)
+        if cfg.loop_search == "adaptive":
+            self._edges.add(k_prev, k, meas, _sym(info))
+            self._close_loops_adaptive(k)
+        else:
+            self._close_loops(k)
         return True
 
     # ----------------------------------------------------------------------------------------
@@ -260,6 +302,7 @@ class GraphSlam:
                 continue
             ev = np.linalg.eigvalsh(m.covariance[:2, :2])
             if math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma:
+                self.loop_rejections["ambiguous"] += 1
                 continue
             P = self.graph.poses
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
@@ -280,13 +323,168 @@ class GraphSlam:
                 keep.append((i, meas, info, score))
         if bad:
             self.backend.remove_factors(bad)
-            self.n_rejected_loops += len(bad)
+            self.loop_rejections["residual"] += len(bad)
             poses = self.backend.poses()
         for i, meas, info, score in keep:
             self.graph.add_edge(i, k, meas, info)
             self.loop_closures.append(LoopClosure(i, k, float(score)))
         self.graph.set_poses(poses)
         self.poses_version += 1
+
+    # ----------------------------------------------------------------------------------------
+    # adaptive loop search (loop_search="adaptive"; docs/slam.md, "Adaptive loop search")
+    def _adaptive_chains(self, k: int) -> tuple[list[np.ndarray], np.ndarray]:
+        """Candidate chains of node k (nearest first) and the path tree of the uncertainty
+        bound from k: a node is a candidate when its distance to k is at most ``loop_radius``
+        plus ``loop_sigma_k`` bounds on the translational sigma of k relative to it (the margin
+        capped at ``loop_max_window_xy``)."""
+        cfg = self.config
+        dist = np.array([n.distance for n in self.nodes[:k]])
+        old = np.flatnonzero(dist < self.nodes[k].distance - cfg.loop_exclude_distance)
+        if len(old) < cfg.loop_chain_min:
+            return [], np.zeros(0, np.int64)
+        P = self.graph.poses
+        var, pred = self._edges.translation_bound(k, P)
+        margin = np.minimum(cfg.loop_sigma_k * np.sqrt(var[old]), cfg.loop_max_window_xy)
+        d = np.hypot(P[old, 0] - P[k, 0], P[old, 1] - P[k, 1])
+        near = old[d <= cfg.loop_radius + margin]
+        if len(near) < cfg.loop_chain_min:
+            return [], pred
+        splits = np.flatnonzero(np.diff(near) != 1) + 1
+        chains = [c for c in np.split(near, splits) if len(c) >= cfg.loop_chain_min]
+        chains.sort(key=lambda c: float(np.min(np.hypot(P[c, 0] - P[k, 0], P[c, 1] - P[k, 1]))))
+        return chains, pred
+
+    def _adaptive_window(self, cov: np.ndarray, theta: float) -> tuple[float, float, float]:
+        """Half sizes (x, y along the world axes, theta) of the window: ``loop_sigma_k``
+        marginal sigmas of the relative pose (covariance ``cov`` in the tangent space of the
+        new node at heading ``theta``), at least the near window, at most the caps."""
+        cfg = self.config
+        c, s_ = math.cos(theta), math.sin(theta)
+        R = np.array([[c, -s_], [s_, c]])
+        cw = R @ cov[:2, :2] @ R.T
+        lo_xy = max(cfg.loop_near_window_xy, 2 * cfg.match_resolution)
+        lo_th = max(cfg.loop_near_window_theta, 2 * cfg.match_angle_resolution)
+        k = cfg.loop_sigma_k
+        wx = min(max(k * math.sqrt(max(cw[0, 0], 0.0)), lo_xy), cfg.loop_max_window_xy)
+        wy = min(max(k * math.sqrt(max(cw[1, 1], 0.0)), lo_xy), cfg.loop_max_window_xy)
+        wth = min(max(k * math.sqrt(max(cov[2, 2], 0.0)), lo_th), cfg.loop_max_window_theta)
+        return wx, wy, wth
+
+    def _close_loops_adaptive(self, k: int) -> None:
+        cfg = self.config
+        chains, pred = self._adaptive_chains(k)
+        pose_k = self.graph.poses[k].copy()
+        pts = self.nodes[k].points
+        new: list[_Hypothesis] = []
+        for chain in chains[: cfg.loop_max_per_node]:
+            P = self.graph.poses
+            ref, nrm = self._reference(chain)
+            m = None
+            wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
+            if wxy > 0:
+                m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
+                if m is not None:
+                    d = np.abs(m.pose - pose_k)
+                    d[2] = abs(wrap_angle(d[2]))
+                    if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
+                        m = None
+            if m is None:
+                i0 = int(chain[np.argmin(np.hypot(P[chain, 0] - pose_k[0], P[chain, 1] - pose_k[1]))])
+                _, cov0 = self._edges.relative(i0, k, P, pred)
+                wx, wy, wt = self._adaptive_window(cov0, float(pose_k[2]))
+                if wxy <= 0 or max(wx, wy) > wxy or wt > wth:
+                    self.n_wide_searches += 1
+                    m = self._wide_matcher.match(ref, pts, pose_k, (wx, wy), wt, min_score=cfg.loop_min_score,
+                                                 reference_normals=nrm)
+            if m is None:
+                continue
+            ev = np.linalg.eigvalsh(m.covariance[:2, :2])
+            if math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma:
+                self.loop_rejections["ambiguous"] += 1
+                continue
+            i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
+            meas = between(P[i], m.pose)
+            cov_m = _sym(covariance_in_body_frame(m.covariance, m.pose[2]))
+            t_pred, cov_pred = self._edges.relative(i, k, P, pred)
+            if innovation_chi2(t_pred, meas, cov_pred + cov_m) > self._gate:
+                self.loop_rejections["innovation"] += 1
+                continue
+            new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score)))
+        accepted = self._consistent(k, new, pred)
+        for h in accepted:
+            self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True)
+        factor_ids = self.backend.update()
+        if not accepted:
+            return
+        poses = self.backend.poses()
+        bad: list[int] = []
+        for h, fid in zip(accepted, factor_ids, strict=True):
+            if edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate:
+                bad.append(fid)
+                self._hyps.remove(h)
+            else:
+                self.graph.add_edge(h.i, h.k, h.meas, h.info)
+                self._edges.add(h.i, h.k, h.meas, h.info)
+                self.loop_closures.append(LoopClosure(h.i, h.k, h.score))
+        if bad:
+            self.backend.remove_factors(bad)
+            self.loop_rejections["residual"] += len(bad)
+            poses = self.backend.poses()
+        self.graph.set_poses(poses)
+        self.poses_version += 1
+
+    def _consistent(self, k: int, new: list[_Hypothesis], pred: np.ndarray) -> list[_Hypothesis]:
+        """Pairwise consistency over the sliding window: the hypotheses of the last
+        ``loop_pcm_window`` nodes (accepted or pending) and the new ones; the pending members
+        of a largest mutually consistent set of at least ``loop_pcm_min`` are accepted (and
+        returned); pending ones that leave the window unaccepted are rejected."""
+        cfg = self.config
+        keep: list[_Hypothesis] = []
+        for h in self._hyps:
+            if k - h.k < cfg.loop_pcm_window:
+                keep.append(h)
+            elif not h.accepted:
+                self.loop_rejections["inconsistent"] += 1
+        self._hyps = keep + new
+        live = {(h.i, h.k) for h in self._hyps}
+        self._pair_cache = {key: v for key, v in self._pair_cache.items() if key[0] in live and key[1] in live}
+        if not new:
+            return []
+        H = self._hyps
+        n = len(H)
+        C = np.eye(n, dtype=bool)
+        for a in range(n):
+            for b in range(a + 1, n):
+                C[a, b] = C[b, a] = (H[a].accepted and H[b].accepted) or self._pair_consistent(H[a], H[b], pred)
+        clique = max_consistent_set(C)
+        if len(clique) < cfg.loop_pcm_min:
+            return []
+        out = [H[c] for c in clique if not H[c].accepted]
+        for h in out:
+            h.accepted = True
+        return out
+
+    def _pair_consistent(self, h1: _Hypothesis, h2: _Hypothesis, pred: np.ndarray) -> bool:
+        """PCM's test for two closures: the cycle through both and the graph between their
+        ends (sequential chains when the nodes are close in time, else the path in the
+        shortest-path tree ``pred`` of the current node; pairs are cached, so a pair is
+        tested when its newer member arrives, which is the current node)."""
+        key = ((h1.i, h1.k), (h2.i, h2.k))
+        cache: dict[tuple[tuple[int, int], tuple[int, int]], bool] = self._pair_cache
+        if key in cache:
+            return cache[key]
+        P = self.graph.poses
+        t_new, c_new = self._relative_between(h1.k, h2.k, P, pred)
+        t_old, c_old = self._relative_between(h1.i, h2.i, P, pred)
+        ok = pair_chi2(h1.meas, h1.cov, h2.meas, h2.cov, t_new, c_new, t_old, c_old) <= self._gate
+        cache[key] = ok
+        return ok
+
+    def _relative_between(self, a: int, b: int, P: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if abs(a - b) <= 4 * self.config.loop_pcm_window:
+            return self._edges.chain_relative(a, b, P)
+        return self._edges.tree_relative(a, b, P, pred)
 
     def finish(self, batch: bool = True) -> None:
         """Final optimisation (one Levenberg-Marquardt run over the whole graph)."""

@@ -75,6 +75,7 @@ class SlamRun:
             rejected_loop_closures=self.slam.n_rejected_loops, optimizations=self.slam.n_optimizations,
             distance_m=round(self.slam.distance, 3), known_area_m2=round(self.grid.known_area, 3),
             elapsed_s=round(self.elapsed_s, 3), max_range_m=self.max_range, beams=int(len(self.slam.angles)),
+            loop_rejections=dict(self.slam.loop_rejections), wide_loop_searches=self.slam.n_wide_searches,
         )
 
 
@@ -94,6 +95,11 @@ class SlamSummary:
     #: the laser: range limit used (m) and beams per scan
     max_range_m: float
     beams: int
+    #: loop-closure matches not kept, by reason (``slamstop.slam.frontend.REJECTION_REASONS``;
+    #: ``rejected_loop_closures`` is their sum)
+    loop_rejections: dict[str, int] = field(default_factory=dict)
+    #: adaptive loop search: matches tried in a window larger than the near one
+    wide_loop_searches: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

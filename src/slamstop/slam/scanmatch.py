@@ -508,7 +508,7 @@ class CorrelativeScanMatcher:
         reference: np.ndarray,
         query: np.ndarray,
         guess: np.ndarray,
-        window_xy: float = 0.3,
+        window_xy: float | tuple[float, float] = 0.3,
         window_theta: float = math.radians(10.0),
         min_score: float = 0.0,
         refine: bool = True,
@@ -519,7 +519,8 @@ class CorrelativeScanMatcher:
 
         Args:
             guess: initial world pose (x, y, theta) of the query scan; the window is centred on it.
-            window_xy: half-size of the translation window (m).
+            window_xy: half-size of the translation window (m), or its (x, y) half sizes
+                along the world axes (a box around an anisotropic uncertainty).
             window_theta: half-size of the angle window (rad).
             min_score: responses below this are not searched (the result is None if nothing
                 in the window reaches it).
@@ -542,7 +543,11 @@ class CorrelativeScanMatcher:
         res = self.resolution
         n_half = int(math.ceil(window_theta / self.angle_resolution))
         dth = np.arange(-n_half, n_half + 1) * self.angle_resolution
-        w = int(math.ceil(window_xy / res))
+        if isinstance(window_xy, tuple):
+            wx_c, wy_c = (int(math.ceil(float(v) / res)) for v in window_xy)
+            w = max(wx_c, wy_c)
+        else:
+            w = wx_c = wy_c = int(math.ceil(window_xy / res))
         ref = np.ascontiguousarray(ref)
         bounds = _bounds(ref)  # the reference's extent, used by the levels, lattice and refinement
         H = self._levels_for(w, len(dth), len(q), ref, q, bounds)
@@ -559,7 +564,7 @@ class CorrelativeScanMatcher:
             ang_pen = np.ones(len(dth))
             k_xy, p_min = 0.0, 1.0
         floor = float(min_score) * (p_min if penalize else 1.0)
-        a, sx, sy, _ = _branch_and_bound(_pyramid(grid, H), ixs, iys, w, w, floor, ang_pen, k_xy, p_min)
+        a, sx, sy, _ = _branch_and_bound(_pyramid(grid, H), ixs, iys, wx_c, wy_c, floor, ang_pen, k_xy, p_min)
         if a < 0:
             return None
         pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])

@@ -1,0 +1,277 @@
+"""Uncertainty-sized loop-closure search and its verification (``loop_search="adaptive"``).
+
+Three pieces, each usable on its own (the front end, :class:`slamstop.slam.GraphSlam`,
+combines them; docs/slam.md states the algorithm and what it over- and under-estimates):
+
+* :class:`EdgeCovariances` keeps the covariance of every graph edge (the inverse of its
+  information, in the tangent space of its end node, plus an unmodelled-drift floor per metre)
+  and gives, for a source node s,
+
+  - :meth:`~EdgeCovariances.translation_bound`: for every node i, an upper bound on the
+    largest eigenvalue of the translational covariance of s relative to i, along the best
+    single path of the graph (a Dijkstra over a scalar, source-dependent edge weight; cheap
+    for all nodes at once), and the shortest-path tree;
+  - :meth:`~EdgeCovariances.path_covariance`: the full 3x3 linearised covariance of the
+    relative pose along one path (first-order propagation with SE(2) adjoints).
+
+* :func:`innovation_chi2`: the normalised innovation squared of a match against the
+  predicted relative pose, for the gate ``chi2 <= chi2_quantile(confidence, 3)``.
+* :func:`pair_chi2` and :func:`max_consistent_set`: pairwise consistency of two closures
+  (the cycle closure 1, path between the new nodes, closure 2 reversed, path between the old
+  nodes must be the identity; Mangelson et al. 2018, "PCM") and the largest mutually
+  consistent set (a maximum clique of the consistency graph).
+
+Conventions: poses are (x, y, theta); a relative pose T_ab = x_a⁻¹ ⊕ x_b; its covariance is
+in the tangent space of b (right perturbation, T_ab ⊕ Exp(ξ)), the frame of GTSAM's
+``BetweenFactorPose2`` and g2o's ``EDGE_SE2`` information.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.stats import chi2 as _chi2
+
+from ..errors import SlamstopError
+from ..graph.se2 import adjoint, between, between_one, compose_one, log_map
+
+__all__ = [
+    "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "chi2_quantile",
+    "propagate", "invert_covariance_frame",
+]
+
+
+def chi2_quantile(confidence: float, dof: int = 3) -> float:
+    """The chi-square quantile: P(chi2_dof <= q) = confidence (e.g. 0.99, 3 dof: 11.34)."""
+    if not (0.0 < confidence < 1.0) or dof < 1:
+        raise SlamstopError(f"confidence must be in (0, 1) and dof >= 1, got {confidence!r}, {dof!r}")
+    return float(_chi2.ppf(confidence, dof))
+
+
+def _adj(t: np.ndarray) -> np.ndarray:
+    """SE(2) adjoint of one pose (scalar math: these run for every closure pair)."""
+    c, s = math.cos(float(t[2])), math.sin(float(t[2]))
+    return np.array([[c, -s, float(t[1])], [s, c, -float(t[0])], [0.0, 0.0, 1.0]])
+
+
+def _inv(t: np.ndarray) -> np.ndarray:
+    c, s = math.cos(float(t[2])), math.sin(float(t[2]))
+    x, y = float(t[0]), float(t[1])
+    return np.array([-c * x - s * y, s * x - c * y, -float(t[2])])
+
+
+def propagate(cov_ab: np.ndarray, t_bc: np.ndarray, cov_bc: np.ndarray) -> np.ndarray:
+    """Covariance of T_ac = T_ab ⊕ T_bc (independent parts), tangent space of c:
+    ``Ad(T_bc⁻¹) Σ_ab Ad(T_bc⁻¹)ᵀ + Σ_bc``."""
+    A = _adj(_inv(np.asarray(t_bc, float)))
+    out: np.ndarray = A @ cov_ab @ A.T + cov_bc
+    return out
+
+
+def invert_covariance_frame(t_ab: np.ndarray, cov_ab: np.ndarray) -> np.ndarray:
+    """Covariance of T_ba = T_ab⁻¹ (tangent space of a) from that of T_ab:
+    ``Ad(T_ab) Σ Ad(T_ab)ᵀ`` (since (T Exp(ξ))⁻¹ = T⁻¹ Exp(-Ad(T) ξ))."""
+    A = _adj(np.asarray(t_ab, float))
+    out: np.ndarray = A @ cov_ab @ A.T
+    return out
+
+
+def innovation_chi2(predicted: np.ndarray, measured: np.ndarray, covariance: np.ndarray) -> float:
+    """Normalised innovation squared ``νᵀ S⁻¹ ν`` of a measured relative pose against the
+    predicted one, ν = Log(predicted⁻¹ ⊕ measured), S = ``covariance`` (prediction plus
+    measurement, tangent space of the end pose)."""
+    nu = log_map(between_one(np.asarray(predicted, float), np.asarray(measured, float)))
+    return float(nu @ np.linalg.solve(np.asarray(covariance, float), nu))
+
+
+def pair_chi2(
+    meas1: np.ndarray, cov1: np.ndarray, meas2: np.ndarray, cov2: np.ndarray,
+    t_new: np.ndarray, cov_new: np.ndarray, t_old: np.ndarray, cov_old: np.ndarray,
+) -> float:
+    """Pairwise consistency of two loop closures i1 -> k1 and i2 -> k2.
+
+    ``meas1`` = T_{i1 k1}, ``meas2`` = T_{i2 k2} (the matches, covariances in the tangent space
+    of k1, k2); ``t_new`` = T_{k1 k2} and ``t_old`` = T_{i1 i2`} from the graph (covariances
+    along a path, tangent spaces of k2 and i2). The pose of k2 in the frame of i1 computed two
+    ways, A = meas1 ⊕ t_new and B = t_old ⊕ meas2, must agree: returns
+    ``eᵀ (Σ_A + Σ_B)⁻¹ e`` with e = Log(A⁻¹ ⊕ B) (chi-square with 3 dof when consistent).
+    """
+    A = compose_one(np.asarray(meas1, float), np.asarray(t_new, float))
+    B = compose_one(np.asarray(t_old, float), np.asarray(meas2, float))
+    SA = propagate(cov1, t_new, cov_new)
+    SB = propagate(cov_old, meas2, cov2)
+    return innovation_chi2(A, B, SA + SB)
+
+
+def max_consistent_set(consistent: np.ndarray) -> list[int]:
+    """A maximum clique of the (symmetric, boolean) consistency matrix: the largest set of
+    hypotheses that are pairwise consistent (Bron-Kerbosch with pivoting; exact, for the few
+    hypotheses of a sliding window). Ties: the clique found first (lowest indices first)."""
+    C = np.asarray(consistent, dtype=bool)
+    n = C.shape[0]
+    nbr = [set(np.flatnonzero(C[v]).tolist()) - {v} for v in range(n)]
+    best: list[int] = []
+
+    def expand(r: list[int], p: set[int], x: set[int]) -> None:
+        nonlocal best
+        if not p and not x:
+            if len(r) > len(best):
+                best = sorted(r)
+            return
+        if len(r) + len(p) <= len(best):
+            return
+        pivot = max(p | x, key=lambda u: len(nbr[u] & p))
+        for v in sorted(p - nbr[pivot]):
+            expand([*r, v], p & nbr[v], x & nbr[v])
+            p = p - {v}
+            x = x | {v}
+
+    expand([], set(range(n)), set())
+    return best
+
+
+class EdgeCovariances:
+    """Covariances of the graph's edges, for relative-pose uncertainty between nodes.
+
+    Args:
+        drift_xy: unmodelled translational variance added per metre of an edge (m²/m).
+        drift_theta: unmodelled heading variance added per metre of an edge (rad²/m).
+
+    Each edge a -> b stores ``inv(information) + diag(drift_xy, drift_xy, drift_theta) * |t_ab|``
+    (tangent space of b). Parallel edges between two nodes keep the more certain one.
+    """
+
+    def __init__(self, drift_xy: float = 0.0, drift_theta: float = 0.0) -> None:
+        if not (drift_xy >= 0 and drift_theta >= 0):
+            raise SlamstopError(f"drift_xy and drift_theta must be >= 0, got {drift_xy!r}, {drift_theta!r}")
+        self.drift_xy = float(drift_xy)
+        self.drift_theta = float(drift_theta)
+        self._n = 0
+        self._ab = np.zeros((64, 2), np.int64)
+        self._cov = np.zeros((64, 3, 3))
+        self._scal = np.zeros((64, 3))     # largest eigenvalue of Σ_tt, Σ_θθ, |Σ_tθ|
+        self._index: dict[tuple[int, int], int] = {}
+
+    @property
+    def n_edges(self) -> int:
+        return self._n
+
+    def add(self, a: int, b: int, measurement: np.ndarray, information: np.ndarray) -> None:
+        """Store edge a -> b (its measurement T_ab and information, tangent space of b)."""
+        cov = np.linalg.inv(np.asarray(information, float))
+        cov = 0.5 * (cov + cov.T)
+        length = float(math.hypot(float(measurement[0]), float(measurement[1])))
+        cov = cov + np.diag([self.drift_xy, self.drift_xy, self.drift_theta]) * length
+        key = (min(a, b), max(a, b))
+        e = self._index.get(key)
+        if e is not None:
+            if np.trace(cov) >= np.trace(self._cov[e]):
+                return
+        else:
+            e = self._n
+            if e == len(self._ab):
+                self._ab = np.concatenate([self._ab, np.zeros_like(self._ab)])
+                self._cov = np.concatenate([self._cov, np.zeros_like(self._cov)])
+                self._scal = np.concatenate([self._scal, np.zeros_like(self._scal)])
+            self._index[key] = e
+            self._n += 1
+        self._ab[e] = (a, b)
+        self._cov[e] = cov
+        lam = float(np.linalg.eigvalsh(cov[:2, :2])[-1])
+        self._scal[e] = (max(lam, 0.0), max(float(cov[2, 2]), 0.0), math.hypot(cov[0, 2], cov[1, 2]))
+
+    def translation_bound(self, source: int, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(var, pred)`` for every node i: ``var[i]`` bounds the largest eigenvalue of the
+        translational covariance of ``source`` relative to i along the graph's best single
+        path, ``pred[i]`` the next node from i on that path towards ``source`` (negative at
+        the source and for unreachable nodes, whose ``var`` is inf).
+
+        A perturbation (δt, δθ) of edge a -> b (tangent space of b) moves the source's
+        position by ``R_b δt + δθ J (p_s - p_b)`` whichever way the path crosses the edge, so its
+        variance in any direction is at most ``λ_max(Σ_tt) + 2 d |Σ_tθ| + d² Σ_θθ`` with
+        d = |p_s - p_b| at the current estimate; independent edges add, and the largest
+        eigenvalue of a sum is at most the sum of the largest eigenvalues.
+        """
+        P = np.asarray(poses, float)
+        n = len(P)
+        if self._n == 0:
+            var = np.full(n, np.inf)
+            var[source] = 0.0
+            return var, np.full(n, -9999, np.int64)
+        a, b = self._ab[: self._n, 0], self._ab[: self._n, 1]
+        lam, vth, cross = self._scal[: self._n].T
+        d = np.hypot(P[b, 0] - P[source, 0], P[b, 1] - P[source, 1])
+        w = lam + 2.0 * d * cross + d * d * vth + 1e-15   # > 0: csgraph drops explicit zeros
+        G = csr_matrix((w, (a, b)), shape=(n, n))
+        dist, pred = dijkstra(G, directed=False, indices=np.array([source], np.int64), return_predecessors=True)
+        return np.asarray(dist[0], float), np.asarray(pred[0], np.int64)
+
+    def path_covariance(self, path: Sequence[int] | np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """3x3 covariance of T_{path[0] path[-1]} composed along ``path`` (consecutive nodes
+        joined by stored edges), first order, edges independent, linearised at ``poses``;
+        tangent space of the last node: ``Σ = Σ_e Ad(T_{n_e,last}⁻¹) Σ_e Ad(T_{n_e,last}⁻¹)ᵀ``
+        with n_e the node where edge e arrives on the path and Σ_e its covariance there."""
+        P = np.asarray(poses, float)
+        nodes = np.asarray(path, np.int64).reshape(-1)
+        if len(nodes) < 2:
+            return np.zeros((3, 3))
+        c, nxt = nodes[:-1], nodes[1:]
+        e = np.empty(len(c), np.int64)
+        for t, (u, v) in enumerate(zip(c.tolist(), nxt.tolist(), strict=True)):
+            idx = self._index.get((min(u, v), max(u, v)))
+            if idx is None:
+                raise SlamstopError(f"no edge between nodes {u} and {v}")
+            e[t] = idx
+        ce = self._cov[e].copy()
+        rev = self._ab[e, 0] != c
+        if np.any(rev):   # edge runs nxt -> c: its inverse, in the tangent space of nxt
+            A = adjoint(between(P[nxt[rev]], P[c[rev]]))
+            ce[rev] = A @ ce[rev] @ np.swapaxes(A, -1, -2)
+        A = adjoint(between(P[nodes[-1]], P[nxt]))     # Ad(T_{n, last}⁻¹)
+        cov = np.einsum("mij,mjk,mlk->il", A, ce, A)
+        out: np.ndarray = 0.5 * (cov + cov.T)
+        return out
+
+    def relative(self, i: int, k: int, poses: np.ndarray,
+                 pred: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(T_ik, Σ_ik)``: the estimated pose of k in the frame of i and its covariance along
+        the best path (``pred``: the tree of :meth:`translation_bound` from source k, computed
+        when not given)."""
+        if pred is None:
+            _, pred = self.translation_bound(k, poses)
+        path = [int(i)]
+        while path[-1] != k:
+            nxt = int(pred[path[-1]])
+            if nxt < 0 or len(path) > len(pred):
+                raise SlamstopError(f"nodes {i} and {k} are not connected")
+            path.append(nxt)
+        P = np.asarray(poses, float)
+        return between(P[i], P[k]), self.path_covariance(path, P)
+
+    def tree_relative(self, a: int, b: int, poses: np.ndarray, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(T_ab, Σ_ab)`` along the path between a and b in a shortest-path tree (``pred``
+        of :meth:`translation_bound`): up from a and from b to their first common node."""
+        up_a = [int(a)]
+        while pred[up_a[-1]] >= 0:
+            up_a.append(int(pred[up_a[-1]]))
+        pos = {v: t for t, v in enumerate(up_a)}
+        up_b = [int(b)]
+        while up_b[-1] not in pos:
+            nxt = int(pred[up_b[-1]])
+            if nxt < 0:
+                raise SlamstopError(f"nodes {a} and {b} are not connected")
+            up_b.append(nxt)
+        path = up_a[: pos[up_b[-1]] + 1] + up_b[-2::-1]
+        P = np.asarray(poses, float)
+        return between_one(P[a], P[b]), self.path_covariance(path, P)
+
+    def chain_relative(self, a: int, b: int, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(T_ab, Σ_ab)`` along the sequential chain a, a±1, ..., b (every consecutive pair
+        of nodes has an edge: the cheap path between nodes close in time)."""
+        step = 1 if b >= a else -1
+        P = np.asarray(poses, float)
+        return between(P[a], P[b]), self.path_covariance(np.arange(a, b + step, step), P)
