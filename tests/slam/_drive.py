@@ -33,10 +33,36 @@ def ring_world(resolution: float = 0.05) -> World:
     return World(occ, resolution, (x0, y0), start=(-5.5, -4.5, 0.0), name="ring")
 
 
-def loop_path(laps: float, step: float = 0.05) -> np.ndarray:
-    """True poses every ``step`` m around the rectangle x = +-5.5, y = +-4.5 (counter-clockwise),
-    with rounded corners."""
-    corners = np.array([(-5.5, -4.5), (5.5, -4.5), (5.5, 4.5), (-5.5, 4.5)])
+def dark_hall_world(resolution: float = 0.05) -> World:
+    """A 3 m wide ring corridor around the rectangle x = +-6, y = +-4 (path length 40 m), with
+    clutter on the walls, whose bottom-right corner opens into a 12 x 12 m hall: while the
+    robot crosses it and turns there, nothing is within the 5 m laser's reach (matching fails,
+    the edges are odometry only, and the odometry's heading error there is never observed)."""
+    x0, y0, x1, y1 = -9.0, -12.0, 14.0, 7.0
+    nx, ny = int(round((x1 - x0) / resolution)), int(round((y1 - y0) / resolution))
+    occ = np.zeros((ny, nx), dtype=bool)
+
+    def block(a: float, b: float, c: float, d: float, value: bool = True) -> None:
+        occ[int((b - y0) / resolution) : int(math.ceil((d - y0) / resolution)),
+            int((a - x0) / resolution) : int(math.ceil((c - x0) / resolution))] = value
+
+    block(x0, y0, x1, y1)                       # solid, then carve the free space
+    block(-7.5, -5.5, 7.5, 5.5, False)          # the ring's outer walls
+    block(-4.5, -2.5, 4.5, 2.5)                 # the inner block
+    block(0.5, -11.0, 12.5, 1.5, False)         # the dark hall (cuts the block's corner)
+    for b in [(-7.5, 2.0, -6.9, 2.8), (-7.5, -1.0, -7.0, 0.2), (-5.1, -2.0, -4.5, -1.4), (-7.5, -4.6, -6.8, -4.0),
+              (-3.0, -5.5, -2.2, -4.9), (-1.5, -3.1, -0.9, -2.5), (-3.0, 4.9, -2.2, 5.5), (-0.5, 2.5, 0.1, 3.2),
+              (2.5, 4.8, 3.3, 5.5), (6.9, 3.0, 7.5, 3.8), (4.5, 2.0, 5.0, 1.5 + 1.0), (-5.5, 2.5, -5.0, 3.0)]:
+        block(*b)
+    return World(occ, resolution, (x0, y0), start=(-6.0, -4.0, 0.0), name="dark_hall")
+
+
+def loop_path(laps: float, step: float = 0.05,
+              corners: tuple[tuple[float, float], ...] = ((-5.5, -4.5), (5.5, -4.5), (5.5, 4.5), (-5.5, 4.5)),
+              ) -> np.ndarray:
+    """True poses every ``step`` m around a rectangle (default x = +-5.5, y = +-4.5;
+    counter-clockwise from the first corner), with rounded corners."""
+    corners = np.array(corners)
     pts = []
     for k in range(4):
         a, b = corners[k], corners[(k + 1) % 4]
@@ -56,8 +82,9 @@ def loop_path(laps: float, step: float = 0.05) -> np.ndarray:
 
 
 def drive(world: World, truth: np.ndarray, rng: np.random.Generator, scan_every: int = 2,
-          noise: OdometryNoise | None = None, laser: Laser | None = None):
-    """Noisy odometry along ``truth`` and a scan every ``scan_every`` poses.
+          noise: OdometryNoise | None = None, laser: Laser | None = None, turn_scale: float = 1.0):
+    """Noisy odometry along ``truth`` and a scan every ``scan_every`` poses (``turn_scale``:
+    the odometry's rotations are the true ones times this, a wheel-base calibration error).
 
     Returns (truth at scans, odometry at scans, ranges, hits, laser angles)."""
     noise = noise or OdometryNoise(alpha1=0.05, alpha2=0.02, alpha3=0.01, alpha4=0.001)
@@ -65,6 +92,8 @@ def drive(world: World, truth: np.ndarray, rng: np.random.Generator, scan_every:
     odom = [truth[0].copy()]
     for k in range(1, len(truth)):
         inc = between(truth[k - 1], truth[k])
+        if turn_scale != 1.0:
+            inc[2] *= turn_scale
         odom.append(compose(odom[-1], noise.sample(inc, rng)))
     odom = np.array(odom)
     idx = np.arange(0, len(truth), scan_every)

@@ -1,0 +1,278 @@
+"""Adaptive loop search (slam/loops.py and GraphSlam's adaptive mode): the relative-pose
+uncertainty against GTSAM's marginals and hand computations, the search region, the
+Mahalanobis gate, pairwise consistency, a false closure rejected, and a loop whose drift
+only the uncertainty-sized search closes."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from slamstop.errors import ConfigError, SlamstopError
+from slamstop.graph.se2 import adjoint, between, compose, inverse
+from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory
+from slamstop.slam.frontend import REJECTION_REASONS, _Hypothesis
+from slamstop.slam.loops import (
+    EdgeCovariances,
+    chi2_quantile,
+    innovation_chi2,
+    max_consistent_set,
+    pair_chi2,
+)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _drive import ate_rmse, dark_hall_world, drive, loop_path, ring_world
+
+
+def _chain(n: int, step: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, EdgeCovariances]:
+    """Poses of a chain of n nodes with constant increment ``step`` and its edge store."""
+    P = [np.zeros(3)]
+    for _ in range(n - 1):
+        P.append(compose(P[-1], step))
+    store = EdgeCovariances()
+    for a in range(n - 1):
+        store.add(a, a + 1, step, np.linalg.inv(cov))
+    return np.array(P), store
+
+
+def test_path_covariance_is_gtsams_relative_marginal() -> None:
+    # a curved chain with correlated edge noise: the propagated covariance of T_ik equals the
+    # covariance of between(x_i, x_k) from GTSAM's joint marginal (first order, a tree)
+    step = np.array([0.4, 0.05, 0.12])
+    L = np.array([[0.03, 0.0, 0.0], [0.01, 0.02, 0.0], [0.004, -0.002, 0.01]])
+    cov = L @ L.T
+    n = 12
+    P, store = _chain(n, step, cov)
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(0, 0, 0), gtsam.noiseModel.Diagonal.Sigmas(np.full(3, 1e-4))))
+    for a in range(n - 1):
+        graph.add(gtsam.BetweenFactorPose2(a, a + 1, gtsam.Pose2(*step), gtsam.noiseModel.Gaussian.Covariance(cov)))
+    for a in range(n):
+        values.insert(a, gtsam.Pose2(*P[a]))
+    marg = gtsam.Marginals(graph, values)
+    for i, k in [(2, 9), (0, 11), (5, 6)]:
+        J = marg.jointMarginalCovariance([i, k]).fullMatrix()
+        T = between(P[i], P[k])
+        H = np.hstack([-adjoint(inverse(T)), np.eye(3)])
+        expect = H @ J @ H.T
+        t, got = store.relative(i, k, P)
+        np.testing.assert_allclose(t, T, atol=1e-12)
+        np.testing.assert_allclose(got, expect, rtol=1e-6, atol=1e-12)
+        # the reverse direction: the inverse pose's covariance
+        _, back = store.relative(k, i, P)
+        A = adjoint(T)
+        np.testing.assert_allclose(back, A @ expect @ A.T, rtol=1e-6, atol=1e-12)
+
+
+def test_translation_bound_by_hand_and_as_a_bound() -> None:
+    # a straight chain along x, edges 1 m, cov diag(st^2, st^2, sth^2): from source k the
+    # bound at node i is sum over edges (a, a+1) of st^2 + (k - (a+1))^2 sth^2
+    st, sth, n = 0.05, 0.02, 10
+    P, store = _chain(n, np.array([1.0, 0.0, 0.0]), np.diag([st**2, st**2, sth**2]))
+    k = n - 1
+    var, pred = store.translation_bound(k, P)
+    for i in range(n):
+        expect = sum(st**2 + (k - (a + 1)) ** 2 * sth**2 for a in range(i, k))
+        assert var[i] == pytest.approx(expect, rel=1e-9, abs=1e-12)
+    assert list(pred[:k]) == list(range(1, k + 1))
+    # it bounds the largest eigenvalue of the exact translational covariance (here: the
+    # lateral variance st^2 (k - i) + sth^2 sum d^2 is the largest; equal up to rounding)
+    for i in range(k):
+        _, C = store.relative(i, k, P, pred)
+        assert np.linalg.eigvalsh(C[:2, :2])[-1] <= var[i] * (1 + 1e-9)
+    # a loop closure gives a shorter path: the far end of a closed ring is certain again
+    store.add(0, k, between(P[0], P[k]), np.linalg.inv(np.diag([1e-4, 1e-4, 1e-6])))
+    var2, _ = store.translation_bound(k, P)
+    assert var2[0] < 1e-3 < var[0] and var2[1] < var[1]
+    # drift floor: per metre of each edge
+    floor = EdgeCovariances(drift_xy=0.01, drift_theta=0.0)
+    floor.add(0, 1, np.array([2.0, 0.0, 0.0]), np.linalg.inv(np.diag([1e-4, 1e-4, 1e-6])))
+    v, _ = floor.translation_bound(1, P[:2])
+    assert v[0] == pytest.approx(1e-4 + 0.02, rel=1e-6)
+    with pytest.raises(SlamstopError, match="no edge between nodes 0 and 5"):
+        store.path_covariance([0, 5], P)
+    with pytest.raises(SlamstopError, match="drift_xy and drift_theta must be >= 0"):
+        EdgeCovariances(drift_xy=-1.0)
+
+
+def test_search_region_and_window_grow_with_the_uncertainty() -> None:
+    cfg = SlamConfig(loop_search="adaptive")
+    s = GraphSlam(np.linspace(-math.pi / 2, math.pi / 2, 5), cfg)
+    # hand-made covariance (tangent space of the new node at heading 90 deg): sigma 0.5 m
+    # along its own x (the world's y), 0.1 m across, 2 deg: the window is 3 sigma per world axis
+    cov = np.diag([0.5**2, 0.1**2, math.radians(2.0) ** 2])
+    wx, wy, wth = s._adaptive_window(cov, math.pi / 2)
+    assert wx == pytest.approx(max(0.3, cfg.loop_near_window_xy)) and wy == pytest.approx(1.5)
+    assert wth == pytest.approx(max(math.radians(6.0), cfg.loop_near_window_theta))
+    # the caps
+    wx, wy, wth = s._adaptive_window(np.diag([100.0, 100.0, 4.0]), 0.0)
+    assert (wx, wy, wth) == (cfg.loop_max_window_xy, cfg.loop_max_window_xy, cfg.loop_max_window_theta)
+    # at least the near window
+    wx, wy, wth = s._adaptive_window(np.zeros((3, 3)), 0.3)
+    assert (wx, wy, wth) == (cfg.loop_near_window_xy, cfg.loop_near_window_xy, cfg.loop_near_window_theta)
+
+
+def test_mahalanobis_gate_by_hand() -> None:
+    assert chi2_quantile(0.99, 3) == pytest.approx(11.3449, abs=1e-3)
+    assert chi2_quantile(0.95, 1) == pytest.approx(3.8415, abs=1e-3)
+    S = np.diag([0.1**2, 0.2**2, math.radians(1.0) ** 2])
+    pred = np.array([2.0, 1.0, 0.5])
+    # innovation (0.3, 0, 0) in the frame of the predicted pose: (0.3 / 0.1)^2 = 9
+    assert innovation_chi2(pred, compose(pred, np.array([0.3, 0.0, 0.0])), S) == pytest.approx(9.0, rel=1e-9)
+    # 2 deg of rotation with 1 deg sigma: 4 (+ the small translation of the SE(2) log)
+    d = innovation_chi2(pred, compose(pred, np.array([0.0, 0.0, math.radians(2.0)])), S)
+    assert d == pytest.approx(4.0, rel=1e-6)
+    assert innovation_chi2(pred, compose(pred, np.array([0.2, 0.4, 0.0])), S) == pytest.approx(8.0, rel=1e-9)
+    with pytest.raises(SlamstopError, match=r"confidence must be in \(0, 1\)"):
+        chi2_quantile(1.0)
+
+
+def test_pairwise_consistency_by_hand() -> None:
+    # true poses: old nodes i1, i2, new nodes k1, k2 (the same place, revisited)
+    xi1, xi2 = np.array([0.0, 0.0, 0.0]), np.array([0.5, 0.1, 0.2])
+    xk1, xk2 = np.array([0.2, 0.3, 1.0]), np.array([0.6, 0.5, 1.3])
+    m1, m2 = between(xi1, xk1), between(xi2, xk2)
+    c_m = np.diag([0.01**2, 0.01**2, math.radians(0.5) ** 2])
+    c_path = np.diag([0.02**2, 0.02**2, math.radians(1.0) ** 2])
+    t_new, t_old = between(xk1, xk2), between(xi1, xi2)
+    assert pair_chi2(m1, c_m, m2, c_m, t_new, c_path, t_old, c_path) == pytest.approx(0.0, abs=1e-18)
+    gate = chi2_quantile(0.99, 3)
+    # the second match 0.3 m off (a wrong match): inconsistent; 1 cm off: consistent
+    wrong = compose(m2, np.array([0.3, 0.0, 0.0]))
+    assert pair_chi2(m1, c_m, wrong, c_m, t_new, c_path, t_old, c_path) > 5 * gate
+    near = compose(m2, np.array([0.01, 0.0, 0.0]))
+    assert pair_chi2(m1, c_m, near, c_m, t_new, c_path, t_old, c_path) < 1.0
+    # maximum clique of a hand-made consistency graph: {0, 2, 3} (1 and 4 are each
+    # consistent with one member only)
+    C = np.eye(5, dtype=bool)
+    for a, b in [(0, 2), (0, 3), (2, 3), (1, 0), (4, 3)]:
+        C[a, b] = C[b, a] = True
+    assert max_consistent_set(C) == [0, 2, 3]
+    assert max_consistent_set(np.eye(3, dtype=bool)) == [0]
+    assert max_consistent_set(np.ones((4, 4), dtype=bool)) == [0, 1, 2, 3]
+
+
+def test_adaptive_settings_are_validated() -> None:
+    with pytest.raises(ConfigError, match=r"slam.loop_search must be one of"):
+        SlamConfig(loop_search="wide")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"slam.loop_gate_confidence must be a number in \(0, 1\), got 1"):
+        SlamConfig(loop_gate_confidence=1.0)
+    with pytest.raises(ConfigError, match=r"slam.loop_pcm_min must be an integer >= 1, got 0"):
+        SlamConfig(loop_pcm_min=0)
+    with pytest.raises(ConfigError, match=r"slam.loop_drift_xy must be a finite number >= 0"):
+        SlamConfig(loop_drift_xy=-1e-3)
+
+
+def _run(T, odom, R, H, ang, config, stop_at=None):
+    s = GraphSlam(ang, config)
+    scan_node = []
+    for k in range(len(T) if stop_at is None else stop_at):
+        s.add_scan(odom[k], R[k], H[k], time=0.1 * k)
+        scan_node.append(s.n_nodes - 1)
+    if stop_at is None:
+        s.finish()
+    est = interpolate_trajectory(s.graph.poses, s.node_odometry, np.array(scan_node), odom[: len(scan_node)])
+    return s, est
+
+
+def _node_truth(s: GraphSlam, odom: np.ndarray, T: np.ndarray) -> np.ndarray:
+    return T[[int(np.flatnonzero(np.abs(odom - s.nodes[k].odom).sum(axis=1) < 1e-12)[0]) for k in range(s.n_nodes)]]
+
+
+def _closure_errors(s: GraphSlam, odom: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(n, 2) error of every accepted closure against the truth: metres, degrees."""
+    NT = _node_truth(s, odom, T)
+    g = s.graph
+    out = []
+    for e in np.flatnonzero(g.is_loop_closure):
+        d = between(between(NT[g.edge_i[e]], NT[g.edge_j[e]]), g.measurements[e])
+        out.append((math.hypot(d[0], d[1]), abs(math.degrees(d[2]))))
+    return np.array(out).reshape(-1, 2)
+
+
+@pytest.fixture(scope="module")
+def dark_drive():
+    # 1.3 laps of a 40 m ring; the odometry turns 20 % too far (wheel-base error) and the
+    # robot crosses a dark hall, where the scans see nothing, at the first corner
+    world = dark_hall_world()
+    truth = loop_path(1.3, corners=((-6.0, -4.0), (6.0, -4.0), (6.0, 4.0), (-6.0, 4.0)))
+    return drive(world, truth, np.random.default_rng(3), turn_scale=1.2)
+
+
+def test_drift_beyond_the_fixed_window_is_closed_by_the_adaptive_search(dark_drive) -> None:
+    T, odom, R, H, ang = dark_drive
+    assert np.count_nonzero(~H.any(axis=1)) > 100          # the dark hall: scans without a return
+    # the drift at the first revisit of the start, before any closure: measured 3.69 m
+    back = next(k for k in range(len(T) // 2, len(T)) if np.hypot(*(T[k, :2] - T[0, :2])) < 0.5)
+    _, est0 = _run(T, odom, R, H, ang, SlamConfig(loop_max_per_node=0), stop_at=back + 1)
+    drift = float(np.hypot(*(est0[-1, :2] - T[back, :2])))
+    assert drift > 3.0 and drift == pytest.approx(3.69, abs=0.05)
+    # today's fixed window (1.5 m, 15 deg) does not close it
+    sf, estf = _run(T, odom, R, H, ang, SlamConfig())
+    assert sf.graph.n_loop_closures == 0 and ate_rmse(estf, T) > 1.0
+    # the uncertainty-sized search does, and every accepted closure is right
+    sa, esta = _run(T, odom, R, H, ang, SlamConfig(loop_search="adaptive"))
+    assert ate_rmse(esta, T) <= 0.10
+    assert sa.graph.n_loop_closures >= 10 and sa.n_wide_searches > 0
+    err = _closure_errors(sa, odom, T)
+    assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
+    assert set(sa.loop_rejections) == set(REJECTION_REASONS)
+    assert sa.n_rejected_loops == sum(sa.loop_rejections.values())
+
+
+@pytest.fixture(scope="module")
+def ring_drive():
+    return drive(ring_world(), loop_path(1.4), np.random.default_rng(2))
+
+
+def test_adaptive_search_on_the_ordinary_loop(ring_drive) -> None:
+    T, odom, R, H, ang = ring_drive
+    s, est = _run(T, odom, R, H, ang, SlamConfig(loop_search="adaptive"))
+    assert ate_rmse(est, T) < 0.10 and s.graph.n_loop_closures >= 10
+    err = _closure_errors(s, odom, T)
+    assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
+
+
+def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_drive) -> None:
+    """A wrong match that looks good (offset 0.6 m and 8 deg, within the window and the gate
+    of a large uncertainty) arrives between right ones, as in a turn on the spot; and alone,
+    without partners. It is never accepted; the right ones are."""
+    T, odom, R, H, ang = ring_drive
+    cfg = SlamConfig(loop_search="adaptive")
+    s, _ = _run(T, odom, R, H, ang, cfg, stop_at=300)
+    NT = _node_truth(s, odom, T)
+    k0 = s.n_nodes - 1
+    c_m = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
+
+    def hyp(i: int, k: int, offset: np.ndarray | None = None) -> _Hypothesis:
+        meas = between(NT[i], NT[k])
+        if offset is not None:
+            meas = compose(meas, offset)
+        return _Hypothesis(i, k, meas, np.linalg.inv(c_m), c_m, 0.8)
+
+    bad = np.array([0.6, 0.0, math.radians(8.0)])
+    s._hyps = []
+    got = s._consistent(k0, [hyp(10, k0 - 3)], np.zeros(0, np.int64))
+    assert got == []                                      # one closure waits for a partner
+    got = s._consistent(k0, [hyp(11, k0 - 2, bad)], np.zeros(0, np.int64))
+    assert got == []                                      # the wrong one is not that partner
+    got = s._consistent(k0, [hyp(12, k0 - 1)], np.zeros(0, np.int64))
+    assert sorted((h.i, h.k) for h in got) == [(10, k0 - 3), (12, k0 - 1)]
+    got = s._consistent(k0, [hyp(13, k0)], np.zeros(0, np.int64))
+    assert [(h.i, h.k) for h in got] == [(13, k0)]
+    # the wrong one leaves the window unaccepted: counted as inconsistent
+    before = s.loop_rejections["inconsistent"]
+    s._consistent(k0 + cfg.loop_pcm_window, [], np.zeros(0, np.int64))
+    assert s.loop_rejections["inconsistent"] == before + 1
+    # alone (no right closure nearby) a wrong match is never accepted either
+    s._hyps = []
+    assert s._consistent(k0, [hyp(40, k0, bad)], np.zeros(0, np.int64)) == []
+    before = s.loop_rejections["inconsistent"]
+    s._consistent(k0 + cfg.loop_pcm_window, [], np.zeros(0, np.int64))
+    assert s.loop_rejections["inconsistent"] == before + 1
