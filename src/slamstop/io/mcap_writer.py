@@ -8,8 +8,8 @@ is written under a temporary name beside the target and renamed into place by
 exception inside ``with``, removes it).
 
 The messages are the standard ones: ``sensor_msgs/msg/LaserScan``, ``nav_msgs/msg/Odometry``,
-``geometry_msgs/msg/PoseStamped`` and ``tf2_msgs/msg/TFMessage`` (``/tf``; ``/tf_static`` with the transient-local QoS that
-``ros2 bag play`` needs for it). Poses are planar ``(x, y, yaw)``; stamps are integer
+``geometry_msgs/msg/PoseStamped`` and ``tf2_msgs/msg/TFMessage`` (``/tf``; ``/tf_static`` with
+the transient-local QoS that ``ros2 bag play`` needs for it). Poses are planar ``(x, y, yaw)``; stamps are integer
 nanoseconds, and each message is logged at its header stamp, so playback follows the robot's
 clock. Needs the ``bags`` extra (``pip install 'slamstop[bags]'``: ``rosbags`` serialises the
 messages, ``mcap`` writes the file).
