@@ -452,9 +452,52 @@ def _run_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_export(sub: Subparsers) -> None:
+    p = sub.add_parser("export", help="a run folder as a Foxglove-ready ROS 2 MCAP file (map, graph markers, "
+                       "trajectory, scans, status per step)",
+                       description="Write a run folder of `slamstop explore` (or `slamstop slam`) as ROS 2 messages "
+                       "on the run's clock: /map, /slamstop/graph, /slamstop/trajectory, /scan, /slamstop/status "
+                       "(docs/bags.md). An exploration is re-run from its config.yaml for the per-step messages and "
+                       "checked against its steps.jsonl.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="run folder of slamstop explore or slamstop slam")
+    p.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    p.add_argument("--no-rerun", dest="rerun", action="store_false",
+                   help="do not re-run an exploration: the status of every step, and the final map, graph and "
+                   "trajectory only (always so for slamstop slam folders)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=_run_export)
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    import json
+
+    from tqdm import tqdm
+
+    from .bench.export import export_run
+    from .stopping import StepRecord
+
+    bar = tqdm(unit="step", desc="export", disable=not sys.stderr.isatty(), leave=False)
+
+    def progress(record: StepRecord) -> None:
+        bar.update(1)
+
+    try:
+        summary = export_run(args.run_dir, args.out, rerun=args.rerun, progress=progress)
+    finally:
+        bar.close()
+    if args.json:
+        print(json.dumps(summary.to_dict()))
+        return 0
+    how = "re-ran the exploration, every step as in steps.jsonl" if summary.rerun else "from the folder's files"
+    print(f"wrote {summary.path}: {summary.steps} steps of a slamstop {summary.kind} run ({how})")
+    for topic, n in summary.messages.items():
+        print(f"  {topic}: {n}")
+    return 0
+
+
 _COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
-    _add_study, _add_config,
+    _add_study, _add_config, _add_export,
 ]
 
 
