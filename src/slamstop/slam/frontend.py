@@ -14,6 +14,10 @@
 * Verification: response >= ``loop_min_score`` and translational standard deviation <=
   ``loop_max_sigma``; then, after the optimisation the closure triggers, a consistency check:
   a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again.
+* ``loop_search="adaptive"``: the candidate region and the window come from the uncertainty
+  of the relative pose (:mod:`slamstop.slam.loops`), each match is gated against the
+  prediction (Mahalanobis) and accepted only in a pairwise-consistent set (PCM); rejections
+  are counted by reason (``loop_rejections``). The default ``"fixed"`` is the search above.
 * Back end: :class:`~slamstop.slam.backend.GtsamBackend` (ISAM2, robust loop factors).
 
 The graph is exposed as a :class:`slamstop.graph.PoseGraph` (``GraphSlam.graph``) whose poses
