@@ -215,6 +215,13 @@ class _Bag:
         with contextlib.suppress(*self.errors):
             self.reader.close()
 
+    def msgcount(self, topic: str) -> int:
+        """The number of messages on ``topic`` the bag's index or summary states (0 if unknown)."""
+        try:
+            return sum(int(c.msgcount or 0) for c in self.reader.connections if c.topic == topic)
+        except (AttributeError, TypeError, ValueError):
+            return 0
+
     def messages(self, topics: Iterable[str]) -> Iterable[tuple[str, int, Any]]:
         """(topic, index on that topic, message) of ``topics``, in the bag's order."""
         wanted = set(topics)
@@ -434,6 +441,41 @@ def _check_coverage(times: np.ndarray, stamps: np.ndarray, max_gap_ns: int, what
                              f"data (max_gap {max_gap_ns / _NS:g} s)")
 
 
+class _Rows:
+    """Scan rows (ranges, hits) written into two preallocated arrays as the scans are decoded.
+
+    Sized by the bag's own message count of the scan topic (its index or summary), doubled if
+    more come; so the reader holds the output arrays and nothing per scan beside them (a list of
+    per-scan arrays stacked at the end would hold the output three times at the peak).
+    """
+
+    def __init__(self, expected: int) -> None:
+        self.expected = max(int(expected), 1)
+        self.n = 0
+        self.ranges = np.zeros((0, 0))
+        self.hits = np.zeros((0, 0), dtype=bool)
+
+    def append(self, r: np.ndarray, h: np.ndarray) -> None:
+        if self.n == len(self.ranges):
+            cap = max(self.expected, 2 * len(self.ranges))
+            ranges, hits = np.empty((cap, len(r))), np.empty((cap, len(r)), dtype=bool)
+            if self.n:
+                ranges[: self.n], hits[: self.n] = self.ranges[: self.n], self.hits[: self.n]
+            self.ranges, self.hits = ranges, hits
+        self.ranges[self.n] = r
+        self.hits[self.n] = h
+        self.n += 1
+
+    def arrays(self, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rows in ``order`` (no copy when they are in order and the buffer is full)."""
+        ranges, hits = self.ranges[: self.n], self.hits[: self.n]
+        if not np.array_equal(order, np.arange(self.n)):
+            return ranges[order], hits[order]
+        if self.n < len(self.ranges):
+            return ranges.copy(), hits.copy()
+        return ranges, hits
+
+
 # ---------------------------------------------------------------------------- the reader
 def _pick(topics: dict[str, str], msgtype: str, given: str | None, what: str, option: str,
           allowed: Sequence[str] | None = None) -> str | None:
@@ -533,8 +575,7 @@ def _read(bag: _Bag, max_range: float | None, scan_topic: str | None, odom_topic
     # one pass: scans, odometry, tf
     limit = math.inf if max_range is None else float(max_range)
     stamps: list[int] = []
-    rows: list[np.ndarray] = []
-    hit_rows: list[np.ndarray] = []
+    rows = _Rows(bag.msgcount(scan))
     frames: set[str] = set()
     geometry: _Geometry | None = None
     odom_t: list[int] = []
@@ -560,8 +601,7 @@ def _read(bag: _Bag, max_range: float | None, scan_topic: str | None, odom_topic
                     raise ValueError(f"range_max is {float(msg.range_max)}: give max_range (--max-range)")
                 r, h = _scan_ranges(msg, limit)
                 stamps.append(_stamp(msg.header))
-                rows.append(r)
-                hit_rows.append(h)
+                rows.append(r, h)
                 frames.add(_frame(msg.header.frame_id))
             elif topic == odom and not use_tf:
                 q = msg.pose.pose.orientation
@@ -586,8 +626,7 @@ def _read(bag: _Bag, max_range: float | None, scan_topic: str | None, odom_topic
     t_scan = np.asarray(stamps, dtype=np.int64)
     order = np.argsort(t_scan, kind="stable")
     t_scan = t_scan[order]
-    ranges = np.vstack(rows)[order]
-    hits = np.vstack(hit_rows)[order]
+    ranges, hits = rows.arrays(order)
     angles = geometry.angles()
     if geometry.angle_increment < 0:  # clockwise beams: turn round so the angles increase
         angles, ranges, hits = angles[::-1].copy(), ranges[:, ::-1].copy(), hits[:, ::-1].copy()
