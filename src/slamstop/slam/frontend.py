@@ -52,8 +52,9 @@ __all__ = ["SlamConfig", "GraphSlam", "LoopClosure", "REJECTION_REASONS"]
 #: ``loop_max_sigma``), ``innovation`` (adaptive: Mahalanobis test against the predicted
 #: relative pose), ``inconsistent`` (adaptive: left the consistency window without a
 #: pairwise-consistent set of ``loop_pcm_min`` closures), ``residual`` (chi2 after the
-#: optimisation above ``loop_chi2_gate``)
-REJECTION_REASONS = ("ambiguous", "innovation", "inconsistent", "residual")
+#: optimisation above ``loop_chi2_gate``), ``solver`` (the back end could not solve the graph
+#: with it and dropped it: :meth:`GtsamBackend.update`)
+REJECTION_REASONS = ("ambiguous", "innovation", "inconsistent", "residual", "solver")
 
 # coarse levels of the branch and bound for the adaptive (large) loop windows: 2^8 cells =
 # 5 m blocks at 2 cm, so a 15 m window has few roots; the matcher picks fewer when cheaper
@@ -283,7 +284,7 @@ class GraphSlam:
     def _close_loops(self, k: int) -> None:
         cfg = self.config
         chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
-        added: list[tuple[int, np.ndarray, np.ndarray, float]] = []
+        added: list[tuple[int, np.ndarray, np.ndarray, float, int]] = []
         pose_k = self.graph.poses[k].copy()
         for chain in chains:
             ref, nrm = self._reference(chain)
@@ -312,15 +313,19 @@ class GraphSlam:
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
             meas = between(P[i], m.pose)
             info = _sym(np.linalg.inv(covariance_in_body_frame(m.covariance, m.pose[2])))
-            self.backend.add_edge(i, k, meas, info, loop=True)
-            added.append((i, meas, info, m.score))
-        factor_ids = self.backend.update()
+            fid = self.backend.add_edge(i, k, meas, info, loop=True)
+            added.append((i, meas, info, m.score, fid))
+        live = set(self.backend.update())
+        self.loop_rejections["solver"] += sum(a[4] not in live for a in added)
+        added = [a for a in added if a[4] in live]
         if not added:
+            if self.backend.n_rebuilds:
+                self._sync_poses()
             return
         poses = self.backend.poses()
         bad = []
         keep = []
-        for (i, meas, info, score), fid in zip(added, factor_ids, strict=True):
+        for i, meas, info, score, fid in added:
             if edge_chi2(poses[i], poses[k], meas, info) > cfg.loop_chi2_gate:
                 bad.append(fid)
             else:
@@ -416,14 +421,20 @@ class GraphSlam:
                 continue
             new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score)))
         accepted = self._consistent(k, new, pred)
-        for h in accepted:
-            self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True)
-        factor_ids = self.backend.update()
-        if not accepted:
+        fids = [self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True) for h in accepted]
+        live = set(self.backend.update())
+        for h, fid in zip(accepted, fids, strict=True):
+            if fid not in live:
+                self.loop_rejections["solver"] += 1
+                self._hyps.remove(h)
+        pairs = [(h, fid) for h, fid in zip(accepted, fids, strict=True) if fid in live]
+        if not pairs:
+            if self.backend.n_rebuilds:
+                self._sync_poses()
             return
         poses = self.backend.poses()
         bad: list[int] = []
-        for h, fid in zip(accepted, factor_ids, strict=True):
+        for h, fid in pairs:
             if edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate:
                 bad.append(fid)
                 self._hyps.remove(h)
@@ -489,6 +500,13 @@ class GraphSlam:
         if abs(a - b) <= 4 * self.config.loop_pcm_window:
             return self._edges.chain_relative(a, b, P)
         return self._edges.tree_relative(a, b, P, pred)
+
+    def _sync_poses(self) -> None:
+        """Take the back end's estimate (after a rebuild of the smoother, which re-optimises)."""
+        poses = self.backend.poses()
+        if not np.array_equal(poses, self.graph.poses):
+            self.graph.set_poses(poses)
+            self.poses_version += 1
 
     def finish(self, batch: bool = True) -> None:
         """Final optimisation (one Levenberg-Marquardt run over the whole graph)."""
