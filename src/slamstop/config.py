@@ -277,6 +277,8 @@ def parse_config(text: str, source: str = "<config>") -> RunConfig:
     """A RunConfig from YAML text; errors are prefixed with ``source``."""
     try:
         data = yaml_load(text)
+    except RecursionError:
+        raise FormatError("invalid YAML: nested too deeply", source) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
@@ -295,16 +297,14 @@ def parse_config(text: str, source: str = "<config>") -> RunConfig:
 
 def load_config(path: str | os.PathLike[str]) -> RunConfig:
     """Read a ``config.yaml`` (a run folder's, or one from ``slamstop config dump``)."""
+    from .io.files import read_text_regular
+
     p = Path(path)
     if p.is_dir():
         p = p / "config.yaml"
-    if not p.is_file():
-        raise FormatError("no such config file" if not p.exists() else "not a regular file", p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(f"cannot read config: {getattr(exc, 'strerror', None) or exc}", p) from None
-    return parse_config(text, str(p))
+    if not p.exists():
+        raise FormatError("no such config file", p)
+    return parse_config(read_text_regular(p), str(p))
 
 
 def dump_config(config: RunConfig | str = "default") -> str:

@@ -41,5 +41,6 @@ def test_stopping_imports_only_plain_data() -> None:
 def test_steplog_does_not_import_stopping() -> None:
     for level, mod in _imports(SRC / "io" / "steplog.py"):
         assert "stopping" not in mod
-        assert level == 0 or mod == "errors" or (level == 1 and mod == "atomic")  # io siblings without stopping
-    assert not [m for _, m in _imports(SRC / "io" / "atomic.py") if "stopping" in m]
+        assert level == 0 or mod == "errors" or (level == 1 and mod in ("atomic", "files"))  # io siblings
+    for sibling in ("atomic.py", "files.py"):  # ... that do not import stopping either
+        assert not [m for _, m in _imports(SRC / "io" / sibling) if "stopping" in m]

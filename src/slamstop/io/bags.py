@@ -50,6 +50,7 @@ import numpy as np
 
 from ..errors import FormatError
 from .carmen import CarmenLog
+from .files import check_regular
 
 __all__ = ["read_bag", "is_bag", "bag_topics", "interpolate_se2", "compose_se2", "yaw_of_quaternion",
            "SCAN_TYPE", "ODOMETRY_TYPE", "TF_TYPE"]
@@ -536,6 +537,8 @@ def read_bag(
             cover the scans, or a tf link is missing.
     """
     p = Path(path)
+    if p.exists() and not p.is_dir():
+        check_regular(p)  # a FIFO or a device is refused at once (see slamstop.io.files)
     if max_range is not None and not (math.isfinite(max_range) and max_range > 0):
         raise FormatError(f"max_range must be a positive number, got {max_range!r}", p)
     if not (math.isfinite(max_gap) and max_gap > 0):

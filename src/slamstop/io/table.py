@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError
+from .files import open_regular, shorten
 
 __all__ = ["read_numeric_rows"]
 
@@ -19,11 +21,9 @@ def read_numeric_rows(path: str | Path, columns: int, layout: str) -> tuple[np.n
     ``layout`` names the columns in errors, e.g. ``"t x y z qx qy qz qw"``.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FormatError("no such file", path)
     rows: list[list[float]] = []
     lines: list[int] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
+    with io.TextIOWrapper(open_regular(path), encoding="utf-8", errors="replace") as fh:
         for lineno, line in enumerate(fh, start=1):
             s = line.strip()
             if not s or s.startswith("#"):
@@ -34,7 +34,7 @@ def read_numeric_rows(path: str | Path, columns: int, layout: str) -> tuple[np.n
             try:
                 v = [float(x) for x in f]
             except ValueError:
-                raise FormatError(f"not a number in {s!r}", path, lineno) from None
+                raise FormatError(f"not a number in {shorten(s, 80)}", path, lineno) from None
             if not all(map(math.isfinite, v)):
                 raise FormatError("non-finite value", path, lineno)
             rows.append(v)

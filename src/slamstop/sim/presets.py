@@ -243,7 +243,7 @@ def load_world(spec: str | os.PathLike[str], seed: int = 0, *, close_gaps: float
         return make_world(text, seed)
     path = Path(text)
     if path.suffix.lower() in (".yaml", ".yml"):
-        if not path.is_file():
+        if not path.exists():
             raise ConfigError(f"map YAML file not found: {path}")
         return World.from_map_yaml(path, close_gaps=close_gaps, border=border)
     raise ConfigError(f"unknown world {text!r}: give a preset ({', '.join(PRESETS)}) or a "
