@@ -95,6 +95,28 @@ def check_connected(n: int, edge_i: np.ndarray, edge_j: np.ndarray) -> None:
     raise GraphError(f"the graph is disconnected: {count} components: " + "; ".join(desc) + extra)
 
 
+#: Beyond this ratio of the largest to the smallest diagonal entry a symmetric matrix is
+#: numerically singular in double precision (1 / machine epsilon).
+_CONDITION_LIMIT = 1.0 / np.finfo(float).eps
+
+
+def _not_positive_definite(A: sp.spmatrix) -> GraphError:
+    """The error for a factorisation that failed, saying why it most likely did."""
+    data = sp.csc_matrix(A).data
+    if not np.all(np.isfinite(data)):
+        return GraphError("matrix has infinite or NaN entries: the information (edge weights) overflows "
+                          f"double precision (the sums must stay below {np.finfo(float).max:.3g}); "
+                          "rescale the information")
+    diag = np.abs(sp.csc_matrix(A).diagonal())
+    if diag.size and diag.min() > 0 and diag.max() / diag.min() > _CONDITION_LIMIT:
+        return GraphError(
+            f"matrix is numerically singular: its diagonal spans {diag.min():.3g} to {diag.max():.3g} "
+            f"(a ratio of {diag.max() / diag.min():.3g}, beyond the {_CONDITION_LIMIT:.3g} double precision "
+            "resolves): the information spans too many orders of magnitude; rescale it")
+    return GraphError("matrix is not positive definite (is the graph connected? is the information "
+                      "positive definite and within double precision?)")
+
+
 class Cholesky:
     """A sparse LDL^T / LU factorisation of an SPD matrix with log-determinant and solves.
 
@@ -112,20 +134,28 @@ class Cholesky:
         if self.n == 0:
             self.logdet = 0.0
             return
+        if not np.all(np.isfinite(A.data)):
+            raise _not_positive_definite(A)
         if backend == "qdldl":
-            self._solver = _qdldl.Solver(A, upper=upper)
+            try:
+                self._solver = _qdldl.Solver(A, upper=upper)
+            except RuntimeError:  # "not quasi-definite": a zero or negative pivot
+                raise _not_positive_definite(A) from None
             d = self._solver.factors()[1]
             if np.any(d <= 0) or not np.all(np.isfinite(d)):
-                raise GraphError("matrix is not positive definite (is the graph connected?)")
+                raise _not_positive_definite(A)
             self.logdet = float(np.log(d).sum())
         else:
             from scipy.sparse.linalg import splu
 
             full = A + sp.triu(A, k=1).T if upper else A
-            self._lu = splu(sp.csc_matrix(full), permc_spec="COLAMD", diag_pivot_thresh=0.0)
+            try:
+                self._lu = splu(sp.csc_matrix(full), permc_spec="COLAMD", diag_pivot_thresh=0.0)
+            except RuntimeError:  # "Factor is exactly singular"
+                raise _not_positive_definite(A) from None
             u = self._lu.U.diagonal()
             if np.any(u <= 0) or not np.all(np.isfinite(u)):
-                raise GraphError("matrix is not positive definite (is the graph connected?)")
+                raise _not_positive_definite(A)
             self.logdet = float(np.log(u).sum())
 
     def solve(self, b: np.ndarray) -> np.ndarray:

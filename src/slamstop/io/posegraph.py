@@ -17,12 +17,15 @@ import numpy as np
 
 from ..errors import FormatError
 from .atomic import write_text_atomic
+from .files import read_text_regular, shorten
 
 __all__ = ["PoseGraphData", "parse_posegraph", "format_posegraph", "write_text_atomic"]
 
 _VERTEX = {"VERTEX_SE2": "g2o", "VERTEX2": "toro"}
 _EDGE = {"EDGE_SE2": "g2o", "EDGE2": "toro"}
 _KNOWN = "VERTEX_SE2, EDGE_SE2, VERTEX2, EDGE2, FIX"
+#: Vertex ids are signed 64-bit integers (what the arrays hold): |id| <= 2^63 - 1.
+MAX_ID = 2**63 - 1
 
 
 @dataclass
@@ -49,14 +52,15 @@ def _info_from_fields(v: list[float], fmt: str) -> np.ndarray:
 
 
 def parse_posegraph(path: str | os.PathLike[str]) -> PoseGraphData:
-    """Read a g2o or TORO 2D pose graph (format told by its tags, line by line)."""
+    """Read a g2o or TORO 2D pose graph (format told by its tags, line by line).
+
+    Raises:
+        FormatError: ``path:line: what`` for a file that is missing or not a regular file, not
+            UTF-8, an unknown tag, a wrong field count, a non-number, an id beyond
+            :data:`MAX_ID`, a non-finite or not positive-definite value, an undefined vertex.
+    """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise FormatError("no such file", p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(f"cannot read: {exc}", p) from None
+    text = read_text_regular(p)
 
     vertices: dict[int, tuple[np.ndarray, int]] = {}
     e_ids: list[tuple[int, int]] = []
@@ -102,7 +106,7 @@ def parse_posegraph(path: str | os.PathLike[str]) -> PoseGraphData:
             for t in tok[1:]:
                 _int(t, p, lineno)
         else:
-            raise FormatError(f"unknown tag {tag!r} (slamstop reads {_KNOWN})", p, lineno)
+            raise FormatError(f"unknown tag {shorten(tag)} (slamstop reads {_KNOWN})", p, lineno)
 
     if not vertices and not e_ids:
         raise FormatError("no vertices or edges (empty pose graph file)", p)
@@ -145,17 +149,22 @@ def parse_posegraph(path: str | os.PathLike[str]) -> PoseGraphData:
 
 
 def _int(tok: str, p: Path, lineno: int) -> int:
+    if len(tok) > 32:  # also keeps int() away from its 4300-digit limit
+        raise FormatError(f"id {shorten(tok)} is beyond the id limit |id| <= 2^63 - 1", p, lineno)
     try:
-        return int(tok)
+        value = int(tok)
     except ValueError:
-        raise FormatError(f"expected an integer id, found {tok!r}", p, lineno) from None
+        raise FormatError(f"expected an integer id, found {shorten(tok)}", p, lineno) from None
+    if abs(value) > MAX_ID:
+        raise FormatError(f"id {value} is beyond the id limit |id| <= 2^63 - 1", p, lineno)
+    return value
 
 
 def _float(tok: str, p: Path, lineno: int) -> float:
     try:
         return float(tok)
     except ValueError:
-        raise FormatError(f"expected a number, found {tok!r}", p, lineno) from None
+        raise FormatError(f"expected a number, found {shorten(tok)}", p, lineno) from None
 
 
 def format_posegraph(
