@@ -18,6 +18,18 @@ the reader. A log whose scans come from different lasers (different beam counts 
 resolutions) is a :class:`~slamstop.errors.FormatError`. Other message types (PARAM, SYNC,
 RLASER, TRUEPOS, ...) are ignored.
 
+**Limits** (a FormatError naming ``file:line``; the whole log is refused): a pose coordinate or
+heading (laser pose, odometry, ODOM line) beyond :data:`MAX_COORDINATE` (1e6 m or rad: no robot
+drives 1000 km, and beyond it a map would not fit in memory), a timestamp beyond
+:data:`MAX_TIMESTAMP` (1e11 s), and a log in which every reading is 0 (nothing to map).
+
+**Timestamps** of the scan stream used must not go back: a scan whose ``ipc_timestamp`` is
+earlier than the latest one before it by more than :data:`MAX_TIME_JITTER_S` (1 s) means the
+log is out of order, and the log is refused (FormatError with the line). A smaller step back is
+clock jitter: the scan is kept, with its timestamp as logged (the Intel log has 631 such
+places, up to 0.9 s, where one scan is stamped late and the next one on time); no scan is
+dropped.
+
 **One scan stream.** Some loggers write the same scans twice, as FLASER and as ROBOTLASER1.
 The reader never interleaves the two: it uses the stream with more valid lines (ROBOTLASER1 on
 a tie, as it states its own geometry and range limit), ignores the other and says so with a
@@ -73,8 +85,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from .files import open_regular
 
-__all__ = ["CarmenLog", "read_carmen", "DEFAULT_LASER_MAX_RANGE"]
+__all__ = ["CarmenLog", "read_carmen", "DEFAULT_LASER_MAX_RANGE", "MAX_COORDINATE", "MAX_TIMESTAMP",
+           "MAX_TIME_JITTER_S"]
 
 #: Range limit used when none is given: the SICK LMS of the classic CARMEN logs reports
 #: no-return as values just above 80 m (81.83 in the Intel log).
@@ -87,6 +101,12 @@ _ANGLE_TOL = 1e-5
 _RES_ROUNDING = 1e-6
 #: Spread of the per-line laser mount beyond which it is reported as not constant (m, rad).
 _MOUNT_TOL = 1e-3
+#: Largest |x|, |y| (m) and |theta| (rad) of a pose in a log.
+MAX_COORDINATE = 1e6
+#: Largest |timestamp| (s) in a log (Unix time is 1.7e9 s in 2024).
+MAX_TIMESTAMP = 1e11
+#: How far (s) a scan's timestamp may lie before the latest earlier one (clock jitter).
+MAX_TIME_JITTER_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -177,11 +197,30 @@ class _Scan:
 
 def _open_text(path: Path) -> io.TextIOBase:
     name = path.name.lower()
-    if name.endswith(".bz2"):
-        return bz2.open(path, "rt", encoding="ascii", errors="replace")
-    if name.endswith(".gz"):
-        return gzip.open(path, "rt", encoding="ascii", errors="replace")
-    return open(path, encoding="ascii", errors="replace")
+    raw = open_regular(path)
+    try:
+        if name.endswith(".bz2"):
+            return bz2.open(raw, "rt", encoding="ascii", errors="replace")
+        if name.endswith(".gz"):
+            return gzip.open(raw, "rt", encoding="ascii", errors="replace")
+        return io.TextIOWrapper(raw, encoding="ascii", errors="replace")
+    except BaseException:
+        raw.close()
+        raise
+
+
+def _check_pose(kind: str, what: str, pose: tuple[float, ...], p: Path, lineno: int) -> None:
+    if max(abs(v) for v in pose) > MAX_COORDINATE:
+        raise FormatError(f"{kind} {what} {' '.join(f'{v:.6g}' for v in pose)}: beyond the limit "
+                          f"|x|, |y|, |theta| <= {MAX_COORDINATE:g}", p, lineno)
+
+
+def _check_scan(kind: str, s: _Scan, p: Path) -> None:
+    _check_pose(kind, "laser pose", s.laser, p, s.lineno)
+    _check_pose(kind, "odometry", s.odom, p, s.lineno)
+    for t in (s.t, s.lt):
+        if abs(t) > MAX_TIMESTAMP:
+            raise FormatError(f"{kind} timestamp {t:.6g}: beyond the limit |t| <= {MAX_TIMESTAMP:g} s", p, s.lineno)
 
 
 def _checked_ranges(fields: list[str]) -> np.ndarray:
@@ -283,6 +322,20 @@ def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]
     return s0 + res * np.arange(n_beams), starts - s0, n_beams
 
 
+def _check_times(kind: str, scans: list[_Scan], p: Path) -> None:
+    """Refuse a scan stamped more than MAX_TIME_JITTER_S before the latest earlier scan."""
+    t = np.array([s.t for s in scans], dtype=float)
+    latest = np.maximum.accumulate(t)
+    back = np.flatnonzero(t[1:] < latest[:-1] - MAX_TIME_JITTER_S) + 1
+    if len(back):
+        k = int(back[0])
+        before = scans[int(np.flatnonzero(t[:k] == latest[k - 1])[0])]
+        raise FormatError(
+            f"{kind} timestamp {t[k]:.6f} goes back {latest[k - 1] - t[k]:.3f} s (line {before.lineno} has "
+            f"{latest[k - 1]:.6f}; at most {MAX_TIME_JITTER_S:g} s of clock jitter is accepted): the log is "
+            "out of order", p, scans[k].lineno)
+
+
 def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float = 180.0) -> CarmenLog:
     """Read the scan lines (FLASER or ROBOTLASER1) and ODOM lines of a CARMEN log.
 
@@ -297,9 +350,10 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
             (ROBOTLASER1 lines state their own geometry.)
 
     Raises:
-        FormatError: the file cannot be read, it holds no valid FLASER or ROBOTLASER1 line, or
-            the scans of the stream used come from different lasers (beam counts, angular
-            resolutions).
+        FormatError: the file cannot be read or is not a regular file, it holds no valid FLASER
+            or ROBOTLASER1 line, the scans of the stream used come from different lasers (beam
+            counts, angular resolutions), a value is beyond the limits or the timestamps go
+            back (see the module docstring).
     """
     p = Path(path)
     limit = DEFAULT_LASER_MAX_RANGE if max_range is None else float(max_range)
@@ -307,8 +361,6 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
         raise FormatError(f"max_range must be a positive number, got {max_range!r}", p)
     if not (0 < fov_deg <= 360):
         raise FormatError(f"fov_deg must be in (0, 360], got {fov_deg!r}", p)
-    if not p.is_file():
-        raise FormatError("no such file", p)
 
     flaser: list[_Scan] = []
     robotlaser: list[_Scan] = []
@@ -322,11 +374,15 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                         flaser.append(_parse_flaser(line.split(), lineno))
                     except (ValueError, IndexError) as exc:
                         malformed.append((lineno, f"FLASER: {exc}"))
+                    else:
+                        _check_scan("FLASER", flaser[-1], p)
                 elif line.startswith("ROBOTLASER1"):
                     try:
                         robotlaser.append(_parse_robotlaser(line.split(), lineno))
                     except (ValueError, IndexError) as exc:
                         malformed.append((lineno, f"ROBOTLASER1: {exc}"))
+                    else:
+                        _check_scan("ROBOTLASER1", robotlaser[-1], p)
                 elif line.startswith("ODOM"):
                     f = line.split()
                     try:
@@ -338,6 +394,10 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                     except ValueError as exc:
                         malformed.append((lineno, f"ODOM: {exc}"))
                         continue
+                    _check_pose("ODOM", "pose", vals[:3], p, lineno)
+                    if abs(vals[3]) > MAX_TIMESTAMP:
+                        raise FormatError(f"ODOM timestamp {vals[3]:.6g}: beyond the limit |t| <= "
+                                          f"{MAX_TIMESTAMP:g} s", p, lineno)
                     odom.append(vals)
     except (OSError, EOFError, UnicodeError) as exc:
         raise FormatError(f"cannot read the log ({exc})", p) from None
@@ -359,6 +419,10 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
             f"lines (the stream with more lines), ignoring the {other} lines",
             RuntimeWarning, stacklevel=2,
         )
+
+    _check_times(scan_type, scans, p)
+    if not any(np.any(s.ranges > 0) for s in scans):
+        raise FormatError(f"every reading of the {len(scans)} {scan_type} scans is 0: nothing to map", p)
 
     odom_a = np.array(odom, dtype=float).reshape(-1, 4)
     order = np.argsort(odom_a[:, 3], kind="stable")

@@ -27,6 +27,9 @@ import numpy as np
 
 from ..errors import SlamstopError
 
+#: The largest occupancy grid (float32 log-odds) built, in bytes: 2 GiB.
+MAX_GRID_BYTES = 2 * 2**30
+
 __all__ = ["OccupancyGrid"]
 
 
@@ -117,8 +120,14 @@ class OccupancyGrid:
         margin = 2.0
         new_lo = np.floor((lo - margin) / res) * res
         new_hi = np.ceil((hi + margin) / res) * res
-        nnx = int(round((new_hi[0] - new_lo[0]) / res))
-        nny = int(round((new_hi[1] - new_lo[1]) / res))
+        cells = (new_hi - new_lo) / res
+        if not (np.all(np.isfinite(cells)) and float(cells[0]) * float(cells[1]) * 4 <= MAX_GRID_BYTES):
+            raise SlamstopError(
+                f"the occupancy grid would cover {new_hi[0] - new_lo[0]:.6g} x {new_hi[1] - new_lo[1]:.6g} m "
+                f"at {res:g} m per cell ({float(cells[0]) * float(cells[1]) * 4 / 2**30:.3g} GiB), beyond the "
+                f"limit of {MAX_GRID_BYTES / 2**30:g} GiB: the poses are too far apart or the cells too small")
+        nnx = int(round(float(cells[0])))
+        nny = int(round(float(cells[1])))
         new = np.zeros((nny, nnx), dtype=np.float32)
         if nx and ny:
             c0 = int(round((self.origin[0] - new_lo[0]) / res))
