@@ -22,6 +22,12 @@ The grid follows the ``nav_msgs/OccupancyGrid`` convention: ``int8`` values -1 (
 origin, smallest y) and col 0 at the left (smallest x). Cell ``(row, col)`` covers
 ``x in [ox + col*res, ox + (col+1)*res)``, ``y in [oy + row*res, oy + (row+1)*res)``.
 
+Limits (a FormatError naming the field and its line): ``resolution`` in
+[:data:`MIN_RESOLUTION`, :data:`MAX_RESOLUTION`] m, origin coordinates within
+:data:`MAX_COORDINATE` m, an image of at most :data:`MAX_MAP_PIXELS` pixels (checked from its
+header, before it is decoded: about 2 GiB of working memory). Both files must be regular files.
+Numbers in exponent form without a dot (``1e-3``) are numbers (plain YAML 1.1 reads them as text).
+
 This module only knows the file format; it imports nothing of the simulator.
 """
 
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,8 +44,18 @@ import numpy as np
 
 from ..errors import ConfigError, FormatError
 from .atomic import atomic_path
+from .files import clip, open_regular, read_text_regular
 
-__all__ = ["MapServerMap", "read_map_yaml", "write_map_yaml", "MAP_MODES"]
+__all__ = ["MapServerMap", "read_map_yaml", "write_map_yaml", "MAP_MODES", "MIN_RESOLUTION", "MAX_RESOLUTION",
+           "MAX_COORDINATE", "MAX_MAP_PIXELS"]
+
+#: Smallest and largest map resolution read (m per pixel).
+MIN_RESOLUTION = 1e-6
+MAX_RESOLUTION = 1e3
+#: Largest |x|, |y| of the origin (m).
+MAX_COORDINATE = 1e6
+#: Largest image read, in pixels (8192 x 8192): decoding takes about 32 bytes per pixel.
+MAX_MAP_PIXELS = 2**26
 
 MAP_MODES = ("trinary", "scale", "raw")
 _DEFAULTS: dict[str, Any] = {
@@ -91,13 +108,28 @@ class MapServerMap:
 # --------------------------------------------------------------------------- reading
 
 
+def _loader() -> type:
+    """A SafeLoader that reads ``1e-3`` (no dot) as a float, as YAML 1.2 and ROS do."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+        list("-+0123456789"),
+    )
+    return Loader
+
+
 def _key_lines(text: str) -> dict[str, int]:
     """1-based line of each top-level key of a YAML mapping (best effort)."""
     import yaml
 
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError:
+        node = yaml.compose(text, Loader=_loader())
+    except (yaml.YAMLError, RecursionError):
         return {}
     lines: dict[str, int] = {}
     if isinstance(node, yaml.MappingNode):
@@ -117,6 +149,10 @@ def _number(doc: dict[str, Any], key: str, path: Path, lines: dict[str, int]) ->
     return value
 
 
+def _shown(value: object) -> str:
+    return clip(repr(value), 60)
+
+
 def read_map_yaml(path: str | os.PathLike[str]) -> MapServerMap:
     """Read a map_server YAML file and its image.
 
@@ -128,13 +164,15 @@ def read_map_yaml(path: str | os.PathLike[str]) -> MapServerMap:
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FormatError("map YAML file not found", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(f"cannot read map YAML: {exc}", path) from None
+        text = read_text_regular(path)
+    except FormatError as exc:
+        if exc.detail == "no such file":
+            raise FormatError("map YAML file not found", path) from None
+        raise
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_loader())  # a SafeLoader subclass: no arbitrary objects
+    except RecursionError:
+        raise FormatError("invalid YAML: nested too deeply", path) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
@@ -158,12 +196,18 @@ def read_map_yaml(path: str | os.PathLike[str]) -> MapServerMap:
     if resolution <= 0:
         raise FormatError(f"field 'resolution' must be > 0, got {resolution}", path,
                           lines.get("resolution"))
+    if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
+        raise FormatError(f"field 'resolution' {resolution:g} m is beyond the limits "
+                          f"[{MIN_RESOLUTION:g}, {MAX_RESOLUTION:g}] m per pixel", path, lines.get("resolution"))
     origin = fields["origin"]
     if (not isinstance(origin, (list, tuple)) or len(origin) != 3
             or any(isinstance(v, bool) or not isinstance(v, (int, float))
                    or not math.isfinite(float(v)) for v in origin)):
         raise FormatError(f"field 'origin' must be a list [x, y, yaw] of 3 numbers, got "
-                          f"{origin!r}", path, lines.get("origin"))
+                          f"{_shown(origin)}", path, lines.get("origin"))
+    if max(abs(float(v)) for v in origin) > MAX_COORDINATE:
+        raise FormatError(f"field 'origin' {list(origin)!r} is beyond the limit |x|, |y|, |yaw| <= "
+                          f"{MAX_COORDINATE:g}", path, lines.get("origin"))
     negate = fields["negate"]
     if isinstance(negate, bool):
         negate_flag = negate
@@ -210,10 +254,20 @@ def _load_image(image_path: Path, yaml_path: Path,
     """Channel-averaged pixel values (float, top row first) and the alpha channel or None."""
     from PIL import Image, UnidentifiedImageError
 
-    if not image_path.is_file():
-        raise FormatError(f"field 'image': image file not found: {image_path}", yaml_path, line)
     try:
-        with Image.open(image_path) as img:
+        handle = open_regular(image_path)
+    except FormatError as exc:
+        what = "image file not found" if exc.detail == "no such file" else f"image file {exc.detail}"
+        raise FormatError(f"field 'image': {what}: {image_path}", yaml_path, line) from None
+    try:
+        with handle, Image.open(handle) as img:
+            width, height = img.size
+            if width * height > MAX_MAP_PIXELS:
+                raise FormatError(f"field 'image': {image_path} is {width} x {height} pixels, beyond the limit "
+                                  f"of {MAX_MAP_PIXELS} pixels", yaml_path, line)
+            if width * height == 0:
+                raise FormatError(f"field 'image': {image_path} is {width} x {height} pixels (empty)",
+                                  yaml_path, line)
             img.load()
             if img.mode == "P":
                 img = img.convert("RGBA" if "transparency" in img.info else "RGB")
@@ -227,8 +281,15 @@ def _load_image(image_path: Path, yaml_path: Path,
                 raise FormatError(f"field 'image': unsupported image mode {img.mode!r} in "
                                   f"{image_path}", yaml_path, line)
             arr = np.asarray(img, dtype=np.float64)
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-        raise FormatError(f"field 'image': cannot read image {image_path}: {exc}", yaml_path,
+    except FormatError:
+        raise
+    except Image.DecompressionBombError:
+        raise FormatError(f"field 'image': {image_path} is beyond the limit of {MAX_MAP_PIXELS} pixels (Pillow "
+                          "refuses it as a decompression bomb)", yaml_path, line) from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError, EOFError) as exc:
+        # Pillow reports bad headers (PNM maxval, token lengths, P2 on binary data) as ValueError
+        detail = clip(str(exc) or type(exc).__name__)
+        raise FormatError(f"field 'image': cannot read image {image_path}: {detail}", yaml_path,
                           line) from None
     if arr.ndim == 2:
         return arr, None

@@ -345,7 +345,8 @@ class World:
 
         Raises:
             FormatError: the map files are invalid, or the origin has a non-zero yaw.
-            ConfigError: bad ``close_gaps``/``border``/``start``.
+            ConfigError: bad ``close_gaps`` (negative, or more than twice the map's size),
+                ``border`` or ``start``.
         """
         from ..io.mapserver import read_map_yaml
 
@@ -362,6 +363,10 @@ class World:
         unknown = mp.unknown
         occ = mp.occupied | unknown
         if close_gaps > 0:
+            limit = 2 * max(occ.shape) * mp.resolution  # no gap is wider than the map
+            if close_gaps > limit:
+                raise ConfigError(f"close_gaps ({close_gaps:g} m) is beyond the limit of twice the size of the map "
+                                  f"{path} ({limit:g} m: {occ.shape[1]} x {occ.shape[0]} cells at {mp.resolution:g} m)")
             occ = close_obstacles(occ, close_gaps, mp.resolution)
         unknown = unknown & occ
         # cells filled by the closing are walls now, not unknown space
