@@ -98,12 +98,12 @@ def _run_replay(args: argparse.Namespace) -> int:
     import json
 
     from .io.steplog import read_steps
-    from .stopping import Monitor, StepRecord, replay
+    from .stopping import Monitor, OrderedRecords, replay
 
     cfg = _config(args)
     specs = [s.strip() for s in (args.criteria or cfg.stopping.monitored() or ["gamma"])]
     Monitor(specs)  # parse and check every spec before reading the log
-    records = read_steps(args.steps, StepRecord.from_dict)
+    records = read_steps(args.steps, OrderedRecords())
     triggers = replay(records, specs)
     if args.json:
         print(json.dumps([{"criterion": t.criterion, "step": t.step, "time_s": t.time_s}

@@ -33,9 +33,18 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 
     On success the file is renamed onto ``path`` (atomic on POSIX) with the usual permissions
     (0666 minus the umask); on any error it is removed and ``path`` is left as it was.
+
+    Raises:
+        SlamstopError: ``path`` is an existing directory, or no file can be created beside it
+            (a missing or read-only folder, ``/proc``); nothing is written then.
     """
     target = Path(path)
-    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp" + target.suffix, dir=target.parent)
+    if target.is_dir():
+        raise SlamstopError(f"cannot write {target}: it is a directory")
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp" + target.suffix, dir=target.parent)
+    except OSError as exc:
+        raise SlamstopError(f"cannot write {target}: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(name)
     try:

@@ -13,6 +13,10 @@ Format rules: UTF-8; blank lines are skipped; every other line must be one JSON 
 The reader accepts the non-standard ``NaN``/``Infinity`` tokens some writers produce; the
 writer produces strict JSON and refuses non-finite numbers. :class:`StepLogWriter` flushes
 after every record, so an interrupted run keeps all the steps it finished.
+
+Limits (a FormatError with the line): the file must be a regular file; a line longer than
+:data:`MAX_LINE_BYTES`, JSON nested deeper than :data:`MAX_DEPTH` or an integer of more than
+4300 digits (Python's own limit) is refused.
 """
 
 from __future__ import annotations
@@ -26,8 +30,15 @@ from typing import IO, Any, Protocol, TypeVar, overload
 
 from ..errors import FormatError, SlamstopError
 from .atomic import write_text_atomic
+from .files import open_regular
 
-__all__ = ["read_steps", "iter_steps", "write_steps", "StepLogWriter", "SupportsToDict"]
+__all__ = ["read_steps", "iter_steps", "write_steps", "StepLogWriter", "SupportsToDict", "MAX_LINE_BYTES",
+           "MAX_DEPTH"]
+
+#: Longest line read (bytes): a step record is a few hundred bytes.
+MAX_LINE_BYTES = 1 << 20
+#: Deepest nesting of JSON arrays and objects read in a line (a record nests 2 deep).
+MAX_DEPTH = 64
 
 T = TypeVar("T")
 PathLike = str | os.PathLike[str]
@@ -41,6 +52,28 @@ class SupportsToDict(Protocol):
 
 def _convert_error(exc: SlamstopError) -> str:
     return exc.detail if isinstance(exc, FormatError) else str(exc)
+
+
+def _depth(line: str) -> int:
+    """The deepest nesting of brackets outside strings (checked before json.loads recurses)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in line:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
 
 
 @overload
@@ -58,29 +91,38 @@ def iter_steps(path: PathLike, convert: Callable[[dict[str, Any]], Any] | None =
     JSON object, or an error the converter raises (any :class:`SlamstopError`).
     """
     try:
-        handle = open(path, "rb")  # noqa: SIM115 (entered below: open errors and read errors differ)
-    except OSError as exc:
-        raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
+        handle = open_regular(path)
+    except FormatError as exc:
+        detail = "No such file or directory" if exc.detail == "no such file" else exc.detail
+        raise FormatError(f"cannot read step log: {detail}", path) from None
     with handle:
         lineno = 0
         while True:
             try:
-                raw = handle.readline()
+                raw = handle.readline(MAX_LINE_BYTES + 1)
             except OSError as exc:
                 raise FormatError(f"cannot read step log: {exc.strerror or exc}", path) from None
             if not raw:
                 return
             lineno += 1
+            if len(raw) > MAX_LINE_BYTES:
+                raise FormatError(f"line longer than the limit of {MAX_LINE_BYTES} bytes", path, lineno)
             try:
                 line = raw.decode("utf-8")
             except UnicodeDecodeError:
                 raise FormatError("not UTF-8 text", path, lineno) from None
             if not line.strip():
                 continue
+            if line.count("[") + line.count("{") > MAX_DEPTH and _depth(line) > MAX_DEPTH:
+                raise FormatError(f"JSON nested deeper than the limit of {MAX_DEPTH} levels", path, lineno)
             try:
                 obj = json.loads(line)
             except json.JSONDecodeError as exc:
                 raise FormatError(f"invalid JSON: {exc.msg} (column {exc.colno})", path, lineno) from None
+            except ValueError as exc:  # an integer beyond Python's 4300-digit conversion limit
+                raise FormatError(f"invalid JSON: {str(exc).split(';')[0]}", path, lineno) from None
+            except RecursionError:
+                raise FormatError("JSON nested too deeply", path, lineno) from None
             if not isinstance(obj, dict):
                 raise FormatError(f"expected a JSON object, got {type(obj).__name__}", path, lineno)
             if convert is None:
@@ -178,3 +220,5 @@ def write_steps(path: PathLike, records: Iterable[Mapping[str, Any] | SupportsTo
         write_text_atomic(path, "".join(lines))
     except OSError as exc:
         raise FormatError(f"cannot write step log: {exc.strerror or exc}", path) from None
+    except SlamstopError as exc:  # no temporary file beside it (atomic_path says why, after the path)
+        raise FormatError(f"cannot write step log: {str(exc).rsplit(': ', 1)[-1]}", path) from None

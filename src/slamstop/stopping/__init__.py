@@ -22,12 +22,12 @@ from .criteria import (
     sigma_bound,
 )
 from .monitor import Monitor, Trigger, replay
-from .record import OPTIONAL_KEYS, REQUIRED_KEYS, StepRecord
+from .record import OPTIONAL_KEYS, REQUIRED_KEYS, OrderedRecords, StepRecord
 from .spec import COMBINATORS, REGISTRY, build_criterion, criterion_names, format_criterion, parse_criterion
 from .variants import GammaSmooth, GammaSpan
 
 __all__ = [
-    "StepRecord", "REQUIRED_KEYS", "OPTIONAL_KEYS",
+    "StepRecord", "OrderedRecords", "REQUIRED_KEYS", "OPTIONAL_KEYS",
     "Verdict", "Criterion", "Param", "ParamValue", "BaseCriterion",
     "Temporal", "Coverage", "Frontiers", "Entropy", "Gain", "Gamma", "DOpt", "Sigma",
     "GammaSpan", "GammaSmooth",

@@ -22,6 +22,8 @@ __all__ = ["Verdict", "Criterion", "Param", "ParamValue", "BaseCriterion"]
 
 #: The type of a criterion parameter value.
 ParamValue: TypeAlias = int | float | str
+#: The largest |value| of an integer parameter (int64).
+MAX_INT_PARAM = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -93,26 +95,44 @@ class Param:
             raise ConfigError(f"{where} must be {kind}, got {value!r}")
         if self.kind is int:
             if isinstance(value, str):
+                text = value.strip()
+                if len(text) > 20 and text.lstrip("+-").isdigit():  # beyond int64 (and int()'s 4300 digits)
+                    raise ConfigError(f"{where} is beyond the limit |value| <= 2^63 - 1, got {_short(text)}")
                 try:
-                    return int(value.strip())
+                    integer = int(text)
                 except ValueError:
-                    raise ConfigError(f"{where} must be an integer, got {value!r}") from None
-            if isinstance(value, numbers.Integral):
-                return int(value)
-            raise ConfigError(f"{where} must be an integer, got {value!r}")
+                    raise ConfigError(f"{where} must be an integer, got {_short(value)}") from None
+            elif isinstance(value, numbers.Integral):
+                integer = int(value)
+            else:
+                raise ConfigError(f"{where} must be an integer, got {_short(value)}")
+            if abs(integer) > MAX_INT_PARAM:
+                raise ConfigError(f"{where} is beyond the limit |value| <= 2^63 - 1, got {_short(integer)}")
+            return integer
         # float
         if isinstance(value, str):
             try:
                 number = float(value.strip())
             except ValueError:
-                raise ConfigError(f"{where} must be a number, got {value!r}") from None
+                raise ConfigError(f"{where} must be a number, got {_short(value)}") from None
         elif isinstance(value, numbers.Real):
-            number = float(value)
+            try:
+                number = float(value)
+            except OverflowError:  # an int beyond the float range
+                raise ConfigError(f"{where} must be finite, got {_short(value)}") from None
         else:
-            raise ConfigError(f"{where} must be a number, got {value!r}")
+            raise ConfigError(f"{where} must be a number, got {_short(value)}")
         if not math.isfinite(number):
-            raise ConfigError(f"{where} must be finite, got {value!r}")
+            raise ConfigError(f"{where} must be finite, got {_short(value)}")
         return number
+
+
+def _short(value: object, limit: int = 40) -> str:
+    """``repr(value)`` cut for an error message."""
+    if isinstance(value, int) and value.bit_length() >= 128:
+        return f"an integer of {value.bit_length()} bits"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + f"… ({len(text)} characters)"
 
 
 class BaseCriterion:

@@ -12,12 +12,19 @@ from its fields (a field without a default is required, one with a default is op
 
 Parsing lives here (:meth:`StepRecord.from_dict`), not in :mod:`slamstop.io.steplog`: the io
 module reads and writes JSON Lines of plain dicts and never imports :mod:`slamstop.stopping`;
-callers join the two with ``read_steps(path, StepRecord.from_dict)``.
+callers join the two with ``read_steps(path, StepRecord.from_dict)``, or, to check the order of
+the records too, ``read_steps(path, OrderedRecords())``.
+
+Values: ``time_s`` and ``distance_m`` are finite and >= 0, integers lie in [0, 2^63 - 1]; along
+a run ``step`` increases strictly and ``time_s`` never decreases (:class:`OrderedRecords`, and
+the :class:`~slamstop.stopping.Monitor`). Other numbers may be NaN or infinite here (a reader
+accepts them); the criteria that use them refuse them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 import types
 import typing
@@ -27,7 +34,12 @@ from typing import Any
 
 from ..errors import FormatError
 
-__all__ = ["StepRecord", "REQUIRED_KEYS", "OPTIONAL_KEYS"]
+__all__ = ["StepRecord", "OrderedRecords", "REQUIRED_KEYS", "OPTIONAL_KEYS", "MAX_INT"]
+
+#: The largest integer a record holds (int64, what numpy and the JSON writers of other tools keep).
+MAX_INT = 2**63 - 1
+#: Number keys that must be finite and >= 0.
+_NON_NEGATIVE_KEYS = ("time_s", "distance_m")
 
 def _type_name(value: object) -> str:
     return "null" if value is None else type(value).__name__
@@ -39,6 +51,8 @@ def _as_int(key: str, value: object) -> int:
     number = int(value)
     if number < 0:
         raise FormatError(f"key {key!r} must be >= 0, got {number}")
+    if number > MAX_INT:
+        raise FormatError(f"key {key!r} is beyond the limit 2^63 - 1 (an integer of {len(str(number))} digits)")
     return number
 
 
@@ -107,6 +121,10 @@ class StepRecord:
             value = getattr(self, key)
             if value is not None or key in REQUIRED_KEYS:
                 object.__setattr__(self, key, _as_float(key, value))
+        for key in _NON_NEGATIVE_KEYS:
+            number = getattr(self, key)
+            if not (math.isfinite(number) and number >= 0):
+                raise FormatError(f"key {key!r} must be finite and >= 0, got {number!r}")
         truth = self.truth
         if truth is not None:
             if not isinstance(truth, Mapping):
@@ -141,6 +159,29 @@ class StepRecord:
             if value is not None:
                 out[key] = dict(value) if isinstance(value, Mapping) else value
         return out
+
+
+class OrderedRecords:
+    """A converter for :func:`slamstop.io.steplog.read_steps` that checks the run's order.
+
+    ``read_steps(path, OrderedRecords())`` builds each record with :meth:`StepRecord.from_dict`
+    and raises :class:`FormatError` (with the file and line, added by the reader) when a
+    record's ``step`` does not increase or its ``time_s`` goes back.
+    """
+
+    def __init__(self) -> None:
+        self.last: StepRecord | None = None
+
+    def __call__(self, data: Mapping[str, Any]) -> StepRecord:
+        record = StepRecord.from_dict(data)
+        last = self.last
+        if last is not None and record.step <= last.step:
+            raise FormatError(f"step records out of order: step {record.step} after step {last.step}")
+        if last is not None and record.time_s < last.time_s:
+            raise FormatError(f"step {record.step}: time_s {record.time_s} goes back "
+                              f"(previous step {last.step} at {last.time_s})")
+        self.last = record
+        return record
 
 
 def _schema() -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[str, ...]]:

@@ -10,7 +10,9 @@ Grammar (whitespace around tokens is ignored)::
 Inside ``any(...)`` a comma followed by ``NAME=`` continues the parameters of the current leaf,
 any other comma starts the next criterion: ``any(gamma:threshold=2,window=3,temporal:limit_s=600)``.
 Parameters left out take their defaults; :func:`format_criterion` writes every parameter, so
-``parse_criterion(format_criterion(c)) == c``.
+``parse_criterion(format_criterion(c)) == c``. Limits: ``any``/``all`` nest at most
+:data:`MAX_NESTING` levels deep, a spec is at most :data:`MAX_SPEC_LENGTH` characters, integer
+parameters lie within 2^63 - 1.
 """
 
 from __future__ import annotations
@@ -46,6 +48,10 @@ COMBINATORS: dict[str, type[Composite]] = {"any": AnyOf, "all": AllOf}
 _NAME = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*")
 _PARAM_AHEAD = re.compile(r"\s*[A-Za-z_][A-Za-z0-9_]*\s*=")
 _VALUE = re.compile(r"[^,()=]*")
+#: Deepest nesting of any(...) / all(...) accepted.
+MAX_NESTING = 32
+#: Longest spec accepted (characters).
+MAX_SPEC_LENGTH = 10_000
 
 
 def criterion_names() -> list[str]:
@@ -57,9 +63,10 @@ class _Parser:
     def __init__(self, text: str) -> None:
         self.text = text
         self.pos = 0
+        self.depth = 0
 
     def error(self, what: str) -> ConfigError:
-        return ConfigError(f"bad criterion spec {self.text!r}: {what} (at character {self.pos + 1})")
+        return ConfigError(f"bad criterion spec {_shown(self.text)}: {what} (at character {self.pos + 1})")
 
     def peek(self) -> str:
         while self.pos < len(self.text) and self.text[self.pos].isspace():
@@ -86,16 +93,20 @@ class _Parser:
             if self.peek() != "(":
                 raise self.error(f"{name} takes criteria in parentheses, e.g. {name}(gamma,temporal:limit_s=600)")
             self.pos += 1
+            self.depth += 1
+            if self.depth > MAX_NESTING:
+                raise self.error(f"any(...) / all(...) nested deeper than the limit of {MAX_NESTING} levels")
             children = [self.spec()]
             while self.peek() == ",":
                 self.pos += 1
                 children.append(self.spec())
             self.expect(")")
+            self.depth -= 1
             return COMBINATORS[name](*children)
         cls = REGISTRY.get(name)
         if cls is None:
             self.pos = start
-            raise self.error(f"unknown criterion {name!r}; known: {', '.join(criterion_names())}")
+            raise self.error(f"unknown criterion {_shown(name)}; known: {', '.join(criterion_names())}")
         raw: dict[str, str] = {}
         if self.peek() == ":":
             self.pos += 1
@@ -119,7 +130,12 @@ class _Parser:
         try:
             return build_criterion(name, raw)
         except ConfigError as exc:
-            raise ConfigError(f"bad criterion spec {self.text!r}: {exc}") from None
+            raise ConfigError(f"bad criterion spec {_shown(self.text)}: {exc}") from None
+
+
+def _shown(text: str, limit: int = 80) -> str:
+    """``repr(text)`` cut for an error message."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"… ({len(text)} characters)"
 
 
 def build_criterion(name: str, params: Mapping[str, ParamValue]) -> BaseCriterion:
@@ -144,6 +160,8 @@ def parse_criterion(text: str) -> Criterion:
     """
     if not isinstance(text, str) or not text.strip():
         raise ConfigError(f"empty criterion spec {text!r}")
+    if len(text) > MAX_SPEC_LENGTH:
+        raise ConfigError(f"criterion spec of {len(text)} characters: beyond the limit of {MAX_SPEC_LENGTH}")
     parser = _Parser(text)
     criterion = parser.spec()
     if parser.peek() == ",":
