@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ lint: $(STAMP)   # ruff (rules in pyproject.toml), then mypy --strict over src/s
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/mypy
 
+fuzz: $(STAMP)   # long property-based campaign over every reader (docs/reliability.md); N examples per test
+	SLAMSTOP_HYPOTHESIS=fuzz SLAMSTOP_FUZZ_EXAMPLES=$${N:-100000} $(PY) -m pytest -q tests/io/test_fuzz.py \
+		-p no:cacheprovider --hypothesis-show-statistics
+
 bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~25 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
@@ -30,4 +34,4 @@ bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmar
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -152,7 +152,8 @@ def _rosbags() -> Any:
 
 def _read_errors() -> tuple[type[BaseException], ...]:
     """What a damaged bag raises from the readers (rosbags' own errors, and what a truncated or
-    corrupt container gives the storage libraries)."""
+    corrupt container gives the storage libraries: rosbags' MCAP reader raises TypeError on a
+    file cut after its magic)."""
     import sqlite3
 
     from rosbags.highlevel import AnyReaderError
@@ -161,7 +162,7 @@ def _read_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
 
     errors: list[type[BaseException]] = [AnyReaderError, Reader1Error, Reader2Error, SerdeError, OSError, EOFError,
-                                         struct.error, ValueError, KeyError, IndexError, sqlite3.Error]
+                                         struct.error, ValueError, KeyError, IndexError, TypeError, sqlite3.Error]
     try:
         import apsw  # rosbags' sqlite3 storage
 
