@@ -91,3 +91,30 @@ def test_config_and_input_errors() -> None:
         s.add_scan(np.zeros(3), np.ones(3))
     with pytest.raises(SlamstopError, match="at least one beam"):
         GraphSlam(np.zeros(0))
+
+
+def test_loop_closures_the_back_end_drops_are_counted_and_not_kept(loop_drive, monkeypatch) -> None:
+    """A back end that cannot solve the graph with a new loop closure (it rebuilds the
+    smoother without it, GtsamBackend.update) leaves the closure out of the graph, counted as
+    ``solver``; the run goes on."""
+    from slamstop.slam.backend import GtsamBackend
+
+    T, odom, R, H, ang = loop_drive
+    real_update = GtsamBackend.update
+    dropped: list[int] = []
+
+    def update(self: GtsamBackend) -> list[int]:
+        ids = real_update(self)
+        if ids and len(dropped) < 3:       # the first three batches with closures "fail"
+            dropped.extend(ids)
+            self.remove_factors(ids)
+            self.dropped_loops.extend(ids)
+            return []
+        return ids
+
+    monkeypatch.setattr(GtsamBackend, "update", update)
+    s, est = _run(T, odom, R, H, ang, SlamConfig())
+    assert len(dropped) == 3 and s.loop_rejections["solver"] == 3
+    assert s.n_rejected_loops == sum(s.loop_rejections.values())
+    assert s.graph.n_loop_closures == len(s.loop_closures) >= 10
+    assert ate_rmse(est, T) < 0.10
