@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from slamstop.config import RunConfig, dump_config, parse_config
@@ -270,6 +270,9 @@ def test_config_yaml_parses_or_refuses(data: bytes) -> None:
     parses_or_refuses(lambda: parse_config(text, "fuzz.yaml"))
 
 
+# found by the campaign (docs/reliability.md): a record length of 2^63 (OverflowError), of 2^56 (MemoryError)
+@example(data=b"\x01\x00\x00\x00\x00\x00\x00\x00\x80", kind=".mcap")
+@example(data=b"\x01\x00\x00\x00\x00\x00\x00\x00\x01", kind=".mcap")
 @given(data=st.binary(max_size=3000), kind=st.sampled_from([".mcap", ".bag", ".db3"]))
 def test_bags_parse_or_refuse(scratch: Path, data: bytes, kind: str) -> None:
     pytest.importorskip("rosbags", reason="the 'bags' extra is not installed")

@@ -153,7 +153,8 @@ def _rosbags() -> Any:
 def _read_errors() -> tuple[type[BaseException], ...]:
     """What a damaged bag raises from the readers (rosbags' own errors, and what a truncated or
     corrupt container gives the storage libraries: rosbags' MCAP reader raises TypeError on a
-    file cut after its magic)."""
+    file cut after its magic, OverflowError or MemoryError on a record length field of 2^56 or
+    more, which it tries to read whole)."""
     import sqlite3
 
     from rosbags.highlevel import AnyReaderError
@@ -162,7 +163,8 @@ def _read_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
 
     errors: list[type[BaseException]] = [AnyReaderError, Reader1Error, Reader2Error, SerdeError, OSError, EOFError,
-                                         struct.error, ValueError, KeyError, IndexError, TypeError, sqlite3.Error]
+                                         struct.error, ValueError, KeyError, IndexError, TypeError, OverflowError,
+                                         MemoryError, sqlite3.Error]
     try:
         import apsw  # rosbags' sqlite3 storage
 
