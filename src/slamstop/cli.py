@@ -43,6 +43,11 @@ def _config(args: argparse.Namespace, flags: dict[str, object] | None = None,
         None if args.config else preset), flags=flags, overrides=args.overrides)
 
 
+def _add_overwrite(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing non-empty --out folder (removed only once the new run is in place)")
+
+
 def _json_safe(value: object) -> object:
     """NaN / inf as null, recursively (strict JSON)."""
     import math
@@ -124,7 +129,8 @@ def _add_slam(sub: Subparsers) -> None:
                        description="Graph SLAM over a CARMEN log or a ROS bag (ROS 1 .bag, ROS 2 bag folder with "
                        "sqlite3 or MCAP storage, bare .mcap): LaserScan + Odometry or /tf (docs/bags.md).")
     p.add_argument("log", help="CARMEN log (.clf, .clf.bz2) or bag (.bag, ROS 2 bag folder, .mcap, .db3)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (written whole; see --overwrite)")
+    _add_overwrite(p)
     p.add_argument("--max-range", type=float, default=None,
                    help="laser range limit in m; readings beyond are max-range (default: the log's; slam.max_range)")
     b = p.add_argument_group("bags", "where a bag's scans and odometry are (topics found by type when unique)")
@@ -144,10 +150,12 @@ def _add_slam(sub: Subparsers) -> None:
 
 def _run_slam(args: argparse.Namespace) -> int:
     import json
+    from pathlib import Path
 
     from tqdm import tqdm
 
     from .config import dump_config
+    from .io.atomic import has_steps, mark_run_json, staged_dir
     from .io.bags import is_bag, read_bag
     from .io.carmen import read_carmen
     from .slam.pipeline import slam_to_dir
@@ -165,10 +173,14 @@ def _run_slam(args: argparse.Namespace) -> int:
         if given:
             raise SlamstopError(f"{', '.join(given)}: for bags only ({args.log} is read as a CARMEN log)")
         log = read_carmen(args.log, max_range=cfg.slam.max_range)
-    with tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar:
-        result, paths = slam_to_dir(log, args.out, cfg.slam, step_distance=cfg.stopping.step_distance,
+    # the run folder is whole or absent (docs/reliability.md): staged, renamed into place at the end
+    with (staged_dir(args.out, overwrite=args.overwrite, keep_partial=has_steps) as stage,
+          tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar):
+        result, paths = slam_to_dir(log, stage, cfg.slam, step_distance=cfg.stopping.step_distance,
                                     config_yaml=dump_config(cfg), progress=bar.update)  # type: ignore[arg-type]
-    summary = {**result.to_dict(), "outputs": {k: str(v) for k, v in paths.items()}}
+        mark_run_json(stage, True)
+    final = Path(args.out)
+    summary = {**result.to_dict(), "outputs": {k: str(final / Path(v).relative_to(stage)) for k, v in paths.items()}}
     if args.json:
         print(json.dumps(_json_safe(summary)))
     else:
@@ -278,7 +290,8 @@ def _add_explore(sub: Subparsers) -> None:
                    help="simulated seconds to explore (sim.max_time; default 1200)")
     p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
                    help="candidate ranking (explore.utility; default per_metre; dopt = argmax U)")
-    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write (whole; see --overwrite)")
+    _add_overwrite(p)
     p.add_argument("--stop", metavar="SPEC", default=None,
                    help="end the run when this criterion fires, e.g. gamma:threshold=2,window=3 (stopping.stop)")
     p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
@@ -316,7 +329,7 @@ def _run_explore(args: argparse.Namespace) -> int:
         bar.set_postfix(coverage=f"{100 * cov:.1f}%" if cov is not None else "-", nodes=record.nodes)
 
     try:
-        result = explore_to_dir(cfg, args.out, progress=progress, bag=args.bag)
+        result = explore_to_dir(cfg, args.out, progress=progress, bag=args.bag, overwrite=args.overwrite)
     finally:
         bar.close()
     s = result.summary(args.out)
@@ -351,7 +364,8 @@ def _add_bench(sub: Subparsers) -> None:
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (bench.jobs)")
     p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
                    help="explorer candidate ranking (explore.utility)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (written whole; see --overwrite)")
+    _add_overwrite(p)
     p.add_argument("--json", action="store_true",
                    help="print the runs and result rows as one JSON object (the table goes to stderr)")
     _add_config_args(p, preset=True)
@@ -380,7 +394,7 @@ def _run_bench(args: argparse.Namespace) -> int:
         bar.set_postfix(last=f"{summary.world}/{summary.seed}")
 
     try:
-        rows = run_bench(cfg, args.out, progress=progress)
+        rows = run_bench(cfg, args.out, progress=progress, overwrite=args.overwrite)
     finally:
         bar.close()
     human = sys.stderr if args.json else sys.stdout
@@ -407,7 +421,8 @@ def _add_study(sub: Subparsers) -> None:
     p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
                    help="criteria to judge (stopping.criteria; repeatable)")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (bench.jobs)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (written whole; see --overwrite)")
+    _add_overwrite(p)
     _add_config_args(p, preset=True)
     p.set_defaults(func=_run_study)
 
@@ -428,7 +443,7 @@ def _run_study(args: argparse.Namespace) -> int:
         bar.set_postfix(last=f"{summary.world}/{summary.seed}")
 
     try:
-        aggs = run_study(cfg, args.out, progress=progress)
+        aggs = run_study(cfg, args.out, progress=progress, overwrite=args.overwrite)
     finally:
         bar.close()
     print(format_study_markdown(aggs), end="")

@@ -1,9 +1,13 @@
+import json
 import os
 import stat
+import subprocess
+import sys
 
 import pytest
 
-from slamstop.io.atomic import atomic_path, write_text_atomic
+from slamstop.errors import SlamstopError
+from slamstop.io.atomic import atomic_path, has_steps, mark_run_json, staged_dir, write_text_atomic
 
 
 def test_complete_or_absent(tmp_path):
@@ -22,3 +26,105 @@ def test_normal_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~mask
+
+
+# ----------------------------------------------------------------------------- staged_dir
+
+
+
+def _names(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_staged_dir_renames_into_place(tmp_path):
+    out = tmp_path / "run"
+    with staged_dir(out) as stage:
+        assert stage.parent == tmp_path and stage.name.startswith(".run.stage-") and not out.exists()
+        (stage / "a.txt").write_text("a")
+    assert _names(tmp_path) == ["run"] and (out / "a.txt").read_text() == "a"
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~mask  # not mkdtemp's 0700
+
+
+def test_staged_dir_refuses_non_empty_and_takes_empty(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    with staged_dir(out) as stage:  # an empty folder is taken
+        (stage / "new").write_text("x")
+    assert _names(out) == ["new"]
+    with pytest.raises(SlamstopError, match="exists and is not empty; use --overwrite to replace it"), staged_dir(out):
+        raise AssertionError("not reached")
+    assert _names(tmp_path) == ["run"] and _names(out) == ["new"]
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SlamstopError, match="a file of that name exists"), staged_dir(tmp_path / "file"):
+        pass
+    with pytest.raises(SlamstopError, match="must not be empty"), staged_dir(""):
+        pass
+
+
+def test_overwrite_replaces_whole(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with staged_dir(out, overwrite=True) as stage:
+        (stage / "new.txt").write_text("new")
+        assert (out / "old.txt").exists()  # the old run stays until the new one is in place
+    assert _names(out) == ["new.txt"] and _names(tmp_path) == ["run"]
+
+
+def test_failure_without_records_leaves_old_intact(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(RuntimeError), staged_dir(out, overwrite=True, keep_partial=has_steps) as stage:
+        (stage / "config.yaml").write_text("x")
+        (stage / "steps.jsonl").write_text("")  # no record yet
+        raise RuntimeError("boom")
+    assert _names(tmp_path) == ["run"] and _names(out) == ["old.txt"]
+    with pytest.raises(RuntimeError), staged_dir(tmp_path / "fresh", keep_partial=has_steps):
+        raise RuntimeError("boom")
+    assert _names(tmp_path) == ["run"]  # absent
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), RuntimeError("boom\nsecond line")])
+def test_partial_is_marked_and_replaces(tmp_path, exc):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(type(exc)), staged_dir(out, overwrite=True, keep_partial=has_steps) as stage:
+        (stage / "steps.jsonl").write_text('{"step": 0}\n')
+        (stage / "run.json").write_text('{"world": "room"}\n')
+        raise exc
+    assert _names(tmp_path) == ["run"] and _names(out) == ["run.json", "steps.jsonl"]
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["world"] == "room" and doc["complete"] is False
+    assert doc["reason"] == ("interrupted (KeyboardInterrupt)" if isinstance(exc, KeyboardInterrupt)
+                             else "RuntimeError: boom")
+
+
+def test_mark_run_json(tmp_path):
+    mark_run_json(tmp_path, False, "why")
+    assert json.loads((tmp_path / "run.json").read_text()) == {"complete": False, "reason": "why"}
+    mark_run_json(tmp_path, True)
+    assert json.loads((tmp_path / "run.json").read_text()) == {"complete": True}
+    (tmp_path / "bench.json").write_text("not json")
+    mark_run_json(tmp_path, False, "x", name="bench.json")
+    assert json.loads((tmp_path / "bench.json").read_text())["complete"] is False
+
+
+def test_stale_sibling_of_a_killed_run_is_removed(tmp_path):
+    out = tmp_path / "run"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True)
+    pid = int(dead.stdout)  # a process that is gone
+    stale = tmp_path / f".run.stage-{pid}-abc123"
+    stale.mkdir()
+    (stale / "steps.jsonl").write_text('{"step": 0')  # what SIGKILL leaves
+    alive = tmp_path / f".run.stage-{os.getpid()}-zzz"  # a live run's (here: ours): kept
+    alive.mkdir()
+    other = tmp_path / f".other.stage-{pid}-abc123"  # another folder's: kept
+    other.mkdir()
+    with staged_dir(out):
+        pass
+    assert _names(tmp_path) == sorted([alive.name, other.name, "run"])

@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from ..io.mcap_writer import McapBagWriter
 
 __all__ = ["SimRobot", "SimBagRecorder", "ExplorationResult", "RunSummary", "run_exploration", "write_exploration",
-           "explore_to_dir", "make_simulation", "as_run_config"]
+           "explore_into", "explore_to_dir", "make_simulation", "as_run_config"]
 
 WorldArg = RunConfig | World | str | os.PathLike[str]
 
@@ -401,15 +401,19 @@ def _save_figures(result: ExplorationResult, folder: Path) -> list[Path]:
 
 
 def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str], *,
-                      extra: Mapping[str, Any] | None = None) -> dict[str, Path]:
+                      extra: Mapping[str, Any] | None = None, name: str | os.PathLike[str] | None = None
+                      ) -> dict[str, Path]:
     """Write the run folder (all files but ``steps.jsonl``, which is written while running):
-    ``config.yaml``, graph, map, trajectories, ``run.json``, figures."""
+    ``config.yaml``, graph, map, trajectories, ``run.json`` (``"complete": true``), figures.
+    ``name`` is the folder's name in ``run.json``'s summary (default ``out_dir``; a staged run
+    is written elsewhere and renamed to ``name``)."""
     import json
 
     from ..graph import write_graph
     from ..io.tum import write_tum
 
     out = output_dir(out_dir)
+    shown = str(Path(name)) if name is not None else str(out)
     agent = result.agent
     paths = {"graph": out / "graph.g2o", "map": out / "map.yaml", "trajectory": out / "trajectory.tum",
              "truth": out / "truth.tum", "run": out / "run.json", "config": out / "config.yaml"}
@@ -428,16 +432,45 @@ def write_exploration(result: ExplorationResult, out_dir: str | os.PathLike[str]
         "start_pose_world": [float(v) for v in result.start_pose],
         "config": result.config.to_dict(),
         "wall_time_s": result.wall_time_s, "sim_time_s": result.sim_time_s,
-        "real_time_factor": result.real_time_factor, "summary": result.summary(str(out)).to_dict(),
+        "real_time_factor": result.real_time_factor, "summary": result.summary(shown).to_dict(),
         "outcomes": [vars(o) for o in agent.outcomes],
         "triggers": None if agent.monitor is None else [t.to_dict() for t in agent.monitor.triggers],
     }
     if extra:
         run.update(extra)
+    # figures before run.json: a folder whose run.json says complete has all its files
+    figures = _save_figures(result, out / "figures")
+    run["complete"] = True
     write_text_atomic(paths["run"], json.dumps(run, indent=2, default=float) + "\n")
-    for p in _save_figures(result, out / "figures"):
+    for p in figures:
         paths[p.stem] = p
     return paths
+
+
+def explore_into(run: RunConfig, world: World, monitor: Monitor | None, folder: Path, *,
+                 name: str | os.PathLike[str] | None = None,
+                 progress: Callable[[ExplorationResult, StepRecord], None] | None = None,
+                 bag: McapBagWriter | None = None) -> ExplorationResult:
+    """Explore into ``folder`` (an existing, empty folder: a :func:`~slamstop.io.atomic.staged_dir`):
+    ``config.yaml`` first, ``steps.jsonl`` as it goes, then :func:`write_exploration`
+    (``name``: the folder's final name, for ``run.json``). ``bag`` is closed at the end."""
+    from ..io.steplog import StepLogWriter
+
+    try:
+        write_text_atomic(folder / "config.yaml", dump_config(run))
+    except BaseException:
+        if bag is not None:
+            bag.abort()
+        raise
+    with StepLogWriter(folder / "steps.jsonl") as log:
+        def on_step(res: ExplorationResult, rec: StepRecord) -> None:
+            log.write(rec)
+            if progress is not None:
+                progress(res, rec)
+
+        result = _explore_recorded(run, world, monitor, bag, on_step=on_step)
+    write_exploration(result, folder, name=name)
+    return result
 
 
 def explore_to_dir(world: WorldArg, out_dir: str | os.PathLike[str], *, seed: int | None = None,
@@ -445,30 +478,29 @@ def explore_to_dir(world: WorldArg, out_dir: str | os.PathLike[str], *, seed: in
                    slam_config: SlamConfig | None = None, criteria: Sequence[str] | None = None,
                    stop: str | None = None, stop_when_done: bool | None = None,
                    progress: Callable[[ExplorationResult, StepRecord], None] | None = None,
-                   bag: str | os.PathLike[str] | None = None) -> ExplorationResult:
-    """:func:`run_exploration` into a run folder: ``config.yaml`` first, ``steps.jsonl`` as it
-    goes, then :func:`write_exploration`. The world, criteria and ``bag`` are checked before
-    anything is written; the bag (``bag``, see :func:`run_exploration`) is complete when the run
-    folder is."""
-    from ..io.steplog import StepLogWriter
+                   bag: str | os.PathLike[str] | None = None, overwrite: bool = False) -> ExplorationResult:
+    """:func:`run_exploration` into a run folder that is whole or absent
+    (:func:`~slamstop.io.atomic.staged_dir`): written into a hidden sibling, renamed to
+    ``out_dir`` when complete. An existing non-empty ``out_dir`` is refused unless
+    ``overwrite``. Interrupted or failed after its first step record, the run is kept as a
+    partial folder (``run.json``: ``"complete": false`` and the reason; ``steps.jsonl`` a clean
+    prefix); before it, nothing is left. The world, criteria, ``bag`` and ``out_dir`` are
+    checked before anything runs; the bag (``bag``, see :func:`run_exploration`) is complete
+    when the run is."""
+    from contextlib import ExitStack
+
+    from ..io.atomic import has_steps, staged_dir
 
     run, world_obj = as_run_config(world, seed=seed, max_time=max_time, config=config, slam_config=slam_config,
                                    criteria=criteria, stop=stop, stop_when_done=stop_when_done)
     w, monitor = _prepare(run, world_obj)
     writer = _bag_writer(bag)
-    try:
-        out = output_dir(out_dir)
-        write_text_atomic(out / "config.yaml", dump_config(run))
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
-    with StepLogWriter(out / "steps.jsonl") as log:
-        def on_step(res: ExplorationResult, rec: StepRecord) -> None:
-            log.write(rec)
-            if progress is not None:
-                progress(res, rec)
-
-        result = _explore_recorded(run, w, monitor, writer, on_step=on_step)
-    write_exploration(result, out)
-    return result
+    with ExitStack() as stack:
+        try:
+            folder = stack.enter_context(staged_dir(out_dir, overwrite=overwrite, keep_partial=has_steps))
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
+        return explore_into(run, w, monitor, folder, name=out_dir, progress=progress, bag=writer)
+    raise AssertionError("unreachable")  # pragma: no cover (mypy: ExitStack may swallow)

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..config import RunConfig
 from ..errors import ConfigError
-from ..io.atomic import output_dir, save_figure, write_text_atomic
+from ..io.atomic import save_figure, write_text_atomic
 from ..stopping import StepRecord, replay
 from .run import RunSummary
 
@@ -269,19 +269,33 @@ WINDOWS = (1, 2, 3, 4, 5)
 
 
 def run_study(config: RunConfig, out_dir: str | os.PathLike[str], *,
-              progress: Callable[[RunSummary], None] | None = None) -> list[StopAggregate]:
+              progress: Callable[[RunSummary], None] | None = None, overwrite: bool = False) -> list[StopAggregate]:
     """Run the explorations as ``bench`` does (``OUT/<world>/seed_<k>/`` and its tables), then
     the evaluation: ``OUT/stops.csv``, ``OUT/study.md`` (per-world and overall table, the
-    sensitivity table) and ``OUT/figures/tradeoff.{png,svg}``."""
+    sensitivity table) and ``OUT/figures/tradeoff.{png,svg}``.
+
+    The study folder is written whole or partial-marked as :func:`~slamstop.bench.sweep.run_bench`
+    does (an existing non-empty ``out_dir`` is refused unless ``overwrite``)."""
+    from ..io.atomic import staged_dir
+    from .sweep import check_bench, has_runs
+
+    criteria = check_bench(config)
+    with staged_dir(out_dir, overwrite=overwrite, keep_partial=has_runs, marker="bench.json") as folder:
+        return _study_into(config, folder, out_dir, criteria, progress=progress)
+    raise AssertionError("unreachable")  # pragma: no cover (mypy: a context manager may swallow)
+
+
+def _study_into(config: RunConfig, out: Path, name: str | os.PathLike[str], criteria: tuple[str, ...], *,
+                progress: Callable[[RunSummary], None] | None = None) -> list[StopAggregate]:
     from matplotlib.figure import Figure
 
     from ..io.steplog import read_steps
-    from .sweep import bench_runs, run_bench
+    from .sweep import bench_into, bench_runs
 
-    out = output_dir(out_dir)
-    run_bench(config, out, progress=progress)
-    runs = [RecordedRun(s.label, s.config.sim.seed, read_steps(Path(s.out_dir) / "steps.jsonl", StepRecord.from_dict))
-            for s in bench_runs(config, out)]
+    bench_into(config, out, name, criteria, progress=progress)
+    runs = [RecordedRun(s.label, s.config.sim.seed, read_steps(out / Path(s.out_dir).relative_to(Path(name))
+                                                               / "steps.jsonl", StepRecord.from_dict))
+            for s in bench_runs(config, name)]
     specs = config.stopping.monitored()
     stops = evaluate_runs(runs, specs)
     write_stops_csv(out / "stops.csv", stops)

@@ -31,13 +31,13 @@ from typing import Any
 
 from ..config import RunConfig
 from ..errors import ConfigError
-from ..io.atomic import output_dir, save_figure
+from ..io.atomic import save_figure
 from ..stopping import StepRecord, Trigger, gamma_series, parse_criterion
 from .run import ExplorationResult, RunSummary
 from .table import aggregate, format_latex, format_markdown, rows_from_records, write_csv
 
-__all__ = ["RunSpec", "world_label", "run_one", "run_bench", "bench_runs", "tables_from_runs", "criterion_slug",
-           "save_gamma_figure"]
+__all__ = ["RunSpec", "world_label", "run_one", "run_bench", "bench_into", "check_bench", "has_runs", "bench_runs",
+           "tables_from_runs", "criterion_slug", "save_gamma_figure"]
 
 _FORMATS = ("png", "svg")
 
@@ -78,32 +78,39 @@ def bench_runs(config: RunConfig, out_dir: str | os.PathLike[str]) -> list[RunSp
 Snapshot = tuple[Any, Any, StepRecord]
 
 
-def run_one(spec: RunSpec) -> RunSummary:
+def run_one(spec: RunSpec, folder: str | os.PathLike[str] | None = None) -> RunSummary:
     """Run one exploration (in this process) into its folder; returns its summary.
 
-    Saves the map and graph at each criterion's first trigger to ``triggers/``.
+    The folder is ``folder`` (default ``spec.out_dir``, which is the name in the summary),
+    written whole or partial-marked as :func:`~slamstop.bench.run.explore_to_dir` does (a
+    non-empty folder is refused). Saves the map and graph at each criterion's first trigger to
+    ``triggers/``; the run's figures go to ``<folder>/../../figures``.
     """
+    from ..io.atomic import has_steps, staged_dir
     from ..slam import save_graph_map
-    from .run import explore_to_dir
+    from .run import _prepare, as_run_config, explore_into
 
-    out = output_dir(spec.out_dir)
-    (out / "triggers").mkdir(parents=True, exist_ok=True)
+    run, _ = as_run_config(spec.config)
+    world, monitor = _prepare(run, None)
     snapshots: dict[str, Snapshot] = {}
+    target = Path(spec.out_dir if folder is None else folder)
+    with staged_dir(target, keep_partial=has_steps) as stage:
+        (stage / "triggers").mkdir()
 
-    def on_step(result: ExplorationResult, rec: StepRecord) -> None:
-        monitor = result.agent.monitor
-        for trig in monitor.triggers if monitor is not None else ():
-            if trig.fired and trig.step == rec.step and trig.criterion not in snapshots:
-                grid, graph = copy.deepcopy(result.agent.grid), result.agent.slam.graph.copy()
-                snapshots[trig.criterion] = (grid, graph, rec)
-                title = f"{trig.criterion}: step {rec.step}, {rec.time_s:.0f} s, {rec.known_area_m2:.1f} m²"
-                save_graph_map(out / "triggers" / f"{criterion_slug(trig.criterion)}.png", grid, graph, title=title,
-                               size=6.0, dpi=100)
+        def on_step(result: ExplorationResult, rec: StepRecord) -> None:
+            monitor = result.agent.monitor
+            for trig in monitor.triggers if monitor is not None else ():
+                if trig.fired and trig.step == rec.step and trig.criterion not in snapshots:
+                    grid, graph = copy.deepcopy(result.agent.grid), result.agent.slam.graph.copy()
+                    snapshots[trig.criterion] = (grid, graph, rec)
+                    title = f"{trig.criterion}: step {rec.step}, {rec.time_s:.0f} s, {rec.known_area_m2:.1f} m²"
+                    save_graph_map(stage / "triggers" / f"{criterion_slug(trig.criterion)}.png", grid, graph,
+                                   title=title, size=6.0, dpi=100)
 
-    result = explore_to_dir(spec.config, out, progress=on_step)
+        result = explore_into(run, world, monitor, stage, name=spec.out_dir, progress=on_step)
     triggers = [] if result.agent.monitor is None else result.agent.monitor.triggers
-    _run_figures(out, result, triggers, snapshots, spec.label)
-    summary = result.summary(str(out))
+    _run_figures(target, result, triggers, snapshots, spec.label)
+    summary = result.summary(str(Path(spec.out_dir)))
     return RunSummary(**{**summary.to_dict(), "world": spec.label})
 
 
@@ -176,15 +183,8 @@ def tables_from_runs(out_dir: str | os.PathLike[str], runs: list[tuple[str, int,
     return rows
 
 
-def run_bench(config: RunConfig, out_dir: str | os.PathLike[str], *,
-              progress: Callable[[RunSummary], None] | None = None) -> list[dict[str, Any]]:
-    """Run the whole experiment; returns the result rows (one per world, seed and criterion).
-
-    Every run monitors ``stopping.monitored()`` (at least one criterion is needed). Criteria
-    and worlds are checked before anything runs. ``progress(summary)`` is called as each run
-    finishes. ``OUT/bench.json`` holds the configuration and the run summaries.
-    """
-    from ..io.atomic import write_text_atomic
+def check_bench(config: RunConfig) -> tuple[str, ...]:
+    """The criteria of an experiment, with its criteria and worlds checked (before anything runs)."""
     from ..sim import load_world
 
     criteria = config.stopping.monitored()
@@ -197,23 +197,61 @@ def run_bench(config: RunConfig, out_dir: str | os.PathLike[str], *,
     labels = [world_label(w) for w in config.bench.worlds]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"two worlds share a name: {labels}")
-    out = output_dir(out_dir)
-    specs = bench_runs(config, out)
+    return criteria
+
+
+def has_runs(folder: Path) -> bool:
+    """Whether a (staged) bench folder holds at least one run with step records."""
+    from ..io.atomic import has_steps
+
+    return any(has_steps(p.parent) for p in folder.glob("*/seed_*/steps.jsonl"))
+
+
+def bench_into(config: RunConfig, folder: Path, name: str | os.PathLike[str], criteria: tuple[str, ...], *,
+               progress: Callable[[RunSummary], None] | None = None) -> list[dict[str, Any]]:
+    """The experiment into ``folder`` (an empty folder: a staged one), named ``name`` in the
+    run summaries: the runs, the tables and ``bench.json`` (``"complete": true``)."""
+    from ..io.atomic import write_text_atomic
+
+    specs = bench_runs(config, name)
+    folders = [folder / world_label(s.config.sim.world) / f"seed_{s.config.sim.seed}" for s in specs]
     summaries: list[RunSummary] = []
     if config.bench.jobs == 1:
-        for s in specs:
-            summaries.append(run_one(s))
+        for s, f in zip(specs, folders, strict=True):
+            summaries.append(run_one(s, f))
             if progress:
                 progress(summaries[-1])
     else:
         with ProcessPoolExecutor(max_workers=config.bench.jobs) as pool:
-            futures = [pool.submit(run_one, s) for s in specs]
-            for f in as_completed(futures):
-                summaries.append(f.result())
+            futures = [pool.submit(run_one, s, f) for s, f in zip(specs, folders, strict=True)]
+            for fut in as_completed(futures):
+                summaries.append(fut.result())
                 if progress:
                     progress(summaries[-1])
-    runs = [(s.label, s.config.sim.seed, Path(s.out_dir)) for s in specs]
-    rows = tables_from_runs(out, runs, criteria)
-    write_text_atomic(out / "bench.json", json.dumps({"config": config.to_dict(), "runs": [
-        s.to_dict() for s in sorted(summaries, key=lambda s: (s.world, s.seed))]}, indent=2, default=float) + "\n")
+    runs = [(s.label, s.config.sim.seed, f) for s, f in zip(specs, folders, strict=True)]
+    rows = tables_from_runs(folder, runs, criteria)
+    write_text_atomic(folder / "bench.json", json.dumps({"config": config.to_dict(), "runs": [
+        s.to_dict() for s in sorted(summaries, key=lambda s: (s.world, s.seed))], "complete": True},
+        indent=2, default=float) + "\n")
     return rows
+
+
+def run_bench(config: RunConfig, out_dir: str | os.PathLike[str], *,
+              progress: Callable[[RunSummary], None] | None = None, overwrite: bool = False) -> list[dict[str, Any]]:
+    """Run the whole experiment; returns the result rows (one per world, seed and criterion).
+
+    Every run monitors ``stopping.monitored()`` (at least one criterion is needed). Criteria
+    and worlds are checked before anything runs. ``progress(summary)`` is called as each run
+    finishes. ``OUT/bench.json`` holds the configuration and the run summaries.
+
+    The bench folder is one :func:`~slamstop.io.atomic.staged_dir` (whole or absent; an
+    existing non-empty ``out_dir`` is refused unless ``overwrite``, which replaces it whole).
+    Interrupted or failed once a run has step records, it is kept partial: ``bench.json`` has
+    ``"complete": false`` and the reason, each run folder is complete or partial-marked.
+    """
+    from ..io.atomic import staged_dir
+
+    criteria = check_bench(config)
+    with staged_dir(out_dir, overwrite=overwrite, keep_partial=has_runs, marker="bench.json") as folder:
+        return bench_into(config, folder, out_dir, criteria, progress=progress)
+    raise AssertionError("unreachable")  # pragma: no cover (mypy: a context manager may swallow)

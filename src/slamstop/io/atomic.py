@@ -5,20 +5,28 @@
 * :func:`save_figure`: a matplotlib figure saved atomically in one or more formats.
 * :func:`output_dir`: create (or reuse) an output folder, with a one-line
   :class:`~slamstop.errors.SlamstopError` when it cannot be.
+* :func:`staged_dir`: a run folder that is whole or absent: written into a hidden sibling and
+  renamed into place when complete (docs/reliability.md, "The run-folder contract").
+* :func:`mark_run_json`: set ``"complete"`` (and the reason) in a folder's ``run.json``.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import re
+import shutil
+import signal
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from ..errors import SlamstopError
 
-__all__ = ["atomic_path", "write_text_atomic", "save_figure", "output_dir"]
+__all__ = ["atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
+           "has_steps"]
 
 
 def _umask() -> int:
@@ -94,3 +102,159 @@ def output_dir(path: str | os.PathLike[str]) -> Path:
     except OSError as exc:
         raise SlamstopError(f"cannot create output folder {out}: {exc.strerror or exc}") from None
     return out
+
+
+# --------------------------------------------------------------------------- run folders
+
+#: the hidden siblings of ``OUT``: ``.OUT.stage-PID-XXXX`` (a run being written) and
+#: ``.OUT.old-PID-XXXX`` (the previous ``OUT`` during ``--overwrite``'s swap)
+_SIBLING = re.compile(r"\.(?P<name>.+)\.(?:stage|old)-(?P<pid>[0-9]+)-[A-Za-z0-9_]+$")
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # EPERM: a process of someone else's
+        return True
+    return True
+
+
+def _remove_stale_siblings(out: Path) -> None:
+    """Remove the hidden siblings of ``out`` left by a killed run (its process is gone)."""
+    try:
+        entries = list(out.parent.iterdir())
+    except OSError:
+        return
+    for entry in entries:
+        m = _SIBLING.match(entry.name)
+        if m and m["name"] == out.name and not _alive(int(m["pid"])) and entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def has_steps(folder: Path) -> bool:
+    """Whether ``folder/steps.jsonl`` holds at least one record (a run worth keeping as partial)."""
+    try:
+        return (folder / "steps.jsonl").stat().st_size > 0
+    except OSError:
+        return False
+
+
+def mark_run_json(folder: str | os.PathLike[str], complete: bool, reason: str | None = None,
+                  name: str = "run.json") -> Path:
+    """Set ``"complete"`` (and ``"reason"`` when given) in ``folder/name``, atomically.
+
+    The keys are added to the file's JSON object (created when the file is absent or is not
+    one: a partial run may not have reached it)."""
+    path = Path(folder) / name
+    doc: dict[str, Any] = {}
+    try:
+        loaded = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(loaded, dict):
+            doc = loaded
+    except (OSError, ValueError):
+        pass
+    doc["complete"] = complete
+    if reason is not None:
+        doc["reason"] = reason
+    elif complete:
+        doc.pop("reason", None)
+    write_text_atomic(path, json.dumps(doc, indent=2, default=float) + "\n")
+    return path
+
+
+@contextmanager
+def _no_sigint() -> Iterator[None]:
+    """Hold SIGINT back (it is delivered, as KeyboardInterrupt, when the block ends)."""
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (AttributeError, OSError, ValueError):  # no pthread_sigmask (not POSIX)
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _reason(exc: BaseException) -> str:
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (KeyboardInterrupt)"
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _place(stage: Path, out: Path) -> None:
+    """Rename ``stage`` onto ``out``: ``out`` is absent, an empty folder, or (``--overwrite``)
+    an older run, which is moved aside first and removed once the new folder is in place."""
+    try:
+        os.rename(stage, out)  # absent, or an empty folder: one atomic rename
+        return
+    except OSError:
+        if not out.is_dir() or out.is_symlink():
+            raise
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{os.getpid()}-", dir=out.parent))
+    os.rename(out, old / "run")
+    os.rename(stage, out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+@contextmanager
+def staged_dir(path: str | os.PathLike[str], *, overwrite: bool = False,
+               keep_partial: Callable[[Path], bool] | None = None, marker: str = "run.json") -> Iterator[Path]:
+    """A run folder that is whole or absent: yields a new hidden sibling of ``path`` to write into.
+
+    * On entry: ``path`` must not be empty nor a file; an existing ``path`` that is not an
+      empty folder is refused (``... exists and is not empty; use --overwrite to replace it``)
+      unless ``overwrite``. Hidden siblings left by a killed run (``.NAME.stage-PID-*`` of a
+      process that is gone) are removed.
+    * On success the sibling is renamed onto ``path``; an older ``path`` (``overwrite``) is
+      moved aside just before and removed just after (SIGINT is held back meanwhile).
+    * On an error or Ctrl-C: when ``keep_partial(stage)`` is true (e.g. :func:`has_steps`: the
+      run has complete step records), ``marker`` (``run.json``) gets ``"complete": false`` and
+      the reason and the folder is renamed onto ``path`` as above; otherwise the sibling is
+      removed and ``path`` is left as it was. The exception propagates either way.
+    * SIGKILL runs no code: the sibling stays, hidden (``path`` is never mixed); the next
+      ``staged_dir`` on the same ``path`` removes it.
+
+    Raises:
+        SlamstopError: a bad ``path`` (above), or the sibling cannot be created.
+    """
+    if not os.fspath(path):
+        raise SlamstopError("the output folder must not be empty (give --out DIR)")
+    out = Path(os.path.abspath(path))
+    shown = os.fspath(path)
+    if out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise SlamstopError(f"cannot create output folder {shown}: a file of that name exists")
+        if not overwrite and any(out.iterdir()):
+            raise SlamstopError(f"{shown} exists and is not empty; use --overwrite to replace it")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise SlamstopError(f"cannot create output folder {shown}: a file of that name exists") from None
+    except OSError as exc:
+        raise SlamstopError(f"cannot create output folder {shown}: {exc.strerror or exc}") from None
+    _remove_stale_siblings(out)
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.stage-{os.getpid()}-", dir=out.parent))
+        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would become the run folder's
+    except OSError as exc:
+        raise SlamstopError(f"cannot create output folder {shown}: {exc.strerror or exc}") from None
+    try:
+        try:
+            yield stage
+        except BaseException as exc:
+            with _no_sigint():
+                if keep_partial is not None and keep_partial(stage):
+                    mark_run_json(stage, False, _reason(exc), name=marker)
+                    _place(stage, out)
+            raise
+        with _no_sigint():
+            _place(stage, out)
+    finally:
+        if stage.exists():
+            shutil.rmtree(stage, ignore_errors=True)
