@@ -128,3 +128,12 @@ def test_stale_sibling_of_a_killed_run_is_removed(tmp_path):
     with staged_dir(out):
         pass
     assert _names(tmp_path) == sorted([alive.name, other.name, "run"])
+
+
+def test_out_filled_meanwhile_is_not_replaced(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(SlamstopError, match="was filled while the run went"), staged_dir(out) as stage:
+        (stage / "mine").write_text("x")
+        out.mkdir()
+        (out / "theirs").write_text("y")  # another run got there first
+    assert _names(out) == ["theirs"] and _names(stage) == ["mine"]  # neither is lost

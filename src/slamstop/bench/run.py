@@ -12,6 +12,8 @@
   (flushed every step while the run goes), then :func:`write_exploration`: ``graph.g2o``,
   ``map.yaml``/``map.pgm``, ``trajectory.tum`` (estimate), ``truth.tum`` (truth in the start
   frame; ``run.json`` has the start pose in the world frame), ``run.json`` and ``figures/``.
+  The folder is whole or absent (:func:`slamstop.io.atomic.staged_dir`; a non-empty one is
+  refused unless ``overwrite``; an interrupted run is kept partial-marked, docs/reliability.md).
 * :class:`SimBagRecorder` records a run as a ROS 2 MCAP bag while it goes (``bag=`` of
   :func:`run_exploration` / :func:`explore_to_dir`; ``slamstop explore --bag``).
 """

@@ -187,7 +187,11 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _place(stage: Path, out: Path) -> None:
+class _Appeared(SlamstopError):
+    """``out`` was filled by someone else while the run went (the run stays in its sibling)."""
+
+
+def _place(stage: Path, out: Path, overwrite: bool) -> None:
     """Rename ``stage`` onto ``out``: ``out`` is absent, an empty folder, or (``--overwrite``)
     an older run, which is moved aside first and removed once the new folder is in place."""
     try:
@@ -196,6 +200,8 @@ def _place(stage: Path, out: Path) -> None:
     except OSError:
         if not out.is_dir() or out.is_symlink():
             raise
+    if not overwrite:
+        raise _Appeared(f"{out} was filled while the run went (another run?); this run is left in {stage}")
     old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{os.getpid()}-", dir=out.parent))
     os.rename(out, old / "run")
     os.rename(stage, out)
@@ -244,6 +250,7 @@ def staged_dir(path: str | os.PathLike[str], *, overwrite: bool = False,
         os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would become the run folder's
     except OSError as exc:
         raise SlamstopError(f"cannot create output folder {shown}: {exc.strerror or exc}") from None
+    kept = False
     try:
         try:
             yield stage
@@ -251,10 +258,13 @@ def staged_dir(path: str | os.PathLike[str], *, overwrite: bool = False,
             with _no_sigint():
                 if keep_partial is not None and keep_partial(stage):
                     mark_run_json(stage, False, _reason(exc), name=marker)
-                    _place(stage, out)
+                    _place(stage, out, overwrite)
             raise
         with _no_sigint():
-            _place(stage, out)
+            _place(stage, out, overwrite)
+    except _Appeared:
+        kept = True  # another run filled ``out`` meanwhile: neither is lost (the message says where)
+        raise
     finally:
-        if stage.exists():
+        if not kept and stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
