@@ -165,7 +165,8 @@ def test_killed_runs_leave_whole_or_partial_folders(tmp_path: Path, reference: t
         state = _validate(out, ref, killed=sig == signal.SIGKILL)
         states.append(state)
         if sig == signal.SIGINT and cases[k][2]:
-            assert rc in (0, 130), (k, rc)
+            # -SIGINT: the signal came after main() had returned (the run was complete)
+            assert rc in (0, 130) or (rc == -signal.SIGINT and state == "complete"), (k, rc, state)
         if sig == signal.SIGKILL:
             with staged_dir(out, overwrite=True):  # the next run on that --out removes what SIGKILL left
                 pass
