@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -170,3 +171,24 @@ def test_intel_prefix(tmp_path: Path) -> None:
     # the loop around the building closes: the first loop closure to the start region
     far = [k for k in lc if run.slam.nodes[g.edge_j[k]].distance - run.slam.nodes[g.edge_i[k]].distance > 50]
     assert far, "the big loop was not closed"
+
+
+def test_record_times_never_go_back(tmp_path: Path) -> None:
+    """Clock jitter (a scan stamped up to 1 s before an earlier one) is kept as logged, but the
+    step records' time_s is non-decreasing, so replay accepts every log the reader accepts."""
+    beams = 180
+    lines = []
+    t = 100.0
+    for k in range(80):
+        t += 0.2
+        stamp = t - 0.9 if k % 7 == 3 else t         # every seventh scan 0.9 s early
+        ranges = " ".join(["2.0"] * beams)
+        x = 0.1 * k
+        lines.append(f"FLASER {beams} {ranges} {x} 0 0 {x} 0 0 {stamp:.3f} host {stamp:.3f}")
+    path = tmp_path / "jitter.clf"
+    path.write_text("\n".join(lines) + "\n")
+    log = read_carmen(path)
+    assert np.any(np.diff(log.timestamps) < 0)                    # the jitter is in the log
+    run = run_slam(log, step_distance=0.099)             # a record at (almost) every scan
+    times = [r.time_s for r in run.steps]
+    assert len(times) > 5 and all(b >= a for a, b in itertools.pairwise(times))

@@ -168,8 +168,10 @@ def run_slam(
         slam.add_scan(log.odometry[s], log.ranges[s], log.hits[s], float(log.timestamps[s]))
         scan_node[s] = slam.n_nodes - 1
         if slam.distance >= next_step:
-            steps.append(step_record(slam, keeper.update(), step=len(steps),
-                                     time_s=float(log.timestamps[s]) - t_first, decimals=6))
+            # record times never go back (logs keep sub-second clock jitter as logged; the
+            # reader refuses larger backward steps): a step's time is the latest scan time so far
+            t_rec = max(float(log.timestamps[s]) - t_first, steps[-1].time_s if steps else 0.0)
+            steps.append(step_record(slam, keeper.update(), step=len(steps), time_s=t_rec, decimals=6))
             while next_step <= slam.distance:
                 next_step += step_distance
         chunk += 1
