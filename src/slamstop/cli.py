@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, TypeAlias
 from .errors import SlamstopError
 
 if TYPE_CHECKING:
+    from .bench.run import RunSummary
     from .config import RunConfig
 
 EXIT_USAGE = 2
@@ -375,28 +376,15 @@ def _add_bench(sub: Subparsers) -> None:
 def _run_bench(args: argparse.Namespace) -> int:
     import json
 
-    from tqdm import tqdm
-
-    from .bench.run import RunSummary
     from .bench.sweep import run_bench
     from .bench.table import aggregate, format_markdown
 
     cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "stopping.criteria": args.criteria,
                          "sim.max_time": args.max_time, "bench.jobs": args.jobs, "explore.utility": args.utility},
                   preset="paper")
-    bar = tqdm(total=len(cfg.bench.worlds) * cfg.bench.seeds, unit="run", desc="bench",
-               disable=not sys.stderr.isatty())
     summaries: list[RunSummary] = []
-
-    def progress(summary: RunSummary) -> None:
-        summaries.append(summary)
-        bar.update(1)
-        bar.set_postfix(last=f"{summary.world}/{summary.seed}")
-
-    try:
+    with _RunsBar(cfg, "bench", summaries) as progress:
         rows = run_bench(cfg, args.out, progress=progress, overwrite=args.overwrite)
-    finally:
-        bar.close()
     human = sys.stderr if args.json else sys.stdout
     print(format_markdown(aggregate(rows)), end="", file=human)
     print(f"wrote {args.out}/results.csv, table.md, table.tex, figures/", file=human)
@@ -404,6 +392,30 @@ def _run_bench(args: argparse.Namespace) -> int:
         runs = [r.to_dict() for r in sorted(summaries, key=lambda r: (r.world, r.seed))]
         print(json.dumps(_json_safe({"out": args.out, "runs": runs, "rows": rows})))
     return 0
+
+
+class _RunsBar:
+    """A progress bar over the runs of an experiment (on a terminal only); the ``with`` value
+    is the ``progress(summary)`` callback, which also collects the summaries if given a list."""
+
+    def __init__(self, cfg: RunConfig, desc: str, collect: list[RunSummary] | None = None) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=len(cfg.bench.worlds) * cfg.bench.seeds, unit="run", desc=desc,
+                         disable=not sys.stderr.isatty())
+        self._collect = collect
+
+    def _progress(self, summary: RunSummary) -> None:
+        if self._collect is not None:
+            self._collect.append(summary)
+        self._bar.update(1)
+        self._bar.set_postfix(last=f"{summary.world}/{summary.seed}")
+
+    def __enter__(self) -> Callable[[RunSummary], None]:
+        return self._progress
+
+    def __exit__(self, *exc: object) -> None:
+        self._bar.close()
 
 
 def _add_study(sub: Subparsers) -> None:
@@ -428,24 +440,13 @@ def _add_study(sub: Subparsers) -> None:
 
 
 def _run_study(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
 
-    from .bench.run import RunSummary
     from .bench.study import format_study_markdown, run_study
 
     cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "sim.max_time": args.max_time,
                          "stopping.criteria": args.criteria, "bench.jobs": args.jobs}, preset="study")
-    bar = tqdm(total=len(cfg.bench.worlds) * cfg.bench.seeds, unit="run", desc="study",
-               disable=not sys.stderr.isatty())
-
-    def progress(summary: RunSummary) -> None:
-        bar.update(1)
-        bar.set_postfix(last=f"{summary.world}/{summary.seed}")
-
-    try:
+    with _RunsBar(cfg, "study") as progress:
         aggs = run_study(cfg, args.out, progress=progress, overwrite=args.overwrite)
-    finally:
-        bar.close()
     print(format_study_markdown(aggs), end="")
     print(f"wrote {args.out}/stops.csv, study.md, figures/tradeoff.png")
     return 0
