@@ -1,7 +1,8 @@
 """Offline pipeline: run graph SLAM over a laser log and write its results.
 
-:func:`run_slam` feeds every scan of a :class:`~slamstop.io.carmen.CarmenLog` to
-:class:`~slamstop.slam.GraphSlam` and records a :class:`~slamstop.stopping.StepRecord` every
+:func:`run_slam` feeds every scan of a :class:`~slamstop.io.carmen.CarmenLog` to the online core
+(:class:`slamstop.online.OnlineSlam`, the one implementation of the loop, so a log fed message
+by message gives the same records) running :class:`~slamstop.slam.GraphSlam`, and records a :class:`~slamstop.stopping.StepRecord` every
 ``step_distance`` metres travelled (:func:`slamstop.slam.records.step_record`, the explorer's
 records without its optional fields, so the stopping criteria replay on real logs). The
 occupancy grid of the optimised node poses is kept by a lazy
@@ -30,9 +31,7 @@ from ..io.carmen import CarmenLog
 from ..stopping import StepRecord
 from .frontend import GraphSlam, SlamConfig
 from .grid import OccupancyGrid
-from .mapkeeper import MapKeeper
 from .plot import plot_graph_map, save_graph_map
-from .records import step_record
 
 __all__ = [
     "SlamRun", "SlamSummary", "run_slam", "write_outputs", "slam_to_dir", "plot_graph_map", "interpolate_trajectory",
@@ -148,38 +147,27 @@ def run_slam(
             (``stopping.step_distance``).
         progress: called with the number of scans processed since the last call.
     """
+    from ..online.core import OnlineSlam, StepRule  # online/ builds on slam/: imported when run
+
     cfg = config or SlamConfig()
     if not (isinstance(step_distance, (int, float)) and math.isfinite(step_distance) and step_distance > 0):
         raise SlamstopError(f"step_distance must be a finite number > 0, got {step_distance!r}")
     t0 = time.perf_counter()
-    slam = GraphSlam(log.angles, cfg)
-    grid = OccupancyGrid(resolution=cfg.grid_resolution)
-    # lazy rebuilds (only when a record or the output needs the grid), skipped when no node
-    # moved by more than half a cell (rotations by the distance they move the longest beam
-    # end): the grid of a record is within half a cell of a rebuild from its estimate
-    keeper = MapKeeper(slam, grid, no_return_range=cfg.no_return_range, tolerance=0.5, rotation_arm=None, lazy=True)
+    # the loop is the online core's: a log fed message by message gives these records exactly
+    core = OnlineSlam(log.angles, cfg, rule=StepRule.distance(step_distance))
+    slam, grid = core.slam, core.grid
     n = log.n_scans
     scan_node = np.zeros(n, dtype=np.int64)
-    steps: list[StepRecord] = []
-    next_step = step_distance
-    t_first = float(log.timestamps[0]) if n else 0.0
     chunk = 0
     for s in range(n):
-        slam.add_scan(log.odometry[s], log.ranges[s], log.hits[s], float(log.timestamps[s]))
+        core.add_scan(float(log.timestamps[s]), log.ranges[s], log.hits[s], log.odometry[s])
         scan_node[s] = slam.n_nodes - 1
-        if slam.distance >= next_step:
-            # record times never go back (logs keep sub-second clock jitter as logged; the
-            # reader refuses larger backward steps): a step's time is the latest scan time so far
-            t_rec = max(float(log.timestamps[s]) - t_first, steps[-1].time_s if steps else 0.0)
-            steps.append(step_record(slam, keeper.update(), step=len(steps), time_s=t_rec, decimals=6))
-            while next_step <= slam.distance:
-                next_step += step_distance
         chunk += 1
         if progress is not None and chunk >= 200:
             progress(chunk)
             chunk = 0
-    slam.finish(batch=cfg.final_batch)
-    keeper.update(force=True)
+    core.finish()
+    steps = core.records
     if progress is not None and chunk:
         progress(chunk)
     return SlamRun(slam=slam, grid=grid, timestamps=log.timestamps.copy(), scan_odometry=log.odometry.copy(),
