@@ -2,13 +2,13 @@
 
 :func:`run_slam` feeds every scan of a :class:`~slamstop.io.carmen.CarmenLog` to the online core
 (:class:`slamstop.online.OnlineSlam`, the one implementation of the loop, so a log fed message
-by message gives the same records) running :class:`~slamstop.slam.GraphSlam`, and records a :class:`~slamstop.stopping.StepRecord` every
-``step_distance`` metres travelled (:func:`slamstop.slam.records.step_record`, the explorer's
-records without its optional fields, so the stopping criteria replay on real logs). The
-occupancy grid of the optimised node poses is kept by a lazy
-:class:`~slamstop.slam.mapkeeper.MapKeeper` (rebuilt when an optimisation moved a node by more
-than half a cell). :func:`write_outputs` writes ``map.yaml``/``map.pgm``, ``graph.g2o``,
-``trajectory.tum``, ``steps.jsonl`` and ``map.png``.
+by message gives the same records) running :class:`~slamstop.slam.GraphSlam`, and records a
+:class:`~slamstop.stopping.StepRecord` every ``step_distance`` metres travelled
+(:func:`slamstop.slam.records.step_record`, the explorer's records without its optional
+fields, so the stopping criteria replay on real logs). The occupancy grid of the optimised
+node poses is kept by a lazy :class:`~slamstop.slam.mapkeeper.MapKeeper` (rebuilt when an
+optimisation moved a node by more than half a cell). :func:`write_outputs` writes
+``map.yaml``/``map.pgm``, ``graph.g2o``, ``trajectory.tum``, ``steps.jsonl`` and ``map.png``.
 """
 
 from __future__ import annotations
