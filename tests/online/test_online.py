@@ -201,3 +201,43 @@ def test_bad_input_is_refused_and_changes_nothing(sim_log) -> None:
             StepRule(*rule)
     with pytest.raises(SlamstopError, match="unknown criterion 'nonsense'"):
         OnlineSlam(sim_log.angles, stop="nonsense:x=1")
+
+
+def test_bag_messages_give_the_records_of_slamstop_slam_bag(sim_log, tmp_path: Path) -> None:
+    """The raw messages of a bag (LaserScan, Odometry) fed one by one, converted as a node
+    would, give exactly the records ``slamstop slam BAG`` computes (read_bag + run_slam)."""
+    pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
+    from rosbags.highlevel import AnyReader
+
+    from slamstop.io.bagconvert import carmen_to_bag
+    from slamstop.io.bags import read_bag, scan_ranges, yaw_of_quaternion
+
+    bag = carmen_to_bag(sim_log, tmp_path / "sim.bag", "ros1")
+    log = read_bag(bag, max_range=5.0)
+    want = [r.to_dict() for r in run_slam(log).steps]
+    assert len(want) >= 8
+    core = OnlineSlam(log.angles, laser_mount=(0.0, 0.0, 0.0))
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/scan", "/odom")]
+        msgs = []
+        for conn, _t, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            msgs.append((stamp, conn.topic != "/odom", msg))  # at a stamp: the odometry first
+    for stamp, is_scan, msg in sorted(msgs, key=lambda m: (m[0], m[1])):
+        if not is_scan:
+            p, q = msg.pose.pose.position, msg.pose.pose.orientation
+            core.add_odometry(stamp, (p.x, p.y, yaw_of_quaternion(q.x, q.y, q.z, q.w)))
+        else:
+            assert core.odometry_covers(stamp)
+            r, h = scan_ranges(msg.ranges, msg.range_min, msg.range_max, 5.0)
+            core.add_scan(stamp, r, h)
+    got = [r.to_dict() for r in core.records]
+    assert len(got) == len(want)
+    for a, b in zip(got, want, strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            if isinstance(a[k], float):
+                assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-9), k
+            else:
+                assert a[k] == b[k], k

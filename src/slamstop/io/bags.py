@@ -52,7 +52,7 @@ from ..errors import FormatError
 from .carmen import CarmenLog
 from .files import check_regular
 
-__all__ = ["read_bag", "is_bag", "bag_topics", "interpolate_se2", "compose_se2", "yaw_of_quaternion",
+__all__ = ["read_bag", "is_bag", "bag_topics", "interpolate_se2", "scan_ranges", "compose_se2", "yaw_of_quaternion",
            "SCAN_TYPE", "ODOMETRY_TYPE", "TF_TYPE"]
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
@@ -304,10 +304,18 @@ def _scan_geometry(msg: Any) -> _Geometry:
 
 
 def _scan_ranges(msg: Any, limit: float) -> tuple[np.ndarray, np.ndarray]:
-    """(ranges, hits) of one LaserScan: max-range readings clipped to ``limit`` and invalid
-    ones at 0, both flagged as no return."""
-    r = np.asarray(msg.ranges, dtype=np.float64)
-    r_min, r_max = float(msg.range_min), float(msg.range_max)
+    """(ranges, hits) of one LaserScan (:func:`scan_ranges`)."""
+    return scan_ranges(msg.ranges, float(msg.range_min), float(msg.range_max), limit)
+
+
+def scan_ranges(ranges: Any, range_min: float, range_max: float, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """(ranges, hits) of one LaserScan's ``ranges``, ``range_min`` and ``range_max``, as
+    :func:`read_bag` takes them: readings at or beyond ``min(limit, range_max)`` and ``+inf``
+    clipped to ``limit`` (no return, they clear free space), NaN, ``-inf`` and readings below
+    ``range_min`` set to 0 (no return, no information). The online core's input form
+    (``limit`` finite: the range limit, e.g. ``range_max``)."""
+    r = np.asarray(ranges, dtype=np.float64)
+    r_min, r_max = float(range_min), float(range_max)
     top = min(limit, r_max) if math.isfinite(r_max) and r_max > 0 else limit
     with np.errstate(invalid="ignore"):
         invalid = np.isnan(r) | (r < max(r_min, 0.0)) | (r == -np.inf)
