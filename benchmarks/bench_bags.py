@@ -34,7 +34,7 @@ from pathlib import Path
 from slamstop.io import read_bag, read_carmen
 from slamstop.io.bagconvert import carmen_to_bag
 
-from _docs import publish  # benchmarks/ is on sys.path when run as a script
+from _docs import cpu_name, publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## Bag reading"
 COMMAND = ".venv/bin/python benchmarks/bench_bags.py --write docs/benchmarks.md"
@@ -64,16 +64,6 @@ arrays = [v for v in vars(log).values() if isinstance(v, np.ndarray)]
 print(json.dumps({"scans": log.n_scans, "seconds": seconds, "before_kib": before, "peak_kib": peak,
                   "output_bytes": sum(a.nbytes for a in arrays)}))
 """
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def probe(path: Path) -> dict[str, float]:

@@ -25,20 +25,10 @@ import numpy as np
 
 from slamstop.sim import Laser, Simulation, _kernels, make_world
 
-from _docs import publish  # benchmarks/ is on sys.path when run as a script
+from _docs import cpu_name, publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## Simulator"
 COMMAND = ".venv/bin/python benchmarks/bench_sim.py --write docs/benchmarks.md"
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def random_poses(world, n: int, seed: int) -> np.ndarray:

@@ -33,7 +33,7 @@ from slamstop.io.relations import Relations, relation_error
 from slamstop.sim import Simulation, make_world
 from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, run_slam, write_outputs
 
-from _docs import publish  # benchmarks/ is on sys.path when run as a script
+from _docs import cpu_name, publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## SLAM"
 COMMAND = ".venv/bin/python benchmarks/bench_slam.py --write docs/benchmarks.md"
@@ -68,16 +68,6 @@ def corridor_sag(P: np.ndarray, x_lo: float, x_hi: float, y_lo: float = -15.0, y
     A = np.column_stack([np.ones(len(q)), q[:, 1], q[:, 1] ** 2])
     c = np.linalg.lstsq(A, q[:, 0], rcond=None)[0]
     return float(c[2] * (y_hi - y_lo) ** 2 / 4.0)
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def bench_intel(max_range: float | None, out: Path) -> dict:

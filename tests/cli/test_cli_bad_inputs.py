@@ -15,19 +15,7 @@ import pytest
 
 from slamstop.cli import main
 
-RECORD = {
-    "step": 0,
-    "time_s": 0.0,
-    "distance_m": 0.0,
-    "nodes": 1,
-    "edges": 0,
-    "loop_closures": 0,
-    "optimizations": 0,
-    "log_spanning_trees": 0.0,
-    "d_opt": 1.0,
-    "known_area_m2": 1.0,
-    "entropy": 1.0,
-}
+from _records import RECORD  # tests/ is on sys.path (rootdir conftest)
 
 
 def _flaser(x: float | str, t: float, r: str = "1.0") -> str:

@@ -34,6 +34,8 @@ from slamstop.io.steplog import read_steps, write_steps
 from slamstop.io.tum import read_tum, write_tum
 from slamstop.stopping import OrderedRecords, StepRecord, format_criterion, parse_criterion
 
+from _records import RECORD  # tests/ is on sys.path (rootdir conftest)
+
 # ----------------------------------------------------------------------------- inputs
 
 EXTREME = [
@@ -149,19 +151,6 @@ MAP_YAML = (
     b"image: m.pgm\nresolution: 0.05\norigin: [-1.0, -1.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
 )
 PGM = b"P5\n4 3\n255\n" + bytes([0, 254, 205, 254] * 3)
-RECORD = {
-    "step": 0,
-    "time_s": 0.0,
-    "distance_m": 0.0,
-    "nodes": 1,
-    "edges": 0,
-    "loop_closures": 0,
-    "optimizations": 0,
-    "log_spanning_trees": 0.0,
-    "d_opt": 1.0,
-    "known_area_m2": 1.0,
-    "entropy": 1.0,
-}
 STEPS = "".join(
     json.dumps({**RECORD, "step": k, "time_s": 2.0 * k, "truth": {"coverage": 0.1 * k}}) + "\n" for k in range(4)
 ).encode()
