@@ -41,8 +41,8 @@ class ScriptedRobot:
 
     def __init__(self, ranges: np.ndarray | None = None, *, dt: float = 0.05, scan_due: bool = True,
                  collide_at: Sequence[int] = (), odometry: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
-        self._angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
         self._ranges = np.full(181, 2.0) if ranges is None else np.asarray(ranges, dtype=float)
+        self._angles = np.linspace(-math.pi / 2, math.pi / 2, len(self._ranges))   # 180°, one beam per range
         self._dt = float(dt)
         self.due = scan_due
         self.collide_at = set(collide_at)

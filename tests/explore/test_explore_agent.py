@@ -7,49 +7,20 @@ import math
 
 import numpy as np
 import pytest
+from _fakes import ScriptedRobot
 
 from slamstop.errors import ConfigError
 from slamstop.explore import ActiveSlamAgent, ExploreConfig, RobotInterface
 from slamstop.stopping import StepRecord
 
 
-class StuckRobot:
-    """Wheels spin, the robot never moves; its laser sees a 2 m half-disk with two open gaps."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-        self.dt = 0.05
-        # dense beams: a cell is free only after several rays crossed it (log-odds)
-        self._angles = np.linspace(-math.pi / 2, math.pi / 2, 1441)
-        r = np.full(1441, 2.0)
-        r[120:480] = 5.0
-        r[968:1328] = 5.0
-        self._ranges = r
-        self.commands: list[tuple[float, float]] = []
-
-    @property
-    def time(self) -> float:
-        return self.t
-
-    @property
-    def angles(self) -> np.ndarray:
-        return self._angles
-
-    @property
-    def max_range(self) -> float:
-        return 5.0
-
-    @property
-    def scan_due(self) -> bool:
-        return True
-
-    def step(self, v: float, w: float) -> tuple[np.ndarray, bool]:
-        self.commands.append((v, w))
-        self.t += self.dt
-        return np.zeros(3), False
-
-    def scan(self) -> np.ndarray:
-        return self._ranges.copy()
+def StuckRobot() -> ScriptedRobot:
+    """Wheels spin, the robot never moves; its laser sees a 2 m half-disk with two open gaps
+    (dense beams: a cell is free only after several rays crossed it, log-odds)."""
+    r = np.full(1441, 2.0)
+    r[120:480] = 5.0
+    r[968:1328] = 5.0
+    return ScriptedRobot(ranges=r)
 
 
 def test_failed_goals_are_blacklisted_and_not_chosen_again() -> None:
