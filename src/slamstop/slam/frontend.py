@@ -40,6 +40,7 @@ from .backend import GtsamBackend, edge_chi2
 from .config import SlamConfig
 from .loops import EdgeCovariances, chi2_quantile, innovation_chi2, max_consistent_set, pair_chi2
 from .scanmatch import (
+    MatchResult,
     covariance_in_body_frame,
     decimate_points,
     point_normals,
@@ -281,6 +282,23 @@ class GraphSlam:
         chains.sort(key=lambda c: float(np.min(np.hypot(P[c, 0] - P[k, 0], P[c, 1] - P[k, 1]))))
         return chains
 
+    def _near_match(self, ref: np.ndarray, nrm: np.ndarray, pts: np.ndarray,
+                    pose_k: np.ndarray) -> MatchResult | None:
+        """The cheap first try of a loop closure (``loop_near_window_*``; None when off): the
+        graph is usually consistent near a place seen before, so a small window first; its
+        optimum counts only if it is inside the window, not on its border."""
+        cfg = self.config
+        wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
+        if wxy <= 0:
+            return None
+        m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
+        if m is not None:
+            d = np.abs(m.pose - pose_k)
+            d[2] = abs(wrap_angle(d[2]))
+            if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
+                return None
+        return m
+
     def _close_loops(self, k: int) -> None:
         cfg = self.config
         chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
@@ -288,18 +306,7 @@ class GraphSlam:
         pose_k = self.graph.poses[k].copy()
         for chain in chains:
             ref, nrm = self._reference(chain)
-            m = None
-            if cfg.loop_near_window_xy > 0:
-                # the graph is usually consistent near a place seen before: a small window
-                # first; its optimum counts only if it is inside the window, not on its border
-                wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
-                m = self.matcher.match(ref, self.nodes[k].points, pose_k, wxy, wth,
-                                       min_score=cfg.loop_min_score, reference_normals=nrm)
-                if m is not None:
-                    d = np.abs(m.pose - pose_k)
-                    d[2] = abs(wrap_angle(d[2]))
-                    if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
-                        m = None
+            m = self._near_match(ref, nrm, self.nodes[k].points, pose_k)
             if m is None:
                 m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
                                        min_score=cfg.loop_min_score, reference_normals=nrm)
@@ -389,15 +396,8 @@ class GraphSlam:
         for chain in chains[: cfg.loop_max_per_node]:
             P = self.graph.poses
             ref, nrm = self._reference(chain)
-            m = None
             wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
-            if wxy > 0:
-                m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
-                if m is not None:
-                    d = np.abs(m.pose - pose_k)
-                    d[2] = abs(wrap_angle(d[2]))
-                    if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
-                        m = None
+            m = self._near_match(ref, nrm, pts, pose_k)
             if m is None:
                 i0 = int(chain[np.argmin(np.hypot(P[chain, 0] - pose_k[0], P[chain, 1] - pose_k[1]))])
                 _, cov0 = self._edges.relative(i0, k, P, pred)
