@@ -52,7 +52,8 @@ from ..errors import FormatError
 from .carmen import CarmenLog
 from .files import check_regular
 
-__all__ = ["read_bag", "is_bag", "bag_topics", "interpolate_se2", "scan_ranges", "compose_se2", "yaw_of_quaternion",
+__all__ = ["read_bag", "is_bag", "bag_topics", "interpolate_se2", "scan_ranges", "scan_angles", "compose_se2",
+           "yaw_of_quaternion",
            "SCAN_TYPE", "ODOMETRY_TYPE", "TF_TYPE"]
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
@@ -290,8 +291,18 @@ class _Geometry:
 
 def _scan_geometry(msg: Any) -> _Geometry:
     """Beam count and angles of a LaserScan, checked against its own angle fields."""
-    n = len(msg.ranges)
-    a0, a1, inc = float(msg.angle_min), float(msg.angle_max), float(msg.angle_increment)
+    return _geometry(len(msg.ranges), msg.angle_min, msg.angle_max, msg.angle_increment)
+
+
+def scan_angles(n: int, angle_min: float, angle_max: float, angle_increment: float) -> np.ndarray:
+    """The beam angles of a LaserScan of ``n`` ranges, as :func:`read_bag` takes them (in the
+    scan's order: decreasing for a negative increment); ValueError when the count does not fit
+    the angle fields (more than one beam off) or they are not finite."""
+    return _geometry(n, angle_min, angle_max, angle_increment).angles()
+
+
+def _geometry(n: int, angle_min: float, angle_max: float, angle_increment: float) -> _Geometry:
+    a0, a1, inc = float(angle_min), float(angle_max), float(angle_increment)
     if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(inc) and inc != 0.0):
         raise ValueError(f"bad angles (angle_min {a0}, angle_max {a1}, angle_increment {inc})")
     if n < 2:
