@@ -511,9 +511,31 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_ros2(sub: Subparsers) -> None:
+    from .ros.args import add_monitor_arguments  # the flags only (standard library): the node loads at run
+
+    p = sub.add_parser("ros2", help="ROS 2 nodes: the live stopping monitor (needs rclpy; docs/ros.md)",
+                       description="ROS 2 nodes (rclpy: `make ros2` builds .venv-ros2, or a ROS 2 install).")
+    nodes = p.add_subparsers(dest="ros2_command", required=True)
+    m = nodes.add_parser("monitor", help="shadow graph SLAM on scan + odom; tells the explorer to stop",
+                         description="Subscribe scan (sensor_msgs/LaserScan) and odom (nav_msgs/Odometry), run "
+                         "slamstop's graph SLAM, publish slamstop/status per step and, when the stop criterion "
+                         "fires, explore/resume False and slamstop/stop True (docs/ros.md). Every option is "
+                         "also a ROS parameter of the same name (--ros-args -p step_distance:=2.0).")
+    add_monitor_arguments(m)
+    m.set_defaults(func=_run_ros2_monitor)
+
+
+def _run_ros2_monitor(args: argparse.Namespace) -> int:
+    from .ros import ros2  # lazily: rclpy is needed only here
+
+    return ros2.run(args)
+
+
 _COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
     _add_study, _add_config, _add_export,
+    _add_ros2,
 ]
 
 

@@ -7,6 +7,7 @@ import argparse
 import ast
 import math
 import sys
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -437,3 +438,61 @@ def test_resume_is_published_again_for_a_while() -> None:
         logic.on_timer(now)
     assert rec.resumes == 5                                  # and at 50.5, 51, 52, 52.5 (until 50.5 + 2 s)
     assert len(rec.stops) == 1
+
+
+def test_inbox_hands_the_messages_over_in_order_on_one_thread(messages, offline) -> None:
+    """Callbacks on several threads put, one worker runs the logic: the records are those of
+    the messages fed directly (the same order), and the worker never runs two at once."""
+    import threading
+
+    from slamstop.ros.common import Inbox
+
+    rec = Recorder()
+    logic = MonitorLogic(_options(), rec.sinks())
+    inbox = Inbox(logic)
+    workers: set[str] = set()
+    inbox.call(lambda: workers.add(threading.current_thread().name))
+    for kind, stamp, f in messages:
+        if kind == "scan":
+            inbox.scan(stamp, f["angle_min"], f["angle_increment"], f["ranges"], f["range_min"], f["range_max"],
+                       angle_max=f["angle_max"])
+        else:
+            inbox.odometry(stamp, f["x"], f["y"], f["yaw"])
+    assert inbox.wait_idle(timeout=60)
+    inbox.close()
+    assert workers == {"slamstop-monitor"}
+    _assert_records_equal([s["record"] for s in rec.steps()], [r.to_dict() for r in offline])
+    inbox.scan(0.0, 0.0, 0.1, [1.0, 1.0], 0.0, 5.0)         # after close: ignored
+    assert inbox.wait_idle(timeout=1)
+
+
+def test_inbox_drops_the_oldest_when_full_and_says_so() -> None:
+    import threading
+
+    from slamstop.ros.common import Inbox
+
+    rec = Recorder()
+    logic = MonitorLogic(MonitorOptions(stop="temporal:limit_s=1000"), rec.sinks())
+    inbox = Inbox(logic, maxsize=3)
+    gate = threading.Event()
+    inbox.call(gate.wait)                                    # the worker is busy until the gate opens
+    time.sleep(0.05)
+    for k in range(6):
+        inbox.odometry(float(k), 0.0, 0.0, 0.0)
+    gate.set()
+    assert inbox.wait_idle(timeout=10)
+    inbox.close()
+    assert logic.counts["odometry"] == 3 and logic.odom_first == 3 * 10**9   # 0, 1, 2 dropped
+    assert logic.counts["dropped_inbox_full"] == 3
+    assert rec.logs == [("warn", "dropped: 3 messages waiting: the oldest dropped")]
+
+
+def test_a_failing_sink_is_counted_not_fatal() -> None:
+    def broken(_status: dict) -> None:
+        raise OSError("publisher gone")
+
+    logic = MonitorLogic(MonitorOptions(stop="temporal:limit_s=0.1", step_distance=0.01), Sinks(status=broken))
+    for k in range(4):
+        logic.on_odometry(0.1 * k, 0.02 * k, 0.0, 0.0)
+        _scan(logic, 0.1 * k)
+    assert logic.counts["sink_errors"] >= 3 and logic.resets == 0 and logic.stopped

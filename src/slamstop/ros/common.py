@@ -33,6 +33,7 @@ import argparse
 import json
 import math
 import re
+import threading
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -47,16 +48,14 @@ from ..io.carmen import MAX_TIME_JITTER_S
 from ..slam.config import SlamConfig
 from ..stopping import Monitor, StepRecord, Trigger
 from ..stopping.criteria import percent_change
+from .args import DEFAULT_STOP, PARAMETERS, add_monitor_arguments
 
 if TYPE_CHECKING:
     from ..config import RunConfig
     from ..online import OnlineSlam, StepRule
 
-__all__ = ["DEFAULT_STOP", "PARAMETERS", "MonitorOptions", "MonitorLogic", "Sinks", "status_json",
+__all__ = ["DEFAULT_STOP", "PARAMETERS", "MonitorOptions", "MonitorLogic", "Sinks", "Inbox", "status_json",
            "add_monitor_arguments", "options_from_args"]
-
-#: the paper's criterion: Γ < 2 % for 3 consecutive steps
-DEFAULT_STOP = "gamma:threshold=2,window=3"
 
 #: stamps of one stream going back (by more than the clock jitter) this many times in a row
 #: mean the clock restarted: the run is reset
@@ -198,32 +197,6 @@ class MonitorOptions:
         return out
 
 
-#: ROS parameters: name -> (kind, help); kinds: str, float, int, floats, strs (the SLAM settings
-#: come from the ``config`` file and ``set`` overrides, see :func:`add_monitor_arguments`)
-PARAMETERS: dict[str, tuple[str, str]] = {
-    "stop": ("str", f"the criterion that stops the explorer (default {DEFAULT_STOP}; '' none)"),
-    "criteria": ("strs", "further criteria specs, monitored and reported"),
-    "step_distance": ("float", "a step every this many metres travelled (default 5)"),
-    "step_time": ("float", "a step every this many seconds instead (0: off)"),
-    "step_goal_topic": ("str", "a step at each geometry_msgs/PoseStamped goal on this topic instead ('' off)"),
-    "scan_topic": ("str", "the sensor_msgs/LaserScan topic"),
-    "odom_topic": ("str", "the nav_msgs/Odometry topic"),
-    "status_topic": ("str", "per-step status, std_msgs/String JSON"),
-    "resume_topic": ("str", "std_msgs/Bool False at the stop (m-explore's explore/resume)"),
-    "stop_topic": ("str", "std_msgs/Bool True at the stop (latched)"),
-    "map_topic": ("str", "publish the shadow map (nav_msgs/OccupancyGrid) here ('' off)"),
-    "map_period_s": ("float", "seconds between map messages"),
-    "laser_mount": ("floats", "the laser's pose x,y,yaw in the base frame ([]: /tf_static, else identity)"),
-    "base_frame": ("str", "base frame of the mount lookup ('' the odometry's child_frame_id)"),
-    "laser_frame": ("str", "laser frame of the mount lookup ('' the scans' frame_id)"),
-    "scan_timeout_s": ("float", "report 'no scans' after this many seconds without one"),
-    "resume_publish_s": ("float", "keep publishing resume False this long after the stop"),
-    "queue_size": ("int", "scans waiting for odometry at most"),
-    "odom_jump_m": ("float", "an odometry step longer than this is a jump (re-based)"),
-    "odom_jump_rad": ("float", "an odometry turn larger than this is a jump (re-based)"),
-}
-
-
 def _positive(name: str, value: object) -> None:
     if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
         raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
@@ -263,29 +236,6 @@ def _from_parameter(name: str, value: Any, kind: str) -> Any:
 
 
 # ---------------------------------------------------------------------------- command line
-def add_monitor_arguments(p: argparse.ArgumentParser) -> None:
-    """The node's flags (each option of :data:`PARAMETERS` as ``--name-with-dashes``), and
-    ``--config FILE`` / ``--set KEY=VALUE`` / ``--max-range M`` for the SLAM settings."""
-    for name, (kind, text) in PARAMETERS.items():
-        flag = "--" + name.replace("_", "-")
-        if kind == "strs":
-            p.add_argument(flag, dest=name, nargs="+", default=None, metavar="SPEC", help=text)
-        elif kind == "float":
-            p.add_argument(flag, dest=name, type=float, default=None, metavar="X", help=text)
-        elif kind == "int":
-            p.add_argument(flag, dest=name, type=int, default=None, metavar="N", help=text)
-        elif kind == "floats":
-            p.add_argument(flag, dest=name, default=None, metavar="X,Y,YAW", help=text)
-        else:
-            p.add_argument(flag, dest=name, default=None, metavar="TEXT", help=text)
-    p.add_argument("--max-range", type=float, default=None, metavar="M",
-                   help="laser range limit in m (default: the scans' range_max; slam.max_range)")
-    p.add_argument("--config", metavar="FILE", default=None,
-                   help="run configuration (slam and stopping sections): a run folder's config.yaml")
-    p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
-                   help="override one configuration key, e.g. --set slam.loop_min_score=0.6")
-
-
 def options_from_args(args: argparse.Namespace, extra: Mapping[str, Any] | None = None) -> MonitorOptions:
     """:class:`MonitorOptions` from :func:`add_monitor_arguments`' flags: ``--config`` (else the
     defaults), ``--max-range``, ``--set``, then the flags, then ``extra`` (e.g. the ROS
@@ -366,7 +316,9 @@ class MonitorLogic:
 
     def __init__(self, options: MonitorOptions, sinks: Sinks | None = None) -> None:
         self.options = options
-        self.sinks = sinks or Sinks()
+        given = sinks or Sinks()
+        self.sinks = Sinks(status=self._guard(given.status), stop=self._guard(given.stop),
+                           resume=self._guard(given.resume), log=self._guard(given.log))
         self.mount: tuple[float, float, float] = options.laser_mount or (0.0, 0.0, 0.0)
         self.mirrored = False
         self.counts: dict[str, int] = {}
@@ -382,6 +334,17 @@ class MonitorLogic:
         self._silent_reported = False
         self._no_odom_reported = False
         self._resume_until: float | None = None
+
+    def _guard(self, fn: Callable[..., None]) -> Callable[..., None]:
+        """``fn`` that never raises: an adapter's failing publisher is counted (``sink_errors``),
+        not taken for a SLAM failure."""
+        def call(*args: Any) -> None:
+            try:
+                fn(*args)
+            except Exception:  # the adapter's own problem: counted, the run goes on
+                self._count("sink_errors")
+
+        return call
 
     # ------------------------------------------------------------------ state
     def _new_run(self) -> None:
@@ -740,3 +703,89 @@ def _ns(stamp: float | int, what: str) -> int:
     if not math.isfinite(t):
         raise SlamstopError(f"{what} stamp must be finite, got {t}")
     return round(t * _NS)
+
+
+class Inbox:
+    """The node's messages queued by the middleware's callbacks (from any thread) and handed to
+    a :class:`MonitorLogic` in arrival order by one worker thread, so a slow step (a loop
+    closure, numba compiling at the first scans) never blocks the callbacks and the
+    middleware's own queues do not overflow.
+
+    ``scan``, ``odometry``, ``goal`` and ``timer`` take the arguments of the logic's ``on_*``
+    methods. Beyond ``maxsize`` waiting messages the oldest is dropped (counted as
+    ``dropped_inbox_full`` and logged by the worker). :meth:`close` stops the worker after the
+    queue is empty (or at once with ``drain=False``).
+    """
+
+    def __init__(self, logic: MonitorLogic, maxsize: int = 20000) -> None:
+        self.logic = logic
+        self.maxsize = int(maxsize)
+        self._queue: deque[tuple[Callable[..., None], tuple[Any, ...], dict[str, Any]]] = deque()
+        self._cv = threading.Condition()
+        self._closing = False
+        self._busy = False
+        self.dropped = 0
+        self._reported = 0
+        self._thread = threading.Thread(target=self._run, name="slamstop-monitor", daemon=True)
+        self._thread.start()
+
+    def scan(self, *args: Any, **kw: Any) -> None:
+        self._put(self.logic.on_scan, args, kw)
+
+    def odometry(self, *args: Any) -> None:
+        self._put(self.logic.on_odometry, args, {})
+
+    def goal(self, *args: Any, **kw: Any) -> None:
+        self._put(self.logic.on_goal, args, kw)
+
+    def timer(self, now: float) -> None:
+        self._put(self.logic.on_timer, (now,), {})
+
+    def call(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the worker, in turn (e.g. publishing the map: the logic is not shared)."""
+        self._put(fn, (), {})
+
+    def _put(self, fn: Callable[..., None], args: tuple[Any, ...], kw: dict[str, Any]) -> None:
+        with self._cv:
+            if self._closing:
+                return
+            if len(self._queue) >= self.maxsize:
+                self._queue.popleft()
+                self.dropped += 1
+            self._queue.append((fn, args, kw))
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self._closing:
+                    self._cv.wait()
+                if not self._queue:
+                    return
+                fn, args, kw = self._queue.popleft()
+                self._busy = True
+                lost = self.dropped - self._reported
+                self._reported = self.dropped
+            try:
+                for _ in range(lost):
+                    self.logic._drop("inbox_full", f"{self.maxsize} messages waiting: the oldest dropped")
+                fn(*args, **kw)  # the logic's on_* methods never raise
+            finally:
+                with self._cv:
+                    self._busy = False
+                    self._cv.notify_all()
+
+    def wait_idle(self, timeout: float | None = None) -> bool:
+        """Wait until every queued message is handled; False on ``timeout``."""
+        with self._cv:
+            return self._cv.wait_for(lambda: not self._queue and not self._busy, timeout)
+
+    def close(self, drain: bool = True, timeout: float | None = 30.0) -> None:
+        """Stop the worker: after the queued messages (``drain``) or at once."""
+        with self._cv:
+            if not drain:
+                self._queue.clear()
+            self._closing = True
+            self._cv.notify_all()
+        self._thread.join(timeout)
+

@@ -1,0 +1,105 @@
+"""The ROS 2 node end to end: a player publishes a simulated drive (bag) at 10x real time with
+/clock into ``slamstop ros2 monitor`` (use_sim_time), each test in a private network namespace.
+
+Runs .venv-ros2's python (``make ros2``); skips without it, fails instead under
+``SLAMSTOP_REQUIRE_ROS=1`` (CI).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from slamstop.stopping import replay
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bagdata import MOUNT, T0, make_bag
+from _harness import ROOT, Netns, ros_env, skip_or_fail
+
+PY = ROOT / ".venv-ros2" / "bin" / "python"
+PLAYER = Path(__file__).resolve().parent / "_ros2_player.py"
+STOP = "gamma:threshold=5,window=2"
+CRITERIA = "temporal:limit_s=20"
+
+
+@pytest.fixture()
+def ros2_python() -> str:
+    if not PY.exists():
+        skip_or_fail(f"ROS 2 (rclpy) is not installed: no {PY.relative_to(ROOT)} (make ros2 builds it)")
+    return str(PY)
+
+
+def _monitor(py: str, *flags: str) -> list[str]:
+    return [py, "-m", "slamstop.cli", "ros2", "monitor", *flags]
+
+
+def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_path: Path) -> None:
+    pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
+    from slamstop.io.bags import read_bag
+    from slamstop.slam import run_slam
+
+    bag = make_bag(tmp_path / "drive.mcap")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a last scan after the last odometry
+        want = [r.to_dict() for r in run_slam(read_bag(bag), step_distance=1.0).steps]
+    at = replay([_record(d) for d in want], [STOP])[0].step
+    assert at is not None and 3 <= at < len(want) - 3
+
+    out = tmp_path / "out.jsonl"
+    env = ros_env(tmp_path, ROS_DOMAIN_ID="41")
+    with Netns(tmp_path) as ns:
+        node = ns.spawn(_monitor(ros2_python, "--stop", STOP, "--criteria", CRITERIA, "--step-distance", "1",
+                                 "--laser-mount", ",".join(map(str, MOUNT)),
+                                 "--ros-args", "-p", "use_sim_time:=true", "-p", "resume_publish_s:=1.5"),
+                        env, "node")
+        player = ns.spawn([ros2_python, str(PLAYER), str(bag), str(out), "--rate", "10", "--settle", "2"], env,
+                          "player")
+        try:
+            rc = player.wait(timeout=60)
+        except Exception:
+            rc = None
+        assert node.poll() is None, ns.log("node")
+        node_rc = ns.stop(node)
+        assert rc == 0, ns.log("player") + ns.log("node")
+    assert node_rc == 0, ns.log("node")
+    events = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    statuses = [e["data"] for e in events if e["topic"] == "status" and e["data"]["event"] == "step"]
+    # one status per step, the records of `slamstop slam BAG` (field by field, floats to 1e-9)
+    assert [s["step"] for s in statuses] == list(range(len(want)))
+    for s, w in zip(statuses, want, strict=True):
+        assert s["record"].keys() == w.keys()
+        for k, v in w.items():
+            assert s["record"][k] == (pytest.approx(v, rel=1e-9) if isinstance(v, float) else v), (s["step"], k)
+    assert [s["stopped"] for s in statuses] == [s["step"] >= at for s in statuses]
+    # explore/resume False arrives after the status of the stop step and before the next one's
+    order = [(e["topic"], e["data"]["step"] if e["topic"] == "status" else e["data"]) for e in events
+             if e["topic"] in ("status", "resume") and (e["topic"] == "resume" or e["data"]["event"] == "step")]
+    first = next(i for i, (topic, _) in enumerate(order) if topic == "resume")
+    assert order[first - 1] == ("status", at) and order[first + 1:first + 2] in ([("status", at + 1)], [])
+    assert all(value is False for topic, value in order if topic == "resume")
+    assert [e["data"] for e in events if e["topic"] == "stop"] in ([False, True], [True])
+    # use_sim_time: the node's clock is the bag's (/clock), not the wall clock
+    assert all(T0 <= s["node_time"] <= T0 + 200 for s in statuses)
+    assert not [s for s in statuses if s["counts"].get("dropped_scan") or s["counts"].get("errors")]
+
+
+def test_invalid_spec_from_a_ros_parameter_exits_at_start(ros2_python: str, tmp_path: Path) -> None:
+    env = ros_env(tmp_path, ROS_DOMAIN_ID="42")
+    with Netns(tmp_path) as ns:
+        node = ns.spawn(_monitor(ros2_python, "--ros-args", "-p", "stop:=gamma:treshold=2"), env, "node")
+        rc = node.wait(timeout=30)
+        log = ns.log("node").strip().splitlines()
+    assert rc == 2
+    assert log[-1] == ("slamstop ros2: error: bad criterion spec 'gamma:treshold=2': gamma: unknown parameter "
+                       "'treshold'; parameters: threshold, window, mode")
+    assert not any("Traceback" in line for line in log)
+
+
+def _record(d: dict):
+    from slamstop.stopping import StepRecord
+
+    return StepRecord(**d)
