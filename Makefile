@@ -5,13 +5,27 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint bench fuzz clean
+.PHONY: run test lint bench fuzz clean ros2
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test,lint,bags]'
 	touch $(STAMP)
+
+# ROS 2 (`make ros2`): Jazzy's rclpy and message wheels with slamstop in their own venv; they
+# re-exec every Python of the venv they are in and clash with ROS 1's std_msgs (docs/ros.md)
+VENV_ROS2  := .venv-ros2
+ROS2_STAMP := $(VENV_ROS2)/.installed
+
+$(ROS2_STAMP): pyproject.toml
+	test -x $(VENV_ROS2)/bin/python || $(PYTHON) -m venv $(VENV_ROS2)
+	$(VENV_ROS2)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV_ROS2)/bin/python -m pip install --quiet -e '.[bags,ros2]'
+	$(VENV_ROS2)/bin/python -c "import rclpy, std_msgs.msg, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg"
+	touch $(ROS2_STAMP)
+
+ros2: $(ROS2_STAMP)   # then: .venv-ros2/bin/slamstop ros2 monitor --help
 
 run: $(STAMP)
 	$(VENV)/bin/slamstop explore --world bookstore --max-time 300 --out runs/make-run
@@ -34,4 +48,4 @@ bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmar
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) $(VENV_ROS2) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -6,7 +6,9 @@ Waits until the monitor node subscribes ``/scan`` and ``/odom`` and publishes ``
 then publishes the bag's ``/scan`` and ``/odom`` messages in bag order, ``--rate`` times faster
 than recorded, with ``/clock`` at each message's stamp; meanwhile it records what the node
 publishes on ``slamstop/status``, ``explore/resume`` and ``slamstop/stop`` (one JSON line each,
-in arrival order) and stops ``--settle`` s after the last status message.
+in arrival order, with the arrival time ``t``: ``time.monotonic()``) and stops ``--settle`` s
+after the last status message. ``--times FILE`` writes when each scan was published (JSON:
+``[[stamp_ns, t], ...]``, the same clock; for benchmarks/bench_ros.py).
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=10.0)
     ap.add_argument("--settle", type=float, default=3.0)
     ap.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the node")
+    ap.add_argument("--times", default=None, help="write the scans' publish times here")
     a = ap.parse_args()
 
     with AnyReader([Path(a.bag)]) as reader:
@@ -80,14 +83,16 @@ def main() -> int:
     last_status = [time.monotonic()]
 
     def on_status(m: String) -> None:
-        events.append({"topic": "status", "data": json.loads(m.data)})
+        events.append({"topic": "status", "data": json.loads(m.data), "t": time.monotonic()})
         last_status[0] = time.monotonic()
 
     node.create_subscription(String, "slamstop/status", on_status, reliable)
-    node.create_subscription(Bool, "explore/resume", lambda m: events.append({"topic": "resume", "data": m.data}),
+    node.create_subscription(Bool, "explore/resume", lambda m: events.append({"topic": "resume", "data": m.data,
+                                                                                 "t": time.monotonic()}),
                              QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                         reliability=ReliabilityPolicy.RELIABLE))
-    node.create_subscription(Bool, "slamstop/stop", lambda m: events.append({"topic": "stop", "data": m.data}),
+    node.create_subscription(Bool, "slamstop/stop", lambda m: events.append({"topic": "stop", "data": m.data,
+                                                                              "t": time.monotonic()}),
                              latched)
 
     deadline = time.monotonic() + a.wait
@@ -100,6 +105,7 @@ def main() -> int:
         return 3
     time.sleep(0.5)  # let the node's side of the discovery settle too
     t0_wall, t0_bag = time.monotonic(), msgs[0][0]
+    published: list[tuple[int, float]] = []
     for t, stamp, topic, msg in msgs:
         due = t0_wall + (t - t0_bag) / 1e9 / a.rate
         while (wait := due - time.monotonic()) > 0:
@@ -108,15 +114,19 @@ def main() -> int:
         c.clock.sec, c.clock.nanosec = divmod(stamp, 1_000_000_000)
         clock.publish(c)
         pubs[topic].publish(msg)
+        if topic == "/scan":
+            published.append((stamp, time.monotonic()))
     last_status[0] = time.monotonic()
     while time.monotonic() - last_status[0] < a.settle:
         rclpy.spin_once(node, timeout_sec=0.05)
+    if a.times:
+        Path(a.times).write_text(json.dumps(published), encoding="utf-8")
     with open(a.out, "w", encoding="utf-8") as fh:
         for e in events:
             fh.write(json.dumps(e) + "\n")
         fh.write(json.dumps({"topic": "player", "data": {
             "scans": sum(1 for m in msgs if m[2] == "/scan"), "odometry": sum(1 for m in msgs if m[2] == "/odom"),
-            "seconds": time.monotonic() - t0_wall}}) + "\n")
+            "seconds": time.monotonic() - t0_wall, "t0": t0_wall}}) + "\n")
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

@@ -496,3 +496,19 @@ def test_a_failing_sink_is_counted_not_fatal() -> None:
         logic.on_odometry(0.1 * k, 0.02 * k, 0.0, 0.0)
         _scan(logic, 0.1 * k)
     assert logic.counts["sink_errors"] >= 3 and logic.resets == 0 and logic.stopped
+
+
+def test_intel_log_bag_messages_give_the_records_of_slamstop_slam(tmp_path: Path, data_file) -> None:
+    """Real data at a real epoch (stamps ~1e9 s, where float seconds lose the nanoseconds):
+    the first 600 scans of the Intel log as a bag, fed message by message."""
+    from slamstop.io import read_bag, read_carmen
+    from slamstop.io.bagconvert import carmen_to_bag
+    from slamstop.slam import run_slam
+
+    bag = carmen_to_bag(read_carmen(data_file("logs", "intel.clf.bz2")).head(600), tmp_path / "intel.mcap", "mcap")
+    want = [r.to_dict() for r in run_slam(read_bag(bag), step_distance=1.0).steps]
+    assert len(want) >= 10
+    rec = Recorder()
+    _feed(MonitorLogic(MonitorOptions(stop=DEFAULT_STOP, step_distance=1.0), rec.sinks()), bag_messages(bag))
+    assert rec.steps()[0]["stamp"] > 9e8  # 2000-12-03
+    _assert_records_equal([s["record"] for s in rec.steps()], want)

@@ -297,7 +297,7 @@ class _Scan:
 
     @property
     def stamp(self) -> float:
-        return self.stamp_ns / _NS
+        return _seconds(self.stamp_ns)
 
 
 class MonitorLogic:
@@ -424,7 +424,7 @@ class MonitorLogic:
         still waiting for odometry count in the next step)."""
         self._count("goals")
         try:
-            t = _ns(stamp, "goal") / _NS
+            t = _seconds(_ns(stamp, "goal"))
             if self.core is None:
                 return
             rec = self.core.goal_reached(t) if reached else self.core.new_goal(t)
@@ -471,7 +471,7 @@ class MonitorLogic:
             self._back[stream] = 0
             return True
         self._back[stream] += 1
-        t, latest = t_ns / _NS, latest_ns / _NS
+        t, latest = _seconds(t_ns), _seconds(latest_ns)
         if self._back[stream] >= RESET_AFTER_BACKWARD:
             self._reset(f"{stream} stamps went back ({t:.3f} s after {latest:.3f} s, "
                         f"{RESET_AFTER_BACKWARD} messages in a row)")
@@ -481,7 +481,7 @@ class MonitorLogic:
 
     def _odometry(self, stamp: float | int, x: float, y: float, yaw: float) -> None:
         t_ns = _ns(stamp, "odometry")
-        t = t_ns / _NS
+        t = _seconds(t_ns)
         try:
             raw = np.array([float(x), float(y), float(yaw)])
         except (TypeError, ValueError):
@@ -529,7 +529,7 @@ class MonitorLogic:
               ranges: Sequence[float] | np.ndarray, range_min: float, range_max: float,
               angle_max: float | None) -> None:
         t_ns = _ns(stamp, "scan")
-        t = t_ns / _NS
+        t = _seconds(t_ns)
         try:
             r = np.asarray(ranges, dtype=np.float64).reshape(-1)
             n = len(r)
@@ -689,6 +689,11 @@ class MonitorLogic:
         if self.core is None:
             return None
         return self.core.keeper.update()
+
+
+def _seconds(t_ns: int) -> float:
+    """Integer nanoseconds as seconds, rounded as the bag reader rounds them (to float, then / 1e9)."""
+    return float(t_ns) / _NS
 
 
 def _ns(stamp: float | int, what: str) -> int:

@@ -1,0 +1,154 @@
+"""Benchmark of the ROS 2 monitor node; writes the "## ROS 2 monitor node" section of docs/benchmarks.md.
+
+    .venv/bin/python benchmarks/bench_ros.py --write docs/benchmarks.md      # needs make ros2
+
+The Intel Research Lab log (``../shared/data/logs/intel.clf.bz2``: 13 631 scans, 2 691 s) as
+a ROS 2 bag (:func:`slamstop.io.bagconvert.carmen_to_bag`) is played ``--rate`` times faster
+than real time (default 10x), with ``/clock``, into ``slamstop ros2 monitor`` (default
+settings, ``use_sim_time``) by the integration test's player (``tests/ros/_ros2_player.py``),
+both in a private network namespace (``tests/ros/_harness.py``). Measured:
+
+* whether every scan was processed: scans published, received and processed by the node (its
+  final ``no_scans`` status, after the playback), and the node's step records against those of
+  ``slamstop slam`` on the same bag (field by field);
+* the lag: for each step, from the player publishing the scan that ended it to the player
+  receiving that step's status (the same clock, one process); steps are where the node does
+  the most (a record, the map brought up to date), so this bounds the per-scan lag from above.
+
+Target (issue 12): at 10x the node processes every scan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from slamstop.io import read_bag, read_carmen
+from slamstop.io.bagconvert import carmen_to_bag
+from slamstop.slam import run_slam
+from slamstop.stopping import replay
+
+from _docs import cpu_name, publish  # benchmarks/ is on sys.path when run as a script
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "ros"))
+from _harness import Netns, ros_env  # noqa: E402  (the integration test's namespace helpers)
+
+SECTION = "## ROS 2 monitor node"
+COMMAND = ".venv/bin/python benchmarks/bench_ros.py --write docs/benchmarks.md"
+INTEL = ROOT.parent / "shared" / "data" / "logs" / "intel.clf.bz2"
+PY = ROOT / ".venv-ros2" / "bin" / "python"
+STOP = "gamma:threshold=2,window=3"
+
+
+def _max_rel(got: list[dict], want: list[dict]) -> float:
+    worst = 0.0
+    for a, b in zip(got, want, strict=True):
+        for k, v in b.items():
+            if isinstance(v, float):
+                worst = max(worst, abs(a[k] - v) / max(abs(v), 1e-300))
+            elif a[k] != v:
+                return float("inf")
+    return worst
+
+
+def run(rate: float, work: Path) -> dict:
+    bag = carmen_to_bag(read_carmen(INTEL), work / "intel.mcap", "mcap")
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        want = [r.to_dict() for r in run_slam(read_bag(bag), step_distance=5.0).steps]
+    offline_s = time.perf_counter() - t0
+    from slamstop.stopping import StepRecord
+
+    trigger = replay([StepRecord(**d) for d in want], [STOP])[0]
+    out, times = work / "out.jsonl", work / "times.json"
+    env = ros_env(work, ROS_DOMAIN_ID="43")
+    load = os.getloadavg()[0]
+    with Netns(work) as ns:
+        node = ns.spawn([str(PY), "-m", "slamstop.cli", "ros2", "monitor", "--scan-timeout-s", "2",
+                         "--ros-args", "-p", "use_sim_time:=true"], env, "node")
+        player = ns.spawn([str(PY), str(ROOT / "tests" / "ros" / "_ros2_player.py"), str(bag), str(out),
+                           "--rate", str(rate), "--settle", "4", "--wait", "60", "--times", str(times)], env, "player")
+        rc = player.wait(timeout=2691 / rate + 600)
+        ns.stop(node)
+        if rc != 0:
+            raise SystemExit(f"player failed ({rc}):\n{ns.log('player')}\n{ns.log('node')}")
+    events = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    steps = [e for e in events if e["topic"] == "status" and e["data"]["event"] == "step"]
+    final = [e["data"] for e in events if e["topic"] == "status" and e["data"]["event"] == "no_scans"]
+    summary = next(e["data"] for e in events if e["topic"] == "player")
+    pub = np.array(json.loads(times.read_text(encoding="utf-8")), dtype=float)   # (stamp ns, publish time)
+    pub = pub[np.argsort(pub[:, 0])]
+    stamps = np.array([e["data"]["stamp"] * 1e9 for e in steps])
+    k = np.clip(np.searchsorted(pub[:, 0], stamps), 1, len(pub) - 1)
+    k = np.where(np.abs(pub[k - 1, 0] - stamps) < np.abs(pub[k, 0] - stamps), k - 1, k)  # the nearest stamp
+    assert np.all(np.abs(pub[k, 0] - stamps) < 1e3), "a step's stamp is no published scan's"
+    lags = np.array([e["t"] for e in steps]) - pub[k, 1]
+    counts = final[-1]["counts"] if final else steps[-1]["data"]["counts"]
+    resume = [e for e in events if e["topic"] == "resume"]
+    got = [e["data"]["record"] for e in steps]
+    return {
+        "rate": rate, "scans": summary["scans"], "received": counts.get("scans", 0),
+        "processed": counts.get("processed", 0), "pending": summary["scans"] - counts.get("processed", 0),
+        "dropped": {k: v for k, v in counts.items() if k.startswith("dropped") or k == "errors"},
+        "steps": len(got), "steps_offline": len(want),
+        "max_rel": _max_rel(got, want) if len(got) == len(want) else float("inf"),
+        "lag_p50": float(np.percentile(lags, 50)), "lag_p95": float(np.percentile(lags, 95)),
+        "lag_max": float(lags.max()), "play_s": summary["seconds"], "offline_s": offline_s,
+        "stop_node": next((s["data"]["step"] for s in steps if s["data"]["stopped"]), None),
+        "stop_replay": trigger.step, "resume_msgs": len(resume), "load": load,
+    }
+
+
+def table(r: dict) -> str:
+    equal = "equal (max rel. diff {:.1e})".format(r["max_rel"]) if np.isfinite(r["max_rel"]) else "DIFFER"
+    dropped = ", ".join(f"{k} {v}" for k, v in r["dropped"].items()) or "none"
+    return "\n".join([
+        f"Command: `{COMMAND}` ({cpu_name()}, Python {sys.version.split()[0]}; {time.strftime('%Y-%m-%d')}; "
+        f"load average {r['load']:.1f} at the start, the machine's 2 cores shared with other work). The Intel "
+        "log (13 631 scans, 180 beams, 2 691 s) as a ROS 2 MCAP bag (`carmen_to_bag`: one LaserScan and one "
+        f"Odometry per scan) played at {r['rate']:g}x real time with `/clock` by `tests/ros/_ros2_player.py` into "
+        "`slamstop ros2 monitor` (defaults: 5 m steps, stop `gamma:threshold=2,window=3`; `use_sim_time`), both "
+        "in a private network namespace (Fast DDS over loopback).",
+        "",
+        "| playback | scans published | received | processed | dropped | steps (node / `slamstop slam`) | "
+        "step records | lag p50 (s) | lag p95 (s) | lag max (s) | stop step (node / replay) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| {r['rate']:g}x, {r['play_s']:.0f} s | {r['scans']} | {r['received']} | {r['processed']} | {dropped} | "
+        f"{r['steps']} / {r['steps_offline']} | {equal} | {r['lag_p50']:.3f} | {r['lag_p95']:.3f} | "
+        f"{r['lag_max']:.3f} | {r['stop_node']} / {r['stop_replay']} |",
+        "",
+        f"Lag: from the player publishing the scan that ends a step to it receiving that step's "
+        f"`slamstop/status` ({r['steps']} steps; a step is where the node does the most, so this bounds the "
+        f"per-scan lag from above). `slamstop slam` on the same bag took {r['offline_s']:.1f} s in one process "
+        f"(the log's {2691 / r['offline_s']:.0f}x real time). A scan after the last odometry message waits for "
+        "odometry (the bag reader drops it): processed = published - that one.",
+    ])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rate", type=float, default=10.0, help="playback speed (x real time)")
+    ap.add_argument("--write", type=Path, default=None, help="rewrite the section in this file")
+    a = ap.parse_args()
+    if not INTEL.exists():
+        raise SystemExit(f"no {INTEL}: the Intel log is needed")
+    if not PY.exists():
+        raise SystemExit(f"no {PY}: make ros2 builds it")
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run(a.rate, Path(tmp))
+    print(json.dumps(result), file=sys.stderr)
+    publish(table(result), a.write, SECTION)
+
+
+if __name__ == "__main__":
+    main()
