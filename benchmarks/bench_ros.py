@@ -127,11 +127,12 @@ def table(r: dict) -> str:
         f"{r['steps']} / {r['steps_offline']} | {equal} | {r['lag_p50']:.3f} | {r['lag_p95']:.3f} | "
         f"{r['lag_max']:.3f} | {r['stop_node']} / {r['stop_replay']} |",
         "",
-        f"Lag: from the player publishing the scan that ends a step to it receiving that step's "
-        f"`slamstop/status` ({r['steps']} steps; a step is where the node does the most, so this bounds the "
-        f"per-scan lag from above). `slamstop slam` on the same bag took {r['offline_s']:.1f} s in one process "
-        f"(the log's {2691 / r['offline_s']:.0f}x real time). A scan after the last odometry message waits for "
-        "odometry (the bag reader drops it): processed = published - that one.",
+        f"Lag: from the player publishing the scan that ends a step to the player receiving that step's "
+        f"`slamstop/status` (one clock, one process), at each of the {r['steps']} steps (where the node does "
+        "the most: the scan, the record, the map brought up to date; scans between steps are not timed). Received "
+        "and processed: the node's own counts in its last status (a `no_scans` event after the playback). "
+        f"`slamstop slam` on the same bag took {r['offline_s']:.1f} s in one process before the playback (the log's "
+        f"{2691 / r['offline_s']:.0f}x real time; 45 s on a quiet machine, \"SLAM\" above).",
     ])
 
 
@@ -148,6 +149,11 @@ def main() -> None:
         result = run(a.rate, Path(tmp))
     print(json.dumps(result), file=sys.stderr)
     publish(table(result), a.write, SECTION)
+
+
+def _from_json(text: str, write: Path | None) -> None:
+    """Write the section from a run's result (the JSON line the benchmark prints on stderr)."""
+    publish(table(json.loads(text)), write, SECTION)
 
 
 if __name__ == "__main__":

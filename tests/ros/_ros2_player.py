@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
@@ -61,6 +61,7 @@ def main() -> int:
     ap.add_argument("--settle", type=float, default=3.0)
     ap.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the node")
     ap.add_argument("--times", default=None, help="write the scans' publish times here")
+    ap.add_argument("--map-topic", default=None, help="record the OccupancyGrid messages of this topic (a summary)")
     a = ap.parse_args()
 
     with AnyReader([Path(a.bag)]) as reader:
@@ -95,6 +96,16 @@ def main() -> int:
                                                                               "t": time.monotonic()}),
                              latched)
 
+    if a.map_topic:
+        def on_map(m: OccupancyGrid) -> None:
+            cells = np.asarray(m.data, dtype=np.int8)
+            events.append({"topic": "map", "t": time.monotonic(), "data": {
+                "frame_id": m.header.frame_id, "stamp": m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                "width": m.info.width, "height": m.info.height, "resolution": m.info.resolution,
+                "origin": [m.info.origin.position.x, m.info.origin.position.y],
+                "known": int(np.count_nonzero(cells >= 0)), "occupied": int(np.count_nonzero(cells > 50))}})
+
+        node.create_subscription(OccupancyGrid, a.map_topic, on_map, latched)
     deadline = time.monotonic() + a.wait
     while time.monotonic() < deadline and not (
             pubs["/scan"].get_subscription_count() and pubs["/odom"].get_subscription_count()

@@ -242,7 +242,8 @@ def test_options_as_ros_parameters_round_trip() -> None:
                        map_topic="slamstop/map", slam=SlamConfig(max_range=4.0))
     params = o.parameters()
     assert set(params) == set(PARAMETERS)
-    assert params["step_goal_topic"] == "" and params["base_frame"] == "" and params["laser_mount"] == [0.2, 0.0, 0.1]
+    assert params["step_goal_topic"] == "" and params["map_topic"] == "slamstop/map"
+    assert params["laser_mount"] == [0.2, 0.0, 0.1] and params["step_time"] == 4.0
     assert MonitorOptions.from_values({**params, "slam": o.slam}) == o
     empty = MonitorOptions().parameters()
     assert empty["laser_mount"] == [] and empty["step_time"] == 0.0 and empty["map_topic"] == ""

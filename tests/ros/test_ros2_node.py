@@ -54,10 +54,11 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     with Netns(tmp_path) as ns:
         node = ns.spawn(_monitor(ros2_python, "--stop", STOP, "--criteria", CRITERIA, "--step-distance", "1",
                                  "--laser-mount", ",".join(map(str, MOUNT)),
-                                 "--ros-args", "-p", "use_sim_time:=true", "-p", "resume_publish_s:=1.5"),
+                                 "--ros-args", "-p", "use_sim_time:=true", "-p", "resume_publish_s:=1.5",
+                                 "-p", "map_topic:=slamstop/map", "-p", "map_period_s:=1.0"),
                         env, "node")
-        player = ns.spawn([ros2_python, str(PLAYER), str(bag), str(out), "--rate", "10", "--settle", "2"], env,
-                          "player")
+        player = ns.spawn([ros2_python, str(PLAYER), str(bag), str(out), "--rate", "10", "--settle", "2",
+                           "--map-topic", "slamstop/map"], env, "player")
         try:
             rc = player.wait(timeout=60)
         except Exception:
@@ -85,6 +86,14 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     # use_sim_time: the node's clock is the bag's (/clock), not the wall clock
     assert all(T0 <= s["node_time"] <= T0 + 200 for s in statuses)
     assert not [s for s in statuses if s["counts"].get("dropped_scan") or s["counts"].get("errors")]
+    # the shadow map: in the odometry's frame, at the SLAM's resolution, growing to the final area
+    maps = [e["data"] for e in events if e["topic"] == "map"]
+    assert len(maps) >= 3, "a map every second of a ~10 s playback"
+    assert {m["frame_id"] for m in maps} == {"odom"} and all(m["resolution"] == pytest.approx(0.05) for m in maps)
+    areas = [m["known"] * 0.05**2 for m in maps]
+    assert areas == sorted(areas) or max(areas) - areas[-1] < 1.0
+    assert 0 < areas[0] < areas[-1] <= want[-1]["known_area_m2"] * 1.05
+    assert all(T0 <= m["stamp"] <= T0 + 200 for m in maps)
 
 
 def test_invalid_spec_from_a_ros_parameter_exits_at_start(ros2_python: str, tmp_path: Path) -> None:

@@ -26,8 +26,6 @@ PARAMETERS: dict[str, tuple[str, str]] = {
     "map_topic": ("str", "publish the shadow map (nav_msgs/OccupancyGrid) here ('' off)"),
     "map_period_s": ("float", "seconds between map messages"),
     "laser_mount": ("floats", "the laser's pose x,y,yaw in the base frame ([]: /tf_static, else identity)"),
-    "base_frame": ("str", "base frame of the mount lookup ('' the odometry's child_frame_id)"),
-    "laser_frame": ("str", "laser frame of the mount lookup ('' the scans' frame_id)"),
     "scan_timeout_s": ("float", "report 'no scans' after this many seconds without one"),
     "resume_publish_s": ("float", "keep publishing resume False this long after the stop"),
     "queue_size": ("int", "scans waiting for odometry at most"),

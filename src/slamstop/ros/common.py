@@ -87,8 +87,6 @@ class MonitorOptions:
         map_topic: the shadow map (``nav_msgs/OccupancyGrid``) every ``map_period_s``; ``None``: off.
         laser_mount: the laser's pose ``(x, y, yaw)`` in the odometry's child frame; ``None``:
             from ``/tf_static`` where the node reads it, else the identity.
-        base_frame, laser_frame: the frames of the mount lookup (``None``: the odometry's
-            ``child_frame_id`` and the scans' ``frame_id``).
         scan_timeout_s: say so in the status when no scan came for this long (wall time).
         resume_publish_s: keep publishing ``resume_topic`` False this long after the stop.
         queue_size: scans waiting for odometry at most (the oldest is dropped beyond).
@@ -111,8 +109,6 @@ class MonitorOptions:
     map_topic: str | None = None
     map_period_s: float = 5.0
     laser_mount: tuple[float, float, float] | None = None
-    base_frame: str | None = None
-    laser_frame: str | None = None
     scan_timeout_s: float = 5.0
     resume_publish_s: float = 10.0
     queue_size: int = 100
@@ -204,8 +200,7 @@ def _positive(name: str, value: object) -> None:
 
 def _from_parameter(name: str, value: Any, kind: str) -> Any:
     """A ROS parameter value as an option (empty values of optional options as ``None``)."""
-    optional = name in ("stop", "step_time", "step_goal_topic", "map_topic", "laser_mount", "base_frame",
-                        "laser_frame")
+    optional = name in ("stop", "step_time", "step_goal_topic", "map_topic", "laser_mount")
     if value is None:
         return None
     if kind in ("floats", "strs"):
@@ -281,7 +276,7 @@ def _finite(value: Any) -> Any:
 
 def status_json(status: Mapping[str, Any]) -> str:
     """One status as strict JSON text (NaN and infinities as null)."""
-    return json.dumps(_finite(dict(status)), allow_nan=False, separators=(",", ":"))
+    return json.dumps(_finite(dict(status)), allow_nan=False, ensure_ascii=False, separators=(",", ":"))
 
 
 def _trigger_dict(t: Trigger) -> dict[str, Any]:
