@@ -62,6 +62,9 @@ def main() -> int:
     ap.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the node")
     ap.add_argument("--times", default=None, help="write the scans' publish times here")
     ap.add_argument("--map-topic", default=None, help="record the OccupancyGrid messages of this topic (a summary)")
+    ap.add_argument("--goal-topic", default=None, help="publish a geometry_msgs/PoseStamped goal here ...")
+    ap.add_argument("--goal-every", type=int, default=20, help="... after every this many odometry messages")
+    ap.add_argument("--max-messages", type=int, default=None, help="play only the first this many messages")
     a = ap.parse_args()
 
     with AnyReader([Path(a.bag)]) as reader:
@@ -71,6 +74,7 @@ def main() -> int:
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             msgs.append((t, stamp, conn.topic, _convert(conn.topic, msg)))
+    msgs = msgs[:a.max_messages]
 
     rclpy.init(args=["slamstop_test_player"])
     node = rclpy.create_node("slamstop_test_player")
@@ -80,6 +84,13 @@ def main() -> int:
     pubs = {"/scan": node.create_publisher(LaserScan, "/scan", reliable),
             "/odom": node.create_publisher(Odometry, "/odom", reliable)}
     clock = node.create_publisher(Clock, "/clock", reliable)
+    goals = None
+    if a.goal_topic:
+        from geometry_msgs.msg import PoseStamped
+
+        goals = node.create_publisher(PoseStamped, a.goal_topic,
+                                      QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                                 reliability=ReliabilityPolicy.RELIABLE))
     events: list[dict] = []
     last_status = [time.monotonic()]
 
@@ -109,7 +120,8 @@ def main() -> int:
     deadline = time.monotonic() + a.wait
     while time.monotonic() < deadline and not (
             pubs["/scan"].get_subscription_count() and pubs["/odom"].get_subscription_count()
-            and node.count_publishers("explore/resume") and node.count_subscribers("/clock")):
+            and node.count_publishers("explore/resume") and node.count_subscribers("/clock")
+            and (goals is None or goals.get_subscription_count())):
         rclpy.spin_once(node, timeout_sec=0.05)
     if time.monotonic() >= deadline:
         print("the monitor node did not come up", file=sys.stderr)
@@ -117,6 +129,8 @@ def main() -> int:
     time.sleep(0.5)  # let the node's side of the discovery settle too
     t0_wall, t0_bag = time.monotonic(), msgs[0][0]
     published: list[tuple[int, float]] = []
+    goal_stamps: list[int] = []
+    n_odom = 0
     for t, stamp, topic, msg in msgs:
         due = t0_wall + (t - t0_bag) / 1e9 / a.rate
         while (wait := due - time.monotonic()) > 0:
@@ -127,6 +141,16 @@ def main() -> int:
         pubs[topic].publish(msg)
         if topic == "/scan":
             published.append((stamp, time.monotonic()))
+        else:
+            n_odom += 1
+            if goals is not None and n_odom % a.goal_every == 0:  # a goal stamped as this odometry
+                from geometry_msgs.msg import PoseStamped
+
+                g = PoseStamped()
+                _stamp(g.header.stamp, msg.header.stamp)
+                g.header.frame_id = "map"
+                goals.publish(g)
+                goal_stamps.append(stamp)
     last_status[0] = time.monotonic()
     while time.monotonic() - last_status[0] < a.settle:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -137,7 +161,7 @@ def main() -> int:
             fh.write(json.dumps(e) + "\n")
         fh.write(json.dumps({"topic": "player", "data": {
             "scans": sum(1 for m in msgs if m[2] == "/scan"), "odometry": sum(1 for m in msgs if m[2] == "/odom"),
-            "seconds": time.monotonic() - t0_wall, "t0": t0_wall}}) + "\n")
+            "seconds": time.monotonic() - t0_wall, "t0": t0_wall, "goals": goal_stamps}}) + "\n")
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

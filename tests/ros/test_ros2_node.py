@@ -17,7 +17,7 @@ import pytest
 from slamstop.stopping import replay
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _bagdata import MOUNT, T0, make_bag
+from _bagdata import MOUNT, T0, bag_messages, make_bag
 from _harness import ROOT, Netns, ros_env, skip_or_fail
 
 PY = ROOT / ".venv-ros2" / "bin" / "python"
@@ -94,6 +94,35 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     assert areas == sorted(areas) or max(areas) - areas[-1] < 1.0
     assert 0 < areas[0] < areas[-1] <= want[-1]["known_area_m2"] * 1.05
     assert all(T0 <= m["stamp"] <= T0 + 200 for m in maps)
+
+
+def test_goal_topic_ends_one_step_per_goal(ros2_python: str, tmp_path: Path) -> None:
+    """``--step-goal-topic``: each geometry_msgs/PoseStamped goal ends a step at its stamp."""
+    pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
+    bag = make_bag(tmp_path / "drive.mcap")
+    out = tmp_path / "out.jsonl"
+    env = ros_env(tmp_path, ROS_DOMAIN_ID="44")
+    with Netns(tmp_path) as ns:
+        node = ns.spawn(_monitor(ros2_python, "--step-goal-topic", "goal_pose", "--stop", "temporal:limit_s=10",
+                                 "--laser-mount", ",".join(map(str, MOUNT)), "--ros-args", "-p", "use_sim_time:=true"),
+                        env, "node")
+        player = ns.spawn([ros2_python, str(PLAYER), str(bag), str(out), "--rate", "10", "--settle", "2",
+                           "--goal-topic", "goal_pose", "--goal-every", "40", "--max-messages", "400"], env, "player")
+        rc = player.wait(timeout=60)
+        ns.stop(node)
+        assert rc == 0, ns.log("player") + ns.log("node")
+    events = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    goals = next(e["data"]["goals"] for e in events if e["topic"] == "player")
+    steps = [e["data"] for e in events if e["topic"] == "status" and e["data"]["event"] == "step"]
+    n_odom = sum(1 for kind, _t, _f in bag_messages(bag)[:400] if kind == "odom")
+    assert len(goals) == n_odom // 40 >= 5
+    # one step per goal (scans come between goals), stamped as the goal; times from the first scan
+    assert [s["stamp"] for s in steps] == pytest.approx([g / 1e9 for g in goals], abs=1e-9)
+    assert [s["step"] for s in steps] == list(range(len(goals)))
+    first_scan = T0 + 0.13  # the first scan: at odometry 1 + 0.03 s
+    assert [s["time_s"] for s in steps] == pytest.approx([round(g / 1e9 - first_scan, 6) for g in goals], abs=1e-6)
+    fired = [s["step"] for s in steps if s["stopped"]]
+    assert fired and steps[fired[0]]["time_s"] >= 10.0 and steps[fired[0] - 1]["time_s"] < 10.0
 
 
 def test_invalid_spec_from_a_ros_parameter_exits_at_start(ros2_python: str, tmp_path: Path) -> None:
