@@ -190,6 +190,9 @@ def test_clockwise_and_upside_down_lasers_give_the_same_records(messages, offlin
     _assert_records_equal([s["record"] for s in rec_b.steps()], want)
     _assert_records_equal([s["record"] for s in rec_c.steps()], want)
     assert not up.set_mount((0.0, 0.0, 0.0)) and "after the first scan" in rec_c.logs[-1][1]
+    fresh = MonitorLogic(_options(), rec_c.sinks())
+    assert not fresh.set_mount(("a", 0, 0)) and not fresh.set_mount((0.0, math.nan, 0.0))
+    assert not fresh.set_mount((0.0, 0.0)) and fresh.mount == MOUNT
 
 
 def test_goal_and_time_rules(messages) -> None:

@@ -53,6 +53,7 @@ from .args import DEFAULT_STOP, PARAMETERS, add_monitor_arguments
 if TYPE_CHECKING:
     from ..config import RunConfig
     from ..online import OnlineSlam, StepRule
+    from ..slam.grid import OccupancyGrid
 
 __all__ = ["DEFAULT_STOP", "PARAMETERS", "MonitorOptions", "MonitorLogic", "Sinks", "Inbox", "status_json",
            "add_monitor_arguments", "options_from_args"]
@@ -362,7 +363,10 @@ class MonitorLogic:
         """Set the laser mount (e.g. from ``/tf_static``) before the first scan is processed;
         ``mirrored``: an upside-down laser (beam angle a points at -a). False (and logged) once
         the run has started or when the mount is not three finite numbers."""
-        m = tuple(float(v) for v in mount)
+        try:
+            m = tuple(float(v) for v in mount)
+        except (TypeError, ValueError):
+            m = ()
         if len(m) != 3 or not all(math.isfinite(v) for v in m):
             self._warn("mount", f"laser mount must be three finite numbers, got {tuple(mount)}: ignored")
             return False
@@ -678,7 +682,7 @@ class MonitorLogic:
                 "stopped": self.stopped,
                 "criteria": criteria, "resets": self.resets, "counts": dict(self.counts), "record": rec.to_dict()}
 
-    def map(self) -> Any:
+    def map(self) -> OccupancyGrid | None:
         """The shadow map (:class:`~slamstop.slam.grid.OccupancyGrid`, brought up to date), or
         ``None`` before the first scan."""
         if self.core is None:
