@@ -37,6 +37,7 @@ def _monitor(py: str, *flags: str) -> list[str]:
     return [py, "-m", "slamstop.cli", "ros2", "monitor", *flags]
 
 
+@pytest.mark.slow
 def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_path: Path) -> None:
     pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
     from slamstop.io.bags import read_bag
@@ -96,6 +97,7 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     assert all(T0 <= m["stamp"] <= T0 + 200 for m in maps)
 
 
+@pytest.mark.slow
 def test_goal_topic_ends_one_step_per_goal(ros2_python: str, tmp_path: Path) -> None:
     """``--step-goal-topic``: each geometry_msgs/PoseStamped goal ends a step at its stamp."""
     pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
