@@ -63,6 +63,9 @@ def main() -> int:
     ap.add_argument("--times", default=None, help="write the scans' publish times here")
     ap.add_argument("--map-topic", default=None, help="record the OccupancyGrid messages of this topic (a summary)")
     ap.add_argument("--goal-topic", default=None, help="publish a geometry_msgs/PoseStamped goal here ...")
+    ap.add_argument("--goal-action", default=None,
+                    help="publish action_msgs/GoalStatusArray on ACTION/_action/status: the previous goal "
+                         "succeeded, a new one executing ...")
     ap.add_argument("--goal-every", type=int, default=20, help="... after every this many odometry messages")
     ap.add_argument("--max-messages", type=int, default=None, help="play only the first this many messages")
     a = ap.parse_args()
@@ -84,7 +87,11 @@ def main() -> int:
     pubs = {"/scan": node.create_publisher(LaserScan, "/scan", reliable),
             "/odom": node.create_publisher(Odometry, "/odom", reliable)}
     clock = node.create_publisher(Clock, "/clock", reliable)
-    goals = None
+    goals = status_pub = None
+    if a.goal_action:
+        from action_msgs.msg import GoalStatus, GoalStatusArray
+
+        status_pub = node.create_publisher(GoalStatusArray, a.goal_action + "/_action/status", latched)
     if a.goal_topic:
         from geometry_msgs.msg import PoseStamped
 
@@ -121,7 +128,8 @@ def main() -> int:
     while time.monotonic() < deadline and not (
             pubs["/scan"].get_subscription_count() and pubs["/odom"].get_subscription_count()
             and node.count_publishers("explore/resume") and node.count_subscribers("/clock")
-            and (goals is None or goals.get_subscription_count())):
+            and (goals is None or goals.get_subscription_count())
+            and (status_pub is None or status_pub.get_subscription_count())):
         rclpy.spin_once(node, timeout_sec=0.05)
     if time.monotonic() >= deadline:
         print("the monitor node did not come up", file=sys.stderr)
@@ -150,6 +158,20 @@ def main() -> int:
                 _stamp(g.header.stamp, msg.header.stamp)
                 g.header.frame_id = "map"
                 goals.publish(g)
+                goal_stamps.append(stamp)
+            if status_pub is not None and n_odom % a.goal_every == 0:
+                arr = GoalStatusArray()
+                for k, code in ((len(goal_stamps) - 1, GoalStatus.STATUS_SUCCEEDED),
+                                (len(goal_stamps), GoalStatus.STATUS_EXECUTING)):
+                    if k < 0:
+                        continue
+                    st = GoalStatus()
+                    st.goal_info.goal_id.uuid = np.full(16, k, dtype=np.uint8)
+                    _stamp(st.goal_info.stamp, msg.header.stamp if code == GoalStatus.STATUS_EXECUTING
+                           else st.goal_info.stamp)
+                    st.status = code
+                    arr.status_list.append(st)
+                status_pub.publish(arr)
                 goal_stamps.append(stamp)
     last_status[0] = time.monotonic()
     while time.monotonic() - last_status[0] < a.settle:

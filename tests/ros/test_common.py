@@ -221,6 +221,7 @@ def test_options_defaults_and_errors() -> None:
     assert o.rule().value == 5.0 and o.scan_topic == "scan" and o.resume_topic == "explore/resume"
     assert MonitorOptions(step_time=3.0).rule().kind == "time"
     assert MonitorOptions(step_goal_topic="goal_pose").rule().kind == "goal"
+    assert MonitorOptions(step_goal_action="navigate_to_pose").rule().kind == "goal"
     assert MonitorOptions(criteria=(" coverage:fraction=0.9 ", DEFAULT_STOP)).specs == ["coverage:fraction=0.9",
                                                                                        DEFAULT_STOP]
     assert MonitorOptions(criteria=("coverage:fraction=0.9",)).specs == [DEFAULT_STOP, "coverage:fraction=0.9"]
@@ -231,6 +232,7 @@ def test_options_defaults_and_errors() -> None:
            ({"step_distance": 0.0}, "step_distance must be a finite number > 0, got 0.0"),
            ({"step_time": math.nan}, "step_time must be a finite number > 0"),
            ({"step_time": 2.0, "step_goal_topic": "goal"}, "give one step rule"),
+           ({"step_time": 2.0, "step_goal_action": "navigate_to_pose"}, "give one step rule"),
            ({"queue_size": 0}, "queue_size must be an integer >= 1"),
            ({"scan_topic": " "}, "scan_topic must be a topic name"),
            ({"laser_mount": (0.0, 1.0)}, r"laser_mount must be three finite numbers"),
@@ -516,3 +518,21 @@ def test_intel_log_bag_messages_give_the_records_of_slamstop_slam(tmp_path: Path
     _feed(MonitorLogic(MonitorOptions(stop=DEFAULT_STOP, step_distance=1.0), rec.sinks()), bag_messages(bag))
     assert rec.steps()[0]["stamp"] > 9e8  # 2000-12-03
     _assert_records_equal([s["record"] for s in rec.steps()], want)
+
+
+def test_goal_tracker_events() -> None:
+    from slamstop.ros.common import GoalTracker
+
+    g = GoalTracker.ros2()
+    seq = [(b"a", 1), (b"a", 2), (b"a", 2), (b"b", 0), (b"a", 4), (b"a", 4), (b"b", 2), (b"b", 3), (b"b", 6),
+           (b"c", 5)]                                    # c: first seen already cancelled
+    assert [g.update(i, s) for i, s in seq] == ["new", None, None, None, "done", None, "new", None, "done", "done"]
+    r1 = GoalTracker.ros1()                             # actionlib: pending 0, active 1, succeeded 3, preempted 2
+    assert [r1.update(i, s) for i, s in [("x", 0), ("x", 1), ("x", 3), ("y", 1), ("y", 2)]] == \
+        ["new", None, "done", "new", "done"]
+    small = GoalTracker.ros2()
+    small.keep = 2
+    for k in range(3):
+        small.update(bytes([k]), 2)
+    assert small.update(bytes([0]), 2) == "new"        # forgotten: seen as new again
+

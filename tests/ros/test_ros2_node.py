@@ -98,18 +98,23 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
 
 
 @pytest.mark.slow
-def test_goal_topic_ends_one_step_per_goal(ros2_python: str, tmp_path: Path) -> None:
-    """``--step-goal-topic``: each geometry_msgs/PoseStamped goal ends a step at its stamp."""
+@pytest.mark.parametrize("source", ["topic", "action"])
+def test_goals_end_one_step_each(ros2_python: str, tmp_path: Path, source: str) -> None:
+    """``--step-goal-topic``: each geometry_msgs/PoseStamped goal ends a step at its stamp;
+    ``--step-goal-action``: each goal of the action (its status topic, as nav2's
+    navigate_to_pose) ends one: the first when accepted, the others when they finish."""
     pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
     bag = make_bag(tmp_path / "drive.mcap")
     out = tmp_path / "out.jsonl"
-    env = ros_env(tmp_path, ROS_DOMAIN_ID="44")
+    env = ros_env(tmp_path, ROS_DOMAIN_ID="44" if source == "topic" else "45")
+    flag, value = (("--step-goal-topic", "goal_pose") if source == "topic"
+                   else ("--step-goal-action", "navigate_to_pose"))
     with Netns(tmp_path) as ns:
-        node = ns.spawn(_monitor(ros2_python, "--step-goal-topic", "goal_pose", "--stop", "temporal:limit_s=10",
+        node = ns.spawn(_monitor(ros2_python, flag, value, "--stop", "temporal:limit_s=10",
                                  "--laser-mount", ",".join(map(str, MOUNT)), "--ros-args", "-p", "use_sim_time:=true"),
                         env, "node")
         player = ns.spawn([ros2_python, str(PLAYER), str(bag), str(out), "--rate", "10", "--settle", "2",
-                           "--goal-topic", "goal_pose", "--goal-every", "40", "--max-messages", "400"], env, "player")
+                           "--goal-" + source, value, "--goal-every", "40", "--max-messages", "400"], env, "player")
         rc = player.wait(timeout=60)
         ns.stop(node)
         assert rc == 0, ns.log("player") + ns.log("node")
@@ -118,11 +123,18 @@ def test_goal_topic_ends_one_step_per_goal(ros2_python: str, tmp_path: Path) -> 
     steps = [e["data"] for e in events if e["topic"] == "status" and e["data"]["event"] == "step"]
     n_odom = sum(1 for kind, _t, _f in bag_messages(bag)[:400] if kind == "odom")
     assert len(goals) == n_odom // 40 >= 5
-    # one step per goal (scans come between goals), stamped as the goal; times from the first scan
-    assert [s["stamp"] for s in steps] == pytest.approx([g / 1e9 for g in goals], abs=1e-9)
+    # one step per goal event (scans come between them); times from the first scan
     assert [s["step"] for s in steps] == list(range(len(goals)))
     first_scan = T0 + 0.13  # the first scan: at odometry 1 + 0.03 s
-    assert [s["time_s"] for s in steps] == pytest.approx([round(g / 1e9 - first_scan, 6) for g in goals], abs=1e-6)
+    stamps = [s["stamp"] for s in steps]
+    if source == "topic":  # stamped as the goal
+        assert stamps == pytest.approx([g / 1e9 for g in goals], abs=1e-9)
+        assert [s["time_s"] for s in steps] == pytest.approx([round(g / 1e9 - first_scan, 6) for g in goals],
+                                                             abs=1e-6)
+    else:  # the first at the goal's acceptance stamp, the others when done: the node's (sim) clock
+        assert stamps[0] == pytest.approx(goals[0] / 1e9, abs=1e-9)
+        for s, g in zip(stamps[1:], goals[1:], strict=True):
+            assert g / 1e9 - 0.5 <= s <= g / 1e9 + 1.0
     fired = [s["step"] for s in steps if s["stopped"]]
     assert fired and steps[fired[0]]["time_s"] >= 10.0 and steps[fired[0] - 1]["time_s"] < 10.0
 

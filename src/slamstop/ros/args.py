@@ -18,6 +18,8 @@ PARAMETERS: dict[str, tuple[str, str]] = {
     "step_distance": ("float", "a step every this many metres travelled (default 5)"),
     "step_time": ("float", "a step every this many seconds instead (0: off)"),
     "step_goal_topic": ("str", "a step at each geometry_msgs/PoseStamped goal on this topic instead ('' off)"),
+    "step_goal_action": ("str", "a step at each goal of this action (e.g. navigate_to_pose: its goal status "
+                                "topic) instead ('' off)"),
     "scan_topic": ("str", "the sensor_msgs/LaserScan topic"),
     "odom_topic": ("str", "the nav_msgs/Odometry topic"),
     "status_topic": ("str", "per-step status, std_msgs/String JSON"),

@@ -55,7 +55,8 @@ if TYPE_CHECKING:
     from ..online import OnlineSlam, StepRule
     from ..slam.grid import OccupancyGrid
 
-__all__ = ["DEFAULT_STOP", "PARAMETERS", "MonitorOptions", "MonitorLogic", "Sinks", "Inbox", "status_json",
+__all__ = ["DEFAULT_STOP", "PARAMETERS", "MonitorOptions", "MonitorLogic", "Sinks", "Inbox", "GoalTracker",
+           "status_json",
            "add_monitor_arguments", "options_from_args"]
 
 #: stamps of one stream going back (by more than the clock jitter) this many times in a row
@@ -81,6 +82,9 @@ class MonitorOptions:
         step_distance: a step every this many metres of odometry travel (the default rule).
         step_time: a step every this many seconds instead (``None``: not this rule).
         step_goal_topic: a step at each goal on this ``geometry_msgs/PoseStamped`` topic instead.
+        step_goal_action: a step at each goal of this action (its goal status topic: a goal
+            accepted, a goal finished; :class:`GoalTracker`) instead; with ``step_goal_topic``
+            too, both count.
         scan_topic, odom_topic: the ``sensor_msgs/LaserScan`` and ``nav_msgs/Odometry`` inputs.
         status_topic: the per-step status (``std_msgs/String``, JSON).
         resume_topic: ``std_msgs/Bool`` False when the stop criterion fires (m-explore's).
@@ -102,6 +106,7 @@ class MonitorOptions:
     step_distance: float = 5.0
     step_time: float | None = None
     step_goal_topic: str | None = None
+    step_goal_action: str | None = None
     scan_topic: str = "scan"
     odom_topic: str = "odom"
     status_topic: str = "slamstop/status"
@@ -125,8 +130,8 @@ class MonitorOptions:
             _positive("step_time", self.step_time)
         if not (isinstance(self.queue_size, int) and not isinstance(self.queue_size, bool) and self.queue_size >= 1):
             raise ConfigError(f"queue_size must be an integer >= 1, got {self.queue_size!r}")
-        if self.step_time is not None and self.step_goal_topic is not None:
-            raise ConfigError("give one step rule: step_time or step_goal_topic, not both")
+        if self.step_time is not None and (self.step_goal_topic is not None or self.step_goal_action is not None):
+            raise ConfigError("give one step rule: step_time or goals (step_goal_topic, step_goal_action), not both")
         for name in ("scan_topic", "odom_topic", "status_topic", "resume_topic", "stop_topic"):
             value = getattr(self, name)
             if not (isinstance(value, str) and value.strip()):
@@ -155,7 +160,7 @@ class MonitorOptions:
         """The step rule: goals, time, else distance."""
         from ..online import StepRule
 
-        if self.step_goal_topic is not None:
+        if self.step_goal_topic is not None or self.step_goal_action is not None:
             return StepRule.goals()
         if self.step_time is not None:
             return StepRule.time(self.step_time)
@@ -201,7 +206,7 @@ def _positive(name: str, value: object) -> None:
 
 def _from_parameter(name: str, value: Any, kind: str) -> Any:
     """A ROS parameter value as an option (empty values of optional options as ``None``)."""
-    optional = name in ("stop", "step_time", "step_goal_topic", "map_topic", "laser_mount")
+    optional = name in ("stop", "step_time", "step_goal_topic", "step_goal_action", "map_topic", "laser_mount")
     if value is None:
         return None
     if kind in ("floats", "strs"):
@@ -792,4 +797,49 @@ class Inbox:
             self._closing = True
             self._cv.notify_all()
         self._thread.join(timeout)
+
+
+class GoalTracker:
+    """Goal events from an action's goal status messages (ROS 2 ``action_msgs/GoalStatusArray``
+    on ``<action>/_action/status``, ROS 1 ``actionlib_msgs/GoalStatusArray`` on
+    ``<action>/status``): :meth:`update` with one goal's id and status says ``"new"`` the first
+    time a goal is seen active, ``"done"`` when it first reaches a terminal status (reached,
+    cancelled, aborted: the explorer moves on either way), else ``None``.
+
+    Args:
+        active: the status codes of a goal being pursued.
+        terminal: the status codes of a finished goal.
+        keep: ids remembered at most (the oldest forgotten beyond).
+    """
+
+    def __init__(self, active: Sequence[int], terminal: Sequence[int], keep: int = 1000) -> None:
+        self.active = frozenset(int(v) for v in active)
+        self.terminal = frozenset(int(v) for v in terminal)
+        self.keep = int(keep)
+        self._seen: dict[bytes | str, int] = {}
+
+    @classmethod
+    def ros2(cls) -> GoalTracker:
+        """ROS 2 ``action_msgs/GoalStatus``: accepted 1, executing 2, canceling 3 (active);
+        succeeded 4, canceled 5, aborted 6 (terminal)."""
+        return cls(active=(1, 2, 3), terminal=(4, 5, 6))
+
+    @classmethod
+    def ros1(cls) -> GoalTracker:
+        """ROS 1 ``actionlib_msgs/GoalStatus``: pending 0, active 1, preempting 6, recalling 7
+        (active); preempted 2, succeeded 3, aborted 4, rejected 5, recalled 8, lost 9 (terminal)."""
+        return cls(active=(0, 1, 6, 7), terminal=(2, 3, 4, 5, 8, 9))
+
+    def update(self, goal_id: bytes | str, status: int) -> str | None:
+        """The event of one status entry: ``"new"``, ``"done"`` or ``None``."""
+        s = int(status)
+        before = self._seen.get(goal_id)
+        if s not in self.active and s not in self.terminal:
+            return None
+        self._seen[goal_id] = s
+        if len(self._seen) > self.keep:
+            del self._seen[next(iter(self._seen))]
+        if s in self.terminal:
+            return "done" if before is None or before not in self.terminal else None
+        return "new" if before is None else None
 

@@ -4,8 +4,9 @@ A thin adapter around :class:`slamstop.ros.common.MonitorLogic`: it converts the
 declares every option as a ROS parameter, and publishes what the logic hands it.
 
 * in: ``scan`` (``sensor_msgs/LaserScan``, sensor-data QoS: best effort, depth 100), ``odom``
-  (``nav_msgs/Odometry``, best effort, so reliable and best-effort publishers both match), and
-  with ``step_goal_topic`` goals (``geometry_msgs/PoseStamped``, reliable);
+  (``nav_msgs/Odometry``, best effort, so reliable and best-effort publishers both match), with
+  ``step_goal_topic`` goals (``geometry_msgs/PoseStamped``, reliable), with ``step_goal_action``
+  the action's goal status (``action_msgs/GoalStatusArray`` on ``<action>/_action/status``);
 * out: ``slamstop/status`` (``std_msgs/String``, JSON, reliable, depth 100), ``explore/resume``
   (``std_msgs/Bool`` False at the stop; reliable, volatile, as m-explore-ros2 subscribes: sent
   when a subscriber is matched, and again every 0.5 s for ``resume_publish_s``),
@@ -28,7 +29,7 @@ import numpy as np
 from ..errors import SlamstopError
 from ..io.bags import yaw_of_quaternion
 from .args import PARAMETERS
-from .common import Inbox, MonitorLogic, MonitorOptions, Sinks, options_from_args, status_json
+from .common import GoalTracker, Inbox, MonitorLogic, MonitorOptions, Sinks, options_from_args, status_json
 
 __all__ = ["run", "NODE_NAME"]
 
@@ -133,6 +134,16 @@ def _make_node(args: argparse.Namespace) -> Any:
                 self.create_subscription(PoseStamped, o.step_goal_topic, self._on_goal,
                                          QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                                                     reliability=ReliabilityPolicy.RELIABLE))
+            if o.step_goal_action is not None:
+                from action_msgs.msg import GoalStatusArray
+
+                self.goals = GoalTracker.ros2()
+                # an action server's status topic is reliable and transient local: a volatile
+                # reader matches it (and takes no stale goals of before the start)
+                self.create_subscription(GoalStatusArray, o.step_goal_action.rstrip("/") + "/_action/status",
+                                         self._on_goal_status,
+                                         QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                                    reliability=ReliabilityPolicy.RELIABLE))
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(TIMER_PERIOD_S, self._on_timer, clock=steady)
             if self.map_pub is not None:
@@ -168,6 +179,18 @@ def _make_node(args: argparse.Namespace) -> Any:
                 self.inbox.goal(stamp if stamp > 0 else self.get_clock().now().nanoseconds)
             except Exception as exc:
                 self._log("warn", f"dropped a goal ({type(exc).__name__}: {exc})")
+
+        def _on_goal_status(self, msg: Any) -> None:
+            try:
+                for st in msg.status_list:
+                    event = self.goals.update(bytes(bytearray(st.goal_info.goal_id.uuid)), st.status)
+                    if event == "new":
+                        stamp = _ns(st.goal_info.stamp)
+                        self.inbox.goal(stamp if stamp > 0 else self.get_clock().now().nanoseconds)
+                    elif event == "done":
+                        self.inbox.goal(self.get_clock().now().nanoseconds, reached=True)
+            except Exception as exc:
+                self._log("warn", f"dropped a goal status ({type(exc).__name__}: {exc})")
 
         def _on_timer(self) -> None:
             self.inbox.timer(time.monotonic())
