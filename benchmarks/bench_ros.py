@@ -71,7 +71,7 @@ def run(rate: float, work: Path) -> dict:
 
     trigger = replay([StepRecord(**d) for d in want], [STOP])[0]
     out, times = work / "out.jsonl", work / "times.json"
-    env = ros_env(work, ROS_DOMAIN_ID="43")
+    env = ros_env(work, ROS_DOMAIN_ID="43", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")  # no /dev/shm across namespaces
     load = os.getloadavg()[0]
     with Netns(work) as ns:
         node = ns.spawn([str(PY), "-m", "slamstop.cli", "ros2", "monitor", "--scan-timeout-s", "2",
@@ -118,7 +118,7 @@ def table(r: dict) -> str:
         "log (13 631 scans, 180 beams, 2 691 s) as a ROS 2 MCAP bag (`carmen_to_bag`: one LaserScan and one "
         f"Odometry per scan) played at {r['rate']:g}x real time with `/clock` by `tests/ros/_ros2_player.py` into "
         "`slamstop ros2 monitor` (defaults: 5 m steps, stop `gamma:threshold=2,window=3`; `use_sim_time`), both "
-        "in a private network namespace (Fast DDS over loopback).",
+        "in a private network namespace (Fast DDS, UDP over loopback).",
         "",
         "| playback | scans published | received | processed | dropped | steps (node / `slamstop slam`) | "
         "step records | lag p50 (s) | lag p95 (s) | lag max (s) | stop step (node / replay) |",

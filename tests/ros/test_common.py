@@ -536,3 +536,23 @@ def test_goal_tracker_events() -> None:
         small.update(bytes([k]), 2)
     assert small.update(bytes([0]), 2) == "new"        # forgotten: seen as new again
 
+
+
+def test_reading_the_map_between_steps_changes_no_record(messages) -> None:
+    """The map is that of the latest step, read only: asking for it after every message (as a
+    map timer may) leaves every record as it is."""
+    sub = messages[:300]
+    plain, reading = Recorder(), Recorder()
+    _feed(MonitorLogic(_options(), plain.sinks()), sub)
+    logic = MonitorLogic(_options(), reading.sinks())
+    assert logic.map() is None
+    shapes = []
+    for m in sub:
+        _feed(logic, [m])
+        grid = logic.map()
+        if grid is not None:
+            shapes.append(grid.to_occupancy().shape)
+    want = [s["record"] for s in plain.steps()]
+    assert len(want) >= 5 and [s["record"] for s in reading.steps()] == want
+    assert logic.core is not None and logic.map() is logic.core.grid and len(shapes) > 100
+    assert logic.map().known_area == pytest.approx(want[-1]["known_area_m2"], rel=1e-12)

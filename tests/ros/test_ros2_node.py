@@ -33,6 +33,12 @@ def ros2_python() -> str:
     return str(PY)
 
 
+def _env(tmp_path: Path, domain: str) -> dict[str, str]:
+    """DDS over UDP only: Fast DDS's shared-memory transport (/dev/shm) would cross the network
+    namespace of the test."""
+    return ros_env(tmp_path, ROS_DOMAIN_ID=domain, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+
+
 def _monitor(py: str, *flags: str) -> list[str]:
     return [py, "-m", "slamstop.cli", "ros2", "monitor", *flags]
 
@@ -51,7 +57,7 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     assert at is not None and 3 <= at < len(want) - 3
 
     out = tmp_path / "out.jsonl"
-    env = ros_env(tmp_path, ROS_DOMAIN_ID="41")
+    env = _env(tmp_path, "41")
     with Netns(tmp_path) as ns:
         node = ns.spawn(_monitor(ros2_python, "--stop", STOP, "--criteria", CRITERIA, "--step-distance", "1",
                                  "--laser-mount", ",".join(map(str, MOUNT)),
@@ -70,7 +76,10 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     assert node_rc == 0, ns.log("node")
     events = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
     statuses = [e["data"] for e in events if e["topic"] == "status" and e["data"]["event"] == "step"]
-    # one status per step, the records of `slamstop slam BAG` (field by field, floats to 1e-9)
+    # every message arrived; one status per step, the records of `slamstop slam BAG` (field by
+    # field, floats to 1e-9)
+    counts = statuses[-1]["counts"]
+    assert counts.get("scans") == counts.get("processed") and set(counts) == {"scans", "odometry", "processed"}
     assert [s["step"] for s in statuses] == list(range(len(want)))
     for s, w in zip(statuses, want, strict=True):
         assert s["record"].keys() == w.keys()
@@ -81,19 +90,22 @@ def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_p
     order = [(e["topic"], e["data"]["step"] if e["topic"] == "status" else e["data"]) for e in events
              if e["topic"] in ("status", "resume") and (e["topic"] == "resume" or e["data"]["event"] == "step")]
     first = next(i for i, (topic, _) in enumerate(order) if topic == "resume")
-    assert order[first - 1] == ("status", at) and order[first + 1:first + 2] in ([("status", at + 1)], [])
+    before = [v for topic, v in order[:first] if topic == "status"]
+    after = [v for topic, v in order[first:] if topic == "status"]
+    assert before[-1] == at and after[:1] in ([at + 1], [])   # (re-published resumes may come in between)
     assert all(value is False for topic, value in order if topic == "resume")
     assert [e["data"] for e in events if e["topic"] == "stop"] in ([False, True], [True])
     # use_sim_time: the node's clock is the bag's (/clock), not the wall clock
     assert all(T0 <= s["node_time"] <= T0 + 200 for s in statuses)
     assert not [s for s in statuses if s["counts"].get("dropped_scan") or s["counts"].get("errors")]
-    # the shadow map: in the odometry's frame, at the SLAM's resolution, growing to the final area
+    # the shadow map: in the odometry's frame, at the SLAM's resolution, each the map of a step
     maps = [e["data"] for e in events if e["topic"] == "map"]
     assert len(maps) >= 3, "a map every second of a ~10 s playback"
     assert {m["frame_id"] for m in maps} == {"odom"} and all(m["resolution"] == pytest.approx(0.05) for m in maps)
-    areas = [m["known"] * 0.05**2 for m in maps]
-    assert areas == sorted(areas) or max(areas) - areas[-1] < 1.0
-    assert 0 < areas[0] < areas[-1] <= want[-1]["known_area_m2"] * 1.05
+    areas = [w["known_area_m2"] for w in want]
+    for m in maps:
+        assert any(m["known"] * 0.05**2 == pytest.approx(a, rel=1e-9) for a in areas), m
+    assert maps[-1]["known"] * 0.05**2 == pytest.approx(areas[-1], rel=1e-9)
     assert all(T0 <= m["stamp"] <= T0 + 200 for m in maps)
 
 
@@ -106,7 +118,7 @@ def test_goals_end_one_step_each(ros2_python: str, tmp_path: Path, source: str) 
     pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
     bag = make_bag(tmp_path / "drive.mcap")
     out = tmp_path / "out.jsonl"
-    env = ros_env(tmp_path, ROS_DOMAIN_ID="44" if source == "topic" else "45")
+    env = _env(tmp_path, "44" if source == "topic" else "45")
     flag, value = (("--step-goal-topic", "goal_pose") if source == "topic"
                    else ("--step-goal-action", "navigate_to_pose"))
     with Netns(tmp_path) as ns:
@@ -133,14 +145,15 @@ def test_goals_end_one_step_each(ros2_python: str, tmp_path: Path, source: str) 
                                                              abs=1e-6)
     else:  # the first at the goal's acceptance stamp, the others when done: the node's (sim) clock
         assert stamps[0] == pytest.approx(goals[0] / 1e9, abs=1e-9)
-        for s, g in zip(stamps[1:], goals[1:], strict=True):
-            assert g / 1e9 - 0.5 <= s <= g / 1e9 + 1.0
+        for s, g in zip(stamps[1:], goals[1:], strict=True):  # the clock when the callback ran (10x)
+            assert g / 1e9 - 0.5 <= s <= g / 1e9 + 10.0
+        assert stamps == sorted(stamps)
     fired = [s["step"] for s in steps if s["stopped"]]
     assert fired and steps[fired[0]]["time_s"] >= 10.0 and steps[fired[0] - 1]["time_s"] < 10.0
 
 
 def test_invalid_spec_from_a_ros_parameter_exits_at_start(ros2_python: str, tmp_path: Path) -> None:
-    env = ros_env(tmp_path, ROS_DOMAIN_ID="42")
+    env = _env(tmp_path, "42")
     with Netns(tmp_path) as ns:
         node = ns.spawn(_monitor(ros2_python, "--ros-args", "-p", "stop:=gamma:treshold=2"), env, "node")
         rc = node.wait(timeout=30)

@@ -688,11 +688,12 @@ class MonitorLogic:
                 "criteria": criteria, "resets": self.resets, "counts": dict(self.counts), "record": rec.to_dict()}
 
     def map(self) -> OccupancyGrid | None:
-        """The shadow map (:class:`~slamstop.slam.grid.OccupancyGrid`, brought up to date), or
-        ``None`` before the first scan."""
-        if self.core is None:
+        """The shadow map (:class:`~slamstop.slam.grid.OccupancyGrid`) as of the latest step
+        (``None`` before it). Read only: bringing the map up to date between steps would make
+        the next record depend on when the map was asked for."""
+        if self.core is None or not self.core.records:
             return None
-        return self.core.keeper.update()
+        return self.core.grid
 
 
 def _seconds(t_ns: int) -> float:

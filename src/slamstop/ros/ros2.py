@@ -3,15 +3,17 @@
 A thin adapter around :class:`slamstop.ros.common.MonitorLogic`: it converts the messages,
 declares every option as a ROS parameter, and publishes what the logic hands it.
 
-* in: ``scan`` (``sensor_msgs/LaserScan``, sensor-data QoS: best effort, depth 100), ``odom``
-  (``nav_msgs/Odometry``, best effort, so reliable and best-effort publishers both match), with
+* in: ``scan`` (``sensor_msgs/LaserScan``, sensor-data QoS: best effort, depth 1000, so a
+  busy machine loses nothing), ``odom`` (``nav_msgs/Odometry``, the same: reliable and
+  best-effort publishers both match), with
   ``step_goal_topic`` goals (``geometry_msgs/PoseStamped``, reliable), with ``step_goal_action``
   the action's goal status (``action_msgs/GoalStatusArray`` on ``<action>/_action/status``);
 * out: ``slamstop/status`` (``std_msgs/String``, JSON, reliable, depth 100), ``explore/resume``
   (``std_msgs/Bool`` False at the stop; reliable, volatile, as m-explore-ros2 subscribes: sent
   when a subscriber is matched, and again every 0.5 s for ``resume_publish_s``),
   ``slamstop/stop`` (``std_msgs/Bool``, transient local: False from the start, True at the
-  stop), and with ``map_topic`` the shadow map (``nav_msgs/OccupancyGrid``, transient local).
+  stop), and with ``map_topic`` the shadow map as of the latest step (``nav_msgs/OccupancyGrid``,
+  transient local).
 
 Message times are the header stamps (so ``use_sim_time`` and ``/clock`` playback need nothing
 else); the timeouts and re-publishing run on a steady wall-clock timer. Needs rclpy: ``make
@@ -108,7 +110,7 @@ def _make_node(args: argparse.Namespace) -> Any:
             from std_msgs.msg import Bool, String
 
             o = self.options
-            best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+            best_effort = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
             reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                                   durability=DurabilityPolicy.VOLATILE)
