@@ -152,16 +152,24 @@ def test_goals_end_one_step_each(ros2_python: str, tmp_path: Path, source: str) 
     assert fired and steps[fired[0]]["time_s"] >= 10.0 and steps[fired[0] - 1]["time_s"] < 10.0
 
 
-def test_invalid_spec_from_a_ros_parameter_exits_at_start(ros2_python: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("argv, line", [
+    (["--ros-args", "-p", "stop:=gamma:treshold=2"],
+     "bad criterion spec 'gamma:treshold=2': gamma: unknown parameter 'treshold'; parameters: threshold, window, mode"),
+    (["--ros-args", "-p", "set:=[slam.loop_min_scor=0.6]"], "unknown key slam.loop_min_scor; did you mean"),
+    (["--ros-args", "-p", "step_distance:=-1.0"], "step_distance must be a finite number > 0, got -1.0"),
+    (["--criteria", "temporal:limit_s=-5"], "temporal"),
+])
+def test_bad_options_exit_at_start_with_one_line(ros2_python: str, tmp_path: Path, argv: list[str],
+                                                 line: str) -> None:
+    """A bad flag, or a bad ROS parameter (read after rclpy started): exit 2, one line, no traceback."""
     env = _env(tmp_path, "42")
     with Netns(tmp_path) as ns:
-        node = ns.spawn(_monitor(ros2_python, "--ros-args", "-p", "stop:=gamma:treshold=2"), env, "node")
+        node = ns.spawn(_monitor(ros2_python, *argv), env, "node")
         rc = node.wait(timeout=30)
         log = ns.log("node").strip().splitlines()
-    assert rc == 2
-    assert log[-1] == ("slamstop ros2: error: bad criterion spec 'gamma:treshold=2': gamma: unknown parameter "
-                       "'treshold'; parameters: threshold, window, mode")
-    assert not any("Traceback" in line for line in log)
+    assert rc == 2, log
+    assert log[-1].startswith("slamstop ros2: error: ") and line in log[-1], log
+    assert not any("Traceback" in text for text in log)
 
 
 def _record(d: dict):

@@ -36,8 +36,6 @@ from .common import GoalTracker, Inbox, MonitorLogic, MonitorOptions, Sinks, opt
 __all__ = ["run", "NODE_NAME"]
 
 NODE_NAME = "slamstop_monitor"
-#: options that are ROS parameters but no MonitorOptions field (the SLAM settings)
-EXTRA_PARAMETERS = ("config", "set", "max_range")
 TIMER_PERIOD_S = 0.5
 
 
@@ -74,18 +72,18 @@ def run(args: argparse.Namespace) -> int:
 def _make_node(args: argparse.Namespace) -> Any:
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
 
     class MonitorNode(Node):  # type: ignore[misc]  # rclpy ships no type information
         def __init__(self) -> None:
             super().__init__(NODE_NAME)
-            self.options = self._options(args, Parameter, ParameterDescriptor)
+            self.options = self._options(args, ParameterDescriptor)
             self._setup()
 
         # ---------------------------------------------------------- parameters
-        def _options(self, args: argparse.Namespace, parameter: Any, descriptor: Any) -> MonitorOptions:
-            """The flags as the parameters' defaults; the parameters (``-p name:=value``, a
-            params file) override them; checked like the flags."""
+        def _options(self, args: argparse.Namespace, descriptor: Any) -> MonitorOptions:
+            """The flags as the parameters' defaults (and ``config``, ``set``, ``max_range`` for
+            the SLAM settings); the parameters (``-p name:=value``, a params file) override
+            them; checked like the flags."""
             defaults = options_from_args(args).parameters()
             defaults.update({"config": args.config or "", "set": list(args.overrides),
                              "max_range": 0.0 if args.max_range is None else float(args.max_range)})
