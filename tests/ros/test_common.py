@@ -556,3 +556,23 @@ def test_reading_the_map_between_steps_changes_no_record(messages) -> None:
     assert len(want) >= 5 and [s["record"] for s in reading.steps()] == want
     assert logic.core is not None and logic.map() is logic.core.grid and len(shapes) > 100
     assert logic.map().known_area == pytest.approx(want[-1]["known_area_m2"], rel=1e-12)
+
+
+def test_cli_checks_the_flags_before_loading_rclpy(capsys) -> None:
+    """``slamstop ros2 monitor``: a bad flag is one line and exit 2 whether or not rclpy is
+    there; without rclpy (the main venv), one line saying how to get it."""
+    import importlib.util
+
+    from slamstop.cli import main
+
+    assert main(["ros2", "monitor", "--stop", "gama:threshold=2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("slamstop ros2: error: bad criterion spec 'gama:threshold=2': "
+                                               "unknown criterion 'gama'; known: ")
+    assert main(["ros2", "monitor", "--laser-mount", "0,0"]) == 2
+    assert "laser_mount must be three finite numbers" in capsys.readouterr().err
+    if importlib.util.find_spec("rclpy") is None:
+        assert main(["ros2", "monitor"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("slamstop ros2: error: slamstop ros2 needs rclpy") \
+            and "make ros2" in err[0]

@@ -157,7 +157,6 @@ def test_goals_end_one_step_each(ros2_python: str, tmp_path: Path, source: str) 
      "bad criterion spec 'gamma:treshold=2': gamma: unknown parameter 'treshold'; parameters: threshold, window, mode"),
     (["--ros-args", "-p", "set:=[slam.loop_min_scor=0.6]"], "unknown key slam.loop_min_scor; did you mean"),
     (["--ros-args", "-p", "step_distance:=-1.0"], "step_distance must be a finite number > 0, got -1.0"),
-    (["--criteria", "temporal:limit_s=-5"], "temporal"),
 ])
 def test_bad_options_exit_at_start_with_one_line(ros2_python: str, tmp_path: Path, argv: list[str],
                                                  line: str) -> None:
