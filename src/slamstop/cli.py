@@ -230,25 +230,31 @@ def _run_evaluate_relations(args: argparse.Namespace) -> int:
 
 
 def _add_worlds(sub: Subparsers) -> None:
-    p = sub.add_parser("worlds", help="list the procedural world presets of the simulator")
+    p = sub.add_parser("worlds", help="list the procedural world presets and world generators of the simulator")
     p.add_argument("--seed", type=int, default=0, help="preset seed (default 0)")
-    p.add_argument("--json", action="store_true", help="print a JSON list")
+    p.add_argument("--json", action="store_true", help="print a JSON list (presets, then generators)")
     p.set_defaults(func=_run_worlds)
 
 
 def _run_worlds(args: argparse.Namespace) -> int:
     import json
 
+    from .sim.generators import describe_generators
     from .sim.presets import describe_presets
 
     rows = describe_presets(args.seed)
+    gens = describe_generators()
     if args.json:
-        print(json.dumps(rows))
+        print(json.dumps(rows + gens))
         return 0
     for r in rows:
         print(f"{r['name']:<10} {r['width_m']:5.1f} x {r['height_m']:4.1f} m  free "
               f"{r['free_m2']:6.1f} m2  reachable {r['reachable_m2']:6.1f} m2  "
               f"{r['description']}")
+    for g in gens:
+        print(f"{g['name']:<10} generated: {g['spec']}  {g['description']}")
+        for prm in g["params"]:  # type: ignore[attr-defined]  # a list of dicts
+            print(f"{'':<12}{prm['key'] + '=' + prm['default']:<16} {prm['doc']}")
     return 0
 
 
@@ -256,7 +262,8 @@ def _add_world(sub: Subparsers) -> None:
     p = sub.add_parser("world", help="look at a simulator world (a preset or a map_server YAML)")
     what = p.add_subparsers(dest="world_command", required=True)
     s = what.add_parser("show", help="draw the world, the start pose and one laser scan")
-    s.add_argument("world", metavar="WORLD_OR_YAML", help="preset name (see `slamstop worlds`) "
+    s.add_argument("world", metavar="WORLD_OR_YAML", help="preset name or generator spec such as "
+                   "office:size=40x30,seed=5 (see `slamstop worlds`) "
                    "or map_server .yaml file")
     s.add_argument("--out", required=True, help="picture to write (.png, .pdf, .svg)")
     s.add_argument("--seed", type=int, default=0, help="preset seed and scan-noise seed")
@@ -285,7 +292,8 @@ def _add_explore(sub: Subparsers) -> None:
                        description="Explore a simulated world with the D-optimality frontier explorer "
                        "(docs/explore.md). Settings: --config FILE, then the flags, then --set.")
     p.add_argument("--world", default=None, metavar="WORLD_OR_YAML",
-                   help="preset (bookstore, house, room) or map_server .yaml (sim.world; default bookstore)")
+                   help="preset (bookstore, house, room), generated world (office:size=40x30,seed=5; "
+                   "`slamstop worlds`) or map_server .yaml (sim.world; default bookstore)")
     p.add_argument("--seed", type=int, default=None, help="world layout and noise seed (sim.seed; default 0)")
     p.add_argument("--max-time", type=float, default=None, metavar="S",
                    help="simulated seconds to explore (sim.max_time; default 1200)")

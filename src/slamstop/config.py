@@ -85,11 +85,13 @@ class SimConfig(Section):
 
     _section: ClassVar[str] = "sim"
 
-    #: a world preset (``slamstop worlds``) or a map_server ``.yaml`` file (ignored by
+    #: a world preset (``slamstop worlds``), a generated world's spec such as
+    #: ``office:size=40x30,seed=5`` or a map_server ``.yaml`` file (ignored by
     #: ``slamstop bench``, which takes ``bench.worlds``)
     world: WorldSpec = "bookstore"
-    #: seeds the preset's layout and the one random generator of the simulation (odometry and
-    #: range noise): the same seed gives the same run bit for bit (``bench``: seeds 0..N-1)
+    #: seeds the preset's layout (a generated world's start pose) and the one random generator
+    #: of the simulation (odometry and range noise): the same seed gives the same run bit for
+    #: bit (``bench``: seeds 0..N-1)
     seed: NonNegativeInt = 0
     #: simulated seconds to explore (a run may also end earlier by ``stopping``)
     max_time: Seconds = 1200.0

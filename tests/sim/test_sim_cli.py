@@ -9,20 +9,25 @@ import numpy as np
 import pytest
 
 from slamstop.cli import main
-from slamstop.sim import PRESETS, make_world
+from slamstop.sim import GENERATORS, PRESETS, make_world
 
 
 def test_worlds_lists_every_preset_with_its_areas(capsys):
     assert main(["worlds", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert [r["name"] for r in rows] == list(PRESETS)
-    for r in rows:
+    assert [r["name"] for r in rows] == list(PRESETS) + list(GENERATORS)
+    assert [r["kind"] for r in rows] == ["preset"] * len(PRESETS) + ["generator"] * len(GENERATORS)
+    for r in rows[:len(PRESETS)]:
         w = make_world(r["name"], 0)
         assert r["free_m2"] == pytest.approx(np.count_nonzero(w.free) * 0.05**2, abs=0.01)
         assert r["reachable_m2"] <= r["free_m2"]
     assert main(["worlds"]) == 0
     text = capsys.readouterr().out.splitlines()
-    assert len(text) == len(PRESETS) and text[0].startswith("bookstore")
+    assert text[0].startswith("bookstore") and text[len(PRESETS)].startswith("office     generated: office:size=")
+    params = GENERATORS["office"].params
+    assert len(text) == len(PRESETS) + 1 + len(params)
+    for line, p in zip(text[len(PRESETS) + 1:], params, strict=True):
+        assert line.split()[0] == f"{p.key}={p.default}"
 
 
 def test_world_show_writes_a_png(tmp_path, capsys):
@@ -47,7 +52,12 @@ def test_world_show_a_yaml_map(tmp_path, data_file):
      (["world", "show", "room", "--out", "{d}/missing/x.png"], "output folder does not exist"),
      (["world", "show", "room", "--seed", "-1", "--out", "{d}/x.png"], "seed"),
      (["world", "show", "{d}/none.yaml", "--out", "{d}/x.png"], "map YAML file not found"),
-     (["worlds", "--seed", "-3"], "seed")],
+     (["worlds", "--seed", "-3"], "seed"),
+     (["world", "show", "office:sise=40x30", "--out", "{d}/x.png"], r"unknown key 'sise'; did you mean 'size'\?"),
+     (["world", "show", "office:size=4x3", "--out", "{d}/x.png"], r"each side must be a number in \[8, 200\]"),
+     (["world", "show", "office", "--seed", "-2", "--out", "{d}/x.png"], "world seed must be an integer"),
+     (["explore", "--world", "ofice:size=20x15", "--out", "{d}/run"], r"unknown generator 'ofice'; did you mean"),
+     (["bench", "--world", "office:door=3", "--out", "{d}/b"], r"door must be in \[0.9, 2\] m")],
 )
 def test_errors_are_one_line_with_exit_2_and_no_file(tmp_path, capsys, argv, match):
     argv = [a.replace("{d}", str(tmp_path)) for a in argv]

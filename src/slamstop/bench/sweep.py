@@ -43,10 +43,20 @@ _FORMATS = ("png", "svg")
 
 
 def world_label(world: str) -> str:
-    """A short name for a world: the preset name, or the map's folder / file stem."""
+    """A short name for a world: the preset name, the map's folder / file stem, or a generated
+    world's canonical spec made file-name safe (``office:seed=5,size=40x30`` ->
+    ``office_size=40x30_seed=5``).
+
+    Raises:
+        ConfigError: a bad generator spec.
+    """
+    from ..sim.generators import canonical_spec, is_world_spec
+
     p = Path(world)
     if p.suffix.lower() in (".yaml", ".yml"):
         return p.parent.name if p.stem == "map" else p.stem
+    if is_world_spec(world):
+        return criterion_slug(canonical_spec(world))
     return world
 
 

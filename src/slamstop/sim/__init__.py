@@ -8,9 +8,12 @@
   (the alpha1..alpha4 odometry model) and :func:`unicycle` (exact motion).
 * :class:`Simulation`: a robot with a laser in a world, ``step(v, w) -> Step(odometry,
   collided)``, ``scan()``, ``scan_due``.
-* :func:`load_world`: a preset name or a map_server YAML path.
+* :func:`generate_world` / :data:`GENERATORS`: seeded office floors of any size named by a spec
+  such as ``office:size=40x30,seed=5`` (:mod:`slamstop.sim.generators`).
+* :func:`load_world`: a preset name, a generator spec or a map_server YAML path.
 """
 
+from .generators import GENERATORS, generate_world
 from .laser import Laser
 from .presets import PRESETS, WorldPreset, load_world, make_world
 from .robot import DiffDriveRobot, OdometryNoise, unicycle
@@ -19,5 +22,6 @@ from .world import World, close_obstacles
 
 __all__ = [
     "World", "close_obstacles", "Laser", "PRESETS", "WorldPreset", "make_world", "load_world",
+    "GENERATORS", "generate_world",
     "DiffDriveRobot", "OdometryNoise", "unicycle", "Simulation", "Step",
 ]

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .generators import GENERATORS, generate_world, is_world_spec
 from .world import World
 
 __all__ = ["WorldPreset", "PRESETS", "make_world", "load_world", "describe_presets", "bookstore",
@@ -229,35 +230,41 @@ def make_world(name: str, seed: int = 0) -> World:
 
 def load_world(spec: str | os.PathLike[str], seed: int = 0, *, close_gaps: float = 0.5,
                border: int = 1) -> World:
-    """A world from a preset name (built with ``seed``) or a map_server YAML path.
+    """A world from a preset name (built with ``seed``), a generated world's spec such as
+    ``office:size=40x30,seed=5`` (:mod:`slamstop.sim.generators`; ``seed`` picks its start
+    pose) or a map_server YAML path.
 
     For a YAML map, ``close_gaps`` and ``border`` are passed to :meth:`World.from_map_yaml`
-    (the default 0.5 m closes the AWS bookstore's wall gaps); presets ignore them.
+    (the default 0.5 m closes the AWS bookstore's wall gaps); presets and generators ignore them.
 
     Raises:
-        ConfigError: neither a preset nor an existing ``.yaml``/``.yml`` file.
+        ConfigError: neither a preset, nor a valid generator spec, nor an existing
+            ``.yaml``/``.yml`` file.
         FormatError: the map files are invalid.
     """
     text = os.fspath(spec)
     if text in PRESETS:
         return make_world(text, seed)
+    if is_world_spec(text):
+        return generate_world(text, seed)
     path = Path(text)
     if path.suffix.lower() in (".yaml", ".yml"):
         if not path.exists():
             raise ConfigError(f"map YAML file not found: {path}")
         return World.from_map_yaml(path, close_gaps=close_gaps, border=border)
-    raise ConfigError(f"unknown world {text!r}: give a preset ({', '.join(PRESETS)}) or a "
-                      f"map_server .yaml file")
+    raise ConfigError(f"unknown world {text!r}: give a preset ({', '.join(PRESETS)}), a generated "
+                      f"world ({', '.join(f'{g}:size=WxH,seed=N' for g in GENERATORS)}) or a map_server .yaml file")
 
 
 def describe_presets(seed: int = 0, robot_radius: float = 0.2) -> list[dict[str, object]]:
-    """One row per preset: name, description, inside size (the free space's bounding box, m),
+    """One row per preset (``kind`` "preset"): name, description, inside size (the free space's bounding box, m),
     free and reachable (for ``robot_radius``) area (m^2), start pose."""
     rows: list[dict[str, object]] = []
     for name, preset in PRESETS.items():
         w = make_world(name, seed)
         r, c = np.nonzero(w.free)
         rows.append({
+            "kind": "preset",
             "name": name,
             "description": preset.description,
             # extent of the free space (the building's inside)
