@@ -133,6 +133,31 @@ def test_every_region_the_robot_fits_in_is_reachable_from_the_start(spec, radius
         assert reached[(y0 + y1) // 2, (x0 + x1) // 2]
 
 
+def _random_specs(n: int, seed: int) -> list[tuple[str, float]]:
+    """Random specs over the whole key space (coarse grids, to stay fast) and the widest robot
+    the rules promise to pass: radius min(door, corridor) / 2 less a cell."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        door, corridor = float(np.round(rng.uniform(0.9, 2.0), 2)), float(np.round(rng.uniform(1.5, 5.0), 2))
+        room, clutter = float(np.round(rng.uniform(2.5, 15.0), 1)), float(np.round(rng.uniform(0, 1), 2))
+        w, h = (int(v) for v in rng.integers(14, 61, 2))
+        res = 0.1
+        spec = (f"office:size={w}x{h},seed={int(rng.integers(10**6))},door={door},corridor={corridor},"
+                f"room={room},clutter={clutter},res={res}")
+        out.append((spec, min(door, corridor) / 2 - res))
+    return out
+
+
+@pytest.mark.parametrize("spec, radius", _random_specs(12, 2026))
+def test_random_specs_connect_the_widest_promised_robot(spec, radius):
+    w = generate_world(spec)
+    assert w.is_closed()
+    labels, n = ndimage.label(_clearance(w.occupied, radius, w.resolution))
+    row, col = _start_cell(w)
+    assert n == 1 and labels[row, col] == 1
+
+
 def test_a_robot_wider_than_the_doors_stays_in_the_corridors():
     # the same check fails where it should: a 1.1 m robot does not pass 1 m doors
     spec = "office:size=20x15,seed=1"

@@ -28,9 +28,11 @@ The ``office`` generator (all lengths in metres, laid out on the cell grid):
 * clutter (desks, shelves, meeting tables, square and round columns), about ``clutter`` items
   per 6 m^2 of room: only inside rooms, never in a keep-out square of ``door`` in front of a
   door (both sides), never spanning a room; between any two items, and between an item and a
-  wall it does not touch, at least ``door`` of free space. So no passage is narrower than a
-  door and a robot that passes the doors reaches every free region it fits in (tests flood
-  fill the robot's footprint).
+  wall it does not touch, at least ``door`` of free space. So no passage is narrower than
+  ``min(door, corridor)``, and a disk robot narrower than that (less one cell, for the grid)
+  reaches every free region it fits in from the start (tests flood fill the robot's footprint).
+* start poses: every metre along the corridors' centre lines, at least 1 m from their ends,
+  heading along the corridor; so the start is ``corridor / 2`` clear of any obstacle.
 """
 
 from __future__ import annotations
