@@ -266,7 +266,8 @@ def _add_world(sub: Subparsers) -> None:
                    "office:size=40x30,seed=5 (see `slamstop worlds`) "
                    "or map_server .yaml file")
     s.add_argument("--out", required=True, help="picture to write (.png, .pdf, .svg)")
-    s.add_argument("--seed", type=int, default=0, help="preset seed and scan-noise seed")
+    s.add_argument("--seed", type=int, default=0, help="preset seed (a generated world's start pose) and "
+                   "scan-noise seed")
     s.add_argument("--close-gaps", type=float, default=0.5, metavar="M",
                    help="for a YAML map: close wall gaps up to M metres (default 0.5)")
     s.add_argument("--noiseless", action="store_true", help="draw the exact scan")

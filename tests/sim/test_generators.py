@@ -149,7 +149,13 @@ def _random_specs(n: int, seed: int) -> list[tuple[str, float]]:
     return out
 
 
-@pytest.mark.parametrize("spec, radius", _random_specs(12, 2026))
+EDGE_SPECS = [("office:size=8x8", 0.45), ("office:size=8x200,res=0.1", 0.4),
+              ("office:size=9.7x9.7,corridor=5,door=2,room=2.5", 0.95),
+              ("office:size=60x60,room=15,clutter=1,res=0.1", 0.4),
+              ("office:size=30x30,room=2.5,door=0.9,corridor=1.5,clutter=1,res=0.1", 0.35)]
+
+
+@pytest.mark.parametrize("spec, radius", _random_specs(12, 2026) + EDGE_SPECS)
 def test_random_specs_connect_the_widest_promised_robot(spec, radius):
     w = generate_world(spec)
     assert w.is_closed()

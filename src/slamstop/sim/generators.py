@@ -484,12 +484,11 @@ def office_layout(spec: OfficeSpec) -> OfficeLayout:
     # --- along the long side: segments of rooms between cross corridors
     inner_x = nx - 2 * ow
     n_cross = math.floor(long_m / max(5 * spec.room, 15.0) + 0.5)
-    if n_corr > 1:
+    if n_corr > 1:  # joins the corridors; it fits: inner_x >= inner_y >= 4 depth_min + 2 cw + 5 iw
         n_cross = max(n_cross, 1)
-    while n_cross > 0 and inner_x - n_cross * (cw + 2 * iw) < (n_cross + 1) * width_min:
+    min_cross = 1 if n_corr > 1 else 0
+    while n_cross > min_cross and inner_x - n_cross * (cw + 2 * iw) < (n_cross + 1) * width_min:
         n_cross -= 1
-    if n_corr > 1 and n_cross == 0:
-        raise ConfigError(f"size {_fmt(spec.width)}x{_fmt(spec.height)} is too small for a cross corridor")
     seg_len = _split(rng, inner_x - n_cross * (cw + 2 * iw), n_cross + 1, width_min, c(spec.room / 2))
     segments: list[tuple[int, int]] = []
     corridors_x: list[tuple[int, int]] = []
