@@ -30,6 +30,7 @@ fuzz: $(STAMP)   # long property-based campaign over every reader (docs/reliabil
 bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~25 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
+	$(PY) benchmarks/bench_worlds.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 

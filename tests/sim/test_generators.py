@@ -10,6 +10,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy import ndimage
 
 from slamstop import ConfigError
@@ -304,3 +306,20 @@ def test_bad_run_seed_and_direct_construction():
         OfficeSpec(corridor=1.0)
     with pytest.raises(ConfigError, match="seed must be an integer"):
         OfficeSpec(seed=True)
+
+
+_KEYS = [p.key for p in GENERATORS["office"].params]
+_pieces = st.one_of(st.sampled_from([*_KEYS, "office", "ofice", "x", "=", ",", ":", " ", "40x30", "1e400", "-1",
+                                     "nan", "0.9", "2", "200x200", "\n"]),
+                    st.text(max_size=4))
+
+
+@given(st.lists(_pieces, max_size=12).map("".join))
+def test_any_text_parses_or_is_a_one_line_config_error(text):
+    try:
+        _, spec = parse_world_spec("office:" + text)
+    except ConfigError as exc:
+        assert "\n" not in str(exc) and str(exc)
+        return
+    again = parse_world_spec(spec.canonical)[1]
+    assert again == spec and again.canonical == spec.canonical  # the canonical spec is a fixed point

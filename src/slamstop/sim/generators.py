@@ -239,7 +239,8 @@ def parse_world_spec(text: str) -> tuple[WorldGenerator, OfficeSpec]:
             if not key:
                 raise bad("empty parameter (a stray ',' or ':'?)")
             if not eq or not value:
-                raise bad(f"parameter {key!r} has no value (write {key}=VALUE)")
+                hint = f" (write {key}=VALUE)" if _KEY.match(key) else ""
+                raise bad(f"parameter {key!r} has no value{hint}")
             if not _KEY.match(key) or key not in known:
                 near = difflib.get_close_matches(key, known, n=1)
                 hint = f"; did you mean {near[0]!r}?" if near else ""
