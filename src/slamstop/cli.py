@@ -363,9 +363,11 @@ def _add_bench(sub: Subparsers) -> None:
                    help="criteria (stopping.criteria; repeatable)")
     p.add_argument("--max-time", type=float, default=None, metavar="S", help="hard limit per run (sim.max_time)")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (bench.jobs)")
+    _add_executor_args(p)
     p.add_argument("--utility", choices=("per_metre", "dopt"), default=None,
                    help="explorer candidate ranking (explore.utility)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (written whole; see --overwrite)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (resumable: the same command again keeps its complete runs)")
     _add_overwrite(p)
     p.add_argument("--json", action="store_true",
                    help="print the runs and result rows as one JSON object (the table goes to stderr)")
@@ -380,11 +382,11 @@ def _run_bench(args: argparse.Namespace) -> int:
     from .bench.table import aggregate, format_markdown
 
     cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "stopping.criteria": args.criteria,
-                         "sim.max_time": args.max_time, "bench.jobs": args.jobs, "explore.utility": args.utility},
-                  preset="paper")
+                         "sim.max_time": args.max_time, "bench.jobs": args.jobs, "explore.utility": args.utility,
+                         **_executor_flags(args)}, preset="paper")
     summaries: list[RunSummary] = []
-    with _RunsBar(cfg, "bench", summaries) as progress:
-        rows = run_bench(cfg, args.out, progress=progress, overwrite=args.overwrite)
+    with _RunsBar(cfg, "bench", summaries) as bar:
+        rows = run_bench(cfg, args.out, progress=bar.progress, skipped=bar.skipped, overwrite=args.overwrite)
     human = sys.stderr if args.json else sys.stdout
     print(format_markdown(aggregate(rows)), end="", file=human)
     print(f"wrote {args.out}/results.csv, table.md, table.tex, figures/", file=human)
@@ -394,25 +396,51 @@ def _run_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_executor_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--executor", choices=("local", "ray"), default=None,
+                   help="local: --jobs processes here (default); ray: one Ray task per run (bench.executor; "
+                   "docs/cluster.md)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --executor ray: the Ray cluster's head HOST:PORT, auto or ray://HOST:10001 "
+                   "(bench.address; default: a local Ray with --jobs CPUs)")
+
+
+def _executor_flags(args: argparse.Namespace) -> dict[str, object]:
+    return {"bench.executor": args.executor, "bench.address": args.address}
+
+
 class _RunsBar:
-    """A progress bar over the runs of an experiment (on a terminal only); the ``with`` value
-    is the ``progress(summary)`` callback, which also collects the summaries if given a list."""
+    """A progress bar over the runs of an experiment: done / total and the ETA (on a terminal
+    only, not in CI); the ``with`` value has the sweep's callbacks ``progress(summary)`` (a run
+    finished) and ``skipped(summaries)`` (runs an earlier sweep completed), which also collect
+    the summaries if given a list."""
 
     def __init__(self, cfg: RunConfig, desc: str, collect: list[RunSummary] | None = None) -> None:
+        import os
+
         from tqdm import tqdm
 
         self._bar = tqdm(total=len(cfg.bench.worlds) * cfg.bench.seeds, unit="run", desc=desc,
-                         disable=not sys.stderr.isatty())
+                         disable=not sys.stderr.isatty() or bool(os.environ.get("CI")))
         self._collect = collect
 
-    def _progress(self, summary: RunSummary) -> None:
+    def progress(self, summary: RunSummary) -> None:
         if self._collect is not None:
             self._collect.append(summary)
         self._bar.update(1)
         self._bar.set_postfix(last=f"{summary.world}/{summary.seed}")
 
-    def __enter__(self) -> Callable[[RunSummary], None]:
-        return self._progress
+    def skipped(self, summaries: list[RunSummary]) -> None:
+        if self._collect is not None:
+            self._collect.extend(summaries)
+        if summaries:  # already done: counted, but not in the rate (the ETA is of the runs to do)
+            self._bar.reset(total=self._bar.total)
+            self._bar.initial = self._bar.n = self._bar.last_print_n = len(summaries)
+            self._bar.refresh()
+            self._bar.set_postfix(kept=len(summaries))
+
+    def __enter__(self) -> _RunsBar:
+        return self
 
     def __exit__(self, *exc: object) -> None:
         self._bar.close()
@@ -433,7 +461,9 @@ def _add_study(sub: Subparsers) -> None:
     p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
                    help="criteria to judge (stopping.criteria; repeatable)")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (bench.jobs)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (written whole; see --overwrite)")
+    _add_executor_args(p)
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder (resumable: the same command again keeps its complete runs)")
     _add_overwrite(p)
     _add_config_args(p, preset=True)
     p.set_defaults(func=_run_study)
@@ -444,9 +474,10 @@ def _run_study(args: argparse.Namespace) -> int:
     from .bench.study import format_study_markdown, run_study
 
     cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "sim.max_time": args.max_time,
-                         "stopping.criteria": args.criteria, "bench.jobs": args.jobs}, preset="study")
-    with _RunsBar(cfg, "study") as progress:
-        aggs = run_study(cfg, args.out, progress=progress, overwrite=args.overwrite)
+                         "stopping.criteria": args.criteria, "bench.jobs": args.jobs, **_executor_flags(args)},
+                  preset="study")
+    with _RunsBar(cfg, "study") as bar:
+        aggs = run_study(cfg, args.out, progress=bar.progress, skipped=bar.skipped, overwrite=args.overwrite)
     print(format_study_markdown(aggs), end="")
     print(f"wrote {args.out}/stops.csv, study.md, figures/tradeoff.png")
     return 0

@@ -25,7 +25,7 @@ import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
 
@@ -150,8 +150,26 @@ class BenchConfig(Section):
     worlds: Annotated[tuple[WorldSpec, ...], Check(_not_empty_list)] = ("bookstore", "house")
     #: seeds per world (seeds 0..seeds-1)
     seeds: PositiveInt = 5
-    #: parallel processes
+    #: parallel processes (``executor: ray`` without ``address``: the CPUs of the local Ray)
     jobs: PositiveInt = 2
+    #: who runs the explorations: ``local`` (``jobs`` processes on this machine) or ``ray``
+    #: (one Ray task per run; ``pip install 'slamstop[ray]'``, docs/cluster.md); same results
+    executor: Literal["local", "ray"] = "local"
+    #: ``executor: ray``: the cluster (``HOST:PORT`` of its head, ``auto``, ``ray://HOST:10001``);
+    #: null: start a local Ray with ``jobs`` CPUs
+    address: str | None = None
+
+    def validate(self) -> None:
+        if self.address is not None and self.executor != "ray":
+            raise ConfigError(f"bench.address ({self.address!r}) is for bench.executor=ray (give --executor ray)")
+        if self.address is not None and not self.address.strip():
+            raise ConfigError("bench.address must not be empty (null: a local Ray)")
+
+    def execution_free(self) -> BenchConfig:
+        """This section without how the runs are executed (``jobs``, ``executor``, ``address``
+        at their defaults): what a run folder's ``config.yaml`` records of the sweep."""
+        default = BenchConfig()
+        return self.replace(jobs=default.jobs, executor=default.executor, address=default.address)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +36,9 @@ from ..errors import ConfigError
 from ..io.atomic import save_figure, write_text_atomic
 from ..stopping import StepRecord, replay
 from .run import RunSummary
+
+if TYPE_CHECKING:
+    from .executors import Executor
 
 __all__ = [
     "StopQuality", "Estimate", "StopAggregate", "RecordedRun", "stop_quality", "evaluate_runs", "aggregate_stops",
@@ -269,30 +272,38 @@ WINDOWS = (1, 2, 3, 4, 5)
 
 
 def run_study(config: RunConfig, out_dir: str | os.PathLike[str], *,
-              progress: Callable[[RunSummary], None] | None = None, overwrite: bool = False) -> list[StopAggregate]:
+              progress: Callable[[RunSummary], None] | None = None, overwrite: bool = False,
+              skipped: Callable[[list[RunSummary]], None] | None = None,
+              executor: Executor | None = None) -> list[StopAggregate]:
     """Run the explorations as ``bench`` does (``OUT/<world>/seed_<k>/`` and its tables), then
     the evaluation: ``OUT/stops.csv``, ``OUT/study.md`` (per-world and overall table, the
     sensitivity table) and ``OUT/figures/tradeoff.{png,svg}``.
 
-    The study folder is written whole or partial-marked as :func:`~slamstop.bench.sweep.run_bench`
-    does (an existing non-empty ``out_dir`` is refused unless ``overwrite``)."""
-    from ..io.atomic import staged_dir
-    from .sweep import check_bench, has_runs
+    The study folder is a sweep folder as :func:`~slamstop.bench.sweep.run_bench`'s (filled in
+    place and resumable: the same call again keeps the complete runs; ``overwrite`` replaces
+    ``out_dir`` whole); ``progress``, ``skipped`` and ``executor`` as there."""
+    from .sweep import check_bench, check_resume, sweep_folder
 
     criteria = check_bench(config)
-    with staged_dir(out_dir, overwrite=overwrite, keep_partial=has_runs, marker="bench.json") as folder:
-        return _study_into(config, folder, out_dir, criteria, progress=progress)
+    if not overwrite:
+        check_resume(config, out_dir)
+    with sweep_folder(out_dir, overwrite=overwrite) as folder:
+        return _study_into(config, folder, out_dir, criteria, progress=progress, skipped=skipped, executor=executor)
     raise AssertionError("unreachable")  # pragma: no cover (mypy: a context manager may swallow)
 
 
 def _study_into(config: RunConfig, out: Path, name: str | os.PathLike[str], criteria: tuple[str, ...], *,
-                progress: Callable[[RunSummary], None] | None = None) -> list[StopAggregate]:
+                progress: Callable[[RunSummary], None] | None = None,
+                skipped: Callable[[list[RunSummary]], None] | None = None,
+                executor: Executor | None = None) -> list[StopAggregate]:
     from matplotlib.figure import Figure
 
+    from ..io.atomic import mark_run_json
     from ..io.steplog import read_steps
     from .sweep import bench_into, bench_runs
 
-    bench_into(config, out, name, criteria, progress=progress)
+    bench_into(config, out, name, criteria, progress=progress, skipped=skipped, executor=executor)
+    mark_run_json(out, False, "evaluating the stops", name="bench.json")  # complete again at the end
     runs = [RecordedRun(s.label, s.config.sim.seed, read_steps(out / Path(s.out_dir).relative_to(Path(name))
                                                                / "steps.jsonl", StepRecord.from_dict))
             for s in bench_runs(config, name)]
@@ -312,6 +323,7 @@ def _study_into(config: RunConfig, out: Path, name: str | os.PathLike[str], crit
     plot_tradeoff(fig.subplots(), rows)
     fig.tight_layout()
     save_figure(fig, out / "figures" / "tradeoff", formats=("png", "svg"))
+    mark_run_json(out, True, name="bench.json")
     return aggs
 
 

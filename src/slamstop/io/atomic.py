@@ -7,6 +7,8 @@
   :class:`~slamstop.errors.SlamstopError` when it cannot be.
 * :func:`staged_dir`: a run folder that is whole or absent: written into a hidden sibling and
   renamed into place when complete (docs/reliability.md, "The run-folder contract").
+* :func:`resumable_dir`: a sweep folder filled in place, run folder by run folder, and taken
+  up again by the next sweep on it (its marker file says whether it is complete).
 * :func:`mark_run_json`: set ``"complete"`` (and the reason) in a folder's ``run.json``.
 """
 
@@ -26,7 +28,7 @@ from typing import Any
 from ..errors import SlamstopError
 
 __all__ = ["atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
-           "has_steps"]
+           "has_steps", "resumable_dir", "set_aside"]
 
 
 def _umask() -> int:
@@ -268,3 +270,54 @@ def staged_dir(path: str | os.PathLike[str], *, overwrite: bool = False,
     finally:
         if not kept and stage.exists():
             shutil.rmtree(stage, ignore_errors=True)
+
+
+def set_aside(folder: Path) -> None:
+    """Remove ``folder``: renamed first to a hidden sibling (``.NAME.old-PID-resume``), so a
+    kill while it is being removed leaves no half-removed folder under its name (the
+    sibling is removed by the next :func:`staged_dir` on ``folder``)."""
+    aside = folder.parent / f".{folder.name}.old-{os.getpid()}-resume"
+    if aside.exists():
+        shutil.rmtree(aside)
+    os.rename(folder, aside)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+@contextmanager
+def resumable_dir(path: str | os.PathLike[str], *, marker: str = "bench.json") -> Iterator[tuple[Path, bool]]:
+    """A folder filled in place and taken up again by the next run on it (a sweep:
+    docs/reliability.md); yields ``(folder, resumed)``.
+
+    * On entry: ``path`` absent or an empty folder: created (``resumed`` false); a folder
+      holding ``marker``: taken up (``resumed`` true). Either way ``marker`` is set to
+      ``"complete": false`` first (reason ``"running"``): the body writes it complete at its
+      end. Any other non-empty folder is refused (``... is not a sweep folder (no
+      bench.json); use --overwrite to replace it``).
+    * The body fills the folder itself, each part whole (e.g. run folders by
+      :func:`staged_dir`).
+    * On an error or Ctrl-C, ``marker`` gets ``"complete": false`` and the reason (SIGINT
+      held back meanwhile); the exception propagates. SIGKILL leaves ``marker`` at
+      ``"running"``; either way the next run on ``path`` takes the folder up.
+
+    Raises:
+        SlamstopError: a bad ``path`` (as :func:`staged_dir`), or a non-empty folder without
+            ``marker``.
+    """
+    if not os.fspath(path):
+        raise SlamstopError("the output folder must not be empty (give --out DIR)")
+    out = Path(path)
+    shown = os.fspath(path)
+    if (out.exists() or out.is_symlink()) and not out.is_dir():
+        raise SlamstopError(f"cannot create output folder {shown}: a file of that name exists")
+    resumed = out.is_dir() and (out / marker).is_file()
+    if out.is_dir() and not resumed and any(out.iterdir()):
+        raise SlamstopError(f"{shown} exists, is not empty and is not a sweep folder (no {marker}); "
+                            "use --overwrite to replace it")
+    output_dir(out)
+    mark_run_json(out, False, "running", name=marker)
+    try:
+        yield out, resumed
+    except BaseException as exc:
+        with _no_sigint():
+            mark_run_json(out, False, _reason(exc), name=marker)
+        raise

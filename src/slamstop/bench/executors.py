@@ -1,0 +1,242 @@
+"""Who runs the explorations of a sweep: this machine's processes, or a Ray cluster.
+
+An executor takes the runs still to do (each a :class:`~slamstop.bench.sweep.RunSpec` and
+the folder it goes to) and yields each run's :class:`~slamstop.bench.run.RunSummary` as it
+finishes, once its folder is in place (whole: :func:`~slamstop.io.atomic.staged_dir`).
+
+* :class:`LocalExecutor` (``bench.executor: local``, the default): :func:`run_one` in this
+  process (``bench.jobs: 1``) or in a pool of ``bench.jobs`` processes; each run writes its
+  folder itself.
+* :class:`RayExecutor` (``bench.executor: ray``): each run is one Ray task, on the cluster at
+  ``bench.address`` or on a local Ray started with ``bench.jobs`` CPUs. A task runs in a
+  temporary folder of the node it lands on and returns the run's files; the driver (this
+  process) writes them, so the outputs land on the driver's disk and the nodes need no
+  shared file system. A world given as a map file is loaded on the driver and sent to the
+  tasks as data (the map need not exist on the nodes). The nodes must run the same versions
+  of slamstop and its numerical dependencies as the driver (checked by each task), so that a
+  run gives the same files wherever it runs (docs/cluster.md).
+
+Ray is imported only inside :class:`RayExecutor` (``pip install 'slamstop[ray]'``).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from importlib import metadata
+from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING, Any, Protocol
+
+from ..config import BenchConfig
+from ..errors import ConfigError, SlamstopError
+from .run import RunSummary
+from .sweep import RunSpec, run_one
+
+if TYPE_CHECKING:
+    from ..sim import World
+
+__all__ = ["Executor", "LocalExecutor", "RayExecutor", "make_executor", "run_packed", "unpack_run",
+           "is_map_file", "VERSIONED_PACKAGES"]
+
+#: packages whose versions a Ray node must share with the driver (the numbers of a run depend on them)
+VERSIONED_PACKAGES = ("slamstop", "numpy", "scipy", "gtsam", "numba", "qdldl", "matplotlib")
+
+Task = tuple[RunSpec, Path]
+
+
+class Executor(Protocol):
+    """Runs sweep runs; yields each summary as its run folder is in place."""
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[RunSummary]: ...
+
+
+def make_executor(bench: BenchConfig) -> Executor:
+    """The executor ``bench.executor`` names, set up from ``bench.jobs`` and ``bench.address``."""
+    if bench.executor == "ray":
+        return RayExecutor(bench.address, bench.jobs)
+    return LocalExecutor(bench.jobs)
+
+
+class LocalExecutor:
+    """:func:`run_one` in this process (``jobs == 1``) or in a pool of ``jobs`` processes."""
+
+    def __init__(self, jobs: int = 1) -> None:
+        self.jobs = jobs
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[RunSummary]:
+        if self.jobs == 1:
+            for spec, folder in tasks:
+                yield run_one(spec, folder)
+            return
+        with ProcessPoolExecutor(max_workers=self.jobs) as pool:
+            futures = [pool.submit(run_one, spec, folder) for spec, folder in tasks]
+            for fut in as_completed(futures):
+                yield fut.result()
+
+
+# --------------------------------------------------------------------------- Ray
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for name in VERSIONED_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def is_map_file(world: str) -> bool:
+    """Whether a world spec names a map file (not a procedural preset)."""
+    from ..sim import PRESETS
+
+    return world not in PRESETS and Path(world).suffix.lower() in (".yaml", ".yml")
+
+
+def run_packed(spec: RunSpec, world: World | None, driver_versions: Mapping[str, str]
+               ) -> tuple[RunSummary, dict[str, bytes]]:
+    """One run in a temporary folder of this machine; returns its summary and its files
+    (``<world>/seed_<k>/...`` and ``figures/...``, as paths relative to the bench folder).
+
+    ``world``: the world already loaded (a map file read on the driver), else it is loaded here
+    from ``spec`` (a preset). Raises :class:`ConfigError` when this machine's versions of
+    :data:`VERSIONED_PACKAGES` are not the driver's."""
+    import socket
+
+    mine = _versions()
+    differ = [f"{k} {mine.get(k)} (driver: {v})" for k, v in driver_versions.items() if mine.get(k) != v]
+    if differ:
+        raise ConfigError(f"Ray node {socket.gethostname()} has {', '.join(differ)}: install the driver's "
+                          "versions on every node (docs/cluster.md)")
+    rel = Path(spec.label) / f"seed_{spec.config.sim.seed}"
+    with tempfile.TemporaryDirectory(prefix="slamstop-ray-") as tmp:
+        root = Path(tmp)
+        summary = run_one(spec, root / rel, world=world)
+        files = {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    return summary, files
+
+
+def _safe_rel(rel: str) -> PurePosixPath:
+    p = PurePosixPath(rel)
+    if p.is_absolute() or ".." in p.parts or not p.parts:
+        raise SlamstopError(f"a Ray task returned a bad file name {rel!r}")
+    return p
+
+
+def unpack_run(files: Mapping[str, bytes], folder: Path) -> None:
+    """Write a run's files (:func:`run_packed`) for the run folder ``folder`` (absent or empty)
+    of the bench folder ``folder.parent.parent``: the figures beside it first (each atomic),
+    then the run folder whole (:func:`~slamstop.io.atomic.staged_dir`), as :func:`run_one`
+    orders them locally."""
+    from ..io.atomic import atomic_path, staged_dir
+
+    bench = folder.parent.parent
+    run_rel = PurePosixPath(folder.relative_to(bench).as_posix())
+    inside: dict[PurePosixPath, bytes] = {}
+    for rel, data in sorted(files.items()):
+        p = _safe_rel(rel)
+        if p.parts[: len(run_rel.parts)] == run_rel.parts:
+            inside[PurePosixPath(*p.parts[len(run_rel.parts):])] = data
+            continue
+        target = bench / p
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(data)
+    with staged_dir(folder) as stage:
+        for p, data in inside.items():
+            target = stage / p
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(target) as tmp:
+                tmp.write_bytes(data)
+
+
+class RayExecutor:
+    """Each run one Ray task (1 CPU) on the cluster at ``address`` (``HOST:PORT``, ``auto``,
+    ``ray://HOST:PORT``), or on a local Ray with ``jobs`` CPUs when ``address`` is None.
+
+    A Ray already initialised in this process (``ray.init`` by the caller) is used as it is
+    and left running; one started here is shut down at the end. Ctrl-C (or a failed run)
+    cancels the tasks not yet returned: their runs leave no folder (the next sweep does them).
+    """
+
+    def __init__(self, address: str | None = None, jobs: int = 1) -> None:
+        self.address = address
+        self.jobs = jobs
+
+    def _init(self) -> tuple[Any, bool]:
+        import logging
+
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("bench.executor=ray needs Ray: pip install 'slamstop[ray]'") from None
+        if ray.is_initialized():
+            return ray, False
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "logging_level": logging.WARNING, "configure_logging": True}
+        if self.address is None:
+            kwargs["num_cpus"] = self.jobs
+        try:
+            ray.init(address=self.address, **kwargs)
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
+            where = "start a local Ray" if self.address is None else f"connect to the Ray cluster at {self.address}"
+            text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise SlamstopError(f"cannot {where}: {text}") from None
+        return ray, True
+
+    def run(self, tasks: Sequence[Task]) -> Iterator[RunSummary]:
+        from ..sim import load_world
+
+        if not tasks:
+            return
+        ray, started = self._init()
+        try:
+            remote = ray.remote(num_cpus=1)(run_packed)
+            versions = _versions()
+            worlds: dict[tuple[str, float], Any] = {}
+            pending: dict[Any, Task] = {}
+            for spec, folder in tasks:
+                sim = spec.config.sim
+                world_ref = None
+                if is_map_file(sim.world):
+                    key = (sim.world, sim.close_gaps)
+                    if key not in worlds:
+                        worlds[key] = ray.put(load_world(sim.world, close_gaps=sim.close_gaps))
+                    world_ref = worlds[key]
+                pending[remote.remote(spec, world_ref, versions)] = (spec, folder)
+            try:
+                while pending:
+                    ready, _ = ray.wait(list(pending), num_returns=1)
+                    spec, folder = pending.pop(ready[0])
+                    summary, files = self._get(ray, ready[0], spec)
+                    unpack_run(files, folder)
+                    yield summary
+            finally:
+                for ref in pending:
+                    ray.cancel(ref)
+        finally:
+            if started:
+                ray.shutdown()
+
+    @staticmethod
+    def _get(ray: Any, ref: Any, spec: RunSpec) -> tuple[RunSummary, dict[str, bytes]]:
+        from ray.exceptions import RayError, RayTaskError
+
+        where = f"{spec.label} seed {spec.config.sim.seed}"
+        try:
+            summary, files = ray.get(ref)
+        except RayTaskError as exc:
+            cause = exc.cause if isinstance(getattr(exc, "cause", None), BaseException) else exc
+            if isinstance(cause, KeyboardInterrupt):
+                raise KeyboardInterrupt from None
+            text = str(cause).strip().splitlines()[0] if str(cause).strip() else ""
+            if isinstance(cause, SlamstopError):
+                raise SlamstopError(f"{where}: {text}") from None
+            raise SlamstopError(f"{where} failed on Ray: {type(cause).__name__}: {text}") from None
+        except RayError as exc:  # a node or worker died (after Ray's retries)
+            text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise SlamstopError(f"{where} failed on Ray: {text}") from None
+        return summary, files
+
