@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from importlib import metadata
+from itertools import islice
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -59,7 +60,11 @@ def make_executor(bench: BenchConfig) -> Executor:
 
 
 class LocalExecutor:
-    """:func:`run_one` in this process (``jobs == 1``) or in a pool of ``jobs`` processes."""
+    """:func:`run_one` in this process (``jobs == 1``) or in a pool of ``jobs`` processes.
+
+    On Ctrl-C (which reaches the pool's processes too: each marks its run folder partial, or
+    leaves none before its first step record) or a failed run, the runs not yet started are
+    dropped."""
 
     def __init__(self, jobs: int = 1) -> None:
         self.jobs = jobs
@@ -69,10 +74,19 @@ class LocalExecutor:
             for spec, folder in tasks:
                 yield run_one(spec, folder)
             return
-        with ProcessPoolExecutor(max_workers=self.jobs) as pool:
-            futures = [pool.submit(run_one, spec, folder) for spec, folder in tasks]
-            for fut in as_completed(futures):
-                yield fut.result()
+        # at most ``jobs`` runs handed to the pool at a time (a pool queues more than it runs, and
+        # what it has queued it runs even after a Ctrl-C)
+        queue = iter(tasks)
+        pool = ProcessPoolExecutor(max_workers=self.jobs)
+        try:
+            running = {pool.submit(run_one, spec, folder) for spec, folder in islice(queue, self.jobs)}
+            while running:
+                done, running = wait(running, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield fut.result()
+                    running |= {pool.submit(run_one, spec, folder) for spec, folder in islice(queue, 1)}
+        finally:  # Ctrl-C or a failed run: the runs not started are dropped, the running ones end
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 # --------------------------------------------------------------------------- Ray
@@ -215,7 +229,9 @@ class RayExecutor:
                     yield summary
             finally:
                 for ref in pending:
-                    ray.cancel(ref)
+                    ray.cancel(ref)  # a KeyboardInterrupt in the task: its temporary folder is removed
+                if pending:
+                    ray.wait(list(pending), num_returns=len(pending), timeout=10.0)
         finally:
             if started:
                 ray.shutdown()
