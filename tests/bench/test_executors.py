@@ -64,6 +64,12 @@ class SpyExecutor:
     def __init__(self) -> None:
         self.given: list[str] = []
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
     def run(self, tasks):
         self.given += [f"{s.label}/{s.config.sim.seed}" for s, _ in tasks]
         yield from LocalExecutor(1).run(tasks)
@@ -222,6 +228,24 @@ def test_cli_executor_flags_errors(tmp_path, capsys):
     assert main(["bench", "--world", "room", "--address", "h:1", "--out", str(out)]) == 2
     assert "is for bench.executor=ray (give --executor ray)" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_an_unreachable_cluster_fails_at_once_and_leaves_no_folder(tmp_path, capsys):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'slamstop[ray]')")
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "b"
+    assert main(["bench", "--world", "room", "--seeds", "1", "--executor", "ray", "--address", f"127.0.0.1:{port}",
+                 "--out", str(out), "--preset", "smoke"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"slamstop bench: error: cannot connect to the Ray cluster at 127.0.0.1:{port}: ")
+    assert len(err.splitlines()) == 1 and not out.exists()
+    with pytest.raises(ConfigError, match=r"bench.address must be HOST:PORT, auto or ray://HOST:PORT, got 'nowhere'"):
+        run_bench(RunConfig().with_values({"bench.executor": "ray", "bench.address": "nowhere",
+                                           "bench.worlds": ["room"], "stopping.criteria": ["frontiers"]}), out)
 
 
 # --------------------------------------------------------------------------- Ray

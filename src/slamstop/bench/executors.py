@@ -47,7 +47,13 @@ Task = tuple[RunSpec, Path]
 
 
 class Executor(Protocol):
-    """Runs sweep runs; yields each summary as its run folder is in place."""
+    """Runs sweep runs; yields each summary as its run folder is in place. Used as a context
+    manager: entering it connects to what runs the tasks (so a bad cluster address fails
+    before the sweep folder is touched), leaving it lets go of what entering started."""
+
+    def __enter__(self) -> Executor: ...
+
+    def __exit__(self, *exc: object) -> None: ...
 
     def run(self, tasks: Sequence[Task]) -> Iterator[RunSummary]: ...
 
@@ -68,6 +74,12 @@ class LocalExecutor:
 
     def __init__(self, jobs: int = 1) -> None:
         self.jobs = jobs
+
+    def __enter__(self) -> LocalExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
 
     def run(self, tasks: Sequence[Task]) -> Iterator[RunSummary]:
         if self.jobs == 1:
@@ -132,6 +144,21 @@ def run_packed(spec: RunSpec, world: World | None, driver_versions: Mapping[str,
     return summary, files
 
 
+def _probe(address: str | None, where: str) -> None:
+    """For a ``HOST:PORT`` address: a TCP connection to it (5 s), else a one-line error."""
+    import socket
+
+    if address is None or "://" in address or address == "auto":
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ConfigError(f"bench.address must be HOST:PORT, auto or ray://HOST:PORT, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=5.0).close()
+    except OSError as exc:
+        raise SlamstopError(f"cannot {where}: {exc.strerror or exc}") from None
+
+
 def _safe_rel(rel: str) -> PurePosixPath:
     p = PurePosixPath(rel)
     if p.is_absolute() or ".." in p.parts or not p.parts:
@@ -170,71 +197,81 @@ class RayExecutor:
     """Each run one Ray task (1 CPU) on the cluster at ``address`` (``HOST:PORT``, ``auto``,
     ``ray://HOST:PORT``), or on a local Ray with ``jobs`` CPUs when ``address`` is None.
 
-    A Ray already initialised in this process (``ray.init`` by the caller) is used as it is
-    and left running; one started here is shut down at the end. Ctrl-C (or a failed run)
-    cancels the tasks not yet returned: their runs leave no folder (the next sweep does them).
+    Entering connects: a Ray already initialised in this process (``ray.init`` by the caller)
+    is used as it is and left running; one started (or connected to) here is shut down on
+    leaving. A ``HOST:PORT`` address is tried first (a TCP connection, 5 s), so a wrong one
+    fails at once rather than after Ray's long retries. Ctrl-C (or a failed run) cancels the
+    tasks not yet returned: their runs leave no folder (the next sweep does them).
     """
 
     def __init__(self, address: str | None = None, jobs: int = 1) -> None:
         self.address = address
         self.jobs = jobs
+        self._ray: Any = None
+        self._started = False
 
-    def _init(self) -> tuple[Any, bool]:
+    def __enter__(self) -> RayExecutor:
         import logging
 
         try:
             import ray
         except ImportError:
             raise ConfigError("bench.executor=ray needs Ray: pip install 'slamstop[ray]'") from None
+        self._ray = ray
         if ray.is_initialized():
-            return ray, False
+            return self
         kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                   "logging_level": logging.WARNING, "configure_logging": True}
         if self.address is None:
             kwargs["num_cpus"] = self.jobs
+        where = "start a local Ray" if self.address is None else f"connect to the Ray cluster at {self.address}"
+        _probe(self.address, where)
         try:
             ray.init(address=self.address, **kwargs)
         except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
-            where = "start a local Ray" if self.address is None else f"connect to the Ray cluster at {self.address}"
             text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise SlamstopError(f"cannot {where}: {text}") from None
-        return ray, True
+        self._started = True
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._started:
+            self._ray.shutdown()
+            self._started = False
 
     def run(self, tasks: Sequence[Task]) -> Iterator[RunSummary]:
         from ..sim import load_world
 
         if not tasks:
             return
-        ray, started = self._init()
+        ray = self._ray
+        if ray is None:
+            raise SlamstopError("RayExecutor.run outside its with block")
+        remote = ray.remote(num_cpus=1)(run_packed)
+        versions = _versions()
+        worlds: dict[tuple[str, float], Any] = {}
+        pending: dict[Any, Task] = {}
+        for spec, folder in tasks:
+            sim = spec.config.sim
+            world_ref = None
+            if is_map_file(sim.world):
+                key = (sim.world, sim.close_gaps)
+                if key not in worlds:
+                    worlds[key] = ray.put(load_world(sim.world, close_gaps=sim.close_gaps))
+                world_ref = worlds[key]
+            pending[remote.remote(spec, world_ref, versions)] = (spec, folder)
         try:
-            remote = ray.remote(num_cpus=1)(run_packed)
-            versions = _versions()
-            worlds: dict[tuple[str, float], Any] = {}
-            pending: dict[Any, Task] = {}
-            for spec, folder in tasks:
-                sim = spec.config.sim
-                world_ref = None
-                if is_map_file(sim.world):
-                    key = (sim.world, sim.close_gaps)
-                    if key not in worlds:
-                        worlds[key] = ray.put(load_world(sim.world, close_gaps=sim.close_gaps))
-                    world_ref = worlds[key]
-                pending[remote.remote(spec, world_ref, versions)] = (spec, folder)
-            try:
-                while pending:
-                    ready, _ = ray.wait(list(pending), num_returns=1)
-                    spec, folder = pending.pop(ready[0])
-                    summary, files = self._get(ray, ready[0], spec)
-                    unpack_run(files, folder)
-                    yield summary
-            finally:
-                for ref in pending:
-                    ray.cancel(ref)  # a KeyboardInterrupt in the task: its temporary folder is removed
-                if pending:
-                    ray.wait(list(pending), num_returns=len(pending), timeout=10.0)
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                spec, folder = pending.pop(ready[0])
+                summary, files = self._get(ray, ready[0], spec)
+                unpack_run(files, folder)
+                yield summary
         finally:
-            if started:
-                ray.shutdown()
+            for ref in pending:
+                ray.cancel(ref)  # a KeyboardInterrupt in the task: its temporary folder is removed
+            if pending:
+                ray.wait(list(pending), num_returns=len(pending), timeout=10.0)
 
     @staticmethod
     def _get(ray: Any, ref: Any, spec: RunSpec) -> tuple[RunSummary, dict[str, bytes]]:

@@ -282,13 +282,15 @@ def run_study(config: RunConfig, out_dir: str | os.PathLike[str], *,
     The study folder is a sweep folder as :func:`~slamstop.bench.sweep.run_bench`'s (filled in
     place and resumable: the same call again keeps the complete runs; ``overwrite`` replaces
     ``out_dir`` whole); ``progress``, ``skipped`` and ``executor`` as there."""
+    from .executors import make_executor
     from .sweep import check_bench, check_resume, sweep_folder
 
     criteria = check_bench(config)
     if not overwrite:
         check_resume(config, out_dir)
-    with sweep_folder(out_dir, overwrite=overwrite) as folder:
-        return _study_into(config, folder, out_dir, criteria, progress=progress, skipped=skipped, executor=executor)
+    with (executor if executor is not None else make_executor(config.bench)) as ex, \
+            sweep_folder(out_dir, overwrite=overwrite) as folder:
+        return _study_into(config, folder, out_dir, criteria, progress=progress, skipped=skipped, executor=ex)
     raise AssertionError("unreachable")  # pragma: no cover (mypy: a context manager may swallow)
 
 

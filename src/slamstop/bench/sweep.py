@@ -29,7 +29,7 @@ import math
 import os
 import re
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -311,8 +311,9 @@ def bench_into(config: RunConfig, folder: Path, name: str | os.PathLike[str], cr
     tables and ``bench.json`` (``"complete": true``).
 
     Runs whose folders are complete (:func:`run_state`) are kept; partial ones are removed and
-    done again with the missing ones, by ``executor`` (default: ``bench.executor``'s,
-    :func:`~slamstop.bench.executors.make_executor`). Every run folder is checked before any is
+    done again with the missing ones, by ``executor`` (entered by the caller; default:
+    ``bench.executor``'s, :func:`~slamstop.bench.executors.make_executor`, entered here).
+    Every run folder is checked before any is
     touched. ``skipped(summaries)`` is called once with the kept runs' summaries, before the
     others run; ``progress(summary)`` as each of them finishes."""
     from ..io.atomic import set_aside, write_text_atomic
@@ -328,10 +329,12 @@ def bench_into(config: RunConfig, folder: Path, name: str | os.PathLike[str], cr
             set_aside(f)
     if skipped is not None:
         skipped(list(summaries))
-    for summary in (executor or make_executor(config.bench)).run(todo):
-        summaries.append(summary)
-        if progress:
-            progress(summary)
+    with ExitStack() as stack:
+        ex = executor if executor is not None else stack.enter_context(make_executor(config.bench))
+        for summary in ex.run(todo):
+            summaries.append(summary)
+            if progress:
+                progress(summary)
     runs = [(s.label, s.config.sim.seed, f) for s, f in zip(specs, folders, strict=True)]
     rows = tables_from_runs(folder, runs, criteria)
     write_text_atomic(folder / "bench.json", json.dumps({"config": config.to_dict(), "runs": [
@@ -377,7 +380,8 @@ def run_bench(config: RunConfig, out_dir: str | os.PathLike[str], *,
     and worlds are checked before anything runs. ``progress(summary)`` is called as each run
     finishes (``skipped(summaries)`` once for the runs an earlier sweep completed).
     ``OUT/bench.json`` holds the configuration and the run summaries. The runs are done by
-    ``executor`` (default: the one ``bench.executor`` names).
+    ``executor`` (default: the one ``bench.executor`` names), entered before the folder is
+    touched (a Ray cluster that cannot be reached leaves no folder).
 
     The bench folder is :func:`sweep_folder`: filled in place, each run folder whole or
     partial-marked; the same call again takes it up (complete runs kept, the others done,
@@ -385,9 +389,12 @@ def run_bench(config: RunConfig, out_dir: str | os.PathLike[str], *,
     says ``"complete": true`` once the tables are written; interrupted, ``false`` and the
     reason. ``overwrite`` replaces ``out_dir`` whole with a new sweep.
     """
+    from .executors import make_executor
+
     criteria = check_bench(config)
     if not overwrite:
         check_resume(config, out_dir)
-    with sweep_folder(out_dir, overwrite=overwrite) as folder:
-        return bench_into(config, folder, out_dir, criteria, progress=progress, skipped=skipped, executor=executor)
+    with (executor if executor is not None else make_executor(config.bench)) as ex, \
+            sweep_folder(out_dir, overwrite=overwrite) as folder:
+        return bench_into(config, folder, out_dir, criteria, progress=progress, skipped=skipped, executor=ex)
     raise AssertionError("unreachable")  # pragma: no cover (mypy: a context manager may swallow)
