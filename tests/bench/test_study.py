@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 
 import numpy as np
@@ -109,6 +110,25 @@ def test_run_study_writes_stops_csv(tmp_path) -> None:
     assert {a.criterion for a in aggs} == {"temporal:limit_s=20", "gamma", "gamma_smooth"}
     assert "| room | `gamma` | 2 |" in (tmp_path / "study.md").read_text()
     assert (tmp_path / "figures" / "tradeoff.svg").stat().st_size > 1000
+
+    # the same study again is resumed: every run is kept, the evaluation is rebuilt
+    class NoRuns:
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            pass
+
+        def run(self, tasks):
+            assert not tasks, "a complete study's runs were run again"
+            yield from ()
+
+    before = (tmp_path / "stops.csv").read_bytes()
+    (tmp_path / "stops.csv").unlink()
+    kept: list = []
+    run_study(cfg, tmp_path, executor=NoRuns(), skipped=kept.extend)
+    assert (tmp_path / "stops.csv").read_bytes() == before and len(kept) == 2
+    assert json.loads((tmp_path / "bench.json").read_text())["complete"] is True
 
 
 def test_study_cli_and_preset(tmp_path, capsys) -> None:
