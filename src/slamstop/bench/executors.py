@@ -104,13 +104,28 @@ class LocalExecutor:
 # --------------------------------------------------------------------------- Ray
 
 
+def _source_digest() -> str:
+    """The first 12 hex digits of a SHA-256 over slamstop's own source files (two checkouts of
+    one version number at different commits differ here)."""
+    import hashlib
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:12]
+
+
 def _versions() -> dict[str, str]:
+    """The versions a Ray node must share with the driver: :data:`VERSIONED_PACKAGES` and
+    slamstop's source (``slamstop-source``)."""
     out = {}
     for name in VERSIONED_PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = "absent"
+    out["slamstop-source"] = _source_digest()
     return out
 
 
