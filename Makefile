@@ -27,11 +27,12 @@ fuzz: $(STAMP)   # long property-based campaign over every reader (docs/reliabil
 	SLAMSTOP_HYPOTHESIS=fuzz SLAMSTOP_FUZZ_EXAMPLES=$${N:-100000} $(PY) -m pytest -q tests/io/test_fuzz.py \
 		-p no:cacheprovider --hypothesis-show-statistics
 
-bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~25 min)
+bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~27 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
+	$(PY) benchmarks/bench_sweep.py --write docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
