@@ -132,6 +132,16 @@ def test_resume_of_a_complete_sweep_runs_nothing_and_rebuilds_the_tables(local_s
     assert (out / "table.md").read_bytes() == (local_sweep / "table.md").read_bytes()
 
 
+def test_a_sweep_extended_by_a_seed_runs_only_the_new_run(local_sweep, map_yaml, tmp_path):
+    out = tmp_path / "sweep"
+    shutil.copytree(local_sweep, out)
+    spy = SpyExecutor()
+    rows = run_bench(_config(map_yaml, **{"bench.worlds": ["room"], "bench.seeds": 3}), out, executor=spy)
+    assert spy.given == ["room/2"]
+    assert sorted({(r["world"], r["seed"]) for r in rows}) == [("room", 0), ("room", 1), ("room", 2)]
+    assert (out / "hall" / "seed_0" / "run.json").is_file()  # runs outside the command are left alone
+
+
 def test_partial_run_folder_is_done_again(local_sweep, map_yaml, tmp_path):
     out = tmp_path / "sweep"
     shutil.copytree(local_sweep, out)
@@ -231,7 +241,7 @@ def test_cli_executor_flags_errors(tmp_path, capsys):
 
 
 def test_an_unreachable_cluster_fails_at_once_and_leaves_no_folder(tmp_path, capsys):
-    pytest.importorskip("ray", reason="Ray is not installed (pip install 'slamstop[ray]')")
+    _require_ray()
     import socket
 
     with socket.socket() as s:  # a port nobody listens on
@@ -251,14 +261,20 @@ def test_an_unreachable_cluster_fails_at_once_and_leaves_no_folder(tmp_path, cap
 # --------------------------------------------------------------------------- Ray
 
 
-@pytest.fixture(scope="module")
-def ray_cluster():
+def _require_ray():
+    """``ray``, or skip with the reason (a failure with ``SLAMSTOP_REQUIRE_RAY=1``, as in CI)."""
     try:
         import ray
     except ImportError:
         if os.environ.get("SLAMSTOP_REQUIRE_RAY") == "1":
             pytest.fail("SLAMSTOP_REQUIRE_RAY=1 but Ray is not installed (pip install 'slamstop[ray]')")
         pytest.skip("Ray is not installed (pip install 'slamstop[ray]'; SLAMSTOP_REQUIRE_RAY=1 fails instead)")
+    return ray
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray = _require_ray()
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
              object_store_memory=100 * 1024**2)
     yield ray
