@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,lint,bags]'
+	$(PY) -m pip install --quiet -e '.[test,lint,bags,sparse]'
 	touch $(STAMP)
 
 run: $(STAMP)

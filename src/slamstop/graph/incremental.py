@@ -18,13 +18,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import GraphError
 from .criteria import log_d_optimality
 from .posegraph import PoseGraph, _Growable
 from .reduce import contract_low_degree
 from .spanning import log_graph_d_optimality, log_t_from_edges
-from .sparse import Cholesky, check_connected, reduced_laplacian
+from .sparse import Cholesky, amd_ordering, check_connected, default_backend, reduced_laplacian
 
 __all__ = ["SpanningTreeTracker", "Candidate", "evaluate_candidates", "log_t_candidates"]
 
@@ -46,8 +47,11 @@ class SpanningTreeTracker:
     ``add_edge(i, j, w)`` adds an edge between existing nodes (``+ log1p(w·R_ij)``, R_ij from a
     cached sparse factor and a small dense matrix over the nodes touched since). Every
     ``refactor_every`` new nodes, or when the touched set grows past ``max_active``, the
-    factor is rebuilt from scratch. Weights may be given as numbers (γ) or 3x3 information
-    matrices.
+    factor is rebuilt from all edges. When that factor is CHOLMOD's (large well-connected
+    graphs, see :func:`~slamstop.graph.sparse.default_backend`) its fill-reducing ordering is
+    reused: computed by AMD once, extended by the nodes added since (eliminated last), and
+    recomputed once more than ``reorder_after`` nodes were appended to it. Weights may be
+    given as numbers (γ) or 3x3 information matrices.
 
     >>> t = SpanningTreeTracker()
     >>> t.add_node(0, 2.0)
@@ -56,12 +60,19 @@ class SpanningTreeTracker:
     2.0
     """
 
-    def __init__(self, *, refactor_every: int = 256, max_active: int = 80, backend: str | None = None):
-        if refactor_every < 1 or max_active < 2:
-            raise GraphError("refactor_every must be >= 1 and max_active >= 2")
+    def __init__(
+        self, *, refactor_every: int = 256, max_active: int = 80, backend: str | None = None, reorder_after: int = 64
+    ):
+        if refactor_every < 1 or max_active < 2 or reorder_after < 0:
+            raise GraphError("refactor_every must be >= 1, max_active >= 2 and reorder_after >= 0")
         self.refactor_every = refactor_every
         self.max_active = max_active
         self.backend = backend
+        self.reorder_after = reorder_after
+        #: fill-reducing ordering of the reduced Laplacian (CHOLMOD refactorisations), and how
+        #: many AMD orderings were computed
+        self._ordering: np.ndarray | None = None
+        self.orderings = 0
         self._ei = _Growable((), np.int64)
         self._ej = _Growable((), np.int64)
         self._w = _Growable((), float)
@@ -161,7 +172,10 @@ class SpanningTreeTracker:
         ei, ej, w = self._ei.view, self._ej.view, self._w.view
         if self._n > 1:
             check_connected(self._n, ei, ej)
-            factor = Cholesky(reduced_laplacian(self._n, ei, ej, w), backend=self.backend)
+            lap = reduced_laplacian(self._n, ei, ej, w)
+            backend = self.backend or default_backend(lap.shape[0], lap.nnz)
+            ordering = self._extended_ordering(lap) if backend == "cholmod" else None
+            factor = Cholesky(lap, backend=backend, ordering=ordering)
             self.log_t = factor.logdet
         else:
             factor = None
@@ -176,6 +190,18 @@ class SpanningTreeTracker:
         return log_t_from_edges(self._n, self._ei.view, self._ej.view, np.log(self._w.view), backend=self.backend)
 
     # --- internals -------------------------------------------------------------------------
+    def _extended_ordering(self, lap: sp.csc_matrix) -> np.ndarray:
+        """The cached ordering extended by the rows added since (last), or a fresh AMD one."""
+        m = lap.shape[0]
+        p = self._ordering
+        if p is None or m - len(p) > self.reorder_after:
+            p = amd_ordering(lap)
+            self.orderings += 1
+        elif m > len(p):
+            p = np.concatenate([p, np.arange(len(p), m, dtype=np.int64)])
+        self._ordering = p
+        return p
+
     def _check_node(self, v: int) -> None:
         if not (0 <= int(v) < self._n):
             raise GraphError(f"node {v} does not exist (tracker has {self._n} nodes)")
@@ -302,11 +328,12 @@ def log_t_candidates(
     else:
         factor, log_t = None, offset
     cols: dict[int, np.ndarray] = {}
-    for v in touched:  # column of the core's L^-1 for each touched node
+    if touched:  # column of the core's L^-1 for each touched node, solved together
         assert factor is not None  # touched nodes are kept, so the core has node 0 and them
-        e = np.zeros(n_core - 1)
-        e[core_id[v] - 1] = 1.0
-        cols[v] = factor.solve(e)
+        e = np.zeros((n_core - 1, len(touched)))
+        e[core_id[np.array(touched)] - 1, np.arange(len(touched))] = 1.0
+        x = factor.solve(e)
+        cols = {v: x[:, k] for k, v in enumerate(touched)}
 
     out = np.empty(len(candidates))
     for idx, c in enumerate(candidates):

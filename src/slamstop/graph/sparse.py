@@ -1,7 +1,11 @@
 """Sparse building blocks: the anchored weighted Laplacian, connectivity, sparse Cholesky.
 
-The factorisation comes from a pip wheel: QDLDL (Apache-2.0, AMD ordering, LDL^T) by default,
-SciPy's SuperLU with COLAMD as a fallback. Nothing here forms a dense determinant.
+The factorisations come from pip wheels: QDLDL (Apache-2.0, AMD ordering, simplicial LDL^T),
+SuiteSparse CHOLMOD (supernodal LL^T, AMD or a given ordering; the ``cvxopt`` wheel, extra
+``slamstop[sparse]``) and SciPy's SuperLU with COLAMD as a fallback. By default a large matrix of
+a well-connected graph goes to CHOLMOD when it is installed and everything else to QDLDL (less
+overhead; the results of small and chain-like graphs stay those of earlier releases bit for
+bit), see :func:`default_backend`. Nothing here forms a dense determinant.
 """
 
 from __future__ import annotations
@@ -13,17 +17,64 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import GraphError
 from .reduce import count_components
 
-__all__ = ["reduced_laplacian", "check_connected", "Cholesky", "available_backends"]
+__all__ = [
+    "reduced_laplacian", "check_connected", "Cholesky", "available_backends", "default_backend", "amd_ordering",
+    "CHOLMOD_MIN_ORDER", "CHOLMOD_MIN_DEGREE",
+]
 
 try:  # pragma: no cover - exercised implicitly when the wheel is present
     import qdldl as _qdldl
 except ImportError:  # pragma: no cover
     _qdldl = None
 
+try:  # pragma: no cover - the optional extra slamstop[sparse]
+    import cvxopt as _cvxopt
+    import cvxopt.cholmod as _cholmod
+except ImportError:  # pragma: no cover
+    _cvxopt = _cholmod = None
+
+#: The default backend is CHOLMOD (when installed) for matrices of at least this order whose
+#: graph has a mean degree of at least :data:`CHOLMOD_MIN_DEGREE`: there its supernodal
+#: factorisation wins; below, QDLDL's lower overhead does (crossover in docs/benchmarks.md).
+CHOLMOD_MIN_ORDER = 4000
+CHOLMOD_MIN_DEGREE = 4.0
+
 
 def available_backends() -> list[str]:
     """Names accepted by :class:`Cholesky` (``backend=``) on this installation."""
-    return (["qdldl"] if _qdldl is not None else []) + ["splu"]
+    return (["qdldl"] if _qdldl is not None else []) + (["cholmod"] if _cholmod is not None else []) + ["splu"]
+
+
+def default_backend(n: int, nnz_upper: int) -> str:
+    """The backend :class:`Cholesky` uses for an order-``n`` matrix with ``nnz_upper`` stored
+    entries in its upper triangle (diagonal included) when none is named."""
+    degree = 2.0 * (nnz_upper - n) / max(n, 1)
+    if _cholmod is not None and (_qdldl is None or (n >= CHOLMOD_MIN_ORDER and degree >= CHOLMOD_MIN_DEGREE)):
+        return "cholmod"
+    return "qdldl" if _qdldl is not None else "splu"
+
+
+def _cvxopt_upper(upper: sp.csc_matrix) -> object:
+    """The upper triangle (CSC) as a cvxopt sparse matrix (what CHOLMOD and AMD read)."""
+    n = upper.shape[0]
+    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(upper.indptr))
+    return _cvxopt.spmatrix(
+        _cvxopt.matrix(upper.data.astype(float)), _cvxopt.matrix(upper.indices.astype(np.int64)),
+        _cvxopt.matrix(cols), (n, n),
+    )
+
+
+def amd_ordering(A: sp.spmatrix, upper: bool = True) -> np.ndarray:
+    """SuiteSparse AMD fill-reducing ordering of a symmetric matrix (needs the cvxopt wheel):
+    row ``p[k]`` of ``A`` is eliminated k-th. ``A`` is its upper triangle or the full matrix."""
+    if _cholmod is None:
+        raise GraphError("the AMD ordering needs the cvxopt wheel (pip install 'slamstop[sparse]')")
+    tri = sp.csc_matrix(A) if upper else sp.triu(A, format="csc")
+    if tri.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    import cvxopt.amd
+
+    return np.array(cvxopt.amd.order(_cvxopt_upper(tri), uplo="U"), dtype=np.int64).ravel()
 
 
 def reduced_laplacian(
@@ -118,25 +169,36 @@ def _not_positive_definite(A: sp.spmatrix) -> GraphError:
 
 
 class Cholesky:
-    """A sparse LDL^T / LU factorisation of an SPD matrix with log-determinant and solves.
+    """A sparse Cholesky / LDL^T / LU factorisation of an SPD matrix with log-determinant and solves.
 
-    ``backend`` is ``"qdldl"`` (default when installed) or ``"splu"`` (SciPy SuperLU, COLAMD).
-    ``A`` is the upper triangle (``upper=True``) or the full symmetric matrix.
+    ``backend`` is ``"qdldl"``, ``"cholmod"`` (SuiteSparse, supernodal) or ``"splu"`` (SciPy
+    SuperLU, COLAMD); ``None`` picks :func:`default_backend` by the matrix order. ``A`` is the
+    upper triangle (``upper=True``) or the full symmetric matrix. ``ordering`` (CHOLMOD only) is
+    a fill-reducing permutation to use instead of AMD: row ``ordering[k]`` of ``A`` is the k-th
+    row eliminated. The ordering changes the rounding, never the result beyond it.
     """
 
-    def __init__(self, A: sp.spmatrix, upper: bool = True, backend: str | None = None):
-        backend = backend or ("qdldl" if _qdldl is not None else "splu")
-        if backend not in available_backends():
-            raise GraphError(f"unknown or unavailable Cholesky backend {backend!r} (have {available_backends()})")
-        self.backend = backend
+    def __init__(
+        self, A: sp.spmatrix, upper: bool = True, backend: str | None = None, ordering: np.ndarray | None = None
+    ):
         self.n = A.shape[0]
         A = sp.csc_matrix(A)
+        if backend is None:
+            nnz_upper = A.nnz if upper else (A.nnz + self.n) // 2
+            backend = "cholmod" if ordering is not None and _cholmod is not None else default_backend(self.n, nnz_upper)
+        if backend not in available_backends():
+            raise GraphError(f"unknown or unavailable Cholesky backend {backend!r} (have {available_backends()})")
+        if ordering is not None and backend != "cholmod":
+            raise GraphError(f"a given ordering needs the cholmod backend, not {backend!r}")
+        self.backend = backend
         if self.n == 0:
             self.logdet = 0.0
             return
         if not np.all(np.isfinite(A.data)):
             raise _not_positive_definite(A)
-        if backend == "qdldl":
+        if backend == "cholmod":
+            self._factor_cholmod(A, upper, ordering)
+        elif backend == "qdldl":
             try:
                 self._solver = _qdldl.Solver(A, upper=upper)
             except RuntimeError:  # "not quasi-definite": a zero or negative pivot
@@ -158,12 +220,43 @@ class Cholesky:
                 raise _not_positive_definite(A)
             self.logdet = float(np.log(u).sum())
 
+    def _factor_cholmod(self, A: sp.csc_matrix, upper: bool, ordering: np.ndarray | None) -> None:
+        """Supernodal LL^T of A by CHOLMOD (AMD, or the given ordering taken as it is)."""
+        mat = _cvxopt_upper(sp.triu(A, format="csc") if not upper else A)
+        perm = None
+        if ordering is not None:
+            p = np.asarray(ordering, dtype=np.int64)
+            if p.shape != (self.n,) or not np.array_equal(np.sort(p), np.arange(self.n)):
+                raise GraphError(f"the ordering must be a permutation of 0..{self.n - 1}")
+            perm = _cvxopt.matrix(p)
+        # CHOLMOD's options are one global dict of the cvxopt module: set ours, restore the caller's
+        saved = dict(_cholmod.options)
+        _cholmod.options["supernodal"] = 2  # LL^T, so diag(L) gives the log-determinant
+        if perm is not None:
+            _cholmod.options["nmethods"] = 1  # the given ordering as it is, no trials of AMD beside it
+        try:
+            self._F = _cholmod.symbolic(mat, uplo="U") if perm is None else _cholmod.symbolic(mat, p=perm, uplo="U")
+            _cholmod.numeric(mat, self._F)
+        except ArithmeticError:  # "not positive definite" at some column
+            raise _not_positive_definite(A) from None
+        finally:
+            _cholmod.options.clear()
+            _cholmod.options.update(saved)
+        d = np.array(_cholmod.diag(self._F)).ravel()
+        if np.any(d <= 0) or not np.all(np.isfinite(d)):
+            raise _not_positive_definite(A)
+        self.logdet = 2.0 * float(np.log(d).sum())
+
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """x = A^-1 b for a vector (or the columns of a 2-D array)."""
+        """x = A^-1 b for a vector (or the columns of a 2-D array, solved together)."""
         b = np.asarray(b, dtype=float)
         x: np.ndarray
         if self.n == 0:
             x = b.copy()
+        elif self.backend == "cholmod":
+            rhs = _cvxopt.matrix(np.asfortranarray(b.reshape(self.n, -1)))
+            _cholmod.solve(self._F, rhs)
+            x = np.array(rhs).reshape(b.shape)
         elif self.backend == "splu":
             x = self._lu.solve(b)
         elif b.ndim == 1:

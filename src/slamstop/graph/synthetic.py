@@ -2,8 +2,10 @@
 
 :func:`manhattan_graph` follows the recipe of Olson's Manhattan world (the M3500 data set): a
 robot walks on a unit grid, turning at random, and closes a loop with earlier poses at the same
-grid point with some probability. Measurements are noisy, information matrices are the inverse
-of the noise covariance.
+grid point with some probability. :func:`revisit_graph` is the exploitation phase of a long
+exploration: a random walk in a square box that closes loops with older poses nearby, so its
+average degree (about 5.5 at 10 000 nodes) is twice that of a Manhattan graph. Measurements are
+noisy, information matrices are the inverse of the noise covariance.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 from .posegraph import PoseGraph
 from .se2 import between, compose
 
-__all__ = ["manhattan_graph"]
+__all__ = ["manhattan_graph", "revisit_graph"]
 
 
 def manhattan_graph(
@@ -79,3 +81,89 @@ def manhattan_graph(
         poses[k] = compose(poses[k - 1], meas[e])
     infos = np.broadcast_to(info, (len(ei_a), 3, 3))
     return PoseGraph.from_arrays(poses, ei_a, ej_a, meas, infos)
+
+
+def _graph_from_truth(
+    truth: np.ndarray, ei: list[int], ej: list[int], rng: np.random.Generator, sigma_xy: float, sigma_theta: float
+) -> PoseGraph:
+    """The pose graph of true poses and edges (odometry edges k-1 -> k among them, in order):
+    noisy measurements, information = inverse noise covariance, dead-reckoned initial poses."""
+    n = len(truth)
+    cov = np.diag([sigma_xy**2, sigma_xy**2, sigma_theta**2])
+    info = np.linalg.inv(cov)
+    chol = np.linalg.cholesky(cov)
+    ei_a, ej_a = np.array(ei, dtype=np.int64), np.array(ej, dtype=np.int64)
+    noise = rng.standard_normal((len(ei_a), 3)) @ chol.T
+    meas = between(truth[ei_a], truth[ej_a]) + noise
+    poses = np.zeros((n, 3))
+    poses[0] = truth[0]
+    odometry = np.flatnonzero(ej_a - ei_a == 1)
+    for k, e in zip(range(1, n), odometry, strict=True):
+        poses[k] = compose(poses[k - 1], meas[e])
+    infos = np.broadcast_to(info, (len(ei_a), 3, 3))
+    return PoseGraph.from_arrays(poses, ei_a, ej_a, meas, infos)
+
+
+def revisit_graph(
+    n: int,
+    seed: int | np.random.Generator = 0,
+    *,
+    box: float = 24.0,
+    step: float = 0.5,
+    turn_sigma: float = 0.4,
+    radius: float = 0.6,
+    max_loops_per_node: int = 2,
+    min_gap: int = 10,
+    sigma_xy: float = 0.05,
+    sigma_theta: float = 0.01,
+) -> PoseGraph:
+    """A revisit-heavy pose graph with ``n`` nodes (the exploitation phase of a long run).
+
+    The robot starts at the centre of a ``box`` x ``box`` m square and walks ``step`` m per
+    node, its heading changing by a normal draw of ``turn_sigma`` rad (reflected at the walls).
+    Each node closes loops with up to ``max_loops_per_node`` older nodes, drawn at random
+    among those within ``radius`` m that are at least ``min_gap`` nodes older. Edges come in
+    arrival order (odometry into k, then k's loop closures); node poses are the drifting
+    odometry estimate.
+    """
+    if n < 1:
+        raise ValueError("n must be >= 1")
+    if not (box > 0 and step > 0 and radius > 0 and max_loops_per_node >= 0 and min_gap >= 1):
+        raise ValueError("box, step and radius must be > 0, max_loops_per_node >= 0 and min_gap >= 1")
+    rng = np.random.default_rng(seed)
+    truth = np.zeros((n, 3))
+    truth[0] = (box / 2, box / 2, 0.0)
+    cells: dict[tuple[int, int], list[int]] = {}
+
+    def cell_of(k: int) -> tuple[int, int]:
+        return int(truth[k, 0] // radius), int(truth[k, 1] // radius)
+
+    ei: list[int] = []
+    ej: list[int] = []
+    for k in range(1, n):
+        x, y, th = truth[k - 1]
+        th += turn_sigma * rng.standard_normal()
+        x, y = x + step * np.cos(th), y + step * np.sin(th)
+        if not 0.0 <= x <= box:  # reflect at the walls
+            x, th = (-x if x < 0 else 2 * box - x), np.pi - th
+        if not 0.0 <= y <= box:
+            y, th = (-y if y < 0 else 2 * box - y), -th
+        truth[k] = (x, y, np.arctan2(np.sin(th), np.cos(th)))
+        ei.append(k - 1)
+        ej.append(k)
+        if k - min_gap >= 0:  # node k - min_gap becomes eligible for loop closures
+            cells.setdefault(cell_of(k - min_gap), []).append(k - min_gap)
+        cx, cy = cell_of(k)
+        near = [
+            m
+            for dx in (-1, 0, 1)
+            for dy in (-1, 0, 1)
+            for m in cells.get((cx + dx, cy + dy), ())
+            if (truth[m, 0] - x) ** 2 + (truth[m, 1] - y) ** 2 <= radius**2
+        ]
+        if near:
+            count = min(max_loops_per_node, len(near))
+            for m in sorted(int(v) for v in rng.choice(near, size=count, replace=False)):
+                ei.append(m)
+                ej.append(k)
+    return _graph_from_truth(truth, ei, ej, rng, sigma_xy, sigma_theta)
