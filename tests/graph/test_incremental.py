@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from slamstop import Candidate, GraphError, PoseGraph, SpanningTreeTracker, evaluate_candidates
-from slamstop.graph import manhattan_graph
+from slamstop.graph import manhattan_graph, revisit_graph
+from slamstop.graph.spanning import log_t_from_edges
+from slamstop.graph.sparse import available_backends
 
 from _graphs import dense_log_t, random_connected, random_info
 
@@ -88,6 +90,65 @@ def test_tracker_follows_a_manhattan_graph():
     assert t.log_t == pytest.approx(dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights), rel=1e-9)
 
 
+def _follow(t: SpanningTreeTracker, g: PoseGraph, upto: int) -> None:
+    """Feed the tracker the graph's edges after the ones it has (a prefix: the generators list
+    edges in arrival order), up to node ``upto``."""
+    start = t.n_edges
+    for i, j, w in zip(g.edge_i[start:].tolist(), g.edge_j[start:].tolist(), g.weights[start:].tolist(), strict=True):
+        if max(i, j) >= upto:
+            return
+        if j == t.n_nodes:
+            t.add_node(i, w)
+        else:
+            t.add_edge(i, j, w)
+
+
+needs_cholmod = pytest.mark.skipif("cholmod" not in available_backends(), reason="CHOLMOD needs the cvxopt wheel")
+
+
+@needs_cholmod
+@pytest.mark.parametrize("reorder_after", [0, 40, 10_000])
+def test_reused_ordering_equals_a_fresh_factorisation_as_the_graph_grows(reorder_after):
+    g = revisit_graph(900, seed=6)
+    t = SpanningTreeTracker(backend="cholmod", reorder_after=reorder_after, refactor_every=50, max_active=30)
+    checked = 0
+    for upto in range(100, 901, 100):
+        _follow(t, g, upto)
+        t.refactor()  # a refactorisation with the cached ordering, extended by the nodes since
+        fresh = log_t_from_edges(t.n_nodes, t._ei.view, t._ej.view, np.log(t._w.view), reduce=False, backend="qdldl")
+        assert t.log_t == pytest.approx(fresh, rel=1e-12)
+        assert len(t._ordering) == t.n_nodes - 1
+        checked += 1
+    ei, ej, w = t._ei.view, t._ej.view, t._w.view
+    assert t.log_t == pytest.approx(dense_log_t(t.n_nodes, ei, ej, w), rel=1e-10)
+    if reorder_after == 0:  # every refactorisation after growth computes a new ordering
+        assert 9 <= t.orderings <= t.refactorizations
+    elif reorder_after == 10_000:  # one ordering, extended ever since
+        assert t.orderings == 1
+    else:
+        assert 1 < t.orderings < t.refactorizations - 1
+    assert checked == 9
+
+
+@needs_cholmod
+def test_tracker_on_a_large_revisit_graph_takes_the_cholmod_path():
+    g = revisit_graph(4500, seed=2)  # mean degree ≈ 4.9 above 4000 nodes: CHOLMOD by default
+    head = PoseGraph.from_arrays(g.poses[:4100], *_edges_below(g, 4100))
+    t = SpanningTreeTracker.from_graph(head)
+    assert t.orderings == 1
+    _follow(t, g, 4500)
+    assert t.n_nodes == 4500 and t.n_edges == g.n_edges
+    assert t.refactorizations > 2 and t.orderings >= 2
+    assert t.log_t == pytest.approx(t.full_log_t(), rel=1e-12)
+    fresh = log_t_from_edges(4500, g.edge_i, g.edge_j, g.log_weights, backend="qdldl")
+    assert t.log_t == pytest.approx(fresh, rel=1e-12)
+
+
+def _edges_below(g: PoseGraph, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    keep = np.maximum(g.edge_i, g.edge_j) < n
+    return g.edge_i[keep], g.edge_j[keep], g.measurements[keep], g.information[keep]
+
+
 def test_tracker_errors():
     t = SpanningTreeTracker()
     with pytest.raises(GraphError, match="node 3 does not exist"):
@@ -99,6 +160,8 @@ def test_tracker_errors():
         t.add_edge(0, 1, -2.0)
     with pytest.raises(GraphError, match="refactor_every"):
         SpanningTreeTracker(refactor_every=0)
+    with pytest.raises(GraphError, match="reorder_after >= 0"):
+        SpanningTreeTracker(reorder_after=-1)
 
 
 def _rebuilt_log_t(g: PoseGraph, c: Candidate) -> float:

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from slamstop import GraphError, PoseGraph, graph_d_optimality, log_spanning_trees
-from slamstop.graph import d_optimality, manhattan_graph
+from slamstop.graph import d_optimality, manhattan_graph, revisit_graph
 from slamstop.graph.reduce import contract_low_degree
 from slamstop.graph.spanning import log_t_from_edges
+from slamstop.graph.sparse import available_backends, default_backend, reduced_laplacian
 
 from _graphs import brute_force_t, dense_log_t, random_connected
 
@@ -19,6 +20,8 @@ def test_kirchhoff_brute_force(seed):
     expected = math.log(brute_force_t(n, g.edge_i, g.edge_j, g.weights))
     assert log_spanning_trees(g) == pytest.approx(expected, rel=1e-10, abs=1e-10)
     assert log_spanning_trees(g, reduce=False) == pytest.approx(expected, rel=1e-10, abs=1e-10)
+    if "cholmod" in available_backends():
+        assert log_spanning_trees(g, reduce=False, backend="cholmod") == pytest.approx(expected, rel=1e-10, abs=1e-10)
 
 
 def test_weights_are_d_optimality_of_information():
@@ -28,7 +31,8 @@ def test_weights_are_d_optimality_of_information():
 
 
 @pytest.mark.parametrize("seed", range(5))
-@pytest.mark.parametrize("backend", ["qdldl", "splu"])
+@pytest.mark.parametrize("backend", ["qdldl", "splu", pytest.param("cholmod", marks=pytest.mark.skipif(
+    "cholmod" not in available_backends(), reason="CHOLMOD needs the cvxopt wheel (pip install 'slamstop[sparse]')"))])
 def test_dense_cross_check(seed, backend):
     rng = np.random.default_rng(100 + seed)
     n = int(rng.integers(20, 120))
@@ -43,6 +47,29 @@ def test_manhattan_graph_dense_cross_check():
     g = manhattan_graph(400, seed=5, loop_probability=0.5)
     assert g.n_loop_closures > 20
     assert log_spanning_trees(g) == pytest.approx(dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights), rel=1e-10)
+
+
+def test_revisit_graph_against_dense_and_every_backend():
+    g = revisit_graph(1200, seed=3)
+    expected = dense_log_t(g.n_nodes, g.edge_i, g.edge_j, g.weights)
+    for backend in available_backends():
+        assert log_spanning_trees(g, backend=backend) == pytest.approx(expected, rel=1e-11)
+
+
+@pytest.mark.skipif("cholmod" not in available_backends(), reason="CHOLMOD needs the cvxopt wheel")
+def test_large_revisit_graph_goes_to_cholmod_and_agrees_with_qdldl():
+    # 6000 nodes, d ≈ 5.2: above the default switch; QDLDL is the code path of earlier releases
+    g = revisit_graph(6000, seed=1)
+    _, n_core, ci, cj, cw, _ = contract_low_degree(g.n_nodes, g.edge_i, g.edge_j, g.weights)
+    lap = reduced_laplacian(n_core, ci, cj, cw)
+    assert default_backend(lap.shape[0], lap.nnz) == "cholmod"
+    assert log_spanning_trees(g) == pytest.approx(log_spanning_trees(g, backend="qdldl"), rel=1e-13)
+    assert log_spanning_trees(g) == log_spanning_trees(g, backend="cholmod")
+
+
+def test_chain_like_graphs_keep_the_qdldl_path_bit_for_bit():
+    g = manhattan_graph(12_000, seed=0, loop_probability=0.3)  # mean degree 2.5
+    assert log_spanning_trees(g) == log_spanning_trees(g, backend="qdldl")
 
 
 def test_graph_d_optimality_formula():

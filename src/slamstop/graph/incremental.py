@@ -72,6 +72,7 @@ class SpanningTreeTracker:
         #: fill-reducing ordering of the reduced Laplacian (CHOLMOD refactorisations), and how
         #: many AMD orderings were computed
         self._ordering: np.ndarray | None = None
+        self._ordered = 0
         self.orderings = 0
         self._ei = _Growable((), np.int64)
         self._ej = _Growable((), np.int64)
@@ -194,8 +195,9 @@ class SpanningTreeTracker:
         """The cached ordering extended by the rows added since (last), or a fresh AMD one."""
         m = lap.shape[0]
         p = self._ordering
-        if p is None or m - len(p) > self.reorder_after:
+        if p is None or m - self._ordered > self.reorder_after:
             p = amd_ordering(lap)
+            self._ordered = m  # the order of the matrix this ordering was computed for
             self.orderings += 1
         elif m > len(p):
             p = np.concatenate([p, np.arange(len(p), m, dtype=np.int64)])
