@@ -1,11 +1,15 @@
-"""Benchmark of the graph optimality core; writes the "## Graph optimality" section of
-docs/benchmarks.md.
+"""Benchmark of the graph optimality core; writes the "## Graph optimality" and the
+"## Graph optimality: revisit-heavy graphs" sections of docs/benchmarks.md.
 
     .venv/bin/python benchmarks/bench_graph.py --write docs/benchmarks.md
+    .venv/bin/python benchmarks/bench_graph.py --only revisit --write docs/benchmarks.md
 
 Everything is measured side by side in one run on this machine: log t(G) of freshly read
 graphs (sparse, with exact chain contraction) against dense ``numpy.linalg.slogdet``, the
-incremental tracker, and batched candidate evaluation against rebuilding each graph.
+incremental tracker, and batched candidate evaluation against rebuilding each graph. The
+revisit-heavy part compares the QDLDL path (every graph before CHOLMOD was added) with the default
+path (CHOLMOD for large well-connected graphs) and dense slogdet, each call alternating with the
+others so that a busy host slows all alike.
 """
 
 from __future__ import annotations
@@ -29,14 +33,18 @@ from slamstop.graph import (
     log_t_candidates,
     manhattan_graph,
     read_graph,
+    revisit_graph,
     write_graph,
 )
+from slamstop.graph.reduce import contract_low_degree
 from slamstop.graph.spanning import log_t_from_edges
+from slamstop.graph.sparse import available_backends, default_backend, reduced_laplacian
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "posegraphs"
 from _docs import write_section  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SECTION = "## Graph optimality"
+REVISIT_SECTION = "## Graph optimality: revisit-heavy graphs"
 
 
 def best_of(fn, repeats: int) -> float:
@@ -47,6 +55,17 @@ def best_of(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def side_by_side(fns: dict, repeats: int) -> dict:
+    """Minimum wall time (s) of each function over ``repeats`` rounds, one call of each per round."""
+    best = {k: math.inf for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
 
 
 def dense_log_t(g) -> float:
@@ -171,11 +190,121 @@ def bench_candidates(rows: list[str], n: int, count: int = 50) -> None:
     print("\n".join(rows[-5:]), flush=True)
 
 
+def bench_revisit_log_t(rows: list[str], tmp: Path, sizes: tuple[int, ...], dense_up_to: int) -> None:
+    rows.append("### log t(G) of freshly read revisit-heavy graphs\n")
+    rows.append("`revisit_graph(n, seed=0)`: a random walk (0.5 m steps) in a 24 x 24 m box, each node closing loops "
+                "with up to two older nodes within 0.6 m; written to g2o and read back. QDLDL is the path of every "
+                "graph before CHOLMOD was added (and still of graphs below the switch); \"default\" is what "
+                "`log_spanning_trees(g)` does now.\n")
+    rows.append("| n | edges | d | core n | backend (default) | QDLDL path (ms) | CHOLMOD path (ms) | default (ms) "
+                "| dense slogdet (ms) | QDLDL / default | dense / QDLDL | dense / default |")
+    rows.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in sizes:
+        path = tmp / f"revisit_{n}.g2o"
+        write_graph(revisit_graph(n, seed=0), path)
+        g = read_graph(path)
+        _, n_core, ci, cj, cw, _ = contract_low_degree(g.n_nodes, g.edge_i, g.edge_j, g.weights)
+        lap = reduced_laplacian(n_core, ci, cj, cw)
+        chosen = default_backend(lap.shape[0], lap.nnz)
+        fns = {"qdldl": lambda g=g: log_spanning_trees(g, backend="qdldl"),
+               "default": lambda g=g: log_spanning_trees(g)}
+        if "cholmod" in available_backends():
+            fns["cholmod"] = lambda g=g: log_spanning_trees(g, backend="cholmod")
+        for fn in fns.values():
+            fn()
+        t = side_by_side(fns, 9)
+        ref = log_spanning_trees(g, backend="qdldl")
+        assert abs(log_spanning_trees(g) - ref) <= 1e-12 * abs(ref)
+        dense = r_q = r_d = "—"
+        if n <= dense_up_to:
+            t_dense = best_of(lambda g=g: dense_log_t(g), 1)
+            assert abs(dense_log_t(g) - ref) <= 1e-9 * abs(ref)
+            dense, r_q, r_d = f"{t_dense * 1e3:.0f}", f"{t_dense / t['qdldl']:.0f}x", f"{t_dense / t['default']:.0f}x"
+        chol = f"{t['cholmod'] * 1e3:.2f}" if "cholmod" in t else "—"
+        rows.append(
+            f"| {n} | {g.n_edges} | {g.average_degree:.2f} | {n_core} | {chosen} | {t['qdldl'] * 1e3:.2f} | {chol} "
+            f"| {t['default'] * 1e3:.2f} | {dense} | {t['qdldl'] / t['default']:.2f}x | {r_q} | {r_d} |"
+        )
+        print(rows[-1], flush=True)
+    rows.append("")
+
+
+def _feed(tracker: SpanningTreeTracker, ei: list, ej: list, w: list) -> None:
+    for a, b, x in zip(ei, ej, w, strict=True):
+        if b == tracker.n_nodes:
+            tracker.add_node(a, x)
+        else:
+            tracker.add_edge(a, b, x)
+
+
+def bench_revisit_tracker(rows: list[str], n: int, tail: int) -> None:
+    g = revisit_graph(n, seed=0)
+    keep = np.maximum(g.edge_i, g.edge_j) < n - tail  # edges come in arrival order: a prefix
+    head = g.__class__.from_arrays(g.poses[: n - tail], g.edge_i[keep], g.edge_j[keep], g.measurements[keep],
+                                   g.information[keep])
+    k = int(keep.sum())
+    ei, ej, w = g.edge_i[k:].tolist(), g.edge_j[k:].tolist(), g.weights[k:].tolist()
+    full = log_spanning_trees(g, backend="qdldl")
+    variants = {"QDLDL (the path before)": {"backend": "qdldl"}, "default, AMD each refactorisation":
+                {"reorder_after": 0}, "default (AMD ordering reused, re-ordered every 64 nodes)": {}}
+    rows.append("### Incremental tracker on a revisit-heavy graph\n")
+    rows.append(f"`revisit_graph({n}, seed=0)`: the tracker holds the first {n - tail} nodes, then follows the last "
+                f"{tail} nodes and their loop closures in arrival order (refactorising when the touched set passes "
+                "`max_active` = 80, here every ~30 nodes).\n")
+    rows.append("| tracker | mean per node (ms) | refactorisations | AMD orderings | rel. error vs full |")
+    rows.append("|---|---|---|---|---|")
+    for name, kw in variants.items():
+        if "backend" not in kw and "cholmod" not in available_backends():
+            continue
+        times = []
+        for _ in range(2):
+            t = SpanningTreeTracker.from_graph(head, **kw)
+            r0, o0 = t.refactorizations, t.orderings
+            t0 = time.perf_counter()
+            _feed(t, ei, ej, w)
+            times.append(time.perf_counter() - t0)
+        rel = abs(t.log_t - full) / abs(full)
+        rows.append(f"| {name} | {min(times) / tail * 1e3:.3f} | {t.refactorizations - r0} | {t.orderings - o0} "
+                    f"| {rel:.1e} |")
+        print(rows[-1], flush=True)
+    rows.append("")
+
+
+def bench_revisit_candidates(rows: list[str], n: int, count: int = 50) -> None:
+    g = revisit_graph(n, seed=0)
+    rng = np.random.default_rng(1)
+    cands = []
+    for _ in range(count):
+        k = 20
+        lcs = [(int(rng.integers(0, k)), int(rng.integers(0, n)), float(rng.uniform(100, 1000)))
+               for _ in range(int(rng.integers(1, 4)))]
+        cands.append(Candidate(n - 1, rng.uniform(100, 1000, k).tolist(), lcs))
+    fns = {"qdldl": lambda: log_t_candidates(n, g.edge_i, g.edge_j, g.weights, cands, backend="qdldl")[1],
+           "default": lambda: log_t_candidates(n, g.edge_i, g.edge_j, g.weights, cands)[1]}
+    err = float(np.max(np.abs(fns["default"]() / fns["qdldl"]() - 1)))
+    t = side_by_side(fns, 5)
+    rows.append("### Candidate evaluation on a revisit-heavy graph\n")
+    rows.append(f"{count} candidates (20-node chains, 1-3 loop closures each) on `revisit_graph({n}, seed=0)`: "
+                "one factorisation of the core and one solve per touched node.\n")
+    rows.append("| method | time (ms) | speed-up |")
+    rows.append("|---|---|---|")
+    rows.append(f"| QDLDL (the path before: one solve call per touched node) | {t['qdldl'] * 1e3:.1f} | 1x |")
+    rows.append(f"| default (CHOLMOD, all touched nodes in one solve) | {t['default'] * 1e3:.1f} "
+                f"| {t['qdldl'] / t['default']:.1f}x |")
+    rows.append(f"\nlargest relative difference of the candidates' log t, default vs QDLDL: {err:.1e}\n")
+    print("\n".join(rows[-4:]), flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", type=Path, help="markdown file whose graph section to (re)write")
     ap.add_argument("--dense-up-to", type=int, default=10_000, help="largest n for the dense slogdet reference")
+    ap.add_argument("--only", choices=["all", "classic", "revisit"], default="all", help="which section(s) to run")
     args = ap.parse_args()
+    if args.only in ("all", "revisit"):
+        revisit(args)
+    if args.only == "revisit":
+        return 0
     rows = [
         "Command: `.venv/bin/python benchmarks/bench_graph.py --write docs/benchmarks.md` "
         f"({platform.machine()}, {platform.python_version()}, numpy {np.__version__}, backend qdldl; "
@@ -193,6 +322,24 @@ def main() -> int:
     else:
         print(body)
     return 0
+
+
+def revisit(args: argparse.Namespace) -> None:
+    rows = [
+        "Command: `.venv/bin/python benchmarks/bench_graph.py --only revisit --write docs/benchmarks.md` "
+        f"({platform.machine()}, {platform.python_version()}, numpy {np.__version__}, backends "
+        f"{', '.join(available_backends())}; {time.strftime('%Y-%m-%d')}). Times are the best of several calls, "
+        "the paths of one row called in turn.\n",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        bench_revisit_log_t(rows, Path(tmp), (1_000, 2_000, 4_000, 6_000, 10_000), args.dense_up_to)
+    bench_revisit_tracker(rows, 10_000, 1_000)
+    bench_revisit_candidates(rows, 10_000)
+    body = "\n".join(rows)
+    if args.write:
+        write_section(args.write, REVISIT_SECTION, body)
+    else:
+        print(body)
 
 
 if __name__ == "__main__":

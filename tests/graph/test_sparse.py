@@ -113,3 +113,18 @@ def test_default_backend_by_order_and_degree(monkeypatch):
     assert default_backend(10, 10) == "splu"
     with pytest.raises(GraphError, match="needs the cvxopt wheel"):
         amd_ordering(sp.eye(3, format="csc"))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_inverse_block_matches_the_dense_inverse(backend):
+    upper, dense = _laplacian(11, n=80)
+    idx = np.array([5, 0, 40, 78, 13])
+    f = Cholesky(upper, backend=backend)
+    expected = np.linalg.inv(dense)[np.ix_(idx, idx)]
+    np.testing.assert_allclose(f.inverse_block(idx), expected, rtol=1e-9)
+    if backend == "cholmod":  # whitened vectors: b^T A^-1 c = y(b) . y(c)
+        b, c = np.random.default_rng(0).normal(size=(2, dense.shape[0]))
+        assert f.whiten(b) @ f.whiten(c) == pytest.approx(b @ np.linalg.solve(dense, c), rel=1e-10)
+    else:
+        with pytest.raises(GraphError, match=f"whiten needs a non-empty cholmod factor, not '{backend}'"):
+            f.whiten(np.ones(dense.shape[0]))

@@ -213,7 +213,10 @@ class SpanningTreeTracker:
         self._factor = factor
         self._active: list[int] = []  # node ids of the active set, in order
         self._pos: dict[int, int] = {}  # node id -> index in the active set
-        self._old_cols: dict[int, np.ndarray] = {}  # old node -> its column of L0^-1
+        self._old_cols: dict[int, np.ndarray] = {}  # old node -> its column of L0^-1 (QDLDL, SuperLU)
+        self._old: list[int] = []  # the old nodes of the active set, in the order they joined it
+        self._y: np.ndarray | None = None  # their whitened unit vectors L^-1 P e_u (CHOLMOD), by column
+        self._x_oo = np.zeros((self.max_active + 2, self.max_active + 2))  # L0^-1 among them
         cap = self.max_active + 2
         self._minv = np.zeros((cap, cap))
         self._delta = np.zeros((cap, cap))  # Laplacian of post-factor edges over the active set
@@ -246,15 +249,35 @@ class SpanningTreeTracker:
         if k is not None:
             return k
         assert self._factor is not None and v < self._n_old
+        q = len(self._old)  # v's index among the old active nodes
+        if q >= self._x_oo.shape[0]:
+            grown = np.zeros((2 * q, 2 * q))
+            grown[:q, :q] = self._x_oo[:q, :q]
+            self._x_oo = grown
         e = np.zeros(self._n_old - 1)
         e[v - 1] = 1.0
-        self._old_cols[v] = self._factor.solve(e)
+        if self._factor.can_whiten:  # X[u, v] = y_u . y_v with y = L^-1 P e (half a solve)
+            y = self._factor.whiten(e)
+            if self._y is None or q >= self._y.shape[1]:
+                grown = np.zeros((self._n_old - 1, max(2 * q, self.max_active + 2)))
+                if self._y is not None:
+                    grown[:, :q] = self._y[:, :q]
+                self._y = grown
+            self._y[:, q] = y
+            col = self._y[:, : q + 1].T @ y
+            self._x_oo[q, : q + 1] = col
+            self._x_oo[: q + 1, q] = col
+        else:  # X[., v] = L0^-1 e_v, and X[v, u] from the columns cached before
+            x = self._factor.solve(e)
+            self._old_cols[v] = x
+            rows = np.array([*self._old, v]) - 1
+            self._x_oo[q, : q + 1] = x[rows]
+            self._x_oo[:q, q] = [self._old_cols[u][v - 1] for u in self._old]
+        self._old.append(v)
         k = self._grow_active(v)
         # rebuild M^-1 over the active set: M = inv(X_oo) (padded) + Delta
-        old = [u for u in self._active if u < self._n_old]
-        oi = np.array([self._pos[u] for u in old])
-        rows = np.array(old) - 1
-        x_oo = np.array([self._old_cols[u][rows] for u in old])
+        oi = np.array([self._pos[u] for u in self._old])
+        x_oo = self._x_oo[: q + 1, : q + 1]
         m = self._delta[: k + 1, : k + 1].copy()
         m[np.ix_(oi, oi)] += np.linalg.inv(0.5 * (x_oo + x_oo.T))
         self._minv[: k + 1, : k + 1] = np.linalg.inv(m)
@@ -329,13 +352,11 @@ def log_t_candidates(
         log_t = offset + factor.logdet
     else:
         factor, log_t = None, offset
-    cols: dict[int, np.ndarray] = {}
-    if touched:  # column of the core's L^-1 for each touched node, solved together
+    block = np.zeros((0, 0))
+    pos = {v: k for k, v in enumerate(touched)}
+    if touched:  # the core's L^-1 among the touched nodes, one batched solve
         assert factor is not None  # touched nodes are kept, so the core has node 0 and them
-        e = np.zeros((n_core - 1, len(touched)))
-        e[core_id[np.array(touched)] - 1, np.arange(len(touched))] = 1.0
-        x = factor.solve(e)
-        cols = {v: x[:, k] for k, v in enumerate(touched)}
+        block = factor.inverse_block(core_id[np.array(touched)] - 1)
 
     out = np.empty(len(candidates))
     for idx, c in enumerate(candidates):
@@ -346,8 +367,8 @@ def log_t_candidates(
         m = np.zeros((size, size))
         log_x = 0.0
         if n_t:
-            rows = core_id[np.array(olds)] - 1
-            x = np.array([cols[v][rows] for v in olds])
+            at = np.array([pos[v] for v in olds])
+            x = block[np.ix_(at, at)].T  # x[a, b] = (L^-1 e_olds[a])[olds[b]]
             x = 0.5 * (x + x.T)
             cx = np.linalg.cholesky(x)
             log_x = 2.0 * float(np.log(np.diag(cx)).sum())

@@ -247,6 +247,35 @@ class Cholesky:
             raise _not_positive_definite(A)
         self.logdet = 2.0 * float(np.log(d).sum())
 
+    @property
+    def can_whiten(self) -> bool:
+        """Whether :meth:`whiten` is available (the CHOLMOD factor only)."""
+        return self.backend == "cholmod" and self.n > 0
+
+    def whiten(self, b: np.ndarray) -> np.ndarray:
+        """y = L^-1 P b of the CHOLMOD factor P A P^T = L L^T, so that b^T A^-1 c = y(b)^T y(c):
+        half the work of :meth:`solve` when only entries of A^-1 are wanted."""
+        if not self.can_whiten:
+            raise GraphError(f"whiten needs a non-empty cholmod factor, not {self.backend!r} of order {self.n}")
+        rhs = _cvxopt.matrix(np.asfortranarray(np.asarray(b, dtype=float).reshape(self.n, -1)))
+        _cholmod.solve(self._F, rhs, sys=7)  # P' x = b: x = P b
+        _cholmod.solve(self._F, rhs, sys=4)  # L x = P b
+        return np.array(rhs).reshape(np.shape(b))
+
+    def inverse_block(self, idx: np.ndarray) -> np.ndarray:
+        """``B[a, b] = (A^-1)[idx[a], idx[b]]``, the principal block of the inverse over ``idx``.
+
+        With CHOLMOD from whitened unit vectors (``Y^T Y``); otherwise from full solves,
+        ``B[a, b] = (A^-1 e_idx[b])[idx[a]]`` (symmetric up to rounding)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        e = np.zeros((self.n, len(idx)))
+        e[idx, np.arange(len(idx))] = 1.0
+        if self.can_whiten:
+            y = self.whiten(e)
+            block: np.ndarray = y.T @ y
+            return block
+        return self.solve(e)[idx, :]
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         """x = A^-1 b for a vector (or the columns of a 2-D array, solved together)."""
         b = np.asarray(b, dtype=float)
