@@ -215,7 +215,7 @@ class SpanningTreeTracker:
         self._pos: dict[int, int] = {}  # node id -> index in the active set
         self._old_cols: dict[int, np.ndarray] = {}  # old node -> its column of L0^-1 (QDLDL, SuperLU)
         self._old: list[int] = []  # the old nodes of the active set, in the order they joined it
-        self._y: np.ndarray | None = None  # their whitened unit vectors L^-1 P e_u (CHOLMOD), by column
+        self._y: np.ndarray | None = None  # their whitened unit vectors L^-1 P e_u (CHOLMOD), by row
         self._x_oo = np.zeros((self.max_active + 2, self.max_active + 2))  # L0^-1 among them
         cap = self.max_active + 2
         self._minv = np.zeros((cap, cap))
@@ -258,13 +258,13 @@ class SpanningTreeTracker:
         e[v - 1] = 1.0
         if self._factor.can_whiten:  # X[u, v] = y_u . y_v with y = L^-1 P e (half a solve)
             y = self._factor.whiten(e)
-            if self._y is None or q >= self._y.shape[1]:
-                grown = np.zeros((self._n_old - 1, max(2 * q, self.max_active + 2)))
+            if self._y is None or q >= self._y.shape[0]:
+                grown = np.empty((max(2 * q, self.max_active + 2), self._n_old - 1))
                 if self._y is not None:
-                    grown[:, :q] = self._y[:, :q]
+                    grown[:q] = self._y[:q]
                 self._y = grown
-            self._y[:, q] = y
-            col = self._y[:, : q + 1].T @ y
+            self._y[q] = y
+            col = self._y[: q + 1] @ y
             self._x_oo[q, : q + 1] = col
             self._x_oo[: q + 1, q] = col
         else:  # X[., v] = L0^-1 e_v, and X[v, u] from the columns cached before
