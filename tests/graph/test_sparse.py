@@ -106,7 +106,7 @@ def test_default_backend_by_order_and_degree(monkeypatch):
         assert default_backend(n, n + int(sparse.CHOLMOD_MIN_DEGREE * n / 2)) == "cholmod"
     assert default_backend(n, sparse_enough) == "qdldl"
     assert default_backend(n - 1, 10 * n) == "qdldl"
-    monkeypatch.setattr(sparse, "_cholmod", None)
+    monkeypatch.setattr(sparse, "_HAVE_CHOLMOD", False)
     assert default_backend(n, 10 * n) == "qdldl"
     assert "cholmod" not in available_backends()
     monkeypatch.setattr(sparse, "_qdldl", None)

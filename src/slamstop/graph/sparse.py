@@ -10,6 +10,9 @@ bit), see :func:`default_backend`. Nothing here forms a dense determinant.
 
 from __future__ import annotations
 
+from importlib.util import find_spec
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -27,11 +30,18 @@ try:  # pragma: no cover - exercised implicitly when the wheel is present
 except ImportError:  # pragma: no cover
     _qdldl = None
 
-try:  # pragma: no cover - the optional extra slamstop[sparse]
-    import cvxopt as _cvxopt
-    import cvxopt.cholmod as _cholmod
-except ImportError:  # pragma: no cover
-    _cvxopt = _cholmod = None
+#: whether the cvxopt wheel (CHOLMOD, AMD; the optional extra slamstop[sparse]) is installed; it is
+#: imported on first use only (~10 ms)
+_HAVE_CHOLMOD = find_spec("cvxopt") is not None
+
+
+def _cvx() -> tuple[Any, Any, Any]:
+    """The modules cvxopt, cvxopt.cholmod and cvxopt.amd."""
+    import cvxopt
+    import cvxopt.amd
+    import cvxopt.cholmod
+
+    return cvxopt, cvxopt.cholmod, cvxopt.amd
 
 #: The default backend is CHOLMOD (when installed) for matrices of at least this order whose
 #: graph has a mean degree of at least :data:`CHOLMOD_MIN_DEGREE`: there its supernodal
@@ -42,39 +52,38 @@ CHOLMOD_MIN_DEGREE = 4.0
 
 def available_backends() -> list[str]:
     """Names accepted by :class:`Cholesky` (``backend=``) on this installation."""
-    return (["qdldl"] if _qdldl is not None else []) + (["cholmod"] if _cholmod is not None else []) + ["splu"]
+    return (["qdldl"] if _qdldl is not None else []) + (["cholmod"] if _HAVE_CHOLMOD else []) + ["splu"]
 
 
 def default_backend(n: int, nnz_upper: int) -> str:
     """The backend :class:`Cholesky` uses for an order-``n`` matrix with ``nnz_upper`` stored
     entries in its upper triangle (diagonal included) when none is named."""
     degree = 2.0 * (nnz_upper - n) / max(n, 1)
-    if _cholmod is not None and (_qdldl is None or (n >= CHOLMOD_MIN_ORDER and degree >= CHOLMOD_MIN_DEGREE)):
+    if _HAVE_CHOLMOD and (_qdldl is None or (n >= CHOLMOD_MIN_ORDER and degree >= CHOLMOD_MIN_DEGREE)):
         return "cholmod"
     return "qdldl" if _qdldl is not None else "splu"
 
 
-def _cvxopt_upper(upper: sp.csc_matrix) -> object:
+def _cvxopt_upper(upper: sp.csc_matrix) -> Any:
     """The upper triangle (CSC) as a cvxopt sparse matrix (what CHOLMOD and AMD read)."""
+    cvx = _cvx()[0]
     n = upper.shape[0]
     cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(upper.indptr))
-    return _cvxopt.spmatrix(
-        _cvxopt.matrix(upper.data.astype(float)), _cvxopt.matrix(upper.indices.astype(np.int64)),
-        _cvxopt.matrix(cols), (n, n),
+    return cvx.spmatrix(
+        cvx.matrix(upper.data.astype(float)), cvx.matrix(upper.indices.astype(np.int64)),
+        cvx.matrix(cols), (n, n),
     )
 
 
 def amd_ordering(A: sp.spmatrix, upper: bool = True) -> np.ndarray:
     """SuiteSparse AMD fill-reducing ordering of a symmetric matrix (needs the cvxopt wheel):
     row ``p[k]`` of ``A`` is eliminated k-th. ``A`` is its upper triangle or the full matrix."""
-    if _cholmod is None:
+    if not _HAVE_CHOLMOD:
         raise GraphError("the AMD ordering needs the cvxopt wheel (pip install 'slamstop[sparse]')")
     tri = sp.csc_matrix(A) if upper else sp.triu(A, format="csc")
     if tri.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
-    import cvxopt.amd
-
-    return np.array(cvxopt.amd.order(_cvxopt_upper(tri), uplo="U"), dtype=np.int64).ravel()
+    return np.array(_cvx()[2].order(_cvxopt_upper(tri), uplo="U"), dtype=np.int64).ravel()
 
 
 def reduced_laplacian(
@@ -185,7 +194,7 @@ class Cholesky:
         A = sp.csc_matrix(A)
         if backend is None:
             nnz_upper = A.nnz if upper else (A.nnz + self.n) // 2
-            backend = "cholmod" if ordering is not None and _cholmod is not None else default_backend(self.n, nnz_upper)
+            backend = "cholmod" if ordering is not None and _HAVE_CHOLMOD else default_backend(self.n, nnz_upper)
         if backend not in available_backends():
             raise GraphError(f"unknown or unavailable Cholesky backend {backend!r} (have {available_backends()})")
         if ordering is not None and backend != "cholmod":
@@ -222,27 +231,28 @@ class Cholesky:
 
     def _factor_cholmod(self, A: sp.csc_matrix, upper: bool, ordering: np.ndarray | None) -> None:
         """Supernodal LL^T of A by CHOLMOD (AMD, or the given ordering taken as it is)."""
+        cvx, chm, _ = _cvx()
         mat = _cvxopt_upper(sp.triu(A, format="csc") if not upper else A)
         perm = None
         if ordering is not None:
             p = np.asarray(ordering, dtype=np.int64)
             if p.shape != (self.n,) or not np.array_equal(np.sort(p), np.arange(self.n)):
                 raise GraphError(f"the ordering must be a permutation of 0..{self.n - 1}")
-            perm = _cvxopt.matrix(p)
+            perm = cvx.matrix(p)
         # CHOLMOD's options are one global dict of the cvxopt module: set ours, restore the caller's
-        saved = dict(_cholmod.options)
-        _cholmod.options["supernodal"] = 2  # LL^T, so diag(L) gives the log-determinant
+        saved = dict(chm.options)
+        chm.options["supernodal"] = 2  # LL^T, so diag(L) gives the log-determinant
         if perm is not None:
-            _cholmod.options["nmethods"] = 1  # the given ordering as it is, no trials of AMD beside it
+            chm.options["nmethods"] = 1  # the given ordering as it is, no trials of AMD beside it
         try:
-            self._F = _cholmod.symbolic(mat, uplo="U") if perm is None else _cholmod.symbolic(mat, p=perm, uplo="U")
-            _cholmod.numeric(mat, self._F)
+            self._F = chm.symbolic(mat, uplo="U") if perm is None else chm.symbolic(mat, p=perm, uplo="U")
+            chm.numeric(mat, self._F)
         except ArithmeticError:  # "not positive definite" at some column
             raise _not_positive_definite(A) from None
         finally:
-            _cholmod.options.clear()
-            _cholmod.options.update(saved)
-        d = np.array(_cholmod.diag(self._F)).ravel()
+            chm.options.clear()
+            chm.options.update(saved)
+        d = np.array(chm.diag(self._F)).ravel()
         if np.any(d <= 0) or not np.all(np.isfinite(d)):
             raise _not_positive_definite(A)
         self.logdet = 2.0 * float(np.log(d).sum())
@@ -257,9 +267,10 @@ class Cholesky:
         half the work of :meth:`solve` when only entries of A^-1 are wanted."""
         if not self.can_whiten:
             raise GraphError(f"whiten needs a non-empty cholmod factor, not {self.backend!r} of order {self.n}")
-        rhs = _cvxopt.matrix(np.asfortranarray(np.asarray(b, dtype=float).reshape(self.n, -1)))
-        _cholmod.solve(self._F, rhs, sys=7)  # P' x = b: x = P b
-        _cholmod.solve(self._F, rhs, sys=4)  # L x = P b
+        cvx, chm, _ = _cvx()
+        rhs = cvx.matrix(np.asfortranarray(np.asarray(b, dtype=float).reshape(self.n, -1)))
+        chm.solve(self._F, rhs, sys=7)  # P' x = b: x = P b
+        chm.solve(self._F, rhs, sys=4)  # L x = P b
         return np.array(rhs).reshape(np.shape(b))
 
     def inverse_block(self, idx: np.ndarray) -> np.ndarray:
@@ -283,8 +294,9 @@ class Cholesky:
         if self.n == 0:
             x = b.copy()
         elif self.backend == "cholmod":
-            rhs = _cvxopt.matrix(np.asfortranarray(b.reshape(self.n, -1)))
-            _cholmod.solve(self._F, rhs)
+            cvx, chm, _ = _cvx()
+            rhs = cvx.matrix(np.asfortranarray(b.reshape(self.n, -1)))
+            chm.solve(self._F, rhs)
             x = np.array(rhs).reshape(b.shape)
         elif self.backend == "splu":
             x = self._lu.solve(b)
