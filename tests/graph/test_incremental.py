@@ -195,11 +195,12 @@ def _random_candidates(g, rng, count):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_candidates_equal_rebuilt_graphs(seed):
+@pytest.mark.parametrize("backend", [None, pytest.param("cholmod", marks=needs_cholmod)])
+def test_candidates_equal_rebuilt_graphs(seed, backend):
     rng = np.random.default_rng(seed)
     g = random_connected(int(rng.integers(30, 200)), int(rng.integers(5, 60)), rng)
     cands = _random_candidates(g, rng, 15)
-    got = evaluate_candidates(g, cands)
+    got = evaluate_candidates(g, cands, backend=backend)  # cholmod: the touched block from whitened vectors
     for c, u in zip(cands, got, strict=True):
         n = g.n_nodes + c.n_new
         expected = math.exp((math.log(n) + _rebuilt_log_t(g, c)) / n)
