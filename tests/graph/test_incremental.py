@@ -34,9 +34,11 @@ def _grow(tracker, rng, steps, n_existing):
 
 
 @pytest.mark.parametrize("refactor_every,max_active", [(256, 160), (7, 5), (1000, 4)])
-def test_tracker_matches_dense_recompute(refactor_every, max_active):
+@pytest.mark.parametrize("backend", [None, pytest.param("cholmod", marks=pytest.mark.skipif(
+    "cholmod" not in available_backends(), reason="CHOLMOD needs the cvxopt wheel"))])
+def test_tracker_matches_dense_recompute(refactor_every, max_active, backend):
     rng = np.random.default_rng(refactor_every)
-    t = SpanningTreeTracker(refactor_every=refactor_every, max_active=max_active)
+    t = SpanningTreeTracker(refactor_every=refactor_every, max_active=max_active, backend=backend)
     edges = []
     for _ in range(20):
         edges += _grow(t, rng, 10, t.n_nodes)
@@ -46,6 +48,26 @@ def test_tracker_matches_dense_recompute(refactor_every, max_active):
     assert t.full_log_t() == pytest.approx(t.log_t, rel=1e-9)
     if refactor_every == 7:
         assert t.refactorizations > 5
+
+
+@pytest.mark.parametrize("backend", ["qdldl", pytest.param("cholmod", marks=pytest.mark.skipif(
+    "cholmod" not in available_backends(), reason="CHOLMOD needs the cvxopt wheel"))])
+def test_tracker_active_set_grows_past_its_first_capacity(backend):
+    # leaves hung from many old nodes without a refactorisation: the active set's old part
+    # outgrows max_active + 2 (its buffers grow); an edge then refactorises
+    rng = np.random.default_rng(9)
+    g = random_connected(60, 30, rng)
+    t = SpanningTreeTracker.from_graph(g, refactor_every=1000, max_active=4, backend=backend)
+    edges = list(zip(g.edge_i.tolist(), g.edge_j.tolist(), g.weights.tolist(), strict=True))
+    for parent in rng.choice(np.arange(1, 60), size=25, replace=False).tolist():
+        w = float(rng.uniform(0.5, 50.0))
+        edges.append((parent, t.add_node(parent, w), w))
+    assert len(t._old) == 25 and t.refactorizations == 1
+    ei, ej, w = (np.array(x) for x in zip(*edges, strict=True))
+    assert t.log_t == pytest.approx(dense_log_t(t.n_nodes, ei, ej, w), rel=1e-10)
+    t.add_edge(61, 70, 3.0)  # past max_active: refactorises
+    assert t.refactorizations == 2
+    assert t.log_t == pytest.approx(dense_log_t(t.n_nodes, np.r_[ei, 61], np.r_[ej, 70], np.r_[w, 3.0]), rel=1e-10)
 
 
 def test_tracker_from_graph_then_grow():
