@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,lint,bags]'
+	$(PY) -m pip install --quiet -e '.[test,lint,bags,ray,sparse]'
 	touch $(STAMP)
 
 # ROS 2 (`make ros2`): Jazzy's rclpy and message wheels with slamstop in their own venv; they
@@ -41,11 +41,13 @@ fuzz: $(STAMP)   # long property-based campaign over every reader (docs/reliabil
 	SLAMSTOP_HYPOTHESIS=fuzz SLAMSTOP_FUZZ_EXAMPLES=$${N:-100000} $(PY) -m pytest -q tests/io/test_fuzz.py \
 		-p no:cacheprovider --hypothesis-show-statistics
 
-bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~25 min)
+bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~27 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
+	$(PY) benchmarks/bench_worlds.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
+	$(PY) benchmarks/bench_sweep.py --write docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) $(VENV_ROS2) .pytest_cache .mypy_cache .ruff_cache .hypothesis

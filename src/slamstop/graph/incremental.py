@@ -18,13 +18,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import GraphError
 from .criteria import log_d_optimality
 from .posegraph import PoseGraph, _Growable
 from .reduce import contract_low_degree
 from .spanning import log_graph_d_optimality, log_t_from_edges
-from .sparse import Cholesky, check_connected, reduced_laplacian
+from .sparse import Cholesky, amd_ordering, check_connected, default_backend, reduced_laplacian
 
 __all__ = ["SpanningTreeTracker", "Candidate", "evaluate_candidates", "log_t_candidates"]
 
@@ -46,8 +47,11 @@ class SpanningTreeTracker:
     ``add_edge(i, j, w)`` adds an edge between existing nodes (``+ log1p(w·R_ij)``, R_ij from a
     cached sparse factor and a small dense matrix over the nodes touched since). Every
     ``refactor_every`` new nodes, or when the touched set grows past ``max_active``, the
-    factor is rebuilt from scratch. Weights may be given as numbers (γ) or 3x3 information
-    matrices.
+    factor is rebuilt from all edges. When that factor is CHOLMOD's (large well-connected
+    graphs, see :func:`~slamstop.graph.sparse.default_backend`) its fill-reducing ordering is
+    reused: computed by AMD once, extended by the nodes added since (eliminated last), and
+    recomputed once more than ``reorder_after`` nodes were appended to it. Weights may be
+    given as numbers (γ) or 3x3 information matrices.
 
     >>> t = SpanningTreeTracker()
     >>> t.add_node(0, 2.0)
@@ -56,12 +60,20 @@ class SpanningTreeTracker:
     2.0
     """
 
-    def __init__(self, *, refactor_every: int = 256, max_active: int = 80, backend: str | None = None):
-        if refactor_every < 1 or max_active < 2:
-            raise GraphError("refactor_every must be >= 1 and max_active >= 2")
+    def __init__(
+        self, *, refactor_every: int = 256, max_active: int = 80, backend: str | None = None, reorder_after: int = 64
+    ):
+        if refactor_every < 1 or max_active < 2 or reorder_after < 0:
+            raise GraphError("refactor_every must be >= 1, max_active >= 2 and reorder_after >= 0")
         self.refactor_every = refactor_every
         self.max_active = max_active
         self.backend = backend
+        self.reorder_after = reorder_after
+        #: fill-reducing ordering of the reduced Laplacian (CHOLMOD refactorisations), and how
+        #: many AMD orderings were computed
+        self._ordering: np.ndarray | None = None
+        self._ordered = 0
+        self.orderings = 0
         self._ei = _Growable((), np.int64)
         self._ej = _Growable((), np.int64)
         self._w = _Growable((), float)
@@ -161,7 +173,10 @@ class SpanningTreeTracker:
         ei, ej, w = self._ei.view, self._ej.view, self._w.view
         if self._n > 1:
             check_connected(self._n, ei, ej)
-            factor = Cholesky(reduced_laplacian(self._n, ei, ej, w), backend=self.backend)
+            lap = reduced_laplacian(self._n, ei, ej, w)
+            backend = self.backend or default_backend(lap.shape[0], lap.nnz)
+            ordering = self._extended_ordering(lap) if backend == "cholmod" else None
+            factor = Cholesky(lap, backend=backend, ordering=ordering)
             self.log_t = factor.logdet
         else:
             factor = None
@@ -176,6 +191,19 @@ class SpanningTreeTracker:
         return log_t_from_edges(self._n, self._ei.view, self._ej.view, np.log(self._w.view), backend=self.backend)
 
     # --- internals -------------------------------------------------------------------------
+    def _extended_ordering(self, lap: sp.csc_matrix) -> np.ndarray:
+        """The cached ordering extended by the rows added since (last), or a fresh AMD one."""
+        m = lap.shape[0]
+        p = self._ordering
+        if p is None or m - self._ordered > self.reorder_after:
+            p = amd_ordering(lap)
+            self._ordered = m  # the order of the matrix this ordering was computed for
+            self.orderings += 1
+        elif m > len(p):
+            p = np.concatenate([p, np.arange(len(p), m, dtype=np.int64)])
+        self._ordering = p
+        return p
+
     def _check_node(self, v: int) -> None:
         if not (0 <= int(v) < self._n):
             raise GraphError(f"node {v} does not exist (tracker has {self._n} nodes)")
@@ -185,7 +213,10 @@ class SpanningTreeTracker:
         self._factor = factor
         self._active: list[int] = []  # node ids of the active set, in order
         self._pos: dict[int, int] = {}  # node id -> index in the active set
-        self._old_cols: dict[int, np.ndarray] = {}  # old node -> its column of L0^-1
+        self._old_cols: dict[int, np.ndarray] = {}  # old node -> its column of L0^-1 (QDLDL, SuperLU)
+        self._old: list[int] = []  # the old nodes of the active set, in the order they joined it
+        self._y: np.ndarray | None = None  # their whitened unit vectors L^-1 P e_u (CHOLMOD), by row
+        self._x_oo = np.zeros((self.max_active + 2, self.max_active + 2))  # L0^-1 among them
         cap = self.max_active + 2
         self._minv = np.zeros((cap, cap))
         self._delta = np.zeros((cap, cap))  # Laplacian of post-factor edges over the active set
@@ -218,15 +249,35 @@ class SpanningTreeTracker:
         if k is not None:
             return k
         assert self._factor is not None and v < self._n_old
+        q = len(self._old)  # v's index among the old active nodes
+        if q >= self._x_oo.shape[0]:
+            grown = np.zeros((2 * q, 2 * q))
+            grown[:q, :q] = self._x_oo[:q, :q]
+            self._x_oo = grown
         e = np.zeros(self._n_old - 1)
         e[v - 1] = 1.0
-        self._old_cols[v] = self._factor.solve(e)
+        if self._factor.can_whiten:  # X[u, v] = y_u . y_v with y = L^-1 P e (half a solve)
+            y = self._factor.whiten(e)
+            if self._y is None or q >= self._y.shape[0]:
+                grown = np.empty((max(2 * q, self.max_active + 2), self._n_old - 1))
+                if self._y is not None:
+                    grown[:q] = self._y[:q]
+                self._y = grown
+            self._y[q] = y
+            col = self._y[: q + 1] @ y
+            self._x_oo[q, : q + 1] = col
+            self._x_oo[: q + 1, q] = col
+        else:  # X[., v] = L0^-1 e_v, and X[v, u] from the columns cached before
+            x = self._factor.solve(e)
+            self._old_cols[v] = x
+            rows = np.array([*self._old, v]) - 1
+            self._x_oo[q, : q + 1] = x[rows]
+            self._x_oo[:q, q] = [self._old_cols[u][v - 1] for u in self._old]
+        self._old.append(v)
         k = self._grow_active(v)
         # rebuild M^-1 over the active set: M = inv(X_oo) (padded) + Delta
-        old = [u for u in self._active if u < self._n_old]
-        oi = np.array([self._pos[u] for u in old])
-        rows = np.array(old) - 1
-        x_oo = np.array([self._old_cols[u][rows] for u in old])
+        oi = np.array([self._pos[u] for u in self._old])
+        x_oo = self._x_oo[: q + 1, : q + 1]
         m = self._delta[: k + 1, : k + 1].copy()
         m[np.ix_(oi, oi)] += np.linalg.inv(0.5 * (x_oo + x_oo.T))
         self._minv[: k + 1, : k + 1] = np.linalg.inv(m)
@@ -301,12 +352,11 @@ def log_t_candidates(
         log_t = offset + factor.logdet
     else:
         factor, log_t = None, offset
-    cols: dict[int, np.ndarray] = {}
-    for v in touched:  # column of the core's L^-1 for each touched node
+    block = np.zeros((0, 0))
+    pos = {v: k for k, v in enumerate(touched)}
+    if touched:  # the core's L^-1 among the touched nodes, one batched solve
         assert factor is not None  # touched nodes are kept, so the core has node 0 and them
-        e = np.zeros(n_core - 1)
-        e[core_id[v] - 1] = 1.0
-        cols[v] = factor.solve(e)
+        block = factor.inverse_block(core_id[np.array(touched)] - 1)
 
     out = np.empty(len(candidates))
     for idx, c in enumerate(candidates):
@@ -317,8 +367,8 @@ def log_t_candidates(
         m = np.zeros((size, size))
         log_x = 0.0
         if n_t:
-            rows = core_id[np.array(olds)] - 1
-            x = np.array([cols[v][rows] for v in olds])
+            at = np.array([pos[v] for v in olds])
+            x = block[np.ix_(at, at)].T  # x[a, b] = (L^-1 e_olds[a])[olds[b]]
             x = 0.5 * (x + x.T)
             cx = np.linalg.cholesky(x)
             log_x = 2.0 * float(np.log(np.diag(cx)).sum())
