@@ -33,5 +33,29 @@ bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmar
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 
+# ROS 1 (Noetic-era rospy from Debian bookworm) for `slamstop ros1 monitor` (docs/ros.md): installs
+# the Debian packages when root and missing, then .venv-ros1, a --system-site-packages venv of
+# /usr/bin/python3 (the interpreter Debian's rospy is built for) with slamstop in it. ROS 2's
+# rclpy wheels never go in here (they live in .venv-ros2 only).
+ROS1_VENV  := .venv-ros1
+ROS1_STAMP := $(ROS1_VENV)/.installed
+ROS1_DEBS  := ros-core python3-rospy python3-sensor-msgs python3-nav-msgs python3-std-msgs \
+              python3-geometry-msgs python3-tf2-msgs python3-actionlib-msgs python3-venv
+ROS1_CHECK := import rospy, std_msgs.msg, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg, tf2_msgs.msg, actionlib_msgs.msg, rosgraph_msgs.msg
+
+.PHONY: ros1
+ros1: $(ROS1_STAMP)
+
+$(ROS1_STAMP): pyproject.toml
+	@if command -v roscore >/dev/null && /usr/bin/python3 -c '$(ROS1_CHECK)' 2>/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ]; then \
+		echo "installing ROS 1 from Debian: $(ROS1_DEBS)"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(ROS1_DEBS); \
+	else echo "ROS 1 is missing; as root: apt-get install --no-install-recommends $(ROS1_DEBS)" >&2; exit 1; fi
+	test -x $(ROS1_VENV)/bin/python || /usr/bin/python3 -m venv --system-site-packages $(ROS1_VENV)
+	$(ROS1_VENV)/bin/python -m pip install --quiet -e .
+	$(ROS1_VENV)/bin/python -c '$(ROS1_CHECK); import slamstop'
+	touch $(ROS1_STAMP)
+
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
