@@ -511,9 +511,29 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_ros1(sub: Subparsers) -> None:
+    p = sub.add_parser("ros1", help="ROS 1 (rospy) nodes: `slamstop ros1 monitor` tells an exploring robot "
+                       "when to stop",
+                       description="ROS 1 nodes (docs/ros.md); they need ROS 1's rospy (`make ros1`, .venv-ros1).")
+    what = p.add_subparsers(dest="ros1_command", required=True)
+    # the node's own flags are parsed by slamstop.ros.ros1 (loaded only when the node runs): every
+    # word after `monitor` goes there, ROS remappings (scan:=/base_scan, _stop:=...) included
+    m = what.add_parser("monitor", add_help=False, prefix_chars="\x00",
+                        help="the live stopping monitor node (`slamstop ros1 monitor --help` for its options)")
+    m.add_argument("node_args", nargs="*")
+    m.set_defaults(func=_run_ros1_monitor)
+
+
+def _run_ros1_monitor(args: argparse.Namespace) -> int:
+    from .ros.ros1 import main
+
+    return main(args.node_args)
+
+
 _COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
     _add_study, _add_config, _add_export,
+    _add_ros1,
 ]
 
 

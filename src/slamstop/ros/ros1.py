@@ -1,0 +1,366 @@
+"""The ROS 1 node: ``slamstop ros1 monitor`` (rospy; docs/ros.md).
+
+A thin adapter around :class:`slamstop.ros.common.MonitorLogic`: it converts the messages
+(``sensor_msgs/LaserScan`` on ``scan``, ``nav_msgs/Odometry`` on ``odom``, optionally
+``geometry_msgs/PoseStamped`` goals and the ``actionlib_msgs/GoalStatusArray`` of
+``move_base/status``), reads the options from private ``~`` parameters (over the command-line
+flags), and publishes what the logic hands it: ``slamstop/status`` (``std_msgs/String`` JSON,
+one per step), at the stop the latched ``slamstop/stop`` (``std_msgs/Bool`` True) and
+``explore/resume`` (``std_msgs/Bool`` False), and, with ``~cancel_move_base``, a cancel-all
+``actionlib_msgs/GoalID`` on ``move_base/cancel``.
+
+rospy follows ``/use_sim_time`` and ``/clock`` by itself; message stamps (the header stamps)
+drive the SLAM, and the no-scan watchdog runs on the wall clock in the main thread, so a paused
+or restarted bag (``/clock`` going back) neither blocks nor kills the node. rospy calls each
+subscription's callback in its own thread; one lock serialises them around the logic.
+
+rospy is ROS 1's (Debian's ``python3-rospy`` under ``/usr/bin/python3``, ``make ros1``'s
+``.venv-ros1``, or a ROS install's); ROS 2's ``std_msgs`` in the same interpreter is refused.
+Nothing in the project imports this module (the CLI loads it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError, SlamstopError
+from ..io.bags import yaw_of_quaternion
+from .common import (
+    PARAMETERS,
+    MonitorLogic,
+    MonitorOptions,
+    Sinks,
+    add_monitor_arguments,
+    options_from_args,
+    status_json,
+)
+
+__all__ = ["Ros1Options", "ROS1_PARAMETERS", "add_arguments", "parse_args", "main", "run_monitor", "import_rospy",
+           "static_mount", "Ros1Monitor"]
+
+#: terminal states of an actionlib goal (PREEMPTED, SUCCEEDED, ABORTED, REJECTED, RECALLED):
+#: a goal in one of them ends a step under the goal rule
+_GOAL_DONE = {2, 3, 4, 5, 8}
+
+#: the wall-clock period of the watchdog (MonitorLogic.on_timer)
+TIMER_PERIOD_S = 0.5
+
+
+@dataclass(frozen=True)
+class Ros1Options:
+    """The ROS 1 node's own settings (beside :class:`~slamstop.ros.common.MonitorOptions`).
+
+    Args:
+        cancel_move_base: at the stop, also cancel every move_base goal (ROS 1's explore_lite
+            has no resume topic).
+        cancel_topic: where (``actionlib_msgs/GoalID``; empty id and zero stamp: cancel all).
+        goal_status_topic: under the goal step rule, a goal reaching a terminal state on this
+            ``actionlib_msgs/GoalStatusArray`` topic ends a step too (``None``: off).
+        scan_queue: rospy's subscriber queue for scans (older ones dropped when the node lags).
+    """
+
+    cancel_move_base: bool = False
+    cancel_topic: str = "move_base/cancel"
+    goal_status_topic: str | None = "move_base/status"
+    scan_queue: int = 1000
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.cancel_move_base, bool):
+            raise ConfigError(f"cancel_move_base must be true or false, got {self.cancel_move_base!r}")
+        if not (isinstance(self.cancel_topic, str) and self.cancel_topic.strip()):
+            raise ConfigError(f"cancel_topic must be a topic name, got {self.cancel_topic!r}")
+        if self.goal_status_topic is not None and not isinstance(self.goal_status_topic, str):
+            raise ConfigError(f"goal_status_topic must be a topic name, got {self.goal_status_topic!r}")
+        q = self.scan_queue
+        if isinstance(q, bool) or not isinstance(q, int) or q < 1:
+            raise ConfigError(f"scan_queue must be an integer >= 1, got {q!r}")
+
+    @classmethod
+    def from_values(cls, values: dict[str, Any]) -> Ros1Options:
+        """From plain values (ROS parameters; ``""`` as ``None`` for ``goal_status_topic``)."""
+        v = dict(values)
+        if v.get("goal_status_topic") == "":
+            v["goal_status_topic"] = None
+        return cls(**v)
+
+
+#: the ROS 1 node's own parameters: name -> help (the others are :data:`common.PARAMETERS`)
+ROS1_PARAMETERS: dict[str, str] = {
+    "cancel_move_base": "at the stop, also cancel all move_base goals (default false)",
+    "cancel_topic": "the actionlib_msgs/GoalID cancel topic (default move_base/cancel)",
+    "goal_status_topic": "goal rule: a goal finishing here ends a step ('' off; default move_base/status)",
+    "scan_queue": "rospy's scan subscriber queue (default 1000)",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of ``slamstop ros1 monitor``: the common ones, the ROS 1 ones, and ROS 1
+    remapping arguments (``scan:=/base_scan``, ``_stop:=...``, ``__name:=...``)."""
+    add_monitor_arguments(p)
+    p.add_argument("--cancel-move-base", dest="cancel_move_base", action="store_true", default=None,
+                   help=ROS1_PARAMETERS["cancel_move_base"])
+    p.add_argument("--cancel-topic", dest="cancel_topic", default=None, metavar="TOPIC",
+                   help=ROS1_PARAMETERS["cancel_topic"])
+    p.add_argument("--goal-status-topic", dest="goal_status_topic", default=None, metavar="TOPIC",
+                   help=ROS1_PARAMETERS["goal_status_topic"])
+    p.add_argument("--scan-queue", dest="scan_queue", type=int, default=None, metavar="N",
+                   help=ROS1_PARAMETERS["scan_queue"])
+    p.add_argument("remaps", nargs="*", metavar="NAME:=VALUE",
+                   help="ROS 1 remappings and private parameters, as for rosrun: scan:=/base_scan "
+                   "_cancel_move_base:=true (anywhere on the line)")
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """The command line after ``slamstop ros1 monitor``: the flags, and the ``NAME:=VALUE``
+    words (remappings, private parameters, roslaunch's ``__name:=``/``__log:=``) wherever they are."""
+    p = argparse.ArgumentParser(prog="slamstop ros1 monitor",
+                                description="Shadow graph SLAM on the robot's scan + odom; publishes slamstop/status "
+                                "per step and, when the stop criterion fires, slamstop/stop True (latched), "
+                                "explore/resume False and optionally cancels move_base goals (docs/ros.md). "
+                                "Private ~parameters of the same names override the flags.")
+    add_arguments(p)
+    remaps = [a for a in argv if ":=" in a and not a.startswith("-")]
+    args = p.parse_args([a for a in argv if a not in remaps])
+    args.remaps = remaps
+    return args
+
+
+# ---------------------------------------------------------------------------- rospy
+def import_rospy() -> SimpleNamespace:
+    """rospy and the message classes, or a one-line SlamstopError saying how to get them."""
+    try:
+        import rospy
+        from actionlib_msgs.msg import GoalID, GoalStatusArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from rospy.numpy_msg import numpy_msg
+        from sensor_msgs.msg import LaserScan
+        from std_msgs.msg import Bool, String
+        from tf2_msgs.msg import TFMessage
+    except ImportError as exc:
+        raise SlamstopError(f"ROS 1 is not importable here ({exc}): run `make ros1` and use .venv-ros1/bin/slamstop "
+                            "(or /usr/bin/python3 with Debian's python3-rospy, or source a ROS 1 setup.bash)") from None
+    if not hasattr(String, "_md5sum"):  # ROS 2's std_msgs (rclpy wheels) shadows ROS 1's
+        import std_msgs
+
+        raise SlamstopError(f"std_msgs here is ROS 2's ({std_msgs.__file__}), not ROS 1's: run the ROS 1 node from "
+                            ".venv-ros1 or /usr/bin/python3, never from the ROS 2 venv")
+    return SimpleNamespace(rospy=rospy, LaserScan=numpy_msg(LaserScan), Odometry=Odometry, PoseStamped=PoseStamped,
+                           GoalID=GoalID, GoalStatusArray=GoalStatusArray, Bool=Bool, String=String,
+                           TFMessage=TFMessage)
+
+
+def _seconds(stamp: Any) -> float:
+    """A rospy Time as seconds (``secs + nsecs * 1e-9``, as the bag tests convert stamps)."""
+    return int(stamp.secs) + int(stamp.nsecs) * 1e-9
+
+
+def _frame(name: str) -> str:
+    return str(name).lstrip("/")
+
+
+def _rotation(q: tuple[float, float, float, float]) -> np.ndarray:
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(n) and n > 1e-9):
+        raise ValueError(f"not a rotation quaternion: {q}")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def static_mount(links: dict[str, tuple[str, np.ndarray]], base: str,
+                 laser: str) -> tuple[tuple[float, float, float], bool] | None:
+    """The laser's planar pose ``(x, y, yaw)`` in ``base`` from static tf links (``child ->
+    (parent, 4x4)``), composed in 3-D along the chain from ``laser`` up to ``base``, and whether
+    the laser is upside down (its z axis points down); ``None`` when no chain joins them."""
+    m = np.eye(4)
+    frame, seen = laser, set()
+    while frame != base:
+        if frame not in links or frame in seen:
+            return None
+        seen.add(frame)
+        parent, t = links[frame]
+        m = t @ m
+        frame = parent
+    return (float(m[0, 3]), float(m[1, 3]), math.atan2(m[1, 0], m[0, 0])), bool(m[2, 2] < 0)
+
+
+class Ros1Monitor:
+    """The node's subscriptions and publishers around one :class:`MonitorLogic`.
+
+    Made after ``rospy.init_node``; :meth:`spin` runs the wall-clock watchdog until shutdown.
+    """
+
+    def __init__(self, options: MonitorOptions, ros1: Ros1Options, ros: SimpleNamespace) -> None:
+        self.options, self.ros1, self.ros = options, ros1, ros
+        rospy = ros.rospy
+        self.lock = threading.Lock()
+        self.n_status = 0
+        self.pub_status = rospy.Publisher(options.status_topic, ros.String, queue_size=100)
+        self.pub_stop = rospy.Publisher(options.stop_topic, ros.Bool, queue_size=1, latch=True)
+        self.pub_resume = rospy.Publisher(options.resume_topic, ros.Bool, queue_size=1, latch=True)
+        self.pub_cancel = (rospy.Publisher(ros1.cancel_topic, ros.GoalID, queue_size=1)
+                           if ros1.cancel_move_base else None)
+        log: dict[str, Callable[[str], None]] = {"info": rospy.loginfo, "warn": rospy.logwarn,
+                                                 "error": rospy.logerr}
+        self.logic = MonitorLogic(options, Sinks(status=self._status, stop=self._stop, resume=self._resume,
+                                                 log=lambda level, text: log.get(level, rospy.logwarn)(text)))
+        self.static_links: dict[str, tuple[str, np.ndarray]] = {}
+        self.odom_frame: str | None = None  # the odometry's child_frame_id
+        self._mount_tried = False
+        self.subs = [
+            rospy.Subscriber(options.scan_topic, ros.LaserScan, self._on_scan, queue_size=ros1.scan_queue,
+                             buff_size=1 << 24),
+            rospy.Subscriber(options.odom_topic, ros.Odometry, self._on_odom, queue_size=1000),
+        ]
+        if options.laser_mount is None:
+            self.subs.append(rospy.Subscriber("/tf_static", ros.TFMessage, self._on_tf_static, queue_size=10))
+        if options.step_goal_topic is not None:
+            self.subs.append(rospy.Subscriber(options.step_goal_topic, ros.PoseStamped, self._on_goal, queue_size=10))
+            if ros1.goal_status_topic is not None:
+                self._goal_states: dict[str, int] = {}
+                self.subs.append(rospy.Subscriber(ros1.goal_status_topic, ros.GoalStatusArray, self._on_goal_status,
+                                                  queue_size=10))
+
+    # ------------------------------------------------------------------ output (called under the lock)
+    def _status(self, status: dict[str, Any]) -> None:
+        self.pub_status.publish(self.ros.String(data=status_json(status)))
+        self.n_status += 1
+
+    def _stop(self, stopped: bool, info: dict[str, Any]) -> None:
+        self.pub_stop.publish(self.ros.Bool(data=stopped))
+        if stopped and self.pub_cancel is not None:
+            if self.pub_cancel.get_num_connections() == 0:
+                self.ros.rospy.logwarn(f"cancelling move_base goals on {self.pub_cancel.resolved_name}: "
+                                       "no subscriber (is move_base running?)")
+            self.pub_cancel.publish(self.ros.GoalID())  # empty id, zero stamp: cancel every goal
+
+    def _resume(self) -> None:
+        self.pub_resume.publish(self.ros.Bool(data=False))
+
+    # ------------------------------------------------------------------ input (rospy threads)
+    def _on_scan(self, msg: Any) -> None:
+        with self.lock:
+            if self.logic.core is None:
+                self._resolve_mount(_frame(msg.header.frame_id))
+            self.logic.on_scan(_seconds(msg.header.stamp), msg.angle_min, msg.angle_increment, msg.ranges,
+                               msg.range_min, msg.range_max, msg.angle_max)
+
+    def _on_odom(self, msg: Any) -> None:
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+        # not a rotation (e.g. all zero): a NaN yaw, refused (and counted) by the logic
+        yaw = yaw_of_quaternion(q.x, q.y, q.z, q.w) if math.isfinite(norm) and norm > 1e-6 else math.nan
+        with self.lock:
+            if self.odom_frame is None and msg.child_frame_id:
+                self.odom_frame = _frame(msg.child_frame_id)
+            self.logic.on_odometry(_seconds(msg.header.stamp), p.x, p.y, yaw)
+
+    def _on_goal(self, msg: Any) -> None:
+        stamp = _seconds(msg.header.stamp) or self.ros.rospy.get_time()
+        with self.lock:
+            self.logic.on_goal(stamp)
+
+    def _on_goal_status(self, msg: Any) -> None:
+        done = []
+        for s in msg.status_list:
+            key = f"{s.goal_id.id}"
+            before = self._goal_states.get(key)
+            self._goal_states[key] = int(s.status)
+            if int(s.status) in _GOAL_DONE and before is not None and before not in _GOAL_DONE:
+                done.append(s)
+        if len(self._goal_states) > 1000:  # forget old goals
+            self._goal_states = {f"{s.goal_id.id}": int(s.status) for s in msg.status_list}
+        if done:
+            with self.lock:
+                self.logic.on_goal(_seconds(msg.header.stamp) or self.ros.rospy.get_time(), reached=True)
+
+    def _on_tf_static(self, msg: Any) -> None:
+        with self.lock:
+            for tr in msg.transforms:
+                t, q = tr.transform.translation, tr.transform.rotation
+                try:
+                    m = np.eye(4)
+                    m[:3, :3] = _rotation((q.x, q.y, q.z, q.w))
+                    m[:3, 3] = (t.x, t.y, t.z)
+                except ValueError as exc:
+                    self.ros.rospy.logwarn(f"/tf_static {tr.header.frame_id} -> {tr.child_frame_id}: {exc}; ignored")
+                    continue
+                self.static_links[_frame(tr.child_frame_id)] = (_frame(tr.header.frame_id), m)
+
+    def _resolve_mount(self, scan_frame: str) -> None:
+        """Before a run's first scan: the mount from /tf_static (unless given), else the identity."""
+        if self.options.laser_mount is not None:
+            return
+        base = self.options.base_frame or self.odom_frame or "base_link"
+        laser = self.options.laser_frame or scan_frame
+        found = static_mount(self.static_links, base, laser)
+        if found is None:
+            if not self._mount_tried:
+                self.ros.rospy.logwarn(f"no /tf_static chain {base} -> {laser}: the laser is taken at the base "
+                                       "(set ~laser_mount [x, y, yaw] or ~base_frame / ~laser_frame)")
+            mount, mirrored = (0.0, 0.0, 0.0), False
+        else:
+            mount, mirrored = found
+            if not self._mount_tried:
+                self.ros.rospy.loginfo(f"laser mount {base} -> {laser} from /tf_static: {mount}"
+                                       + (" (upside down: mirrored)" if mirrored else ""))
+        self._mount_tried = True
+        self.logic.set_mount(mount, mirrored)
+
+    # ------------------------------------------------------------------ main loop
+    def spin(self) -> None:
+        """The wall-clock watchdog (no scans, no odometry, resume re-publishing) until shutdown.
+        Wall time, not ROS time: under /use_sim_time a paused /clock must still be reported."""
+        rospy = self.ros.rospy
+        while not rospy.is_shutdown():
+            with self.lock:
+                self.logic.on_timer(time.monotonic())
+            time.sleep(TIMER_PERIOD_S)
+
+
+def _private_parameters(rospy: Any, names: list[str]) -> dict[str, Any]:
+    return {name: rospy.get_param("~" + name) for name in names if rospy.has_param("~" + name)}
+
+
+def main(argv: list[str]) -> int:
+    """``slamstop ros1 monitor ARGS``: parse, start the node, spin until shutdown."""
+    return run_monitor(parse_args(argv))
+
+
+def run_monitor(args: argparse.Namespace) -> int:
+    """The node of :func:`parse_args`' arguments: check the flags, start, spin until shutdown."""
+    options_from_args(args)  # a bad flag (e.g. a criterion spec) is the one-line error, before ROS starts
+    flags = {k: getattr(args, k) for k in ROS1_PARAMETERS if getattr(args, k, None) is not None}
+    Ros1Options.from_values(flags)
+    ros = import_rospy()
+    rospy = ros.rospy
+    import rosgraph
+
+    if not rosgraph.is_master_online():
+        raise SlamstopError(f"no ROS master at {rosgraph.get_master_uri()} (start roscore, or set ROS_MASTER_URI)")
+    rospy.init_node("slamstop_monitor", argv=["slamstop", *args.remaps])
+    try:
+        options = options_from_args(args, _private_parameters(rospy, list(PARAMETERS)))
+        ros1 = Ros1Options.from_values({**flags, **_private_parameters(rospy, list(ROS1_PARAMETERS))})
+        node = Ros1Monitor(options, ros1, ros)
+    except SlamstopError as exc:
+        rospy.signal_shutdown(f"bad options: {exc}")
+        raise
+    sim = bool(rospy.get_param("/use_sim_time", False))
+    rospy.loginfo(f"slamstop monitor: stop {options.stop or '(none)'}, criteria {list(options.criteria)}, "
+                  f"step rule {options.rule().kind}, scans on {rospy.resolve_name(options.scan_topic)}, odometry on "
+                  f"{rospy.resolve_name(options.odom_topic)}" + (", sim time (/clock)" if sim else ""))
+    node.spin()
+    return 0

@@ -1,0 +1,227 @@
+"""One ROS 1 session for tests/ros/test_ros1_node.py, run by ROS 1's Python inside a private
+network namespace (``unshare -n``): brings ``lo`` up, starts its own roscore, plays a recorded
+scan/odometry sequence on ``/clock`` (sim time) faster than real time, runs
+``slamstop ros1 monitor`` and records what it publishes.
+
+    unshare -n .venv-ros1/bin/python _ros1_session.py SESSION.json
+
+``SESSION.json``: ``messages`` (an ``.npz`` from the test: ``scan_ns``, ``ranges``, the scan
+geometry, ``odom_ns``, ``odom_pose`` (x, y, z, qx, qy, qz, qw)), ``tf_static``, ``node_args`` (the monitor's command
+line after ``monitor``), ``rate`` (playback speed), ``inject`` (bad messages to send, see
+:func:`_bad_messages`), ``bad_starts`` (command lines the node must refuse, run afterwards on
+the same master), ``out`` (the JSON result), ``log_dir``. Only the PIDs this script
+starts are signalled; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _wait(cond: Any, timeout: float, what: str, step: float = 0.05) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(step)
+
+
+def _stop(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
+    """SIGINT, then SIGKILL after ``timeout``: the process this script started, nothing else."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout)
+    return proc.returncode
+
+
+def _bad_messages(rospy: Any, LaserScan: Any, Odometry: Any, t: float) -> list[tuple[str, Any]]:
+    """Messages that must not kill the node (each dropped): a scan of another beam count, an
+    odometry with a zero quaternion, an odometry stamped 50 s back."""
+    stamp = rospy.Time.from_sec(t)
+    short = LaserScan()
+    short.header.stamp, short.header.frame_id = stamp, "laser"
+    short.angle_min, short.angle_max, short.angle_increment = -1.0, 1.0, 0.5
+    short.range_min, short.range_max, short.ranges = 0.0, 5.0, [1.0] * 5
+    bad_q = Odometry()
+    bad_q.header.stamp, bad_q.child_frame_id = stamp, "base_link"
+    bad_q.pose.pose.orientation.w = 0.0
+    back = Odometry()
+    back.header.stamp, back.child_frame_id = rospy.Time.from_sec(t - 50.0), "base_link"
+    back.pose.pose.orientation.w = 1.0
+    return [("scan", short), ("odom", bad_q), ("odom", back)]
+
+
+def main(session_file: str) -> int:
+    cfg = json.loads(Path(session_file).read_text())
+    log_dir = Path(cfg["log_dir"])
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, ROS_MASTER_URI="http://127.0.0.1:11311", ROS_IP="127.0.0.1",
+               ROS_HOME=str(log_dir / "ros_home"), ROS_LOG_DIR=str(log_dir / "ros_log"), PYTHONUNBUFFERED="1")
+    env.pop("ROS_HOSTNAME", None)
+    os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_LOG_DIR")})
+    subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    result: dict[str, Any] = {"received": [], "info": {}}
+    try:
+        with open(log_dir / "roscore.log", "wb") as f:
+            procs["roscore"] = subprocess.Popen(["roscore", "-p", "11311"], stdout=f, stderr=subprocess.STDOUT, env=env)
+        import rosgraph
+
+        _wait(rosgraph.is_master_online, 20, "roscore")
+        result["received"], result["info"] = _play(cfg, env, procs, log_dir)
+    except Exception as exc:
+        result["error"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        if "node" in procs:  # the node first, while its master is up
+            result.setdefault("exit", {})["node"] = _stop(procs.pop("node"))
+    try:  # nodes that must refuse to start, on the same master
+        if "roscore" in procs and "error" not in result:
+            result["bad_starts"] = [_bad_start(args, env, log_dir / f"bad{i}.log", procs)
+                                    for i, args in enumerate(cfg.get("bad_starts", []))]
+    except Exception as exc:
+        result["error"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        for name in list(procs):
+            result.setdefault("exit", {})[name] = _stop(procs.pop(name))
+        Path(cfg["out"]).write_text(json.dumps(result))
+    return 0
+
+
+def _bad_start(args: list[str], env: dict[str, str], log: Path,
+               procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, Any]:
+    """Start the monitor with ``args``; it must exit by itself (bounded): its code and output."""
+    with open(log, "wb") as f:
+        procs["bad"] = subprocess.Popen([sys.executable, "-m", "slamstop", "ros1", "monitor", *args], stdout=f,
+                                        stderr=subprocess.STDOUT, env=env)
+        try:
+            code = procs["bad"].wait(30)
+        except subprocess.TimeoutExpired:
+            code = None
+        _stop(procs.pop("bad"))
+    return {"args": args, "exit": code, "output": log.read_text()}
+
+
+def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.Popen[bytes]],
+          log_dir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    import rospy
+    from actionlib_msgs.msg import GoalID
+    from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+    from std_msgs.msg import Bool, String
+    from tf2_msgs.msg import TFMessage
+
+    data = np.load(cfg["messages"])
+    rospy.init_node("slamstop_test_player", disable_signals=True)
+    rospy.set_param("/use_sim_time", True)  # after init: the player itself runs on the wall clock
+    received: list[dict[str, Any]] = []
+    lock = threading.Lock()
+    played = {"t": None}
+
+    def keep(topic: str) -> Any:
+        def cb(msg: Any) -> None:
+            value = msg.data if hasattr(msg, "data") else {"id": msg.id, "stamp": msg.stamp.to_sec()}
+            with lock:
+                received.append({"topic": topic, "data": value, "played": played["t"]})
+        return cb
+
+    subs = [rospy.Subscriber("/slamstop/status", String, keep("status"), queue_size=1000),
+            rospy.Subscriber("/slamstop/stop", Bool, keep("stop"), queue_size=10),
+            rospy.Subscriber("/explore/resume", Bool, keep("resume"), queue_size=10),
+            rospy.Subscriber("/move_base/cancel", GoalID, keep("cancel"), queue_size=10)]
+    pub_clock = rospy.Publisher("/clock", Clock, queue_size=10)
+    pub_scan = rospy.Publisher("/scan", LaserScan, queue_size=1000)
+    pub_odom = rospy.Publisher("/odom", Odometry, queue_size=1000)
+    pub_tf = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
+    links = []
+    for parent, child, x, y, yaw in cfg["tf_static"]:
+        tr = TransformStamped()
+        tr.header.frame_id, tr.child_frame_id = parent, child
+        tr.transform.translation.x, tr.transform.translation.y = x, y
+        tr.transform.rotation.z, tr.transform.rotation.w = np.sin(yaw / 2), np.cos(yaw / 2)
+        links.append(tr)
+    pub_tf.publish(TFMessage(transforms=links))
+    scan_ns, odom_ns = data["scan_ns"], data["odom_ns"]
+    t0_ns = int(min(scan_ns[0], odom_ns[0]))
+    pub_clock.publish(Clock(clock=rospy.Time(t0_ns // 10**9, t0_ns % 10**9)))
+
+    node_log = open(log_dir / "node.log", "wb")  # noqa: SIM115 (closed with the process)
+    node = subprocess.Popen([sys.executable, "-m", "slamstop", "ros1", "monitor", *cfg["node_args"]],
+                            stdout=node_log, stderr=subprocess.STDOUT, env=env)
+    procs["node"] = node
+    # connected both ways (the cancel publisher exists only with --cancel-move-base)
+    linked = [pub_scan, pub_odom, *subs[:3]] + ([subs[3]] if "--cancel-move-base" in cfg["node_args"] else [])
+    _wait(lambda: node.poll() is not None or all(x.get_num_connections() > 0 for x in linked), 30,
+          "the monitor's subscriptions and publishers")
+    if node.poll() is not None:
+        return received, {"node_alive": False}
+
+    # the messages in stamp order (odometry first at equal stamps), paced at `rate` x real time
+    events = [(int(t), 0, k) for k, t in enumerate(odom_ns)] + [(int(t), 1, k) for k, t in enumerate(scan_ns)]
+    events.sort()
+    inject_at = int(len(events) * cfg.get("inject_at", 0.3)) if cfg.get("inject") else -1
+    rate = float(cfg["rate"])
+    start = time.monotonic()
+    frame = str(data["frame"])
+    for i, (t_ns, kind, k) in enumerate(events):
+        due = start + (t_ns - t0_ns) * 1e-9 / rate
+        delay = due - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        stamp = rospy.Time(t_ns // 10**9, t_ns % 10**9)
+        pub_clock.publish(Clock(clock=stamp))
+        with lock:
+            played["t"] = t_ns * 1e-9
+        if kind == 0:
+            msg = Odometry()
+            msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, "odom", "base_link"
+            pos, q = msg.pose.pose.position, msg.pose.pose.orientation
+            pos.x, pos.y, pos.z, q.x, q.y, q.z, q.w = (float(v) for v in data["odom_pose"][k])
+            pub_odom.publish(msg)
+        else:
+            msg = LaserScan()
+            msg.header.stamp, msg.header.frame_id = stamp, frame
+            msg.angle_min, msg.angle_max, msg.angle_increment = (float(data["angle_min"]), float(data["angle_max"]),
+                                                                 float(data["angle_increment"]))
+            msg.range_min, msg.range_max = float(data["range_min"]), float(data["range_max"])
+            msg.ranges = data["ranges"][k].tolist()
+            pub_scan.publish(msg)
+        if i == inject_at:
+            for which, bad in _bad_messages(rospy, LaserScan, Odometry, t_ns * 1e-9):
+                (pub_scan if which == "scan" else pub_odom).publish(bad)
+    # until the statuses stop coming (the node works through its queue)
+    def count() -> int:
+        with lock:
+            return sum(r["topic"] == "status" for r in received)
+
+    last, quiet_since = -1, time.monotonic()
+    end = time.monotonic() + float(cfg.get("drain_s", 20))
+    while time.monotonic() < end:
+        n = count()
+        if n != last:
+            last, quiet_since = n, time.monotonic()
+        elif time.monotonic() - quiet_since > 1.5:
+            break
+        time.sleep(0.1)
+    with lock:
+        out = list(received)
+    return out, {"node_alive": node.poll() is None, "played_s": time.monotonic() - start}
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1]))

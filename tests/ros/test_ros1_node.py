@@ -1,0 +1,244 @@
+"""The ROS 1 node (``slamstop ros1 monitor``, rospy) against offline ``slamstop slam`` + ``replay``.
+
+The integration test runs a whole ROS 1 session (``_ros1_session.py``: its own roscore, a player
+on ``/clock``, the node) with ROS 1's Python inside a private network namespace. It skips with
+the reason when ROS 1 is not installed (``make ros1``), and fails instead when
+``SLAMSTOP_REQUIRE_ROS=1`` (CI).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamstop import cli
+from slamstop.ros.ros1 import static_mount
+
+ROOT = Path(__file__).resolve().parents[2]
+SESSION = Path(__file__).resolve().parent / "_ros1_session.py"
+ROS1_PYTHON = Path(os.environ.get("SLAMSTOP_ROS1_PYTHON", ROOT / ".venv-ros1" / "bin" / "python"))
+STOP = "gamma:threshold=2,window=3"
+STEP = 1.0  # m: the ring drive (44 m) has 44 steps; the paper's criterion fires in the middle
+
+
+def _ros1_missing() -> str | None:
+    """Why the ROS 1 session cannot run here (None: it can)."""
+    if not ROS1_PYTHON.exists():
+        return f"ROS 1 is not installed: no {ROS1_PYTHON} (run `make ros1`)"
+    if shutil.which("roscore") is None:
+        return "ROS 1 is not installed: no roscore on PATH (run `make ros1`)"
+    probe = subprocess.run([str(ROS1_PYTHON), "-c", "import rospy, rosgraph, slamstop"], capture_output=True,
+                           text=True, timeout=60)
+    if probe.returncode != 0:
+        return f"ROS 1's Python cannot import rospy and slamstop: {probe.stderr.strip().splitlines()[-1:]}"
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "unshare / ip (util-linux, iproute2) are missing"
+    if subprocess.run(["unshare", "-n", "true"], capture_output=True, timeout=10).returncode != 0:
+        return "cannot make a network namespace (unshare -n needs root)"
+    return None
+
+
+@pytest.fixture(scope="module")
+def ros1() -> Path:
+    why = _ros1_missing()
+    if why is not None:
+        if os.environ.get("SLAMSTOP_REQUIRE_ROS") == "1":
+            pytest.fail(f"SLAMSTOP_REQUIRE_ROS=1 but {why}")
+        pytest.skip(why)
+    return ROS1_PYTHON
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory) -> dict:
+    """The simulated ring drive as a bag, its messages as arrays for the player, and what the
+    offline pipeline says: ``slamstop slam BAG`` records and ``slamstop replay``'s trigger."""
+    pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
+    from _bagdata import MOUNT, make_bag
+    from rosbags.highlevel import AnyReader
+
+    d = tmp_path_factory.mktemp("ros1")
+    bag = make_bag(d / "drive.mcap")
+    scans, odom, geometry = [], [], {}
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/scan", "/odom")]
+        for conn, _t, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            ns = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+            if conn.topic == "/scan":
+                scans.append((ns, np.asarray(msg.ranges, dtype=np.float32)))
+                geometry = {k: getattr(msg, k) for k in ("angle_min", "angle_max", "angle_increment", "range_min",
+                                                          "range_max")} | {"frame": msg.header.frame_id}
+            else:
+                p, q = msg.pose.pose.position, msg.pose.pose.orientation
+                odom.append((ns, (p.x, p.y, p.z, q.x, q.y, q.z, q.w)))  # as recorded, bit for bit
+    np.savez(d / "messages.npz", scan_ns=np.array([s[0] for s in scans]), ranges=np.stack([s[1] for s in scans]),
+             odom_ns=np.array([o[0] for o in odom]), odom_pose=np.array([o[1] for o in odom]), **geometry)
+    out = d / "offline"
+    assert cli.main(["slam", str(bag), "--out", str(out), "--set", f"stopping.step_distance={STEP}"]) == 0
+    records = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
+    return {"dir": d, "bag": bag, "npz": d / "messages.npz", "records": records, "steps": out / "steps.jsonl",
+            "tf_static": [["base_link", "laser", *MOUNT]]}
+
+
+def _session(python: Path, drive: dict, name: str, node_args: list[str], **extra: object) -> dict:
+    d = drive["dir"] / name
+    d.mkdir()
+    cfg = {"messages": str(drive["npz"]), "node_args": node_args, "rate": 20.0, "out": str(d / "result.json"),
+           "log_dir": str(d / "logs"), "tf_static": drive["tf_static"], **extra}
+    (d / "session.json").write_text(json.dumps(cfg))
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    proc = subprocess.Popen(["unshare", "-n", str(python), str(SESSION), str(d / "session.json")], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        text, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # the session's own process group: what this test started
+        proc.communicate()
+        pytest.fail(f"the ROS 1 session did not finish in 60 s; logs in {d / 'logs'}")
+    node_log = d / "logs" / "node.log"
+    result = json.loads((d / "result.json").read_text())
+    result["node_log"] = node_log.read_text() if node_log.exists() else ""
+    assert proc.returncode == 0 and "error" not in result, (text, result.get("error"), result["node_log"][-3000:])
+    return result
+
+
+@pytest.fixture(scope="module")
+def played(ros1: Path, drive: dict) -> dict:
+    """One session: the drive played at 20x real time on /clock to the node (with move_base
+    cancelling on and bad messages among the good ones), then a node with a bad private
+    parameter on the same master."""
+    res = _session(ros1, drive, "session", ["--stop", STOP, "--step-distance", str(STEP), "--cancel-move-base",
+                                            "--scan-timeout-s", "30", "__name:=monitor_under_test"],
+                   inject=True, inject_at=0.3, bad_starts=[["_stop:=nonsense:x=1"]])
+    assert res["info"]["node_alive"], res["node_log"][-3000:]
+    statuses = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
+    return {**res, "statuses": statuses}
+
+
+def test_one_status_per_step_with_the_offline_records(played: dict, drive: dict) -> None:
+    """One status per step, no other event, each with the record offline computes."""
+    want, status = drive["records"], played["statuses"]
+    steps = [s for s in status if s["event"] == "step"]
+    assert len(steps) == len(status) == len(want)
+    assert [s["step"] for s in steps] == list(range(len(want)))
+    for s, w in zip(steps, want, strict=True):  # `slamstop slam BAG`'s records, floats to 1e-9
+        assert s["record"].keys() == w.keys()
+        for key, value in w.items():
+            if isinstance(value, float):
+                assert s["record"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), (s["step"], key)
+            else:
+                assert s["record"][key] == value, (s["step"], key)
+    assert "laser mount base_link -> laser from /tf_static: (0.1, 0.0, 0.0)" in played["node_log"]
+    assert "sim time (/clock)" in played["node_log"]
+
+
+def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: dict, capsys) -> None:
+    """slamstop/stop True (once, latched), explore/resume False and a cancel-all GoalID arrive
+    after step k's scan is played and before step k+1's, k the step where offline
+    ``slamstop replay`` of ``slamstop slam BAG``'s steps says the criterion fires."""
+    assert cli.main(["replay", str(drive["steps"]), "--json", "-c", STOP]) == 0
+    (trigger,) = json.loads(capsys.readouterr().out)
+    want, k = drive["records"], trigger["step"]
+    assert k is not None and 5 < k < len(want) - 5  # fires in the middle of the drive
+    steps = [s for s in played["statuses"] if s["event"] == "step"]
+    assert [s["stopped"] for s in steps] == [i >= k for i in range(len(want))]
+    stop_state = [c for c in steps[k]["criteria"] if c["stop"]]
+    assert stop_state and stop_state[0]["fired_now"] and stop_state[0]["step"] == k
+    t0 = min(np.load(drive["npz"])["scan_ns"]) * 1e-9
+    t_k, t_next = want[k]["time_s"], want[k + 1]["time_s"]
+    got = {topic: [r for r in played["received"] if r["topic"] == topic] for topic in ("stop", "resume", "cancel")}
+    assert [r["data"] for r in got["stop"]] == [True]
+    assert got["resume"] and all(r["data"] is False for r in got["resume"])
+    assert [r["data"] for r in got["cancel"]] == [{"id": "", "stamp": 0.0}]  # empty id, zero stamp: cancel all
+    for topic, msgs in got.items():
+        assert t_k - 1e-6 <= msgs[0]["played"] - t0 < t_next, (topic, msgs[0]["played"] - t0, t_k, t_next)
+
+
+def test_bad_messages_are_dropped_and_the_node_goes_on(played: dict) -> None:
+    """A scan of another beam count, an odometry with a zero quaternion and one 50 s back: each
+    dropped and counted; the node keeps running and exits cleanly on SIGINT."""
+    counts = played["statuses"][-1]["counts"]
+    dropped = {k: v for k, v in counts.items() if k.startswith("dropped_")}
+    assert dropped == {"dropped_scan": 1, "dropped_odometry": 1, "dropped_odometry_back": 1}, counts
+    assert "errors" not in counts and played["statuses"][-1]["resets"] == 0
+    # (no good scan was lost at 20x: the records equal the offline ones, every scan counts there)
+    assert played["exit"]["node"] == 0
+
+
+def test_bad_private_parameter_exits_at_start(played: dict) -> None:
+    """A bad criterion spec given as a private parameter: the one-line spec error, exit 2."""
+    (bad,) = played["bad_starts"]
+    assert bad["exit"] == 2, bad["output"]
+    errors = [line for line in bad["output"].splitlines() if "error" in line]
+    assert len(errors) == 1 and errors[0].startswith("slamstop ros1: error: bad criterion spec 'nonsense:x=1': "
+                                                     "unknown criterion 'nonsense'"), bad["output"]
+    assert "Traceback" not in bad["output"]
+
+
+def test_ros1_python_has_no_ros2(ros1: Path) -> None:
+    """ROS 1's interpreter sees ROS 1's messages and none of the ROS 2 wheels."""
+    code = ("import importlib.util as u, std_msgs.msg as m; "
+            "print(u.find_spec('rclpy') is None, hasattr(m.String, '_md5sum'))")
+    out = subprocess.run([str(ros1), "-c", code], capture_output=True, text=True, timeout=60, check=True).stdout
+    assert out.split() == ["True", "True"]
+
+
+# ---------------------------------------------------------------------------- without ROS
+def test_bad_flag_spec_is_one_line_without_ros(capsys) -> None:
+    """The flags are checked before rospy is touched: a bad spec is the one-line error, exit 2."""
+    assert cli.main(["ros1", "monitor", "--stop", "gamma:threshold=2,window=0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("slamstop ros1: error: ") and "window" in err
+
+
+def test_missing_rospy_is_one_line(capsys) -> None:
+    try:
+        import rospy  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("rospy is importable here")
+    assert cli.main(["ros1", "monitor"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "ROS 1 is not importable here" in err and "make ros1" in err
+
+
+def _tf(x: float, y: float, z: float, roll: float, yaw: float) -> np.ndarray:
+    cr, sr, cy, sy = math.cos(roll), math.sin(roll), math.cos(yaw), math.sin(yaw)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    m = np.eye(4)
+    m[:3, :3] = rz @ rx
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+def test_static_mount_composes_the_chain() -> None:
+    """base_footprint -> base_link -> laser: the planar composition of level links (SE(2) by
+    hand), an upside-down laser flagged, a broken or cyclic chain None."""
+    from slamstop.graph.se2 import compose
+
+    links = {"base_link": ("base_footprint", _tf(0.05, -0.02, 0.1, 0.0, 0.3)),
+             "laser": ("base_link", _tf(0.2, 0.1, 0.3, 0.0, -1.0))}
+    (x, y, yaw), mirrored = static_mount(links, "base_footprint", "laser")
+    want = compose(np.array([0.05, -0.02, 0.3]), np.array([0.2, 0.1, -1.0]))
+    assert (x, y, yaw) == pytest.approx(tuple(want), abs=1e-12) and not mirrored
+    assert static_mount(links, "base_link", "laser")[0] == pytest.approx((0.2, 0.1, -1.0), abs=1e-12)
+    flipped = {"laser": ("base_link", _tf(0.1, 0.0, 0.2, math.pi, 0.0))}
+    assert static_mount(flipped, "base_link", "laser")[1] is True
+    assert static_mount(links, "odom", "laser") is None
+    assert static_mount({"a": ("b", np.eye(4)), "b": ("a", np.eye(4))}, "base_link", "a") is None
+    assert static_mount({}, "laser", "laser") == ((0.0, 0.0, 0.0), False)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-q"]))
