@@ -6,11 +6,12 @@ scan/odometry sequence on ``/clock`` (sim time) faster than real time, runs
     unshare -n .venv-ros1/bin/python _ros1_session.py SESSION.json
 
 ``SESSION.json``: ``messages`` (an ``.npz`` from the test: ``scan_ns``, ``ranges``, the scan
-geometry, ``odom_ns``, ``odom_pose`` (x, y, z, qx, qy, qz, qw)), ``tf_static``, ``node_args`` (the monitor's command
-line after ``monitor``), ``rate`` (playback speed), ``inject`` (bad messages to send, see
-:func:`_bad_messages`), ``bad_starts`` (command lines the node must refuse, run afterwards on
-the same master), ``out`` (the JSON result), ``log_dir``. Only the PIDs this script
-starts are signalled; every wait is bounded.
+geometry, ``odom_ns``, ``odom_pose`` as x, y, z, qx, qy, qz, qw), ``tf_static`` (links
+``[parent, child, x, y, yaw]``), ``node_args`` (the monitor's command line after ``monitor``),
+``rate`` (playback speed), ``inject`` (bad messages to send, see :func:`_bad_messages`),
+``bad_starts`` (command lines the node must refuse, run afterwards on the same master),
+``settle_s`` (wait at least this long after the playback), ``out`` (the JSON result),
+``log_dir``. Only the PIDs this script starts are signalled; every wait is bounded.
 """
 
 from __future__ import annotations
@@ -120,7 +121,7 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
     import rospy
     from actionlib_msgs.msg import GoalID
     from geometry_msgs.msg import TransformStamped
-    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import OccupancyGrid, Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import LaserScan
     from std_msgs.msg import Bool, String
@@ -135,7 +136,14 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
 
     def keep(topic: str) -> Any:
         def cb(msg: Any) -> None:
-            value = msg.data if hasattr(msg, "data") else {"id": msg.id, "stamp": msg.stamp.to_sec()}
+            if topic == "map":  # a summary of the grid
+                occ = np.asarray(msg.data, dtype=np.int8)
+                value = {"frame": msg.header.frame_id, "width": msg.info.width, "height": msg.info.height,
+                         "resolution": msg.info.resolution, "n": len(occ), "known": int(np.sum(occ >= 0)),
+                         "occupied": int(np.sum(occ >= 65)), "min": int(occ.min()), "max": int(occ.max()),
+                         "origin": [msg.info.origin.position.x, msg.info.origin.position.y]}
+            else:
+                value = msg.data if hasattr(msg, "data") else {"id": msg.id, "stamp": msg.stamp.to_sec()}
             with lock:
                 received.append({"topic": topic, "data": value, "played": played["t"]})
         return cb
@@ -143,7 +151,8 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
     subs = [rospy.Subscriber("/slamstop/status", String, keep("status"), queue_size=1000),
             rospy.Subscriber("/slamstop/stop", Bool, keep("stop"), queue_size=10),
             rospy.Subscriber("/explore/resume", Bool, keep("resume"), queue_size=10),
-            rospy.Subscriber("/move_base/cancel", GoalID, keep("cancel"), queue_size=10)]
+            rospy.Subscriber("/move_base/cancel", GoalID, keep("cancel"), queue_size=10),
+            rospy.Subscriber("/slamstop/map", OccupancyGrid, keep("map"), queue_size=10)]
     pub_clock = rospy.Publisher("/clock", Clock, queue_size=10)
     pub_scan = rospy.Publisher("/scan", LaserScan, queue_size=1000)
     pub_odom = rospy.Publisher("/odom", Odometry, queue_size=1000)
@@ -209,13 +218,13 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
         with lock:
             return sum(r["topic"] == "status" for r in received)
 
-    last, quiet_since = -1, time.monotonic()
+    last, quiet_since, played_end = -1, time.monotonic(), time.monotonic()
     end = time.monotonic() + float(cfg.get("drain_s", 20))
     while time.monotonic() < end:
         n = count()
         if n != last:
             last, quiet_since = n, time.monotonic()
-        elif time.monotonic() - quiet_since > 1.5:
+        elif time.monotonic() - max(quiet_since, played_end + float(cfg.get("settle_s", 0))) > 1.5:
             break
         time.sleep(0.1)
     with lock:

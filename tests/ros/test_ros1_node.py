@@ -117,8 +117,9 @@ def played(ros1: Path, drive: dict) -> dict:
     cancelling on and bad messages among the good ones), then a node with a bad private
     parameter on the same master."""
     res = _session(ros1, drive, "session", ["--stop", STOP, "--step-distance", str(STEP), "--cancel-move-base",
-                                            "--scan-timeout-s", "30", "__name:=monitor_under_test"],
-                   inject=True, inject_at=0.3, bad_starts=[["_stop:=nonsense:x=1"]])
+                                            "--scan-timeout-s", "30", "_map_topic:=slamstop/map", "_map_period_s:=0.5",
+                                            "__name:=monitor_under_test"],
+                   inject=True, inject_at=0.3, bad_starts=[["_stop:=nonsense:x=1"]], settle_s=1.0)
     assert res["info"]["node_alive"], res["node_log"][-3000:]
     statuses = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
     return {**res, "statuses": statuses}
@@ -161,6 +162,19 @@ def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: di
     assert [r["data"] for r in got["cancel"]] == [{"id": "", "stamp": 0.0}]  # empty id, zero stamp: cancel all
     for topic, msgs in got.items():
         assert t_k - 1e-6 <= msgs[0]["played"] - t0 < t_next, (topic, msgs[0]["played"] - t0, t_k, t_next)
+
+
+def test_shadow_map_is_published(played: dict) -> None:
+    """With ~map_topic: the latched OccupancyGrid in the odometry's frame, -1 unknown else 0..100,
+    its known area that of the last step's record or a little more (scans after it)."""
+    maps = [r["data"] for r in played["received"] if r["topic"] == "map"]
+    assert len(maps) >= 2
+    m = maps[-1]
+    assert m["frame"] == "odom" and m["resolution"] == pytest.approx(0.05) and m["n"] == m["width"] * m["height"]
+    assert m["min"] == -1 and 0 <= m["max"] <= 100 and m["occupied"] > 100
+    area = m["known"] * m["resolution"] ** 2
+    last = played["statuses"][-1]["area_m2"]
+    assert last - 1e-9 <= area <= 1.05 * last, (area, last)
 
 
 def test_bad_messages_are_dropped_and_the_node_goes_on(played: dict) -> None:
@@ -242,3 +256,34 @@ def test_static_mount_composes_the_chain() -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_goal_tracker_counts_goals_that_just_finished() -> None:
+    """actionlib states: PENDING 0, ACTIVE 1, SUCCEEDED 3, ABORTED 4; a goal first seen finished
+    (the node started late) is not counted, nor a finished goal listed again."""
+    from slamstop.ros.ros1 import GoalTracker
+
+    g = GoalTracker(keep=3)
+    assert g.update([("old", 3), ("a", 0)]) == []
+    assert g.update([("old", 3), ("a", 1)]) == []
+    assert g.update([("old", 3), ("a", 3), ("b", 1)]) == ["a"]
+    assert g.update([("a", 3), ("b", 4)]) == ["b"]
+    assert g.update([("a", 3), ("b", 4)]) == []
+    g.update([("c", 1), ("d", 1)])  # more than `keep`: goals no longer listed are forgotten
+    assert set(g.states) == {"c", "d"}
+
+
+@pytest.mark.parametrize(("values", "match"), [
+    ({"cancel_move_base": "yes"}, "cancel_move_base must be true or false"),
+    ({"cancel_topic": " "}, "cancel_topic must be a topic name"),
+    ({"goal_status_topic": 3}, "goal_status_topic must be a topic name"),
+    ({"scan_queue": 0}, r"scan_queue must be an integer >= 1"),
+    ({"scan_queue": True}, r"scan_queue must be an integer >= 1"),
+])
+def test_ros1_options_are_checked(values: dict, match: str) -> None:
+    from slamstop.errors import ConfigError
+    from slamstop.ros.ros1 import Ros1Options
+
+    with pytest.raises(ConfigError, match=match):
+        Ros1Options.from_values(values)
+    assert Ros1Options.from_values({"goal_status_topic": ""}).goal_status_topic is None

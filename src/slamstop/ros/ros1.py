@@ -7,7 +7,8 @@ A thin adapter around :class:`slamstop.ros.common.MonitorLogic`: it converts the
 flags), and publishes what the logic hands it: ``slamstop/status`` (``std_msgs/String`` JSON,
 one per step), at the stop the latched ``slamstop/stop`` (``std_msgs/Bool`` True) and
 ``explore/resume`` (``std_msgs/Bool`` False), and, with ``~cancel_move_base``, a cancel-all
-``actionlib_msgs/GoalID`` on ``move_base/cancel``.
+``actionlib_msgs/GoalID`` on ``move_base/cancel``; with ``~map_topic``, the shadow map
+(``nav_msgs/OccupancyGrid``, latched, in the odometry's frame) every ``~map_period_s``.
 
 rospy follows ``/use_sim_time`` and ``/clock`` by itself; message stamps (the header stamps)
 drive the SLAM, and the no-scan watchdog runs on the wall clock in the main thread, so a paused
@@ -45,7 +46,7 @@ from .common import (
 )
 
 __all__ = ["Ros1Options", "ROS1_PARAMETERS", "add_arguments", "parse_args", "main", "run_monitor", "import_rospy",
-           "static_mount", "Ros1Monitor"]
+           "static_mount", "GoalTracker", "Ros1Monitor"]
 
 #: terminal states of an actionlib goal (PREEMPTED, SUCCEEDED, ABORTED, REJECTED, RECALLED):
 #: a goal in one of them ends a step under the goal rule
@@ -141,7 +142,7 @@ def import_rospy() -> SimpleNamespace:
         import rospy
         from actionlib_msgs.msg import GoalID, GoalStatusArray
         from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Odometry
+        from nav_msgs.msg import OccupancyGrid, Odometry
         from rospy.numpy_msg import numpy_msg
         from sensor_msgs.msg import LaserScan
         from std_msgs.msg import Bool, String
@@ -156,7 +157,7 @@ def import_rospy() -> SimpleNamespace:
                             ".venv-ros1 or /usr/bin/python3, never from the ROS 2 venv")
     return SimpleNamespace(rospy=rospy, LaserScan=numpy_msg(LaserScan), Odometry=Odometry, PoseStamped=PoseStamped,
                            GoalID=GoalID, GoalStatusArray=GoalStatusArray, Bool=Bool, String=String,
-                           TFMessage=TFMessage)
+                           TFMessage=TFMessage, OccupancyGrid=OccupancyGrid)
 
 
 def _seconds(stamp: Any) -> float:
@@ -196,6 +197,29 @@ def static_mount(links: dict[str, tuple[str, np.ndarray]], base: str,
     return (float(m[0, 3]), float(m[1, 3]), math.atan2(m[1, 0], m[0, 0])), bool(m[2, 2] < 0)
 
 
+class GoalTracker:
+    """The goals of an ``actionlib_msgs/GoalStatusArray`` stream: which of them finished
+    (reached a terminal state) since the previous message. A goal first seen finished (e.g.
+    when the node starts late) does not count."""
+
+    def __init__(self, keep: int = 1000) -> None:
+        self.states: dict[str, int] = {}
+        self.keep = keep
+
+    def update(self, statuses: list[tuple[str, int]]) -> list[str]:
+        """``(goal id, status)`` pairs of one message; returns the ids that just finished."""
+        done = []
+        for goal, status in statuses:
+            before = self.states.get(goal)
+            self.states[goal] = status
+            if status in _GOAL_DONE and before is not None and before not in _GOAL_DONE:
+                done.append(goal)
+        if len(self.states) > self.keep:  # forget goals move_base no longer lists
+            listed = {g for g, _ in statuses}
+            self.states = {g: st for g, st in self.states.items() if g in listed}
+        return done
+
+
 class Ros1Monitor:
     """The node's subscriptions and publishers around one :class:`MonitorLogic`.
 
@@ -212,12 +236,15 @@ class Ros1Monitor:
         self.pub_resume = rospy.Publisher(options.resume_topic, ros.Bool, queue_size=1, latch=True)
         self.pub_cancel = (rospy.Publisher(ros1.cancel_topic, ros.GoalID, queue_size=1)
                            if ros1.cancel_move_base else None)
+        self.pub_map = (None if options.map_topic is None else
+                        rospy.Publisher(options.map_topic, ros.OccupancyGrid, queue_size=1, latch=True))
         log: dict[str, Callable[[str], None]] = {"info": rospy.loginfo, "warn": rospy.logwarn,
                                                  "error": rospy.logerr}
         self.logic = MonitorLogic(options, Sinks(status=self._status, stop=self._stop, resume=self._resume,
                                                  log=lambda level, text: log.get(level, rospy.logwarn)(text)))
         self.static_links: dict[str, tuple[str, np.ndarray]] = {}
         self.odom_frame: str | None = None  # the odometry's child_frame_id
+        self.map_frame = "odom"  # the odometry's frame_id: the shadow map's frame
         self._mount_tried = False
         self.subs = [
             rospy.Subscriber(options.scan_topic, ros.LaserScan, self._on_scan, queue_size=ros1.scan_queue,
@@ -229,7 +256,7 @@ class Ros1Monitor:
         if options.step_goal_topic is not None:
             self.subs.append(rospy.Subscriber(options.step_goal_topic, ros.PoseStamped, self._on_goal, queue_size=10))
             if ros1.goal_status_topic is not None:
-                self._goal_states: dict[str, int] = {}
+                self.goals = GoalTracker()
                 self.subs.append(rospy.Subscriber(ros1.goal_status_topic, ros.GoalStatusArray, self._on_goal_status,
                                                   queue_size=10))
 
@@ -265,6 +292,7 @@ class Ros1Monitor:
         with self.lock:
             if self.odom_frame is None and msg.child_frame_id:
                 self.odom_frame = _frame(msg.child_frame_id)
+                self.map_frame = _frame(msg.header.frame_id) or self.map_frame
             self.logic.on_odometry(_seconds(msg.header.stamp), p.x, p.y, yaw)
 
     def _on_goal(self, msg: Any) -> None:
@@ -273,16 +301,8 @@ class Ros1Monitor:
             self.logic.on_goal(stamp)
 
     def _on_goal_status(self, msg: Any) -> None:
-        done = []
-        for s in msg.status_list:
-            key = f"{s.goal_id.id}"
-            before = self._goal_states.get(key)
-            self._goal_states[key] = int(s.status)
-            if int(s.status) in _GOAL_DONE and before is not None and before not in _GOAL_DONE:
-                done.append(s)
-        if len(self._goal_states) > 1000:  # forget old goals
-            self._goal_states = {f"{s.goal_id.id}": int(s.status) for s in msg.status_list}
-        if done:
+        finished = self.goals.update([(str(s.goal_id.id), int(s.status)) for s in msg.status_list])
+        if finished:
             with self.lock:
                 self.logic.on_goal(_seconds(msg.header.stamp) or self.ros.rospy.get_time(), reached=True)
 
@@ -319,14 +339,39 @@ class Ros1Monitor:
         self._mount_tried = True
         self.logic.set_mount(mount, mirrored)
 
+    def _publish_map(self) -> None:
+        grid = self.logic.map()
+        if grid is None or self.pub_map is None:
+            return
+        occ = grid.to_occupancy()  # int8 [row, col], row 0 at the smallest y: row-major is ROS's order
+        x0, _x1, y0, _y1 = grid.extent()
+        msg = self.ros.OccupancyGrid()
+        msg.header.stamp = msg.info.map_load_time = self.ros.rospy.Time.now()
+        msg.header.frame_id = self.map_frame
+        msg.info.resolution = float(grid.resolution)
+        msg.info.height, msg.info.width = (int(v) for v in occ.shape)
+        msg.info.origin.position.x, msg.info.origin.position.y = float(x0), float(y0)
+        msg.info.origin.orientation.w = 1.0
+        msg.data = occ.reshape(-1).tolist()
+        self.pub_map.publish(msg)
+
     # ------------------------------------------------------------------ main loop
     def spin(self) -> None:
-        """The wall-clock watchdog (no scans, no odometry, resume re-publishing) until shutdown.
-        Wall time, not ROS time: under /use_sim_time a paused /clock must still be reported."""
+        """The wall-clock watchdog (no scans, no odometry, resume re-publishing) and the map
+        until shutdown. Wall time, not ROS time: under /use_sim_time a paused /clock must still
+        be reported, and a /clock going back must not stop the loop (as it stops a rospy.Timer)."""
         rospy = self.ros.rospy
+        next_map = time.monotonic()
         while not rospy.is_shutdown():
+            now = time.monotonic()
             with self.lock:
-                self.logic.on_timer(time.monotonic())
+                self.logic.on_timer(now)
+                if self.pub_map is not None and now >= next_map:
+                    next_map = now + self.options.map_period_s
+                    try:
+                        self._publish_map()
+                    except (SlamstopError, ValueError) as exc:
+                        rospy.logwarn(f"map not published: {exc}")
             time.sleep(TIMER_PERIOD_S)
 
 
