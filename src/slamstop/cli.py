@@ -511,28 +511,53 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_ros2(sub: Subparsers) -> None:
+    from .ros.args import add_monitor_arguments  # the flags only (standard library): the node loads at run
+
+    p = sub.add_parser("ros2", help="ROS 2 nodes: the live stopping monitor (needs rclpy; docs/ros.md)",
+                       description="ROS 2 nodes (rclpy: `make ros2` builds .venv-ros2, or a ROS 2 install).")
+    nodes = p.add_subparsers(dest="ros2_command", required=True)
+    m = nodes.add_parser("monitor", help="shadow graph SLAM on scan + odom; tells the explorer to stop",
+                         description="Subscribe scan (sensor_msgs/LaserScan) and odom (nav_msgs/Odometry), run "
+                         "slamstop's graph SLAM, publish slamstop/status per step and, when the stop criterion "
+                         "fires, explore/resume False and slamstop/stop True (docs/ros.md). Every option is "
+                         "also a ROS parameter of the same name (--ros-args -p step_distance:=2.0).")
+    add_monitor_arguments(m)
+    m.set_defaults(func=_run_ros2_monitor)
+
+
+def _run_ros2_monitor(args: argparse.Namespace) -> int:
+    from .ros import ros2  # lazily: rclpy is needed only here
+
+    return ros2.run(args)
+
+
 def _add_ros1(sub: Subparsers) -> None:
-    p = sub.add_parser("ros1", help="ROS 1 (rospy) nodes: `slamstop ros1 monitor` tells an exploring robot "
-                       "when to stop",
-                       description="ROS 1 nodes (docs/ros.md); they need ROS 1's rospy (`make ros1`, .venv-ros1).")
-    what = p.add_subparsers(dest="ros1_command", required=True)
-    # the node's own flags are parsed by slamstop.ros.ros1 (loaded only when the node runs): every
-    # word after `monitor` goes there, ROS remappings (scan:=/base_scan, _stop:=...) included
-    m = what.add_parser("monitor", add_help=False, prefix_chars="\x00",
-                        help="the live stopping monitor node (`slamstop ros1 monitor --help` for its options)")
-    m.add_argument("node_args", nargs="*")
+    from .ros.args import add_ros1_arguments  # the flags only (standard library): the node loads at run
+
+    p = sub.add_parser("ros1", help="ROS 1 nodes: the live stopping monitor (needs rospy; docs/ros.md)",
+                       description="ROS 1 nodes (rospy: `make ros1` installs Debian's and builds .venv-ros1).")
+    nodes = p.add_subparsers(dest="ros1_command", required=True)
+    m = nodes.add_parser("monitor", help="shadow graph SLAM on scan + odom; tells the explorer to stop",
+                         description="Subscribe scan (sensor_msgs/LaserScan) and odom (nav_msgs/Odometry), run "
+                         "slamstop's graph SLAM, publish slamstop/status per step and, when the stop criterion "
+                         "fires, slamstop/stop True (latched), explore/resume False and, with --cancel-move-base, "
+                         "cancel move_base's goals (docs/ros.md). Every option is also a private parameter of the "
+                         "same name (_step_distance:=2.0), which wins over the flag.")
+    add_ros1_arguments(m)
     m.set_defaults(func=_run_ros1_monitor)
 
 
 def _run_ros1_monitor(args: argparse.Namespace) -> int:
-    from .ros.ros1 import main
+    from .ros import ros1  # lazily: rospy is needed only here
 
-    return main(args.node_args)
+    return ros1.run(args)
 
 
 _COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
     _add_study, _add_config, _add_export,
+    _add_ros2,
     _add_ros1,
 ]
 

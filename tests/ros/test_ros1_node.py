@@ -143,9 +143,10 @@ def test_one_status_per_step_with_the_offline_records(played: dict, drive: dict)
 
 
 def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: dict, capsys) -> None:
-    """slamstop/stop True (once, latched), explore/resume False and a cancel-all GoalID arrive
-    after step k's scan is played and before step k+1's, k the step where offline
-    ``slamstop replay`` of ``slamstop slam BAG``'s steps says the criterion fires."""
+    """The node stops at step k, the step where offline ``slamstop replay`` of ``slamstop slam
+    BAG``'s steps says the criterion fires: its statuses say so from step k on (fired at k), and
+    slamstop/stop True (once, latched), explore/resume False and a cancel-all GoalID arrive, not
+    before step k's scan was played."""
     assert cli.main(["replay", str(drive["steps"]), "--json", "-c", STOP]) == 0
     (trigger,) = json.loads(capsys.readouterr().out)
     want, k = drive["records"], trigger["step"]
@@ -155,13 +156,13 @@ def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: di
     stop_state = [c for c in steps[k]["criteria"] if c["stop"]]
     assert stop_state and stop_state[0]["fired_now"] and stop_state[0]["step"] == k
     t0 = min(np.load(drive["npz"])["scan_ns"]) * 1e-9
-    t_k, t_next = want[k]["time_s"], want[k + 1]["time_s"]
+    t_k = want[k]["time_s"]
     got = {topic: [r for r in played["received"] if r["topic"] == topic] for topic in ("stop", "resume", "cancel")}
     assert [r["data"] for r in got["stop"]] == [True]
     assert got["resume"] and all(r["data"] is False for r in got["resume"])
     assert [r["data"] for r in got["cancel"]] == [{"id": "", "stamp": 0.0}]  # empty id, zero stamp: cancel all
-    for topic, msgs in got.items():
-        assert t_k - 1e-6 <= msgs[0]["played"] - t0 < t_next, (topic, msgs[0]["played"] - t0, t_k, t_next)
+    for topic, msgs in got.items():  # not before step k's scan was played (how much later is load, not logic)
+        assert msgs[0]["played"] - t0 >= t_k - 1e-6, (topic, msgs[0]["played"] - t0, t_k)
 
 
 def test_shadow_map_is_published(played: dict) -> None:

@@ -13,7 +13,8 @@ one per step), at the stop the latched ``slamstop/stop`` (``std_msgs/Bool`` True
 rospy follows ``/use_sim_time`` and ``/clock`` by itself; message stamps (the header stamps)
 drive the SLAM, and the no-scan watchdog runs on the wall clock in the main thread, so a paused
 or restarted bag (``/clock`` going back) neither blocks nor kills the node. rospy calls each
-subscription's callback in its own thread; one lock serialises them around the logic.
+subscription's callback in its own thread; they hand plain values to one
+:class:`~slamstop.ros.common.Inbox`, whose worker alone touches the logic (in arrival order).
 
 rospy is ROS 1's (Debian's ``python3-rospy`` under ``/usr/bin/python3``, ``make ros1``'s
 ``.venv-ros1``, or a ROS install's); ROS 2's ``std_msgs`` in the same interpreter is refused.
@@ -24,10 +25,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from types import SimpleNamespace
 from typing import Any
 
@@ -35,18 +36,10 @@ import numpy as np
 
 from ..errors import ConfigError, SlamstopError
 from ..io.bags import yaw_of_quaternion
-from .common import (
-    PARAMETERS,
-    MonitorLogic,
-    MonitorOptions,
-    Sinks,
-    add_monitor_arguments,
-    options_from_args,
-    status_json,
-)
+from .args import PARAMETERS, ROS1_PARAMETERS
+from .common import Inbox, MonitorLogic, MonitorOptions, Sinks, options_from_args, status_json
 
-__all__ = ["Ros1Options", "ROS1_PARAMETERS", "add_arguments", "parse_args", "main", "run_monitor", "import_rospy",
-           "static_mount", "GoalTracker", "Ros1Monitor"]
+__all__ = ["Ros1Options", "run", "import_rospy", "static_mount", "GoalTracker", "Ros1Monitor"]
 
 #: terminal states of an actionlib goal (PREEMPTED, SUCCEEDED, ABORTED, REJECTED, RECALLED):
 #: a goal in one of them ends a step under the goal rule
@@ -54,6 +47,9 @@ _GOAL_DONE = {2, 3, 4, 5, 8}
 
 #: the wall-clock period of the watchdog (MonitorLogic.on_timer)
 TIMER_PERIOD_S = 0.5
+
+#: the node's name (``__name:=`` renames it)
+NODE_NAME = "slamstop_monitor"
 
 
 @dataclass(frozen=True)
@@ -94,47 +90,6 @@ class Ros1Options:
         return cls(**v)
 
 
-#: the ROS 1 node's own parameters: name -> help (the others are :data:`common.PARAMETERS`)
-ROS1_PARAMETERS: dict[str, str] = {
-    "cancel_move_base": "at the stop, also cancel all move_base goals (default false)",
-    "cancel_topic": "the actionlib_msgs/GoalID cancel topic (default move_base/cancel)",
-    "goal_status_topic": "goal rule: a goal finishing here ends a step ('' off; default move_base/status)",
-    "scan_queue": "rospy's scan subscriber queue (default 1000)",
-}
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags of ``slamstop ros1 monitor``: the common ones, the ROS 1 ones, and ROS 1
-    remapping arguments (``scan:=/base_scan``, ``_stop:=...``, ``__name:=...``)."""
-    add_monitor_arguments(p)
-    p.add_argument("--cancel-move-base", dest="cancel_move_base", action="store_true", default=None,
-                   help=ROS1_PARAMETERS["cancel_move_base"])
-    p.add_argument("--cancel-topic", dest="cancel_topic", default=None, metavar="TOPIC",
-                   help=ROS1_PARAMETERS["cancel_topic"])
-    p.add_argument("--goal-status-topic", dest="goal_status_topic", default=None, metavar="TOPIC",
-                   help=ROS1_PARAMETERS["goal_status_topic"])
-    p.add_argument("--scan-queue", dest="scan_queue", type=int, default=None, metavar="N",
-                   help=ROS1_PARAMETERS["scan_queue"])
-    p.add_argument("remaps", nargs="*", metavar="NAME:=VALUE",
-                   help="ROS 1 remappings and private parameters, as for rosrun: scan:=/base_scan "
-                   "_cancel_move_base:=true (anywhere on the line)")
-
-
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    """The command line after ``slamstop ros1 monitor``: the flags, and the ``NAME:=VALUE``
-    words (remappings, private parameters, roslaunch's ``__name:=``/``__log:=``) wherever they are."""
-    p = argparse.ArgumentParser(prog="slamstop ros1 monitor",
-                                description="Shadow graph SLAM on the robot's scan + odom; publishes slamstop/status "
-                                "per step and, when the stop criterion fires, slamstop/stop True (latched), "
-                                "explore/resume False and optionally cancels move_base goals (docs/ros.md). "
-                                "Private ~parameters of the same names override the flags.")
-    add_arguments(p)
-    remaps = [a for a in argv if ":=" in a and not a.startswith("-")]
-    args = p.parse_args([a for a in argv if a not in remaps])
-    args.remaps = remaps
-    return args
-
-
 # ---------------------------------------------------------------------------- rospy
 def import_rospy() -> SimpleNamespace:
     """rospy and the message classes, or a one-line SlamstopError saying how to get them."""
@@ -160,9 +115,9 @@ def import_rospy() -> SimpleNamespace:
                            TFMessage=TFMessage, OccupancyGrid=OccupancyGrid)
 
 
-def _seconds(stamp: Any) -> float:
-    """A rospy Time as seconds (``secs + nsecs * 1e-9``, as the bag tests convert stamps)."""
-    return int(stamp.secs) + int(stamp.nsecs) * 1e-9
+def _ns(stamp: Any) -> int:
+    """A rospy Time as integer nanoseconds (exact; the logic converts as the bag reader does)."""
+    return int(stamp.secs) * 1_000_000_000 + int(stamp.nsecs)
 
 
 def _frame(name: str) -> str:
@@ -229,7 +184,6 @@ class Ros1Monitor:
     def __init__(self, options: MonitorOptions, ros1: Ros1Options, ros: SimpleNamespace) -> None:
         self.options, self.ros1, self.ros = options, ros1, ros
         rospy = ros.rospy
-        self.lock = threading.Lock()
         self.n_status = 0
         self.pub_status = rospy.Publisher(options.status_topic, ros.String, queue_size=100)
         self.pub_stop = rospy.Publisher(options.stop_topic, ros.Bool, queue_size=1, latch=True)
@@ -242,6 +196,7 @@ class Ros1Monitor:
                                                  "error": rospy.logerr}
         self.logic = MonitorLogic(options, Sinks(status=self._status, stop=self._stop, resume=self._resume,
                                                  log=lambda level, text: log.get(level, rospy.logwarn)(text)))
+        self.inbox = Inbox(self.logic)
         self.static_links: dict[str, tuple[str, np.ndarray]] = {}
         self.odom_frame: str | None = None  # the odometry's child_frame_id
         self.map_frame = "odom"  # the odometry's frame_id: the shadow map's frame
@@ -260,7 +215,7 @@ class Ros1Monitor:
                 self.subs.append(rospy.Subscriber(ros1.goal_status_topic, ros.GoalStatusArray, self._on_goal_status,
                                                   queue_size=10))
 
-    # ------------------------------------------------------------------ output (called under the lock)
+    # ------------------------------------------------------------------ output (on the inbox's worker)
     def _status(self, status: dict[str, Any]) -> None:
         self.pub_status.publish(self.ros.String(data=status_json(status)))
         self.n_status += 1
@@ -278,46 +233,44 @@ class Ros1Monitor:
 
     # ------------------------------------------------------------------ input (rospy threads)
     def _on_scan(self, msg: Any) -> None:
-        with self.lock:
-            if self.logic.core is None:
-                self._resolve_mount(_frame(msg.header.frame_id))
-            self.logic.on_scan(_seconds(msg.header.stamp), msg.angle_min, msg.angle_increment, msg.ranges,
-                               msg.range_min, msg.range_max, msg.angle_max)
+        self.inbox.call(partial(self._scan, _frame(msg.header.frame_id), _ns(msg.header.stamp), msg.angle_min,
+                                msg.angle_increment, msg.ranges, msg.range_min, msg.range_max, msg.angle_max))
+
+    def _scan(self, frame: str, *values: Any) -> None:  # on the worker
+        if self.logic.core is None:  # a run's first scan: its laser mount first
+            self._resolve_mount(frame)
+        self.logic.on_scan(*values)
 
     def _on_odom(self, msg: Any) -> None:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
         # not a rotation (e.g. all zero): a NaN yaw, refused (and counted) by the logic
         yaw = yaw_of_quaternion(q.x, q.y, q.z, q.w) if math.isfinite(norm) and norm > 1e-6 else math.nan
-        with self.lock:
-            if self.odom_frame is None and msg.child_frame_id:
-                self.odom_frame = _frame(msg.child_frame_id)
-                self.map_frame = _frame(msg.header.frame_id) or self.map_frame
-            self.logic.on_odometry(_seconds(msg.header.stamp), p.x, p.y, yaw)
+        if self.odom_frame is None and msg.child_frame_id:
+            self.map_frame = _frame(msg.header.frame_id) or self.map_frame
+            self.odom_frame = _frame(msg.child_frame_id)
+        self.inbox.odometry(_ns(msg.header.stamp), p.x, p.y, yaw)
 
     def _on_goal(self, msg: Any) -> None:
-        stamp = _seconds(msg.header.stamp) or self.ros.rospy.get_time()
-        with self.lock:
-            self.logic.on_goal(stamp)
+        self.inbox.goal(_ns(msg.header.stamp) or self.ros.rospy.get_time())
 
     def _on_goal_status(self, msg: Any) -> None:
-        finished = self.goals.update([(str(s.goal_id.id), int(s.status)) for s in msg.status_list])
-        if finished:
-            with self.lock:
-                self.logic.on_goal(_seconds(msg.header.stamp) or self.ros.rospy.get_time(), reached=True)
+        if self.goals.update([(str(s.goal_id.id), int(s.status)) for s in msg.status_list]):
+            self.inbox.goal(_ns(msg.header.stamp) or self.ros.rospy.get_time(), reached=True)
 
     def _on_tf_static(self, msg: Any) -> None:
-        with self.lock:
-            for tr in msg.transforms:
-                t, q = tr.transform.translation, tr.transform.rotation
-                try:
-                    m = np.eye(4)
-                    m[:3, :3] = _rotation((q.x, q.y, q.z, q.w))
-                    m[:3, 3] = (t.x, t.y, t.z)
-                except ValueError as exc:
-                    self.ros.rospy.logwarn(f"/tf_static {tr.header.frame_id} -> {tr.child_frame_id}: {exc}; ignored")
-                    continue
-                self.static_links[_frame(tr.child_frame_id)] = (_frame(tr.header.frame_id), m)
+        links = dict(self.static_links)  # replaced whole: the worker reads it
+        for tr in msg.transforms:
+            t, q = tr.transform.translation, tr.transform.rotation
+            try:
+                m = np.eye(4)
+                m[:3, :3] = _rotation((q.x, q.y, q.z, q.w))
+                m[:3, 3] = (t.x, t.y, t.z)
+            except ValueError as exc:
+                self.ros.rospy.logwarn(f"/tf_static {tr.header.frame_id} -> {tr.child_frame_id}: {exc}; ignored")
+                continue
+            links[_frame(tr.child_frame_id)] = (_frame(tr.header.frame_id), m)
+        self.static_links = links
 
     def _resolve_mount(self, scan_frame: str) -> None:
         """Before a run's first scan: the mount from /tf_static (unless given), else the identity."""
@@ -339,7 +292,7 @@ class Ros1Monitor:
         self._mount_tried = True
         self.logic.set_mount(mount, mirrored)
 
-    def _publish_map(self) -> None:
+    def _map_message(self) -> None:
         grid = self.logic.map()
         if grid is None or self.pub_map is None:
             return
@@ -362,43 +315,66 @@ class Ros1Monitor:
         be reported, and a /clock going back must not stop the loop (as it stops a rospy.Timer)."""
         rospy = self.ros.rospy
         next_map = time.monotonic()
-        while not rospy.is_shutdown():
-            now = time.monotonic()
-            with self.lock:
-                self.logic.on_timer(now)
+        try:
+            while not rospy.is_shutdown():
+                now = time.monotonic()
+                self.inbox.timer(now)
                 if self.pub_map is not None and now >= next_map:
                     next_map = now + self.options.map_period_s
-                    try:
-                        self._publish_map()
-                    except (SlamstopError, ValueError) as exc:
-                        rospy.logwarn(f"map not published: {exc}")
-            time.sleep(TIMER_PERIOD_S)
+                    self.inbox.call(self._publish_map)
+                time.sleep(TIMER_PERIOD_S)
+        finally:
+            self.inbox.close(drain=False, timeout=5.0)
+
+    def _publish_map(self) -> None:  # on the worker
+        try:
+            self._map_message()
+        except (SlamstopError, ValueError) as exc:
+            self.ros.rospy.logwarn(f"map not published: {exc}")
 
 
 def _private_parameters(rospy: Any, names: list[str]) -> dict[str, Any]:
     return {name: rospy.get_param("~" + name) for name in names if rospy.has_param("~" + name)}
 
 
-def main(argv: list[str]) -> int:
-    """``slamstop ros1 monitor ARGS``: parse, start the node, spin until shutdown."""
-    return run_monitor(parse_args(argv))
-
-
-def run_monitor(args: argparse.Namespace) -> int:
-    """The node of :func:`parse_args`' arguments: check the flags, start, spin until shutdown."""
-    options_from_args(args)  # a bad flag (e.g. a criterion spec) is the one-line error, before ROS starts
+def _options(args: argparse.Namespace, params: dict[str, Any]) -> tuple[MonitorOptions, Ros1Options]:
+    """The options: the flags, then the private parameters (``~config``, ``~set`` and
+    ``~max_range`` too), checked as the flags are."""
+    ns = argparse.Namespace(**vars(args))
+    if "config" in params:
+        ns.config = params.pop("config") or None
+    if "set" in params:
+        value = params.pop("set")
+        ns.overrides = list(value.split() if isinstance(value, str) else value or [])
+    if "max_range" in params:
+        value = params.pop("max_range")
+        ns.max_range = None if value in (0, 0.0, "", None) else value
+        if ns.max_range is not None and (isinstance(ns.max_range, bool) or not isinstance(ns.max_range, (int, float))):
+            raise ConfigError(f"max_range must be a number of metres, got {ns.max_range!r}")
+    common = {k: v for k, v in params.items() if k in PARAMETERS}
     flags = {k: getattr(args, k) for k in ROS1_PARAMETERS if getattr(args, k, None) is not None}
-    Ros1Options.from_values(flags)
+    ros1 = Ros1Options.from_values({**flags, **{k: v for k, v in params.items() if k in ROS1_PARAMETERS}})
+    return options_from_args(ns, common), ros1
+
+
+def run(args: argparse.Namespace) -> int:
+    """``slamstop ros1 monitor`` (flags of :func:`slamstop.ros.args.add_ros1_arguments`): check
+    the flags, start the node, spin until shutdown."""
+    # a NAME:=VALUE word after --criteria SPEC... lands among the specs (no spec has ':=')
+    if args.criteria:
+        args.remaps = [*args.remaps, *(c for c in args.criteria if ":=" in c)]
+        args.criteria = [c for c in args.criteria if ":=" not in c] or None
+    _options(args, {})  # a bad flag (e.g. a criterion spec) is the one-line error, before ROS starts
     ros = import_rospy()
     rospy = ros.rospy
     import rosgraph
 
     if not rosgraph.is_master_online():
         raise SlamstopError(f"no ROS master at {rosgraph.get_master_uri()} (start roscore, or set ROS_MASTER_URI)")
-    rospy.init_node("slamstop_monitor", argv=["slamstop", *args.remaps])
+    rospy.init_node(NODE_NAME, argv=["slamstop", *args.remaps])
     try:
-        options = options_from_args(args, _private_parameters(rospy, list(PARAMETERS)))
-        ros1 = Ros1Options.from_values({**flags, **_private_parameters(rospy, list(ROS1_PARAMETERS))})
+        options, ros1 = _options(args, _private_parameters(rospy, [*PARAMETERS, *ROS1_PARAMETERS, "config", "set",
+                                                                    "max_range"]))
         node = Ros1Monitor(options, ros1, ros)
     except SlamstopError as exc:
         rospy.signal_shutdown(f"bad options: {exc}")
