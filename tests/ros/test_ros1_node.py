@@ -1,8 +1,9 @@
 """The ROS 1 node (``slamstop ros1 monitor``, rospy) against offline ``slamstop slam`` + ``replay``.
 
-The integration test runs a whole ROS 1 session (``_ros1_session.py``: its own roscore, a player
-on ``/clock``, the node) with ROS 1's Python inside a private network namespace. It skips with
-the reason when ROS 1 is not installed (``make ros1``), and fails instead when
+The integration tests run one ROS 1 session in a private network namespace (``_harness.Netns``):
+its own roscore, the player (``_ros1_player.py``: the drive on ``/clock`` at 20x, recording what
+the node publishes) and the node, with ROS 1's Python (``make ros1``'s ``.venv-ros1``). They
+skip with the reason when ROS 1 is not installed, and fail instead when
 ``SLAMSTOP_REQUIRE_ROS=1`` (CI).
 """
 
@@ -12,26 +13,27 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _harness import Netns, ros_env, skip_or_fail
 
 from slamstop import cli
 from slamstop.ros.ros1 import static_mount
 
 ROOT = Path(__file__).resolve().parents[2]
-SESSION = Path(__file__).resolve().parent / "_ros1_session.py"
+PLAYER = Path(__file__).resolve().parent / "_ros1_player.py"
 ROS1_PYTHON = Path(os.environ.get("SLAMSTOP_ROS1_PYTHON", ROOT / ".venv-ros1" / "bin" / "python"))
 STOP = "gamma:threshold=2,window=3"
 STEP = 1.0  # m: the ring drive (44 m) has 44 steps; the paper's criterion fires in the middle
 
 
 def _ros1_missing() -> str | None:
-    """Why the ROS 1 session cannot run here (None: it can)."""
+    """Why ROS 1 cannot run here (None: it can)."""
     if not ROS1_PYTHON.exists():
         return f"ROS 1 is not installed: no {ROS1_PYTHON} (run `make ros1`)"
     if shutil.which("roscore") is None:
@@ -40,10 +42,6 @@ def _ros1_missing() -> str | None:
                            text=True, timeout=60)
     if probe.returncode != 0:
         return f"ROS 1's Python cannot import rospy and slamstop: {probe.stderr.strip().splitlines()[-1:]}"
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return "unshare / ip (util-linux, iproute2) are missing"
-    if subprocess.run(["unshare", "-n", "true"], capture_output=True, timeout=10).returncode != 0:
-        return "cannot make a network namespace (unshare -n needs root)"
     return None
 
 
@@ -51,9 +49,7 @@ def _ros1_missing() -> str | None:
 def ros1() -> Path:
     why = _ros1_missing()
     if why is not None:
-        if os.environ.get("SLAMSTOP_REQUIRE_ROS") == "1":
-            pytest.fail(f"SLAMSTOP_REQUIRE_ROS=1 but {why}")
-        pytest.skip(why)
+        skip_or_fail(why)
     return ROS1_PYTHON
 
 
@@ -89,26 +85,45 @@ def drive(tmp_path_factory) -> dict:
             "tf_static": [["base_link", "laser", *MOUNT]]}
 
 
-def _session(python: Path, drive: dict, name: str, node_args: list[str], **extra: object) -> dict:
-    d = drive["dir"] / name
+def _monitor(python: Path, *args: str) -> list[str]:
+    return [str(python), "-m", "slamstop", "ros1", "monitor", *args]
+
+
+def _session(python: Path, drive: dict, d: Path, node_args: list[str], bad_starts: list[list[str]],
+             **player: object) -> dict:
+    """roscore, the player, then the node, in one namespace; afterwards each of ``bad_starts`` on
+    the same master (each must exit by itself). Everything started here is stopped here."""
     d.mkdir()
-    cfg = {"messages": str(drive["npz"]), "node_args": node_args, "rate": 20.0, "out": str(d / "result.json"),
-           "log_dir": str(d / "logs"), "tf_static": drive["tf_static"], **extra}
-    (d / "session.json").write_text(json.dumps(cfg))
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
-    proc = subprocess.Popen(["unshare", "-n", str(python), str(SESSION), str(d / "session.json")], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        text, _ = proc.communicate(timeout=60)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)  # the session's own process group: what this test started
-        proc.communicate()
-        pytest.fail(f"the ROS 1 session did not finish in 60 s; logs in {d / 'logs'}")
-    node_log = d / "logs" / "node.log"
-    result = json.loads((d / "result.json").read_text())
-    result["node_log"] = node_log.read_text() if node_log.exists() else ""
-    assert proc.returncode == 0 and "error" not in result, (text, result.get("error"), result["node_log"][-3000:])
-    return result
+    env = ros_env(d, ROS_MASTER_URI="http://127.0.0.1:11311", ROS_IP="127.0.0.1")
+    cfg = {"messages": str(drive["npz"]), "tf_static": drive["tf_static"], "rate": 20.0, "out": str(d / "out.json"),
+           "ready": str(d / "ready"), "cancel": "--cancel-move-base" in node_args, **player}
+    (d / "player.json").write_text(json.dumps(cfg))
+    res: dict = {"bad_starts": []}
+    with Netns(d) as ns:
+        ns.spawn(["roscore", "-p", "11311"], env, "roscore")
+        player_proc = ns.spawn([str(python), str(PLAYER), str(d / "player.json")], env, "player")
+        end = time.monotonic() + 40
+        while not (d / "ready").exists() and player_proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.05)
+        assert (d / "ready").exists(), ns.log("player")[-3000:] + ns.log("roscore")[-2000:]
+        node = ns.spawn(_monitor(python, *node_args), env, "node")
+        try:
+            player_proc.wait(timeout=90)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the player did not finish in 90 s: {ns.log('player')[-2000:]}")
+        res["node_alive"] = node.poll() is None
+        res["node_exit"] = ns.stop(node)  # SIGINT
+        for i, args in enumerate(bad_starts):
+            bad = ns.spawn(_monitor(python, *args), env, f"bad{i}")
+            try:
+                code = bad.wait(timeout=40)
+            except subprocess.TimeoutExpired:
+                code = None
+            res["bad_starts"].append({"args": args, "exit": code, "output": ns.log(f"bad{i}")})
+        res["node_log"], res["player_log"] = ns.log("node"), ns.log("player")
+    out = json.loads((d / "out.json").read_text())
+    assert "error" not in out, (out["error"], res["player_log"][-2000:], res["node_log"][-3000:])
+    return {**res, **out}
 
 
 @pytest.fixture(scope="module")
@@ -116,11 +131,11 @@ def played(ros1: Path, drive: dict) -> dict:
     """One session: the drive played at 20x real time on /clock to the node (with move_base
     cancelling on and bad messages among the good ones), then a node with a bad private
     parameter on the same master."""
-    res = _session(ros1, drive, "session", ["--stop", STOP, "--step-distance", str(STEP), "--cancel-move-base",
-                                            "--scan-timeout-s", "30", "_map_topic:=slamstop/map", "_map_period_s:=0.5",
-                                            "__name:=monitor_under_test"],
-                   inject=True, inject_at=0.3, bad_starts=[["_stop:=nonsense:x=1"]], settle_s=1.0)
-    assert res["info"]["node_alive"], res["node_log"][-3000:]
+    res = _session(ros1, drive, drive["dir"] / "session",
+                   ["--stop", STOP, "--step-distance", str(STEP), "--cancel-move-base", "--scan-timeout-s", "30",
+                    "_map_topic:=slamstop/map", "_map_period_s:=0.5", "__name:=monitor_under_test"],
+                   bad_starts=[["_stop:=nonsense:x=1"]], inject=True, inject_at=0.3, settle_s=1.0)
+    assert res["node_alive"], res["node_log"][-3000:]
     statuses = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
     return {**res, "statuses": statuses}
 
@@ -166,16 +181,17 @@ def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: di
 
 
 def test_shadow_map_is_published(played: dict) -> None:
-    """With ~map_topic: the latched OccupancyGrid in the odometry's frame, -1 unknown else 0..100,
-    its known area that of the last step's record or a little more (scans after it)."""
+    """With ~map_topic: the latched OccupancyGrid of a step (at most every 0.5 s), stamped with
+    the step's scan, in the odometry's frame, -1 unknown else 0..100, with the step's known area
+    (and publishing it did not change the records: they equal the offline ones)."""
     maps = [r["data"] for r in played["received"] if r["topic"] == "map"]
     assert len(maps) >= 2
-    m = maps[-1]
-    assert m["frame"] == "odom" and m["resolution"] == pytest.approx(0.05) and m["n"] == m["width"] * m["height"]
-    assert m["min"] == -1 and 0 <= m["max"] <= 100 and m["occupied"] > 100
-    area = m["known"] * m["resolution"] ** 2
-    last = played["statuses"][-1]["area_m2"]
-    assert last - 1e-9 <= area <= 1.05 * last, (area, last)
+    by_stamp = {round(s["stamp"], 6): s for s in played["statuses"]}
+    for m in maps:
+        assert m["frame"] == "odom" and m["resolution"] == pytest.approx(0.05) and m["n"] == m["width"] * m["height"]
+        assert m["min"] == -1 and 0 <= m["max"] <= 100 and m["occupied"] > 10
+        step = by_stamp[round(m["stamp"], 6)]
+        assert m["known"] * 0.05**2 == pytest.approx(step["area_m2"], rel=1e-9), step["step"]
 
 
 def test_bad_messages_are_dropped_and_the_node_goes_on(played: dict) -> None:
@@ -186,7 +202,7 @@ def test_bad_messages_are_dropped_and_the_node_goes_on(played: dict) -> None:
     assert dropped == {"dropped_scan": 1, "dropped_odometry": 1, "dropped_odometry_back": 1}, counts
     assert "errors" not in counts and played["statuses"][-1]["resets"] == 0
     # (no good scan was lost at 20x: the records equal the offline ones, every scan counts there)
-    assert played["exit"]["node"] == 0
+    assert played["node_exit"] == 0
 
 
 def test_bad_private_parameter_exits_at_start(played: dict) -> None:

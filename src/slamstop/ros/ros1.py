@@ -8,7 +8,8 @@ flags), and publishes what the logic hands it: ``slamstop/status`` (``std_msgs/S
 one per step), at the stop the latched ``slamstop/stop`` (``std_msgs/Bool`` True) and
 ``explore/resume`` (``std_msgs/Bool`` False), and, with ``~cancel_move_base``, a cancel-all
 ``actionlib_msgs/GoalID`` on ``move_base/cancel``; with ``~map_topic``, the shadow map
-(``nav_msgs/OccupancyGrid``, latched, in the odometry's frame) every ``~map_period_s``.
+(``nav_msgs/OccupancyGrid``, latched, in the odometry's frame, stamped with the step's scan)
+at a step, at most every ``~map_period_s``.
 
 rospy follows ``/use_sim_time`` and ``/clock`` by itself; message stamps (the header stamps)
 drive the SLAM, and the no-scan watchdog runs on the wall clock in the main thread, so a paused
@@ -192,6 +193,7 @@ class Ros1Monitor:
                            if ros1.cancel_move_base else None)
         self.pub_map = (None if options.map_topic is None else
                         rospy.Publisher(options.map_topic, ros.OccupancyGrid, queue_size=1, latch=True))
+        self._next_map = -math.inf
         log: dict[str, Callable[[str], None]] = {"info": rospy.loginfo, "warn": rospy.logwarn,
                                                  "error": rospy.logerr}
         self.logic = MonitorLogic(options, Sinks(status=self._status, stop=self._stop, resume=self._resume,
@@ -219,6 +221,12 @@ class Ros1Monitor:
     def _status(self, status: dict[str, Any]) -> None:
         self.pub_status.publish(self.ros.String(data=status_json(status)))
         self.n_status += 1
+        # the map of a step, at most every map_period_s: the grid as the step's record saw it
+        # (updating it at other times would change later records: the grid grows by batches)
+        now = time.monotonic()
+        if self.pub_map is not None and status.get("event") == "step" and now >= self._next_map:
+            self._next_map = now + self.options.map_period_s
+            self._publish_map(status["stamp"])
 
     def _stop(self, stopped: bool, info: dict[str, Any]) -> None:
         self.pub_stop.publish(self.ros.Bool(data=stopped))
@@ -292,14 +300,14 @@ class Ros1Monitor:
         self._mount_tried = True
         self.logic.set_mount(mount, mirrored)
 
-    def _map_message(self) -> None:
+    def _map_message(self, stamp: float) -> None:
         grid = self.logic.map()
         if grid is None or self.pub_map is None:
             return
         occ = grid.to_occupancy()  # int8 [row, col], row 0 at the smallest y: row-major is ROS's order
         x0, _x1, y0, _y1 = grid.extent()
         msg = self.ros.OccupancyGrid()
-        msg.header.stamp = msg.info.map_load_time = self.ros.rospy.Time.now()
+        msg.header.stamp = msg.info.map_load_time = self.ros.rospy.Time.from_sec(stamp)  # the step's
         msg.header.frame_id = self.map_frame
         msg.info.resolution = float(grid.resolution)
         msg.info.height, msg.info.width = (int(v) for v in occ.shape)
@@ -310,25 +318,20 @@ class Ros1Monitor:
 
     # ------------------------------------------------------------------ main loop
     def spin(self) -> None:
-        """The wall-clock watchdog (no scans, no odometry, resume re-publishing) and the map
-        until shutdown. Wall time, not ROS time: under /use_sim_time a paused /clock must still
+        """The wall-clock watchdog (no scans, no odometry, resume re-publishing) until
+        shutdown. Wall time, not ROS time: under /use_sim_time a paused /clock must still
         be reported, and a /clock going back must not stop the loop (as it stops a rospy.Timer)."""
         rospy = self.ros.rospy
-        next_map = time.monotonic()
         try:
             while not rospy.is_shutdown():
-                now = time.monotonic()
-                self.inbox.timer(now)
-                if self.pub_map is not None and now >= next_map:
-                    next_map = now + self.options.map_period_s
-                    self.inbox.call(self._publish_map)
+                self.inbox.timer(time.monotonic())
                 time.sleep(TIMER_PERIOD_S)
         finally:
             self.inbox.close(drain=False, timeout=5.0)
 
-    def _publish_map(self) -> None:  # on the worker
+    def _publish_map(self, stamp: float) -> None:  # on the worker
         try:
-            self._map_message()
+            self._map_message(stamp)
         except (SlamstopError, ValueError) as exc:
             self.ros.rospy.logwarn(f"map not published: {exc}")
 

@@ -1,25 +1,26 @@
-"""One ROS 1 session for tests/ros/test_ros1_node.py, run by ROS 1's Python inside a private
-network namespace (``unshare -n``): brings ``lo`` up, starts its own roscore, plays a recorded
-scan/odometry sequence on ``/clock`` (sim time) faster than real time, runs
-``slamstop ros1 monitor`` and records what it publishes.
+"""ROS 1 test player and recorder (run by ROS 1's Python inside the test's namespace, with the
+test's roscore; tests/ros/test_ros1_node.py).
 
-    unshare -n .venv-ros1/bin/python _ros1_session.py SESSION.json
+    python _ros1_player.py PLAYER.json
 
-``SESSION.json``: ``messages`` (an ``.npz`` from the test: ``scan_ns``, ``ranges``, the scan
+``PLAYER.json``: ``messages`` (an ``.npz`` from the test: ``scan_ns``, ``ranges``, the scan
 geometry, ``odom_ns``, ``odom_pose`` as x, y, z, qx, qy, qz, qw), ``tf_static`` (links
-``[parent, child, x, y, yaw]``), ``node_args`` (the monitor's command line after ``monitor``),
-``rate`` (playback speed), ``inject`` (bad messages to send, see :func:`_bad_messages`),
-``bad_starts`` (command lines the node must refuse, run afterwards on the same master),
-``settle_s`` (wait at least this long after the playback), ``out`` (the JSON result),
-``log_dir``. Only the PIDs this script starts are signalled; every wait is bounded.
+``[parent, child, x, y, yaw]``), ``rate`` (playback speed), ``inject`` (bad messages to send
+at ``inject_at`` of the way, see :func:`_bad_messages`), ``cancel`` (wait for the node's
+``move_base/cancel`` publisher too), ``settle_s``, ``ready`` and ``out`` (files).
+
+Waits for the master, sets ``/use_sim_time`` (so the node, started after ``ready`` appears,
+runs on ``/clock``), latches ``/tf_static``, waits until the node subscribes ``/scan`` and
+``/odom`` and publishes what it records, then publishes the messages in stamp order ``rate``
+times faster than recorded with ``/clock`` at each stamp, and records what the node publishes
+(``slamstop/status``, ``slamstop/stop``, ``explore/resume``, ``move_base/cancel``, a summary of
+each ``slamstop/map``) with the stamp played last, until no status came for 1.5 s (and at
+least ``settle_s`` after the playback). Every wait is bounded.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -35,18 +36,6 @@ def _wait(cond: Any, timeout: float, what: str, step: float = 0.05) -> None:
         if time.monotonic() > end:
             raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
         time.sleep(step)
-
-
-def _stop(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
-    """SIGINT, then SIGKILL after ``timeout``: the process this script started, nothing else."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout)
-    return proc.returncode
 
 
 def _bad_messages(rospy: Any, LaserScan: Any, Odometry: Any, t: float) -> list[tuple[str, Any]]:
@@ -66,58 +55,21 @@ def _bad_messages(rospy: Any, LaserScan: Any, Odometry: Any, t: float) -> list[t
     return [("scan", short), ("odom", bad_q), ("odom", back)]
 
 
-def main(session_file: str) -> int:
-    cfg = json.loads(Path(session_file).read_text())
-    log_dir = Path(cfg["log_dir"])
-    log_dir.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, ROS_MASTER_URI="http://127.0.0.1:11311", ROS_IP="127.0.0.1",
-               ROS_HOME=str(log_dir / "ros_home"), ROS_LOG_DIR=str(log_dir / "ros_log"), PYTHONUNBUFFERED="1")
-    env.pop("ROS_HOSTNAME", None)
-    os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME", "ROS_LOG_DIR")})
-    subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
-    procs: dict[str, subprocess.Popen[bytes]] = {}
-    result: dict[str, Any] = {"received": [], "info": {}}
-    try:
-        with open(log_dir / "roscore.log", "wb") as f:
-            procs["roscore"] = subprocess.Popen(["roscore", "-p", "11311"], stdout=f, stderr=subprocess.STDOUT, env=env)
-        import rosgraph
+def main(config_file: str) -> int:
+    import rosgraph
 
-        _wait(rosgraph.is_master_online, 20, "roscore")
-        result["received"], result["info"] = _play(cfg, env, procs, log_dir)
+    cfg = json.loads(Path(config_file).read_text())
+    _wait(rosgraph.is_master_online, 30, "the roscore")
+    try:
+        received, info = _play(cfg)
+        result: dict[str, Any] = {"received": received, "info": info}
     except Exception as exc:
-        result["error"] = f"{type(exc).__name__}: {exc}"
-    finally:
-        if "node" in procs:  # the node first, while its master is up
-            result.setdefault("exit", {})["node"] = _stop(procs.pop("node"))
-    try:  # nodes that must refuse to start, on the same master
-        if "roscore" in procs and "error" not in result:
-            result["bad_starts"] = [_bad_start(args, env, log_dir / f"bad{i}.log", procs)
-                                    for i, args in enumerate(cfg.get("bad_starts", []))]
-    except Exception as exc:
-        result["error"] = f"{type(exc).__name__}: {exc}"
-    finally:
-        for name in list(procs):
-            result.setdefault("exit", {})[name] = _stop(procs.pop(name))
-        Path(cfg["out"]).write_text(json.dumps(result))
+        result = {"error": f"{type(exc).__name__}: {exc}"}
+    Path(cfg["out"]).write_text(json.dumps(result))
     return 0
 
 
-def _bad_start(args: list[str], env: dict[str, str], log: Path,
-               procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, Any]:
-    """Start the monitor with ``args``; it must exit by itself (bounded): its code and output."""
-    with open(log, "wb") as f:
-        procs["bad"] = subprocess.Popen([sys.executable, "-m", "slamstop", "ros1", "monitor", *args], stdout=f,
-                                        stderr=subprocess.STDOUT, env=env)
-        try:
-            code = procs["bad"].wait(30)
-        except subprocess.TimeoutExpired:
-            code = None
-        _stop(procs.pop("bad"))
-    return {"args": args, "exit": code, "output": log.read_text()}
-
-
-def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.Popen[bytes]],
-          log_dir: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     import rospy
     from actionlib_msgs.msg import GoalID
     from geometry_msgs.msg import TransformStamped
@@ -141,7 +93,8 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
                 value = {"frame": msg.header.frame_id, "width": msg.info.width, "height": msg.info.height,
                          "resolution": msg.info.resolution, "n": len(occ), "known": int(np.sum(occ >= 0)),
                          "occupied": int(np.sum(occ >= 65)), "min": int(occ.min()), "max": int(occ.max()),
-                         "origin": [msg.info.origin.position.x, msg.info.origin.position.y]}
+                         "origin": [msg.info.origin.position.x, msg.info.origin.position.y],
+                         "stamp": msg.header.stamp.to_sec()}
             else:
                 value = msg.data if hasattr(msg, "data") else {"id": msg.id, "stamp": msg.stamp.to_sec()}
             with lock:
@@ -169,16 +122,10 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
     t0_ns = int(min(scan_ns[0], odom_ns[0]))
     pub_clock.publish(Clock(clock=rospy.Time(t0_ns // 10**9, t0_ns % 10**9)))
 
-    node_log = open(log_dir / "node.log", "wb")  # noqa: SIM115 (closed with the process)
-    node = subprocess.Popen([sys.executable, "-m", "slamstop", "ros1", "monitor", *cfg["node_args"]],
-                            stdout=node_log, stderr=subprocess.STDOUT, env=env)
-    procs["node"] = node
+    Path(cfg["ready"]).write_text("ready")  # the test starts the node now
     # connected both ways (the cancel publisher exists only with --cancel-move-base)
-    linked = [pub_scan, pub_odom, *subs[:3]] + ([subs[3]] if "--cancel-move-base" in cfg["node_args"] else [])
-    _wait(lambda: node.poll() is not None or all(x.get_num_connections() > 0 for x in linked), 30,
-          "the monitor's subscriptions and publishers")
-    if node.poll() is not None:
-        return received, {"node_alive": False}
+    linked = [pub_scan, pub_odom, *subs[:3]] + ([subs[3]] if cfg.get("cancel") else [])
+    _wait(lambda: all(x.get_num_connections() > 0 for x in linked), 40, "the monitor's subscriptions and publishers")
 
     # the messages in stamp order (odometry first at equal stamps), paced at `rate` x real time
     events = [(int(t), 0, k) for k, t in enumerate(odom_ns)] + [(int(t), 1, k) for k, t in enumerate(scan_ns)]
@@ -213,12 +160,13 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
         if i == inject_at:
             for which, bad in _bad_messages(rospy, LaserScan, Odometry, t_ns * 1e-9):
                 (pub_scan if which == "scan" else pub_odom).publish(bad)
+    played_end = time.monotonic()
     # until the statuses stop coming (the node works through its queue)
     def count() -> int:
         with lock:
             return sum(r["topic"] == "status" for r in received)
 
-    last, quiet_since, played_end = -1, time.monotonic(), time.monotonic()
+    last, quiet_since = -1, time.monotonic()
     end = time.monotonic() + float(cfg.get("drain_s", 20))
     while time.monotonic() < end:
         n = count()
@@ -229,7 +177,7 @@ def _play(cfg: dict[str, Any], env: dict[str, str], procs: dict[str, subprocess.
         time.sleep(0.1)
     with lock:
         out = list(received)
-    return out, {"node_alive": node.poll() is None, "played_s": time.monotonic() - start}
+    return out, {"played_s": played_end - start}
 
 
 if __name__ == "__main__":
