@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
@@ -61,6 +61,10 @@ def main() -> int:
     ap.add_argument("--settle", type=float, default=3.0)
     ap.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the node")
     ap.add_argument("--times", default=None, help="write the scans' publish times here")
+    ap.add_argument("--map-topic", default=None, help="record the OccupancyGrid messages of this topic (a summary)")
+    ap.add_argument("--goal-topic", default=None, help="publish a geometry_msgs/PoseStamped goal here ...")
+    ap.add_argument("--goal-every", type=int, default=20, help="... after every this many odometry messages")
+    ap.add_argument("--max-messages", type=int, default=None, help="play only the first this many messages")
     a = ap.parse_args()
 
     with AnyReader([Path(a.bag)]) as reader:
@@ -70,6 +74,7 @@ def main() -> int:
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             msgs.append((t, stamp, conn.topic, _convert(conn.topic, msg)))
+    msgs = msgs[:a.max_messages]
 
     rclpy.init(args=["slamstop_test_player"])
     node = rclpy.create_node("slamstop_test_player")
@@ -79,6 +84,13 @@ def main() -> int:
     pubs = {"/scan": node.create_publisher(LaserScan, "/scan", reliable),
             "/odom": node.create_publisher(Odometry, "/odom", reliable)}
     clock = node.create_publisher(Clock, "/clock", reliable)
+    goals = None
+    if a.goal_topic:
+        from geometry_msgs.msg import PoseStamped
+
+        goals = node.create_publisher(PoseStamped, a.goal_topic,
+                                      QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                                 reliability=ReliabilityPolicy.RELIABLE))
     events: list[dict] = []
     last_status = [time.monotonic()]
 
@@ -95,10 +107,21 @@ def main() -> int:
                                                                               "t": time.monotonic()}),
                              latched)
 
+    if a.map_topic:
+        def on_map(m: OccupancyGrid) -> None:
+            cells = np.asarray(m.data, dtype=np.int8)
+            events.append({"topic": "map", "t": time.monotonic(), "data": {
+                "frame_id": m.header.frame_id, "stamp": m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                "width": m.info.width, "height": m.info.height, "resolution": m.info.resolution,
+                "origin": [m.info.origin.position.x, m.info.origin.position.y],
+                "known": int(np.count_nonzero(cells >= 0)), "occupied": int(np.count_nonzero(cells > 50))}})
+
+        node.create_subscription(OccupancyGrid, a.map_topic, on_map, latched)
     deadline = time.monotonic() + a.wait
     while time.monotonic() < deadline and not (
             pubs["/scan"].get_subscription_count() and pubs["/odom"].get_subscription_count()
-            and node.count_publishers("explore/resume") and node.count_subscribers("/clock")):
+            and node.count_publishers("explore/resume") and node.count_subscribers("/clock")
+            and (goals is None or goals.get_subscription_count())):
         rclpy.spin_once(node, timeout_sec=0.05)
     if time.monotonic() >= deadline:
         print("the monitor node did not come up", file=sys.stderr)
@@ -106,6 +129,8 @@ def main() -> int:
     time.sleep(0.5)  # let the node's side of the discovery settle too
     t0_wall, t0_bag = time.monotonic(), msgs[0][0]
     published: list[tuple[int, float]] = []
+    goal_stamps: list[int] = []
+    n_odom = 0
     for t, stamp, topic, msg in msgs:
         due = t0_wall + (t - t0_bag) / 1e9 / a.rate
         while (wait := due - time.monotonic()) > 0:
@@ -116,6 +141,16 @@ def main() -> int:
         pubs[topic].publish(msg)
         if topic == "/scan":
             published.append((stamp, time.monotonic()))
+        else:
+            n_odom += 1
+            if goals is not None and n_odom % a.goal_every == 0:  # a goal stamped as this odometry
+                from geometry_msgs.msg import PoseStamped
+
+                g = PoseStamped()
+                _stamp(g.header.stamp, msg.header.stamp)
+                g.header.frame_id = "map"
+                goals.publish(g)
+                goal_stamps.append(stamp)
     last_status[0] = time.monotonic()
     while time.monotonic() - last_status[0] < a.settle:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -126,7 +161,7 @@ def main() -> int:
             fh.write(json.dumps(e) + "\n")
         fh.write(json.dumps({"topic": "player", "data": {
             "scans": sum(1 for m in msgs if m[2] == "/scan"), "odometry": sum(1 for m in msgs if m[2] == "/odom"),
-            "seconds": time.monotonic() - t0_wall, "t0": t0_wall}}) + "\n")
+            "seconds": time.monotonic() - t0_wall, "t0": t0_wall, "goals": goal_stamps}}) + "\n")
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
