@@ -71,6 +71,9 @@ ROS1_PARAMETERS: dict[str, tuple[str, str]] = {
     "goal_status_topic": ("str", "goal rule: a goal finishing on this actionlib_msgs/GoalStatusArray topic ends a "
                           "step too ('' off; default move_base/status)"),
     "scan_queue": ("int", "rospy's queue of scans not yet handed to the node (default 1000)"),
+    "base_frame": ("str", "the laser mount from /tf_static (when laser_mount is not given): this frame ('' the "
+                   "odometry's child_frame_id) ..."),
+    "laser_frame": ("str", "... to this one ('' the scans' frame_id)"),
 }
 
 
@@ -87,6 +90,10 @@ def add_ros1_arguments(p: argparse.ArgumentParser) -> None:
                    help=ROS1_PARAMETERS["goal_status_topic"][1])
     p.add_argument("--scan-queue", dest="scan_queue", type=int, default=None, metavar="N",
                    help=ROS1_PARAMETERS["scan_queue"][1])
+    p.add_argument("--base-frame", dest="base_frame", default=None, metavar="FRAME",
+                   help=ROS1_PARAMETERS["base_frame"][1])
+    p.add_argument("--laser-frame", dest="laser_frame", default=None, metavar="FRAME",
+                   help=ROS1_PARAMETERS["laser_frame"][1])
     p.add_argument("remaps", nargs="*", default=[], metavar="NAME:=VALUE",
                    help="ROS 1 remappings and private parameters, as rosrun takes them: scan:=/base_scan "
                    "_cancel_move_base:=true")

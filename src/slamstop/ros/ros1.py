@@ -64,12 +64,17 @@ class Ros1Options:
         goal_status_topic: under the goal step rule, a goal reaching a terminal state on this
             ``actionlib_msgs/GoalStatusArray`` topic ends a step too (``None``: off).
         scan_queue: rospy's subscriber queue for scans (older ones dropped when the node lags).
+        base_frame, laser_frame: the frames of the laser mount's ``/tf_static`` lookup (when
+            ``laser_mount`` is not given; ``None``: the odometry's ``child_frame_id`` and the
+            scans' ``frame_id``).
     """
 
     cancel_move_base: bool = False
     cancel_topic: str = "move_base/cancel"
     goal_status_topic: str | None = "move_base/status"
     scan_queue: int = 1000
+    base_frame: str | None = None
+    laser_frame: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.cancel_move_base, bool):
@@ -81,13 +86,18 @@ class Ros1Options:
         q = self.scan_queue
         if isinstance(q, bool) or not isinstance(q, int) or q < 1:
             raise ConfigError(f"scan_queue must be an integer >= 1, got {q!r}")
+        for name in ("base_frame", "laser_frame"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, str):
+                raise ConfigError(f"{name} must be a frame name, got {value!r}")
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> Ros1Options:
-        """From plain values (ROS parameters; ``""`` as ``None`` for ``goal_status_topic``)."""
+        """From plain values (ROS parameters; ``""`` as ``None`` for the optional names)."""
         v = dict(values)
-        if v.get("goal_status_topic") == "":
-            v["goal_status_topic"] = None
+        for name in ("goal_status_topic", "base_frame", "laser_frame"):
+            if v.get(name) == "":
+                v[name] = None
         return cls(**v)
 
 
@@ -284,8 +294,8 @@ class Ros1Monitor:
         """Before a run's first scan: the mount from /tf_static (unless given), else the identity."""
         if self.options.laser_mount is not None:
             return
-        base = self.options.base_frame or self.odom_frame or "base_link"
-        laser = self.options.laser_frame or scan_frame
+        base = self.ros1.base_frame or self.odom_frame or "base_link"
+        laser = self.ros1.laser_frame or scan_frame
         found = static_mount(self.static_links, base, laser)
         if found is None:
             if not self._mount_tried:
