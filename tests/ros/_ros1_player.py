@@ -7,15 +7,18 @@ test's roscore; tests/ros/test_ros1_node.py).
 geometry, ``odom_ns``, ``odom_pose`` as x, y, z, qx, qy, qz, qw), ``tf_static`` (links
 ``[parent, child, x, y, yaw]``), ``rate`` (playback speed), ``inject`` (bad messages to send
 at ``inject_at`` of the way, see :func:`_bad_messages`), ``cancel`` (wait for the node's
-``move_base/cancel`` publisher too), ``settle_s``, ``ready`` and ``out`` (files).
+``move_base/cancel`` publisher too), ``settle_s``, ``wait_s`` (for the node, default 40),
+``drain_s`` (at most, after the playback; default 20), ``ready`` and ``out`` (files).
 
 Waits for the master, sets ``/use_sim_time`` (so the node, started after ``ready`` appears,
 runs on ``/clock``), latches ``/tf_static``, waits until the node subscribes ``/scan`` and
 ``/odom`` and publishes what it records, then publishes the messages in stamp order ``rate``
 times faster than recorded with ``/clock`` at each stamp, and records what the node publishes
 (``slamstop/status``, ``slamstop/stop``, ``explore/resume``, ``move_base/cancel``, a summary of
-each ``slamstop/map``) with the stamp played last, until no status came for 1.5 s (and at
-least ``settle_s`` after the playback). Every wait is bounded.
+each ``slamstop/map``) with the stamp played last and the arrival time ``t``
+(``time.monotonic()``, the clock of ``info["published"]``: each scan's stamp and publish time),
+until no status came for 1.5 s (and at least ``settle_s`` after the playback). Every wait is
+bounded.
 """
 
 from __future__ import annotations
@@ -98,7 +101,7 @@ def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
             else:
                 value = msg.data if hasattr(msg, "data") else {"id": msg.id, "stamp": msg.stamp.to_sec()}
             with lock:
-                received.append({"topic": topic, "data": value, "played": played["t"]})
+                received.append({"topic": topic, "data": value, "played": played["t"], "t": time.monotonic()})
         return cb
 
     subs = [rospy.Subscriber("/slamstop/status", String, keep("status"), queue_size=1000),
@@ -125,13 +128,15 @@ def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     Path(cfg["ready"]).write_text("ready")  # the test starts the node now
     # connected both ways (the cancel publisher exists only with --cancel-move-base)
     linked = [pub_scan, pub_odom, *subs[:3]] + ([subs[3]] if cfg.get("cancel") else [])
-    _wait(lambda: all(x.get_num_connections() > 0 for x in linked), 40, "the monitor's subscriptions and publishers")
+    _wait(lambda: all(x.get_num_connections() > 0 for x in linked), float(cfg.get("wait_s", 40)),
+          "the monitor's subscriptions and publishers")
 
     # the messages in stamp order (odometry first at equal stamps), paced at `rate` x real time
     events = [(int(t), 0, k) for k, t in enumerate(odom_ns)] + [(int(t), 1, k) for k, t in enumerate(scan_ns)]
     events.sort()
     inject_at = int(len(events) * cfg.get("inject_at", 0.3)) if cfg.get("inject") else -1
     rate = float(cfg["rate"])
+    published: list[tuple[int, float]] = []  # (scan stamp ns, when published: time.monotonic())
     start = time.monotonic()
     frame = str(data["frame"])
     for i, (t_ns, kind, k) in enumerate(events):
@@ -157,6 +162,7 @@ def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
             msg.range_min, msg.range_max = float(data["range_min"]), float(data["range_max"])
             msg.ranges = data["ranges"][k].tolist()
             pub_scan.publish(msg)
+            published.append((t_ns, time.monotonic()))
         if i == inject_at:
             for which, bad in _bad_messages(rospy, LaserScan, Odometry, t_ns * 1e-9):
                 (pub_scan if which == "scan" else pub_odom).publish(bad)
@@ -177,7 +183,7 @@ def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
         time.sleep(0.1)
     with lock:
         out = list(received)
-    return out, {"played_s": played_end - start}
+    return out, {"played_s": played_end - start, "scans": len(published), "published": published}
 
 
 if __name__ == "__main__":

@@ -59,30 +59,17 @@ def drive(tmp_path_factory) -> dict:
     offline pipeline says: ``slamstop slam BAG`` records and ``slamstop replay``'s trigger."""
     pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
     from _bagdata import MOUNT, make_bag
-    from rosbags.highlevel import AnyReader
+    from _ros1_data import write_messages
 
     d = tmp_path_factory.mktemp("ros1")
     bag = make_bag(d / "drive.mcap")
-    scans, odom, geometry = [], [], {}
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic in ("/scan", "/odom")]
-        for conn, _t, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
-            ns = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
-            if conn.topic == "/scan":
-                scans.append((ns, np.asarray(msg.ranges, dtype=np.float32)))
-                geometry = {k: getattr(msg, k) for k in ("angle_min", "angle_max", "angle_increment", "range_min",
-                                                          "range_max")} | {"frame": msg.header.frame_id}
-            else:
-                p, q = msg.pose.pose.position, msg.pose.pose.orientation
-                odom.append((ns, (p.x, p.y, p.z, q.x, q.y, q.z, q.w)))  # as recorded, bit for bit
-    np.savez(d / "messages.npz", scan_ns=np.array([s[0] for s in scans]), ranges=np.stack([s[1] for s in scans]),
-             odom_ns=np.array([o[0] for o in odom]), odom_pose=np.array([o[1] for o in odom]), **geometry)
+    links = write_messages(bag, d / "messages.npz")
+    assert links == [["base_link", "laser", *MOUNT]]
     out = d / "offline"
     assert cli.main(["slam", str(bag), "--out", str(out), "--set", f"stopping.step_distance={STEP}"]) == 0
     records = [json.loads(line) for line in (out / "steps.jsonl").read_text().splitlines()]
     return {"dir": d, "bag": bag, "npz": d / "messages.npz", "records": records, "steps": out / "steps.jsonl",
-            "tf_static": [["base_link", "laser", *MOUNT]]}
+            "tf_static": links}
 
 
 def _monitor(python: Path, *args: str) -> list[str]:
