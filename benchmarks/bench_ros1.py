@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -76,6 +77,8 @@ def run(rate: float, work: Path) -> dict:
     (work / "player.json").write_text(json.dumps(cfg))
     env = ros_env(work, ROS_MASTER_URI="http://127.0.0.1:11311", ROS_IP="127.0.0.1")
     load = os.getloadavg()[0]
+    node_python = subprocess.run([str(PY), "-c", "import sys; print(sys.version.split()[0])"], capture_output=True,
+                                 text=True, check=True).stdout.strip()
     with Netns(work) as ns:
         ns.spawn(["roscore", "-p", "11311"], env, "roscore")
         player = ns.spawn([str(PY), str(ROOT / "tests" / "ros" / "_ros1_player.py"), str(work / "player.json")],
@@ -111,6 +114,7 @@ def run(rate: float, work: Path) -> dict:
         "lag_max": float(lags.max()), "play_s": result["info"]["played_s"], "offline_s": offline_s,
         "stop_node": next((s["step"] for _e, s in steps if s["stopped"]), None), "stop_replay": trigger.step,
         "stop_msgs": sum(e["topic"] == "stop" for e in events), "final_status": bool(final), "load": load,
+        "node_python": node_python,
     }
 
 
@@ -118,7 +122,8 @@ def table(r: dict) -> str:
     equal = "equal (max rel. diff {:.1e})".format(r["max_rel"]) if np.isfinite(r["max_rel"]) else "DIFFER"
     dropped = ", ".join(f"{k} {v}" for k, v in r["dropped"].items()) or "none"
     return "\n".join([
-        f"Command: `{COMMAND}` ({cpu_name()}, Python {sys.version.split()[0]} (ROS 1's: Debian's 3.11); "
+        f"Command: `{COMMAND}` ({cpu_name()}; the node and the player on Python {r['node_python']} (ROS 1's), the "
+        f"offline SLAM on {sys.version.split()[0]}; "
         f"{time.strftime('%Y-%m-%d')}; load average {r['load']:.1f} at the start, the machine's 2 cores shared with "
         "other work). The Intel log (13 631 scans, 180 beams, 2 691 s) as a bag (`carmen_to_bag`: one LaserScan "
         f"and one Odometry per scan) played at {r['rate']:g}x real time with `/clock` by `tests/ros/_ros1_player.py` "
@@ -155,6 +160,11 @@ def main() -> None:
         result = run(a.rate, Path(tmp))
     print(json.dumps(result), file=sys.stderr)
     publish(table(result), a.write, SECTION)
+
+
+def _from_json(text: str, write: Path | None) -> None:
+    """Write the section from a run's result (the JSON line the benchmark prints on stderr)."""
+    publish(table(json.loads(text)), write, SECTION)
 
 
 if __name__ == "__main__":

@@ -147,8 +147,9 @@ def test_one_status_per_step_with_the_offline_records(played: dict, drive: dict)
 def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: dict, capsys) -> None:
     """The node stops at step k, the step where offline ``slamstop replay`` of ``slamstop slam
     BAG``'s steps says the criterion fires: its statuses say so from step k on (fired at k), and
-    slamstop/stop True (once, latched), explore/resume False and a cancel-all GoalID arrive, not
-    before step k's scan was played."""
+    slamstop/stop True (once, latched; False from the start), explore/resume False and a
+    cancel-all GoalID arrive, not before step k's scan was played; statuses carry the node's
+    ROS time, /clock's."""
     assert cli.main(["replay", str(drive["steps"]), "--json", "-c", STOP]) == 0
     (trigger,) = json.loads(capsys.readouterr().out)
     want, k = drive["records"], trigger["step"]
@@ -157,14 +158,16 @@ def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: di
     assert [s["stopped"] for s in steps] == [i >= k for i in range(len(want))]
     stop_state = [c for c in steps[k]["criteria"] if c["stop"]]
     assert stop_state and stop_state[0]["fired_now"] and stop_state[0]["step"] == k
+    assert all(s["node_time"] > 1000.0 for s in steps)  # the node's clock is /clock (the drive starts at 1000 s)
     t0 = min(np.load(drive["npz"])["scan_ns"]) * 1e-9
     t_k = want[k]["time_s"]
     got = {topic: [r for r in played["received"] if r["topic"] == topic] for topic in ("stop", "resume", "cancel")}
-    assert [r["data"] for r in got["stop"]] == [True]
+    assert [r["data"] for r in got["stop"]] == [False, True]  # latched False at the start, True once
     assert got["resume"] and all(r["data"] is False for r in got["resume"])
     assert [r["data"] for r in got["cancel"]] == [{"id": "", "stamp": 0.0}]  # empty id, zero stamp: cancel all
-    for topic, msgs in got.items():  # not before step k's scan was played (how much later is load, not logic)
-        assert msgs[0]["played"] - t0 >= t_k - 1e-6, (topic, msgs[0]["played"] - t0, t_k)
+    firsts = {"stop": got["stop"][1], "resume": got["resume"][0], "cancel": got["cancel"][0]}
+    for topic, msg in firsts.items():  # not before step k's scan was played (how much later is load, not logic)
+        assert msg["played"] - t0 >= t_k - 1e-6, (topic, msg["played"] - t0, t_k)
 
 
 def test_shadow_map_is_published(played: dict) -> None:

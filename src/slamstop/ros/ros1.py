@@ -209,6 +209,7 @@ class Ros1Monitor:
         self.logic = MonitorLogic(options, Sinks(status=self._status, stop=self._stop, resume=self._resume,
                                                  log=lambda level, text: log.get(level, rospy.logwarn)(text)))
         self.inbox = Inbox(self.logic)
+        self.pub_stop.publish(ros.Bool(data=False))  # latched: not stopped (yet)
         self.static_links: dict[str, tuple[str, np.ndarray]] = {}
         self.odom_frame: str | None = None  # the odometry's child_frame_id
         self.map_frame = "odom"  # the odometry's frame_id: the shadow map's frame
@@ -229,7 +230,8 @@ class Ros1Monitor:
 
     # ------------------------------------------------------------------ output (on the inbox's worker)
     def _status(self, status: dict[str, Any]) -> None:
-        self.pub_status.publish(self.ros.String(data=status_json(status)))
+        # node_time: the node's ROS clock (/clock under /use_sim_time), as the ROS 2 node adds it
+        self.pub_status.publish(self.ros.String(data=status_json({**status, "node_time": self.ros.rospy.get_time()})))
         self.n_status += 1
         # the map of a step, at most every map_period_s: the grid as the step's record saw it
         # (updating it at other times would change later records: the grid grows by batches)
