@@ -8,7 +8,9 @@ geometry, ``odom_ns``, ``odom_pose`` as x, y, z, qx, qy, qz, qw), ``tf_static`` 
 ``[parent, child, x, y, yaw]``), ``rate`` (playback speed), ``inject`` (bad messages to send
 at ``inject_at`` of the way, see :func:`_bad_messages`), ``cancel`` (wait for the node's
 ``move_base/cancel`` publisher too), ``settle_s``, ``wait_s`` (for the node, default 40),
-``drain_s`` (at most, after the playback; default 20), ``ready`` and ``out`` (files).
+``drain_s`` (at most, after the playback; default 20), ``goal_events`` (``[stamp ns, goal id,
+status]`` published on ``/move_base/status`` at their stamps), ``limit_s`` (play only that
+many seconds of the drive), ``ready`` and ``out`` (files).
 
 Waits for the master, sets ``/use_sim_time`` (so the node, started after ``ready`` appears,
 runs on ``/clock``), latches ``/tf_static``, waits until the node subscribes ``/scan`` and
@@ -74,7 +76,7 @@ def main(config_file: str) -> int:
 
 def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     import rospy
-    from actionlib_msgs.msg import GoalID
+    from actionlib_msgs.msg import GoalID, GoalStatus, GoalStatusArray
     from geometry_msgs.msg import TransformStamped
     from nav_msgs.msg import OccupancyGrid, Odometry
     from rosgraph_msgs.msg import Clock
@@ -128,12 +130,19 @@ def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     Path(cfg["ready"]).write_text("ready")  # the test starts the node now
     # connected both ways (the cancel publisher exists only with --cancel-move-base)
     linked = [pub_scan, pub_odom, *subs[:3]] + ([subs[3]] if cfg.get("cancel") else [])
+    goals = cfg.get("goal_events", [])  # [stamp ns, goal id, actionlib status] on /move_base/status
+    pub_goal = rospy.Publisher("/move_base/status", GoalStatusArray, queue_size=10) if goals else None
+    if pub_goal is not None:
+        linked.append(pub_goal)
     _wait(lambda: all(x.get_num_connections() > 0 for x in linked), float(cfg.get("wait_s", 40)),
           "the monitor's subscriptions and publishers")
 
     # the messages in stamp order (odometry first at equal stamps), paced at `rate` x real time
     events = [(int(t), 0, k) for k, t in enumerate(odom_ns)] + [(int(t), 1, k) for k, t in enumerate(scan_ns)]
+    events += [(int(g[0]), 2, k) for k, g in enumerate(goals)]
     events.sort()
+    if cfg.get("limit_s") is not None:  # a prefix of the drive
+        events = [e for e in events if e[0] - t0_ns <= float(cfg["limit_s"]) * 1e9]
     inject_at = int(len(events) * cfg.get("inject_at", 0.3)) if cfg.get("inject") else -1
     rate = float(cfg["rate"])
     published: list[tuple[int, float]] = []  # (scan stamp ns, when published: time.monotonic())
@@ -154,6 +163,12 @@ def _play(cfg: dict[str, Any]) -> tuple[list[dict[str, Any]], dict[str, Any]]:
             pos, q = msg.pose.pose.position, msg.pose.pose.orientation
             pos.x, pos.y, pos.z, q.x, q.y, q.z, q.w = (float(v) for v in data["odom_pose"][k])
             pub_odom.publish(msg)
+        elif kind == 2 and pub_goal is not None:
+            _t, goal_id, status = goals[k]
+            array = GoalStatusArray()
+            array.header.stamp = stamp
+            array.status_list = [GoalStatus(goal_id=GoalID(stamp=stamp, id=str(goal_id)), status=int(status))]
+            pub_goal.publish(array)
         else:
             msg = LaserScan()
             msg.header.stamp, msg.header.frame_id = stamp, frame

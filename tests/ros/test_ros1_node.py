@@ -127,6 +127,7 @@ def played(ros1: Path, drive: dict) -> dict:
     return {**res, "statuses": statuses}
 
 
+@pytest.mark.slow
 def test_one_status_per_step_with_the_offline_records(played: dict, drive: dict) -> None:
     """One status per step, no other event, each with the record offline computes."""
     want, status = drive["records"], played["statuses"]
@@ -144,6 +145,7 @@ def test_one_status_per_step_with_the_offline_records(played: dict, drive: dict)
     assert "sim time (/clock)" in played["node_log"]
 
 
+@pytest.mark.slow
 def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: dict, capsys) -> None:
     """The node stops at step k, the step where offline ``slamstop replay`` of ``slamstop slam
     BAG``'s steps says the criterion fires: its statuses say so from step k on (fired at k), and
@@ -170,6 +172,7 @@ def test_stop_resume_and_cancel_at_the_step_replay_fires(played: dict, drive: di
         assert msg["played"] - t0 >= t_k - 1e-6, (topic, msg["played"] - t0, t_k)
 
 
+@pytest.mark.slow
 def test_shadow_map_is_published(played: dict) -> None:
     """With ~map_topic: the latched OccupancyGrid of a step (at most every 0.5 s), stamped with
     the step's scan, in the odometry's frame, -1 unknown else 0..100, with the step's known area
@@ -184,6 +187,7 @@ def test_shadow_map_is_published(played: dict) -> None:
         assert m["known"] * 0.05**2 == pytest.approx(step["area_m2"], rel=1e-9), step["step"]
 
 
+@pytest.mark.slow
 def test_bad_messages_are_dropped_and_the_node_goes_on(played: dict) -> None:
     """A scan of another beam count, an odometry with a zero quaternion and one 50 s back: each
     dropped and counted; the node keeps running and exits cleanly on SIGINT."""
@@ -195,6 +199,7 @@ def test_bad_messages_are_dropped_and_the_node_goes_on(played: dict) -> None:
     assert played["node_exit"] == 0
 
 
+@pytest.mark.slow
 def test_bad_private_parameter_exits_at_start(played: dict) -> None:
     """A bad criterion spec given as a private parameter: the one-line spec error, exit 2."""
     (bad,) = played["bad_starts"]
@@ -211,6 +216,30 @@ def test_ros1_python_has_no_ros2(ros1: Path) -> None:
             "print(u.find_spec('rclpy') is None, hasattr(m.String, '_md5sum'))")
     out = subprocess.run([str(ros1), "-c", code], capture_output=True, text=True, timeout=60, check=True).stdout
     assert out.split() == ["True", "True"]
+
+
+@pytest.mark.slow
+def test_goal_action_steps(ros1: Path, drive: dict) -> None:
+    """``--step-goal-action move_base``: a step when a goal appears on move_base/status (at the
+    goal's stamp) and when it finishes (succeeded or aborted; at the node's ROS time, /clock's),
+    here on the first 26 s of the drive."""
+    t0 = int(min(np.load(drive["npz"])["odom_ns"]))
+    s = 10**9
+    goals = [[t0 + 2 * s, "g1", 1], [t0 + 8 * s, "g1", 3], [t0 + 8 * s + s // 2, "g2", 0], [t0 + 9 * s, "g2", 1],
+             [t0 + 15 * s, "g2", 4], [t0 + 15 * s + s // 2, "g3", 1], [t0 + 22 * s, "g3", 3]]
+    res = _session(ros1, drive, drive["dir"] / "goals", ["--step-goal-action", "move_base", "--scan-timeout-s", "30"],
+                   bad_starts=[], goal_events=goals, limit_s=26.0)
+    steps = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
+    assert [st["event"] for st in steps] == ["step"] * 6 and [st["step"] for st in steps] == list(range(6))
+    t_first = min(np.load(drive["npz"])["scan_ns"]) * 1e-9
+    events = [goals[0], goals[1], goals[2], goals[4], goals[5], goals[6]]  # g2 active again (9 s): no event
+    for st, (t_ns, _goal, status) in zip(steps, events, strict=True):
+        when = t_ns * 1e-9 - t_first
+        if status in (0, 1):  # a new goal: at its stamp
+            assert st["time_s"] == pytest.approx(when, abs=1e-6), st["step"]
+        else:  # finished: when the node heard of it (its /clock), a little later at most
+            assert when - 1e-6 <= st["time_s"] <= when + 1.0, (st["step"], st["time_s"], when)
+    assert [st["nodes"] for st in steps] == sorted(st["nodes"] for st in steps)
 
 
 # ---------------------------------------------------------------------------- without ROS
@@ -265,25 +294,10 @@ if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
 
 
-def test_goal_tracker_counts_goals_that_just_finished() -> None:
-    """actionlib states: PENDING 0, ACTIVE 1, SUCCEEDED 3, ABORTED 4; a goal first seen finished
-    (the node started late) is not counted, nor a finished goal listed again."""
-    from slamstop.ros.ros1 import GoalTracker
-
-    g = GoalTracker(keep=3)
-    assert g.update([("old", 3), ("a", 0)]) == []
-    assert g.update([("old", 3), ("a", 1)]) == []
-    assert g.update([("old", 3), ("a", 3), ("b", 1)]) == ["a"]
-    assert g.update([("a", 3), ("b", 4)]) == ["b"]
-    assert g.update([("a", 3), ("b", 4)]) == []
-    g.update([("c", 1), ("d", 1)])  # more than `keep`: goals no longer listed are forgotten
-    assert set(g.states) == {"c", "d"}
-
-
 @pytest.mark.parametrize(("values", "match"), [
     ({"cancel_move_base": "yes"}, "cancel_move_base must be true or false"),
     ({"cancel_topic": " "}, "cancel_topic must be a topic name"),
-    ({"goal_status_topic": 3}, "goal_status_topic must be a topic name"),
+    ({"base_frame": 3}, "base_frame must be a frame name"),
     ({"scan_queue": 0}, r"scan_queue must be an integer >= 1"),
     ({"scan_queue": True}, r"scan_queue must be an integer >= 1"),
 ])
@@ -293,4 +307,4 @@ def test_ros1_options_are_checked(values: dict, match: str) -> None:
 
     with pytest.raises(ConfigError, match=match):
         Ros1Options.from_values(values)
-    assert Ros1Options.from_values({"goal_status_topic": ""}).goal_status_topic is None
+    assert Ros1Options.from_values({"laser_frame": ""}).laser_frame is None

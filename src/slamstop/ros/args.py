@@ -70,8 +70,6 @@ ROS1_PARAMETERS: dict[str, tuple[str, str]] = {
     "cancel_move_base": ("bool", "at the stop, also cancel every move_base goal (ROS 1 explore_lite has no "
                          "resume topic)"),
     "cancel_topic": ("str", "the actionlib_msgs/GoalID cancel topic (default move_base/cancel)"),
-    "goal_status_topic": ("str", "goal rule: a goal finishing on this actionlib_msgs/GoalStatusArray topic ends a "
-                          "step too ('' off; default move_base/status)"),
     "scan_queue": ("int", "rospy's queue of scans not yet handed to the node (default 1000)"),
     "base_frame": ("str", "the laser mount from /tf_static (when laser_mount is not given): this frame ('' the "
                    "odometry's child_frame_id) ..."),
@@ -88,8 +86,6 @@ def add_ros1_arguments(p: argparse.ArgumentParser) -> None:
                    help=ROS1_PARAMETERS["cancel_move_base"][1])
     p.add_argument("--cancel-topic", dest="cancel_topic", default=None, metavar="TOPIC",
                    help=ROS1_PARAMETERS["cancel_topic"][1])
-    p.add_argument("--goal-status-topic", dest="goal_status_topic", default=None, metavar="TOPIC",
-                   help=ROS1_PARAMETERS["goal_status_topic"][1])
     p.add_argument("--scan-queue", dest="scan_queue", type=int, default=None, metavar="N",
                    help=ROS1_PARAMETERS["scan_queue"][1])
     p.add_argument("--base-frame", dest="base_frame", default=None, metavar="FRAME",

@@ -2,7 +2,7 @@
 
 A thin adapter around :class:`slamstop.ros.common.MonitorLogic`: it converts the messages
 (``sensor_msgs/LaserScan`` on ``scan``, ``nav_msgs/Odometry`` on ``odom``, optionally
-``geometry_msgs/PoseStamped`` goals and the ``actionlib_msgs/GoalStatusArray`` of
+``geometry_msgs/PoseStamped`` goals and an action's ``actionlib_msgs/GoalStatusArray``, e.g.
 ``move_base/status``), reads the options from private ``~`` parameters (over the command-line
 flags), and publishes what the logic hands it: ``slamstop/status`` (``std_msgs/String`` JSON,
 one per step), at the stop the latched ``slamstop/stop`` (``std_msgs/Bool`` True) and
@@ -38,13 +38,9 @@ import numpy as np
 from ..errors import ConfigError, SlamstopError
 from ..io.bags import yaw_of_quaternion
 from .args import PARAMETERS, ROS1_PARAMETERS
-from .common import Inbox, MonitorLogic, MonitorOptions, Sinks, options_from_args, status_json
+from .common import GoalTracker, Inbox, MonitorLogic, MonitorOptions, Sinks, options_from_args, status_json
 
-__all__ = ["Ros1Options", "run", "import_rospy", "static_mount", "GoalTracker", "Ros1Monitor"]
-
-#: terminal states of an actionlib goal (PREEMPTED, SUCCEEDED, ABORTED, REJECTED, RECALLED):
-#: a goal in one of them ends a step under the goal rule
-_GOAL_DONE = {2, 3, 4, 5, 8}
+__all__ = ["Ros1Options", "run", "import_rospy", "static_mount", "Ros1Monitor"]
 
 #: the wall-clock period of the watchdog (MonitorLogic.on_timer)
 TIMER_PERIOD_S = 0.5
@@ -61,8 +57,6 @@ class Ros1Options:
         cancel_move_base: at the stop, also cancel every move_base goal (ROS 1's explore_lite
             has no resume topic).
         cancel_topic: where (``actionlib_msgs/GoalID``; empty id and zero stamp: cancel all).
-        goal_status_topic: under the goal step rule, a goal reaching a terminal state on this
-            ``actionlib_msgs/GoalStatusArray`` topic ends a step too (``None``: off).
         scan_queue: rospy's subscriber queue for scans (older ones dropped when the node lags).
         base_frame, laser_frame: the frames of the laser mount's ``/tf_static`` lookup (when
             ``laser_mount`` is not given; ``None``: the odometry's ``child_frame_id`` and the
@@ -71,7 +65,6 @@ class Ros1Options:
 
     cancel_move_base: bool = False
     cancel_topic: str = "move_base/cancel"
-    goal_status_topic: str | None = "move_base/status"
     scan_queue: int = 1000
     base_frame: str | None = None
     laser_frame: str | None = None
@@ -81,8 +74,6 @@ class Ros1Options:
             raise ConfigError(f"cancel_move_base must be true or false, got {self.cancel_move_base!r}")
         if not (isinstance(self.cancel_topic, str) and self.cancel_topic.strip()):
             raise ConfigError(f"cancel_topic must be a topic name, got {self.cancel_topic!r}")
-        if self.goal_status_topic is not None and not isinstance(self.goal_status_topic, str):
-            raise ConfigError(f"goal_status_topic must be a topic name, got {self.goal_status_topic!r}")
         q = self.scan_queue
         if isinstance(q, bool) or not isinstance(q, int) or q < 1:
             raise ConfigError(f"scan_queue must be an integer >= 1, got {q!r}")
@@ -95,7 +86,7 @@ class Ros1Options:
     def from_values(cls, values: dict[str, Any]) -> Ros1Options:
         """From plain values (ROS parameters; ``""`` as ``None`` for the optional names)."""
         v = dict(values)
-        for name in ("goal_status_topic", "base_frame", "laser_frame"):
+        for name in ("base_frame", "laser_frame"):
             if v.get(name) == "":
                 v[name] = None
         return cls(**v)
@@ -163,29 +154,6 @@ def static_mount(links: dict[str, tuple[str, np.ndarray]], base: str,
     return (float(m[0, 3]), float(m[1, 3]), math.atan2(m[1, 0], m[0, 0])), bool(m[2, 2] < 0)
 
 
-class GoalTracker:
-    """The goals of an ``actionlib_msgs/GoalStatusArray`` stream: which of them finished
-    (reached a terminal state) since the previous message. A goal first seen finished (e.g.
-    when the node starts late) does not count."""
-
-    def __init__(self, keep: int = 1000) -> None:
-        self.states: dict[str, int] = {}
-        self.keep = keep
-
-    def update(self, statuses: list[tuple[str, int]]) -> list[str]:
-        """``(goal id, status)`` pairs of one message; returns the ids that just finished."""
-        done = []
-        for goal, status in statuses:
-            before = self.states.get(goal)
-            self.states[goal] = status
-            if status in _GOAL_DONE and before is not None and before not in _GOAL_DONE:
-                done.append(goal)
-        if len(self.states) > self.keep:  # forget goals move_base no longer lists
-            listed = {g for g, _ in statuses}
-            self.states = {g: st for g, st in self.states.items() if g in listed}
-        return done
-
-
 class Ros1Monitor:
     """The node's subscriptions and publishers around one :class:`MonitorLogic`.
 
@@ -223,10 +191,10 @@ class Ros1Monitor:
             self.subs.append(rospy.Subscriber("/tf_static", ros.TFMessage, self._on_tf_static, queue_size=10))
         if options.step_goal_topic is not None:
             self.subs.append(rospy.Subscriber(options.step_goal_topic, ros.PoseStamped, self._on_goal, queue_size=10))
-            if ros1.goal_status_topic is not None:
-                self.goals = GoalTracker()
-                self.subs.append(rospy.Subscriber(ros1.goal_status_topic, ros.GoalStatusArray, self._on_goal_status,
-                                                  queue_size=10))
+        if options.step_goal_action is not None:  # e.g. move_base: its actionlib status topic
+            self.goals = GoalTracker.ros1()
+            self.subs.append(rospy.Subscriber(options.step_goal_action.rstrip("/") + "/status", ros.GoalStatusArray,
+                                              self._on_goal_status, queue_size=10))
 
     # ------------------------------------------------------------------ output (on the inbox's worker)
     def _status(self, status: dict[str, Any]) -> None:
@@ -272,11 +240,19 @@ class Ros1Monitor:
         self.inbox.odometry(_ns(msg.header.stamp), p.x, p.y, yaw)
 
     def _on_goal(self, msg: Any) -> None:
-        self.inbox.goal(_ns(msg.header.stamp) or self.ros.rospy.get_time())
+        self.inbox.goal(_ns(msg.header.stamp) or self._now())
 
     def _on_goal_status(self, msg: Any) -> None:
-        if self.goals.update([(str(s.goal_id.id), int(s.status)) for s in msg.status_list]):
-            self.inbox.goal(_ns(msg.header.stamp) or self.ros.rospy.get_time(), reached=True)
+        for st in msg.status_list:  # a goal accepted: a new goal (at its stamp); finished: reached (now)
+            event = self.goals.update(str(st.goal_id.id), st.status)
+            if event == "new":
+                self.inbox.goal(_ns(st.goal_id.stamp) or self._now())
+            elif event == "done":
+                self.inbox.goal(self._now(), reached=True)
+
+    def _now(self) -> int:
+        """The ROS time (/clock under /use_sim_time) in nanoseconds."""
+        return int(self.ros.rospy.get_rostime().to_nsec())
 
     def _on_tf_static(self, msg: Any) -> None:
         links = dict(self.static_links)  # replaced whole: the worker reads it
