@@ -222,23 +222,25 @@ def test_ros1_python_has_no_ros2(ros1: Path) -> None:
 def test_goal_action_steps(ros1: Path, drive: dict) -> None:
     """``--step-goal-action move_base``: a step when a goal appears on move_base/status (at the
     goal's stamp) and when it finishes (succeeded or aborted; at the node's ROS time, /clock's),
-    here on the first 26 s of the drive."""
+    here on the first 24 s of the drive."""
     t0 = int(min(np.load(drive["npz"])["odom_ns"]))
     s = 10**9
-    goals = [[t0 + 2 * s, "g1", 1], [t0 + 8 * s, "g1", 3], [t0 + 8 * s + s // 2, "g2", 0], [t0 + 9 * s, "g2", 1],
-             [t0 + 15 * s, "g2", 4], [t0 + 15 * s + s // 2, "g3", 1], [t0 + 22 * s, "g3", 3]]
+    # events 3 s apart, played at 5x: 0.6 s of wall time between them, so the scans between two
+    # events reach the node first (ROS 1 orders the messages of a topic, not across topics)
+    goals = [[t0 + 4 * s, "g1", 1], [t0 + 8 * s, "g1", 3], [t0 + 11 * s, "g2", 0], [t0 + 12 * s, "g2", 1],
+             [t0 + 15 * s, "g2", 4], [t0 + 18 * s, "g3", 1], [t0 + 22 * s, "g3", 3]]
     res = _session(ros1, drive, drive["dir"] / "goals", ["--step-goal-action", "move_base", "--scan-timeout-s", "30"],
-                   bad_starts=[], goal_events=goals, limit_s=26.0)
+                   bad_starts=[], goal_events=goals, limit_s=24.0, rate=5.0)
     steps = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
     assert [st["event"] for st in steps] == ["step"] * 6 and [st["step"] for st in steps] == list(range(6))
     t_first = min(np.load(drive["npz"])["scan_ns"]) * 1e-9
-    events = [goals[0], goals[1], goals[2], goals[4], goals[5], goals[6]]  # g2 active again (9 s): no event
+    events = [goals[0], goals[1], goals[2], goals[4], goals[5], goals[6]]  # g2 active (12 s): no event
     for st, (t_ns, _goal, status) in zip(steps, events, strict=True):
         when = t_ns * 1e-9 - t_first
         if status in (0, 1):  # a new goal: at its stamp
             assert st["time_s"] == pytest.approx(when, abs=1e-6), st["step"]
         else:  # finished: when the node heard of it (its /clock), a little later at most
-            assert when - 1e-6 <= st["time_s"] <= when + 1.0, (st["step"], st["time_s"], when)
+            assert when - 1e-6 <= st["time_s"] <= when + 2.0, (st["step"], st["time_s"], when)
     assert [st["nodes"] for st in steps] == sorted(st["nodes"] for st in steps)
 
 
