@@ -252,6 +252,29 @@ def test_bad_flag_spec_is_one_line_without_ros(capsys) -> None:
     assert err.count("\n") == 1 and err.startswith("slamstop ros1: error: ") and "window" in err
 
 
+def test_help_lists_the_ros1_options_without_ros(capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["ros1", "monitor", "--help"])
+    out = capsys.readouterr().out
+    assert exc.value.code == 0
+    for flag in ("--cancel-move-base", "--cancel-topic", "--scan-queue", "--base-frame", "--laser-frame",
+                 "--step-goal-action", "--map-topic", "NAME:=VALUE"):
+        assert flag in out, flag
+    assert "--ros-args" not in out  # ROS 2's; ROS 1 takes NAME:=VALUE words
+
+
+def test_remappings_after_criteria_are_not_specs(capsys) -> None:
+    """``--criteria SPEC... scan:=/x``: the remapping is not parsed as a criterion spec."""
+    try:
+        import rospy  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("rospy is importable here")
+    assert cli.main(["ros1", "monitor", "--criteria", "temporal:limit_s=5", "scan:=/base_scan", "_x:=1"]) == 2
+    assert "ROS 1 is not importable here" in capsys.readouterr().err  # past the specs' check
+
+
 def test_missing_rospy_is_one_line(capsys) -> None:
     try:
         import rospy  # noqa: F401
