@@ -222,17 +222,24 @@ def test_ros1_python_has_no_ros2(ros1: Path) -> None:
 def test_goal_action_steps(ros1: Path, drive: dict) -> None:
     """``--step-goal-action move_base``: a step when a goal appears on move_base/status (at the
     goal's stamp) and when it finishes (succeeded or aborted; at the node's ROS time, /clock's),
-    here on the first 24 s of the drive."""
+    here on the first 24 s of the drive; then, /clock standing still, a ``no_scans`` status
+    from the wall-clock watchdog."""
     t0 = int(min(np.load(drive["npz"])["odom_ns"]))
     s = 10**9
     # events 3 s apart, played at 5x: 0.6 s of wall time between them, so the scans between two
     # events reach the node first (ROS 1 orders the messages of a topic, not across topics)
     goals = [[t0 + 4 * s, "g1", 1], [t0 + 8 * s, "g1", 3], [t0 + 11 * s, "g2", 0], [t0 + 12 * s, "g2", 1],
              [t0 + 15 * s, "g2", 4], [t0 + 18 * s, "g3", 1], [t0 + 22 * s, "g3", 3]]
-    res = _session(ros1, drive, drive["dir"] / "goals", ["--step-goal-action", "move_base", "--scan-timeout-s", "30"],
-                   bad_starts=[], goal_events=goals, limit_s=24.0, rate=5.0)
-    steps = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
-    assert [st["event"] for st in steps] == ["step"] * 6 and [st["step"] for st in steps] == list(range(6))
+    res = _session(ros1, drive, drive["dir"] / "goals", ["--step-goal-action", "move_base", "--scan-timeout-s", "1.5"],
+                   bad_starts=[], goal_events=goals, limit_s=24.0, rate=5.0, settle_s=3.0)
+    status = [json.loads(r["data"]) for r in res["received"] if r["topic"] == "status"]
+    steps = [st for st in status if st["event"] == "step"]
+    assert [st["step"] for st in steps] == list(range(6))
+    # after the playback /clock stands still (a paused bag): the wall-clock watchdog says so
+    assert status[-1]["event"] == "no_scans" and "no scans on scan for" in status[-1]["message"], status[-1]
+    d = np.load(drive["npz"])
+    last_odom = max(t for t in d["odom_ns"] if t - t0 <= 24 * s)
+    assert status[-1]["counts"]["processed"] == sum(1 for t in d["scan_ns"] if t <= last_odom)  # every scan
     t_first = min(np.load(drive["npz"])["scan_ns"]) * 1e-9
     events = [goals[0], goals[1], goals[2], goals[4], goals[5], goals[6]]  # g2 active (12 s): no event
     for st, (t_ns, _goal, status) in zip(steps, events, strict=True):
