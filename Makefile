@@ -72,4 +72,4 @@ $(ROS1_STAMP): pyproject.toml
 	touch $(ROS1_STAMP)
 
 clean:
-	rm -rf $(VENV) $(VENV_ROS2) .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) $(VENV_ROS2) $(ROS1_VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
