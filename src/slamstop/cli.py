@@ -572,10 +572,33 @@ def _run_ros2_monitor(args: argparse.Namespace) -> int:
     return ros2.run(args)
 
 
+def _add_ros1(sub: Subparsers) -> None:
+    from .ros.args import add_ros1_arguments  # the flags only (standard library): the node loads at run
+
+    p = sub.add_parser("ros1", help="ROS 1 nodes: the live stopping monitor (needs rospy; docs/ros.md)",
+                       description="ROS 1 nodes (rospy: `make ros1` installs Debian's and builds .venv-ros1).")
+    nodes = p.add_subparsers(dest="ros1_command", required=True)
+    m = nodes.add_parser("monitor", help="shadow graph SLAM on scan + odom; tells the explorer to stop",
+                         description="Subscribe scan (sensor_msgs/LaserScan) and odom (nav_msgs/Odometry), run "
+                         "slamstop's graph SLAM, publish slamstop/status per step and, when the stop criterion "
+                         "fires, slamstop/stop True (latched), explore/resume False and, with --cancel-move-base, "
+                         "cancel move_base's goals (docs/ros.md). Every option is also a private parameter of the "
+                         "same name (_step_distance:=2.0), which wins over the flag.")
+    add_ros1_arguments(m)
+    m.set_defaults(func=_run_ros1_monitor)
+
+
+def _run_ros1_monitor(args: argparse.Namespace) -> int:
+    from .ros import ros1  # lazily: rospy is needed only here
+
+    return ros1.run(args)
+
+
 _COMMANDS: list[Callable[[Subparsers], None]] = [
     _add_dopt, _add_replay, _add_slam, _add_evaluate, _add_worlds, _add_world, _add_explore, _add_bench,
     _add_study, _add_config, _add_export,
     _add_ros2,
+    _add_ros1,
 ]
 
 

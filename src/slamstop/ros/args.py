@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["DEFAULT_STOP", "PARAMETERS", "add_monitor_arguments"]
+__all__ = ["DEFAULT_STOP", "PARAMETERS", "add_monitor_arguments", "ROS1_PARAMETERS", "add_ros1_arguments"]
 
 #: the paper's criterion: Γ < 2 % for 3 consecutive steps
 DEFAULT_STOP = "gamma:threshold=2,window=3"
@@ -36,9 +36,10 @@ PARAMETERS: dict[str, tuple[str, str]] = {
 }
 
 
-def add_monitor_arguments(p: argparse.ArgumentParser) -> None:
+def add_monitor_arguments(p: argparse.ArgumentParser, ros_args: bool = True) -> None:
     """The node's flags (each option of :data:`PARAMETERS` as ``--name-with-dashes``), and
-    ``--config FILE`` / ``--set KEY=VALUE`` / ``--max-range M`` for the SLAM settings."""
+    ``--config FILE`` / ``--set KEY=VALUE`` / ``--max-range M`` for the SLAM settings
+    (``ros_args``: and ROS 2's ``--ros-args ...``)."""
     for name, (kind, text) in PARAMETERS.items():
         flag = "--" + name.replace("_", "-")
         if kind == "strs":
@@ -57,5 +58,40 @@ def add_monitor_arguments(p: argparse.ArgumentParser) -> None:
                    help="run configuration (slam and stopping sections): a run folder's config.yaml")
     p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="KEY=VALUE",
                    help="override one configuration key, e.g. --set slam.loop_min_score=0.6")
-    p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[], metavar="ARG",
-                   help="the rest goes to ROS (e.g. --ros-args -p use_sim_time:=true -r scan:=/front/scan)")
+    if ros_args:
+        p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[], metavar="ARG",
+                       help="the rest goes to ROS (e.g. --ros-args -p use_sim_time:=true -r scan:=/front/scan)")
+
+
+# ---------------------------------------------------------------------------- ROS 1
+#: the ROS 1 node's own parameters (beside :data:`PARAMETERS`): name -> (kind, help); kinds as
+#: there, and ``bool``
+ROS1_PARAMETERS: dict[str, tuple[str, str]] = {
+    "cancel_move_base": ("bool", "at the stop, also cancel every move_base goal (ROS 1 explore_lite has no "
+                         "resume topic)"),
+    "cancel_topic": ("str", "the actionlib_msgs/GoalID cancel topic (default move_base/cancel)"),
+    "scan_queue": ("int", "rospy's queue of scans not yet handed to the node (default 1000)"),
+    "base_frame": ("str", "the laser mount from /tf_static (when laser_mount is not given): this frame ('' the "
+                   "odometry's child_frame_id) ..."),
+    "laser_frame": ("str", "... to this one ('' the scans' frame_id)"),
+}
+
+
+def add_ros1_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of ``slamstop ros1 monitor``: :func:`add_monitor_arguments`' (no ``--ros-args``),
+    the ROS 1 options, and ROS 1's ``NAME:=VALUE`` words (remappings, private parameters,
+    roslaunch's ``__name:=`` / ``__log:=``)."""
+    add_monitor_arguments(p, ros_args=False)
+    p.add_argument("--cancel-move-base", dest="cancel_move_base", action="store_true", default=None,
+                   help=ROS1_PARAMETERS["cancel_move_base"][1])
+    p.add_argument("--cancel-topic", dest="cancel_topic", default=None, metavar="TOPIC",
+                   help=ROS1_PARAMETERS["cancel_topic"][1])
+    p.add_argument("--scan-queue", dest="scan_queue", type=int, default=None, metavar="N",
+                   help=ROS1_PARAMETERS["scan_queue"][1])
+    p.add_argument("--base-frame", dest="base_frame", default=None, metavar="FRAME",
+                   help=ROS1_PARAMETERS["base_frame"][1])
+    p.add_argument("--laser-frame", dest="laser_frame", default=None, metavar="FRAME",
+                   help=ROS1_PARAMETERS["laser_frame"][1])
+    p.add_argument("remaps", nargs="*", default=[], metavar="NAME:=VALUE",
+                   help="ROS 1 remappings and private parameters, as rosrun takes them: scan:=/base_scan "
+                   "_cancel_move_base:=true")
