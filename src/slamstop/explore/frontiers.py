@@ -24,7 +24,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
-from .maps import MapView
+from .maps import MapView, dilate8
 
 __all__ = ["Frontier", "frontier_cells", "find_frontiers", "Blacklist"]
 
@@ -62,10 +62,11 @@ def frontier_cells(view: MapView) -> np.ndarray:
     is an obstacle surface whose evidence is mixed (hits and grazing rays); looking again
     would not make it free, so it does not make a frontier."""
     unk = view.unknown
-    surface = unk & ndimage.binary_dilation(view.occupied, structure=_EIGHT)
+    surface = unk & dilate8(view.occupied)
     unknown = np.pad(unk & ~surface, 1, constant_values=True)
     near = unknown[:-2, 1:-1] | unknown[2:, 1:-1] | unknown[1:-1, :-2] | unknown[1:-1, 2:]
-    return view.free & near
+    cells: np.ndarray = view.free & near
+    return cells
 
 
 def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray | None = None,

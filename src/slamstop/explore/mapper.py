@@ -11,7 +11,9 @@ the pose estimate (:class:`Mapper`).
   all node scans if an optimisation moved a node by more than one cell (rotations weighted
   by the laser range) since it was drawn (:class:`~slamstop.slam.mapkeeper.MapKeeper`).
 * **Map view.** :attr:`Mapper.view` is the grid as free / occupied / known layers
-  (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed.
+  (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed; the views
+  share one :class:`~slamstop.explore.maps.LayerCache`, so each costmap's clearance is derived
+  from the previous one around what changed.
 * **Pose.** :meth:`Mapper.pose_estimate`: the last node's estimate composed with the odometry
   since that node.
 """
@@ -26,7 +28,7 @@ import numpy as np
 from ..graph.se2 import between_one, compose_one
 from ..slam import GraphSlam, OccupancyGrid, SlamConfig
 from ..slam.mapkeeper import MapKeeper
-from .maps import MapView
+from .maps import LayerCache, MapView
 from .robot import RobotInterface
 
 __all__ = ["Mapper"]
@@ -62,6 +64,8 @@ class Mapper:
         self.scan_odometry: list[np.ndarray] = []
         #: wall-clock seconds spent in the SLAM front end (``GraphSlam.add_scan``), for profiling
         self.slam_seconds = 0.0
+        #: the views' shared costmap layers (free-cell clearance kept up to date incrementally)
+        self.layers = LayerCache()
         self._view: MapView | None = None
         self._view_revision = -1
         self.sense(force=True)
@@ -110,7 +114,7 @@ class Mapper:
     def view(self) -> MapView:
         """The grid as a :class:`MapView` (cached until the grid changes)."""
         if self._view is None or self._view_revision != self.keeper.revision:
-            self._view = MapView.from_grid(self.grid, occupied_above=self.occupied_above)
+            self._view = MapView.from_grid(self.grid, occupied_above=self.occupied_above, layers=self.layers)
             self._view_revision = self.keeper.revision
         return self._view
 

@@ -16,21 +16,32 @@ The costmap (:func:`costmap`) gives every cell the cost of entering it, per cell
   ``robot_radius`` of unknown space (cells not yet seen may hide an obstacle).
 
 Cells beyond the lethal zone but inside the margin are allowed (narrow doors) but expensive.
+
+**Cost per step.** The costmap needs the clearance only at free cells (every other cell is
+not traversable) and "within ``robot_radius`` of unknown space" only as a mask. A view made
+by :class:`~slamstop.explore.mapper.Mapper` carries a :class:`LayerCache` that derives its
+free-cell clearance from that of the last view it computed, recomputing the distance
+transform only in a window around the cells whose nearest obstacle may have changed
+(:meth:`LayerCache.free_clearance`); the near-unknown mask is stamped from the unknown
+region's boundary cells (:func:`near_unknown`). Both equal the whole-map distance transforms
+bit for bit (``MapView.clearance`` and ``MapView.unknown_distance`` stay the reference; tested).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
 from .config import ExploreConfig
 
-__all__ = ["MapView", "costmap", "Costmap", "lethal_distance"]
+__all__ = ["MapView", "costmap", "Costmap", "lethal_distance", "LayerCache", "dilate8", "near_unknown",
+           "free_clearance"]
 
 
 def _logit(p: float) -> float:
@@ -53,6 +64,8 @@ class MapView:
     known: np.ndarray
     resolution: float
     origin: tuple[float, float]
+    #: derives the costmap layers from an earlier view's (set by the mapper; ``None``: whole map)
+    layers: LayerCache | None = field(default=None, compare=False, repr=False)
 
     @functools.cached_property
     def clearance(self) -> np.ndarray:
@@ -72,6 +85,25 @@ class MapView:
             return np.full(self.shape, np.inf)
         return ndimage.distance_transform_edt(~unknown) * self.resolution
 
+    @functools.cached_property
+    def free_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and columns of the free cells (row-major order); computed once per view."""
+        rows, cols = np.nonzero(self.free)
+        return rows, cols
+
+    @functools.cached_property
+    def free_clearance(self) -> np.ndarray:
+        """:attr:`clearance` at free cells, ``nan`` elsewhere (what the costmap needs), from the
+        view's :class:`LayerCache` when it has one (equal bit for bit); computed once per view."""
+        if self.layers is not None:
+            return self.layers.free_clearance(self)
+        return free_clearance(self)
+
+    def near_unknown(self, radius: float) -> np.ndarray:
+        """Cells whose centre is within ``radius`` (m) of an unknown cell centre
+        (``unknown_distance <= radius``, bit for bit; :func:`near_unknown`)."""
+        return near_unknown(self.unknown, self.resolution, radius)
+
     def __post_init__(self) -> None:
         if not (self.free.shape == self.occupied.shape == self.known.shape) or self.free.ndim != 2:
             raise ConfigError("map layers must be 2-D arrays of one shape")
@@ -79,14 +111,18 @@ class MapView:
             raise ConfigError(f"map resolution must be > 0, got {self.resolution!r}")
 
     @classmethod
-    def from_grid(cls, grid: object, occupied_above: float | None = None) -> MapView:
+    def from_grid(cls, grid: object, occupied_above: float | None = None,
+                  layers: LayerCache | None = None) -> MapView:
         """From a :class:`slamstop.slam.OccupancyGrid`: free below its ``free_thresh``,
         occupied above ``occupied_above`` (default: its ``occupied_thresh``).
 
         The explorer passes 0.5: a cell with more evidence of an obstacle than of free space
         is an obstacle for planning. Thin obstacles (chair legs, one cell wide) are hit by few
         beams and grazed by many passing rays, so their probability often stays between 0.5
-        and ``occupied_thresh``; planning through them ends in collisions."""
+        and ``occupied_thresh``; planning through them ends in collisions.
+
+        ``layers``: the :class:`LayerCache` the view derives its costmap layers from (the
+        mapper's, shared by its successive views)."""
         lo = grid.log_odds  # type: ignore[attr-defined]
         thr = grid.occupied_thresh if occupied_above is None else float(occupied_above)  # type: ignore[attr-defined]
         # p = 1 / (1 + exp(-l)) is increasing: compare the log-odds with the thresholds' logits
@@ -95,7 +131,7 @@ class MapView:
         occ = lo > _logit(thr)
         free = known & (lo < _logit(grid.free_thresh))  # type: ignore[attr-defined]
         o = grid.origin  # type: ignore[attr-defined]
-        return cls(free, occ, known, float(grid.resolution), (float(o[0]), float(o[1])))  # type: ignore[attr-defined]
+        return cls(free, occ, known, float(grid.resolution), (float(o[0]), float(o[1])), layers)  # type: ignore[attr-defined]
 
     @classmethod
     def from_strings(cls, rows: list[str], resolution: float = 1.0,
@@ -160,20 +196,221 @@ def lethal_distance(config: ExploreConfig, resolution: float) -> float:
 
 
 def costmap(view: MapView, config: ExploreConfig | None = None) -> Costmap:
-    """The planner's costmap of ``view`` (see the module docstring)."""
+    """The planner's costmap of ``view`` (see the module docstring); only free cells are
+    computed (every other cell costs ``inf``), their clearance is ``view.free_clearance``."""
     cfg = config or ExploreConfig()
     res = view.resolution
-    clearance = view.clearance
+    clearance = view.free_clearance
     lethal = lethal_distance(cfg, res)
     c0 = cfg.robot_radius + cfg.inflation_margin
+    fr, fc = view.free_index
+    c = clearance[fr, fc]
     with np.errstate(over="ignore"):
-        extra = cfg.obstacle_cost * np.exp(-(clearance - c0) / cfg.obstacle_cost_decay)
+        extra = cfg.obstacle_cost * np.exp(-(c - c0) / cfg.obstacle_cost_decay)
     extra = np.minimum(extra, 4.0 * cfg.obstacle_cost)
-    cost = 1.0 + extra
+    cost_free = 1.0 + extra
     if cfg.unknown_cost > 0 and view.unknown.any():
-        near_unknown = view.unknown_distance <= cfg.robot_radius
-        cost = cost + cfg.unknown_cost * near_unknown
-    blocked = ~view.free | (clearance < lethal)
-    cost = np.where(blocked, np.inf, cost)
-    preferred = ~blocked & (clearance >= c0)
+        near = view.near_unknown(cfg.robot_radius)[fr, fc]
+        cost_free = cost_free + cfg.unknown_cost * near
+    lethal_free = c < lethal
+    cost = np.full(view.shape, np.inf)
+    cost[fr, fc] = np.where(lethal_free, np.inf, cost_free)
+    preferred = np.zeros(view.shape, dtype=bool)
+    preferred[fr, fc] = ~lethal_free & (c >= c0)
     return Costmap(cost, clearance, preferred, lethal)
+
+
+def dilate8(mask: np.ndarray) -> np.ndarray:
+    """``ndimage.binary_dilation(mask, structure=np.ones((3, 3)))`` (cells outside count as
+    False), as two separable passes of shifted ORs."""
+    rows: np.ndarray = mask.copy()
+    rows[1:] |= mask[:-1]
+    rows[:-1] |= mask[1:]
+    out: np.ndarray = rows.copy()
+    out[:, 1:] |= rows[:, :-1]
+    out[:, :-1] |= rows[:, 1:]
+    return out
+
+
+def _disk_offsets(resolution: float, radius: float) -> np.ndarray:
+    """``(k, 2)`` integer offsets whose distance (computed as the EDT computes it:
+    ``sqrt(float(dr² + dc²)) · resolution``) is at most ``radius``."""
+    h = int(math.floor(radius / resolution)) + 1
+    dr, dc = np.mgrid[-h : h + 1, -h : h + 1]
+    d = np.sqrt((dr * dr + dc * dc).astype(np.float64)) * resolution
+    keep = d <= radius
+    return np.column_stack([dr[keep], dc[keep]]).astype(np.int64)
+
+
+@nb.njit(cache=True)
+def _stamp(out: np.ndarray, rows: np.ndarray, cols: np.ndarray, offsets: np.ndarray) -> None:
+    ny, nx = out.shape
+    for k in range(rows.shape[0]):
+        r0 = rows[k]
+        c0 = cols[k]
+        for j in range(offsets.shape[0]):
+            r = r0 + offsets[j, 0]
+            c = c0 + offsets[j, 1]
+            if 0 <= r < ny and 0 <= c < nx:
+                out[r, c] = True
+
+
+def near_unknown(unknown: np.ndarray, resolution: float, radius: float) -> np.ndarray:
+    """Cells whose centre is within ``radius`` (m) of the centre of a cell of ``unknown``:
+    ``distance_transform_edt(~unknown) * resolution <= radius`` bit for bit, without the
+    transform: the unknown cells, and the disk of ``radius`` around each unknown cell with a
+    known 4-neighbour (the unknown cell nearest to a known cell always has one: one step
+    towards the known cell along its larger offset is nearer, hence known)."""
+    unk = np.asarray(unknown, dtype=bool)
+    out: np.ndarray = unk.copy()
+    if not unk.any() or unk.all():
+        return out
+    known = ~unk
+    edge = np.zeros_like(unk)
+    edge[1:] |= known[:-1]
+    edge[:-1] |= known[1:]
+    edge[:, 1:] |= known[:, :-1]
+    edge[:, :-1] |= known[:, 1:]
+    rows, cols = np.nonzero(edge & unk)
+    _stamp(out, rows, cols, _disk_offsets(resolution, radius))
+    return out
+
+
+def free_clearance(view: MapView) -> np.ndarray:
+    """The whole-map reference of :attr:`MapView.free_clearance`: ``view.clearance`` at free
+    cells, ``nan`` elsewhere."""
+    out: np.ndarray = np.where(view.free, view.clearance, np.nan)
+    return out
+
+
+def _window_d2(occ: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    """Squared distances (cells²) from every cell of ``occ[r0:r1, c0:c1]`` to the nearest
+    occupied cell *of that window* (int64; ``-1`` if the window has none)."""
+    sub = occ[r0:r1, c0:c1]
+    if not sub.any():
+        return np.full(sub.shape, -1, dtype=np.int64)
+    ft = ndimage.distance_transform_edt(~sub, return_distances=False, return_indices=True)
+    dr = ft[0] - np.arange(sub.shape[0])[:, None]
+    dc = ft[1] - np.arange(sub.shape[1])[None, :]
+    d2: np.ndarray = dr.astype(np.int64) ** 2 + dc.astype(np.int64) ** 2
+    return d2
+
+
+class LayerCache:
+    """Derives a view's free-cell clearance from the last one computed, for a sequence of
+    views of one growing grid (the mapper's).
+
+    A free cell keeps its squared distance (in cells) to the nearest obstacle unless the
+    bounding box ``D`` of the cells whose occupancy changed since the reference view is no
+    farther from it than that distance (then neither a new nor a removed obstacle can change
+    it), or it was not free in the reference. The other ("affected") cells get a distance
+    transform of a window around them; a cell's window result is exact when it is no larger
+    than the cell's distance to the window's inner border (an obstacle outside is farther),
+    else the window grows (up to the whole grid). Grids that grew keep their cells at whole
+    cell offsets; a reference that does not fit in the new grid (a rebuild shrank it) or of
+    another resolution is not used (one whole-map transform).
+
+    Attributes:
+        n_full, n_window: transforms of the whole grid and of windows so far.
+        window_cells: cells covered by window transforms so far.
+    """
+
+    def __init__(self) -> None:
+        self._ref: tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.n_full = 0
+        self.n_window = 0
+        self.window_cells = 0
+
+    def _embed(self, view: MapView) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The reference's occupancy, free mask and squared distances in ``view``'s frame."""
+        if self._ref is None:
+            return None
+        res, ox, oy, occ, free, d2 = self._ref
+        if res != view.resolution:
+            return None
+        dr = int(round((oy - view.origin[1]) / res))
+        dc = int(round((ox - view.origin[0]) / res))
+        ny, nx = view.shape
+        h, w = occ.shape
+        if dr < 0 or dc < 0 or dr + h > ny or dc + w > nx:
+            return None
+        if (dr, dc, h, w) == (0, 0, ny, nx):
+            return occ, free, d2
+        o = np.zeros((ny, nx), dtype=bool)
+        f = np.zeros((ny, nx), dtype=bool)
+        d = np.zeros((ny, nx), dtype=np.int64)
+        o[dr : dr + h, dc : dc + w] = occ
+        f[dr : dr + h, dc : dc + w] = free
+        d[dr : dr + h, dc : dc + w] = d2
+        return o, f, d
+
+    def free_d2(self, view: MapView) -> np.ndarray:
+        """Squared distance (cells²) of every free cell to the nearest occupied cell (``-1``
+        without obstacles; other cells: unspecified), and make ``view`` the reference."""
+        occ, free = view.occupied, view.free
+        ny, nx = view.shape
+        fr, fc = view.free_index
+        ref = self._embed(view)
+        if ref is None:
+            d2 = _window_d2(occ, 0, ny, 0, nx)
+            self.n_full += 1
+        else:
+            occ_r, free_r, d2_r = ref
+            d2 = d2_r.copy()
+            changed = occ != occ_r
+            need = ~free_r[fr, fc]
+            if changed.any():
+                rows = np.flatnonzero(changed.any(axis=1))
+                cols = np.flatnonzero(changed.any(axis=0))
+                a0, a1, b0, b1 = rows[0], rows[-1], cols[0], cols[-1]
+                dy = np.maximum(np.maximum(a0 - fr, fr - a1), 0).astype(np.int64)
+                dx = np.maximum(np.maximum(b0 - fc, fc - b1), 0).astype(np.int64)
+                old = d2_r[fr, fc]
+                need |= (old < 0) | (dy * dy + dx * dx <= old)
+            ar, ac = fr[need], fc[need]
+            if len(ar):
+                self._fill(occ, d2, ar, ac)
+        self._ref = (view.resolution, view.origin[0], view.origin[1], occ, free, d2)
+        return d2
+
+    def _fill(self, occ: np.ndarray, d2: np.ndarray, ar: np.ndarray, ac: np.ndarray) -> None:
+        """Exact squared distances of the cells ``(ar, ac)`` into ``d2``, from windows."""
+        ny, nx = occ.shape
+        pad = 32
+        while True:
+            r0, r1 = max(int(ar.min()) - pad, 0), min(int(ar.max()) + pad + 1, ny)
+            c0, c1 = max(int(ac.min()) - pad, 0), min(int(ac.max()) + pad + 1, nx)
+            whole = (r0, r1, c0, c1) == (0, ny, 0, nx)
+            w = _window_d2(occ, r0, r1, c0, c1)
+            got = w[ar - r0, ac - c0]
+            if whole:
+                self.n_full += 1
+                d2[ar, ac] = got
+                return
+            self.n_window += 1
+            self.window_cells += w.size
+            # distance (cells) to the nearest cell outside the window, on sides that have one
+            big = np.int64(1 << 40)
+            b = np.full(len(ar), big, dtype=np.int64)
+            if r0 > 0:
+                b = np.minimum(b, ar - r0 + 1)
+            if r1 < ny:
+                b = np.minimum(b, r1 - ar)
+            if c0 > 0:
+                b = np.minimum(b, ac - c0 + 1)
+            if c1 < nx:
+                b = np.minimum(b, c1 - ac)
+            if np.all((got >= 0) & (got <= b * b)):
+                d2[ar, ac] = got
+                return
+            pad *= 2
+
+    def free_clearance(self, view: MapView) -> np.ndarray:
+        """:attr:`MapView.free_clearance` of ``view`` (bit for bit), derived from the reference."""
+        d2 = self.free_d2(view)
+        out = np.full(view.shape, np.nan)
+        fr, fc = view.free_index
+        if len(fr):
+            d = d2[fr, fc]
+            out[fr, fc] = np.where(d < 0, np.inf, np.sqrt(np.maximum(d, 0).astype(np.float64)) * view.resolution)
+        return out

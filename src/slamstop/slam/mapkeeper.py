@@ -83,8 +83,9 @@ class MapKeeper:
         """Ranges (decimated; no-return beams shortened) and hits of nodes ``k0 .. k1-1``."""
         s = self.slam
         b = len(s.angles)
-        r = np.array(s.node_ranges[k0:k1], dtype=float).reshape(k1 - k0, b)[:, :: self.beam_step]
-        h = np.array(s.node_hits[k0:k1], dtype=bool).reshape(k1 - k0, b)[:, :: self.beam_step]
+        nodes = s.nodes[k0:k1]  # (not s.node_ranges: that lists every node, O(n) per new node)
+        r = np.array([nd.ranges for nd in nodes], dtype=float).reshape(k1 - k0, b)[:, :: self.beam_step]
+        h = np.array([nd.hits for nd in nodes], dtype=bool).reshape(k1 - k0, b)[:, :: self.beam_step]
         if self.no_return_range is not None:
             r = np.where(h, r, np.minimum(r, self.no_return_range))
         return np.ascontiguousarray(r), np.ascontiguousarray(h)

@@ -1,0 +1,236 @@
+"""Benchmark of the explorer's cost per step on a big world; writes the "## Big worlds"
+section of docs/benchmarks.md:
+
+    .venv/bin/python benchmarks/bench_bigworld.py --write docs/benchmarks.md
+    .venv/bin/python benchmarks/bench_bigworld.py --quick          # 600 s / 300 s, a smoke test
+
+One exploration of a 54 x 59 m office floor (``--big-time``, default 3600 s simulated) and one
+of the AWS bookstore (``--small-time``, default 1200 s; its whole exploration), side by side in
+one run, each in its own child process (one core, SLAM included; peak memory = the child's
+maximum resident set). The office floor is ``office:size=54x59,seed=0`` when the world
+generator knows that spec, else the floor this script draws (rooms of 3.5-6 m on both sides
+of four 2 m corridors and a spine, 0.9 m doors, boxes as clutter; nothing is written to disk).
+
+The time of every stage is the CPU time (``time.process_time``) spent in the functions of that
+stage, summed over the run (the functions are wrapped by this script; none of them calls
+another wrapped one): per step = stage time / steps, per node = stage time / nodes. The real-time
+factor is simulated time / the child's CPU time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import platform
+import resource
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamstop.bench.run import run_exploration
+from slamstop.errors import ConfigError
+from slamstop.sim import World, load_world
+
+from _docs import cpu_name, git_commit, publish  # benchmarks/ is on sys.path when run as a script
+
+SECTION = "## Big worlds"
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "maps"
+SMALL = DATA / "aws_bookstore" / "map.yaml"
+
+
+def office_floor(width: float = 54.0, height: float = 59.0, seed: int = 0, res: float = 0.05) -> World:
+    """A closed office floor: four 2 m corridors across, a 2 m spine along, rooms of 3.5-6 m
+    on both sides of every corridor with one 0.9 m door each, and 1-3 boxes per room."""
+    rng = np.random.default_rng(seed)
+    nx, ny = int(round(width / res)), int(round(height / res))
+    occ = np.ones((ny, nx), dtype=bool)
+
+    def carve(x0: float, y0: float, x1: float, y1: float, value: bool = False) -> None:
+        occ[int(round(y0 / res)):int(round(y1 / res)), int(round(x0 / res)):int(round(x1 / res))] = value
+
+    wall = 0.15
+    corridors = [6.0, 20.0, 34.0, 48.0]
+    for y in corridors:
+        carve(1.0, y, width - 1.0, y + 2.0)
+    carve(26.0, 1.0, 28.0, height - 1.0)
+    for y in corridors:
+        for below in (True, False):
+            ry0, ry1 = (y - 5.0, y - wall) if below else (y + 2.0 + wall, y + 7.0)
+            ry0, ry1 = max(ry0, 1.0), min(ry1, height - 1.0)
+            x = 1.0
+            while x < width - 2.0:
+                x1 = min(x + float(rng.uniform(3.5, 6.0)), width - 1.0)
+                if x < 28.0 and x1 > 26.0:  # the spine
+                    x = 28.0 + wall
+                    continue
+                carve(x, ry0, x1 - wall, ry1)
+                dx = x + float(rng.uniform(0.5, max(0.6, x1 - x - 1.6)))
+                if below:
+                    carve(dx, ry1 - 0.01, dx + 0.9, y + 0.01)
+                else:
+                    carve(dx, y + 1.99, dx + 0.9, ry0 + 0.01)
+                for _ in range(int(rng.integers(1, 4))):
+                    bx = float(rng.uniform(x + 0.3, max(x + 0.4, x1 - 1.0)))
+                    by = float(rng.uniform(ry0 + 0.3, max(ry0 + 0.4, ry1 - 1.0)))
+                    bw, bh = float(rng.uniform(0.4, 1.0)), float(rng.uniform(0.4, 1.0))
+                    if abs(bx - dx) > 1.2 or (by > ry0 + 1.5 and by + bh < ry1 - 1.5):  # not in a doorway
+                        carve(bx, by, min(bx + bw, x1 - wall - 0.6), min(by + bh, ry1 - 0.6), True)
+                x = x1
+    return World(np.pad(occ, 1, constant_values=True), res, (-res, -res), (27.0, 30.0, 0.0), name="office")
+
+
+def big_world(seed: int = 0) -> tuple[World, str]:
+    """The big world and how it was made."""
+    spec = f"office:size=54x59,seed={seed}"
+    try:
+        return load_world(spec, seed), f"`{spec}` (the world generator)"
+    except ConfigError:
+        return office_floor(seed=seed), f"this script's office floor (seed {seed})"
+
+
+# the stages: (stage, module, attribute); a module attribute is replaced by a timed wrapper
+STAGES: dict[str, list[tuple[str, str]]] = {
+    "SLAM front end": [("slamstop.slam.frontend", "GraphSlam.add_scan")],
+    "grid upkeep (integrate, rebuild)": [("slamstop.slam.mapkeeper", "MapKeeper.update")],
+    "map view": [("slamstop.explore.maps", "MapView.from_grid")],
+    "costmap": [("slamstop.explore.planner", "costmap"), ("slamstop.explore.driver", "costmap")],
+    "Dijkstra / A*": [("slamstop.explore.planner", "dijkstra"), ("slamstop.explore.driver", "dijkstra"),
+                      ("slamstop.explore.driver", "astar"), ("slamstop.explore.recovery", "dijkstra")],
+    "frontiers (clusters, goals, count)": [("slamstop.explore.planner", "find_frontiers"),
+                                           ("slamstop.explore.emitter", "count_frontiers")],
+    "frontier seen? (per node)": [("slamstop.explore.driver", "frontier_near")],
+    "path blocked? (per node)": [("slamstop.explore.driver", "Driver._blocked_ahead")],
+    "paths + utility (choose)": [("slamstop.explore.planner", "Planner.choose")],
+    "step record": [("slamstop.explore.emitter", "step_record")],
+}
+MAP_PLAN = ("grid upkeep (integrate, rebuild)", "map view", "costmap", "Dijkstra / A*",
+            "frontiers (clusters, goals, count)", "frontier seen? (per node)", "path blocked? (per node)")
+
+
+def _instrument(spent: dict[str, float]) -> None:
+    import importlib
+
+    def timed(stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[stage] += time.process_time() - t
+        return wrapper
+
+    for stage, targets in STAGES.items():
+        spent[stage] = 0.0
+        for module, attr in targets:
+            mod = importlib.import_module(module)
+            owner: Any = mod
+            *path, name = attr.split(".")
+            for p in path:
+                owner = getattr(owner, p)
+            raw = owner.__dict__[name]
+            if isinstance(raw, classmethod):
+                setattr(owner, name, classmethod(timed(stage, raw.__func__)))
+            else:
+                setattr(owner, name, timed(stage, getattr(owner, name)))
+
+
+def one(which: str, max_time: float, seed: int, queue: Any) -> None:
+    """Child process: one timed exploration; puts its numbers on ``queue``."""
+    spent: dict[str, float] = {}
+    _instrument(spent)
+    if which == "big":
+        world, made = big_world(seed)
+    else:
+        world, made = load_world(SMALL, seed), "AWS bookstore"
+    c0 = time.process_time()
+    res = run_exploration(world, seed=seed, max_time=max_time, truth_every_step=False)
+    cpu = time.process_time() - c0
+    truth = res.truth()
+    agent = res.agent
+    queue.put({"which": which, "made": made, "world": world.name, "size": world.size, "sim": res.sim_time_s,
+               "cpu": cpu, "steps": len(res.records), "nodes": agent.slam.n_nodes,
+               "coverage": truth["coverage"], "grid": agent.grid.shape, "rebuilds": agent.mapper.keeper.n_rebuilds,
+               "windows": agent.mapper.layers.n_window, "full": agent.mapper.layers.n_full,
+               "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "spent": spent})
+
+
+def run_child(which: str, max_time: float, seed: int) -> dict[str, Any]:
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=one, args=(which, max_time, seed, q))
+    p.start()
+    out: dict[str, Any] = q.get()
+    p.join()
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", type=Path, help="markdown file whose big-world section to (re)write")
+    ap.add_argument("--quick", action="store_true", help="600 s on the big world, 300 s on the small one")
+    ap.add_argument("--big-time", type=float, default=3600.0)
+    ap.add_argument("--small-time", type=float, default=1200.0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    if args.quick:
+        args.big_time, args.small_time = 600.0, 300.0
+    if not SMALL.exists():
+        print(f"skip: {SMALL} not found (the AWS bookstore is the small-map reference)", file=sys.stderr)
+        return 0
+    big = run_child("big", args.big_time, args.seed)
+    small = run_child("small", args.small_time, args.seed)
+    rows = ["| stage | big: ms per step | small: ms per step | ratio big / small | big: ms per node | "
+            "small: ms per node |", "|---|---|---|---|---|---|"]
+    tot = {"big": 0.0, "small": 0.0}
+    for stage in STAGES:
+        b, s = big["spent"][stage], small["spent"][stage]
+        if stage in MAP_PLAN:
+            tot["big"] += b
+            tot["small"] += s
+        pb, ps = 1000 * b / big["steps"], 1000 * s / small["steps"]
+        rows.append(f"| {stage} | {pb:.1f} | {ps:.1f} | {pb / ps if ps > 0 else math.nan:.2f} | "
+                    f"{1000 * b / big['nodes']:.2f} | {1000 * s / small['nodes']:.2f} |")
+    mb, ms = 1000 * tot["big"] / big["steps"], 1000 * tot["small"] / small["steps"]
+    rows.append(f"| **map/plan stages together** | **{mb:.1f}** | **{ms:.1f}** | **{mb / ms:.2f}** | "
+                f"{1000 * tot['big'] / big['nodes']:.2f} | {1000 * tot['small'] / small['nodes']:.2f} |")
+    rtf_b, rtf_s = big["sim"] / big["cpu"], small["sim"] / small["cpu"]
+    runs = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
+            "grid rebuilds | clearance windows / whole | peak RSS (MB) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in (big, small):
+        runs.append(f"| {r['which']} | {r['made']}, {r['size'][0]:.0f} x {r['size'][1]:.0f} m | {r['sim']:.0f} | "
+                    f"{r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | {r['nodes']} | "
+                    f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']} | "
+                    f"{r['windows']} / {r['full']} | {r['rss_mb']:.0f} |")
+    verdict = [
+        f"RTF >= 50 on the big world: {'met' if rtf_b >= 50 else 'missed'} ({rtf_b:.1f}); within 1.5x of the "
+        f"small map's: {'met' if rtf_s / rtf_b <= 1.5 else 'missed'} (small / big = {rtf_s / rtf_b:.2f}); "
+        f"peak memory <= 1 GB: {'met' if max(big['rss_mb'], small['rss_mb']) <= 1024 else 'missed'}; "
+        f"map/plan stages per step within 2x: {'met' if mb / ms <= 2 else 'missed'} ({mb / ms:.2f}x).",
+    ]
+    body = "\n".join([
+        f"Command: `.venv/bin/python benchmarks/bench_bigworld.py {shlex.join(sys.argv[1:])}` "
+        f"(commit {git_commit()}, {cpu_name()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
+        "one process per run, one after the other; seed "
+        f"{args.seed}, default settings).", "",
+        "Targets (issue 15): CPU real-time factor >= 50 on a ~54 x 59 m map over 3600 s and within 1.5x of "
+        "the small map's; peak memory <= 1 GB; the map/plan stages' time per step within 2x of the same "
+        "stages on the AWS bookstore.", "",
+        *runs, "", *rows, "", *verdict, "",
+        "Stage times are CPU times of the stage's functions summed over the run (wrapped by the script), "
+        "divided by the run's steps (and nodes); \"map/plan stages\" = grid upkeep, map view, costmap, "
+        "Dijkstra / A*, frontiers and the two per-node checks (not SLAM, not the candidates' utility, "
+        "whose cost grows with the graph, not the map).",
+    ])
+    publish(body, args.write, SECTION)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

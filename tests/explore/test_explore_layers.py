@@ -1,0 +1,109 @@
+"""The costmap's incremental layers equal the whole-map distance transforms bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from slamstop.bench.run import run_exploration
+from slamstop.explore import ExploreConfig
+from slamstop.explore.frontiers import frontier_cells
+from slamstop.explore.maps import LayerCache, MapView, costmap, dilate8, free_clearance, near_unknown
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bit for bit (nan where nan, same bytes)."""
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def _view(occ: np.ndarray, free: np.ndarray, origin=(0.0, 0.0), layers=None, res=0.05) -> MapView:
+    return MapView(free & ~occ, occ, free | occ, res, origin, layers)
+
+
+@pytest.mark.parametrize("density", [0.0, 0.02, 0.3, 1.0])
+def test_dilate8_is_the_3x3_binary_dilation(density: float) -> None:
+    rng = np.random.default_rng(1)
+    m = rng.random((37, 53)) < density
+    assert np.array_equal(dilate8(m), ndimage.binary_dilation(m, structure=np.ones((3, 3), bool)))
+
+
+@pytest.mark.parametrize(("res", "radius"), [(0.05, 0.2), (0.05, 0.22), (0.1, 0.35), (1.0, 1.0), (0.05, 0.01)])
+def test_near_unknown_equals_the_distance_transform(res: float, radius: float) -> None:
+    rng = np.random.default_rng(2)
+    for density in (0.0, 0.001, 0.05, 0.5, 0.97, 1.0):
+        unk = rng.random((61, 47)) < density
+        unk[20:40, 10:30] = True  # a blob with a boundary
+        # MapView.unknown_distance: inf without unknown cells
+        ref = ndimage.distance_transform_edt(~unk) * res <= radius if unk.any() else np.zeros_like(unk)
+        assert np.array_equal(near_unknown(unk, res, radius), ref), (density, res, radius)
+
+
+def _grow(a: np.ndarray, top: int, bottom: int, left: int, right: int, fill=False) -> np.ndarray:
+    return np.pad(a, ((bottom, top), (left, right)), constant_values=fill)
+
+
+def test_layer_cache_follows_a_changing_growing_grid_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    res = 0.05
+    occ = np.zeros((80, 90), bool)
+    free = np.zeros((80, 90), bool)
+    origin = np.array([0.0, 0.0])
+    cache = LayerCache()
+    for it in range(60):
+        ny, nx = occ.shape
+        kind = it % 6
+        if kind == 5:  # the grid grows by whole cells on some sides (content kept)
+            b, t, lft, r = (int(v) for v in rng.integers(0, 15, 4))
+            occ, free = _grow(occ, t, b, lft, r), _grow(free, t, b, lft, r)
+            origin = origin - np.array([lft, b]) * res
+        else:  # a patch is scanned: free space appears, obstacles appear and disappear
+            h, w = int(rng.integers(3, 30)), int(rng.integers(3, 30))
+            r0, c0 = int(rng.integers(0, ny - h)), int(rng.integers(0, nx - w))
+            patch = rng.random((h, w))
+            free[r0:r0 + h, c0:c0 + w] |= patch < 0.7
+            occ[r0:r0 + h, c0:c0 + w] = patch > 0.93 if kind != 3 else occ[r0:r0 + h, c0:c0 + w] & (patch > 0.5)
+        v = _view(occ.copy(), free.copy(), (float(origin[0]), float(origin[1])), cache)
+        ref = _view(occ.copy(), free.copy(), (float(origin[0]), float(origin[1])))
+        assert _same(v.free_clearance, free_clearance(ref)), it
+        assert np.array_equal(np.isfinite(v.free_clearance), v.free & np.isfinite(ref.clearance))
+    assert cache.n_window > 10  # the windows were used, not only whole-map transforms
+
+
+def test_layer_cache_falls_back_when_the_grid_shrinks_or_has_no_obstacle() -> None:
+    cache = LayerCache()
+    free = np.ones((30, 40), bool)
+    occ = np.zeros((30, 40), bool)
+    v = _view(occ, free, layers=cache)
+    assert np.all(np.isinf(v.free_clearance[v.free]))  # no obstacle at all: inf, as the EDT view
+    occ2 = occ.copy()
+    occ2[10, 10] = True
+    v2 = _view(occ2, free.copy(), layers=cache)
+    assert _same(v2.free_clearance, free_clearance(_view(occ2, free.copy())))
+    small = _view(occ2[5:25, 5:35], free[5:25, 5:35], (0.25, 0.25), cache)  # a rebuild shrank the grid
+    n = cache.n_full
+    assert _same(small.free_clearance, free_clearance(_view(occ2[5:25, 5:35], free[5:25, 5:35], (0.25, 0.25))))
+    assert cache.n_full == n + 1
+
+
+def test_costmap_frontiers_of_an_exploration_equal_the_whole_map_reference() -> None:
+    """Along a real run, the costmap of every step's view (layers derived step to step) equals
+    the costmap of the same layers without the cache, bit for bit."""
+    cfg = ExploreConfig()
+    checked = []
+
+    def on_step(res, rec) -> None:
+        view = res.agent.view
+        plain = MapView(view.free, view.occupied, view.known, view.resolution, view.origin)
+        a, b = costmap(view, cfg), costmap(plain, cfg)
+        assert _same(a.cost, b.cost) and _same(a.clearance, b.clearance) and _same(a.preferred, b.preferred)
+        unk = ndimage.distance_transform_edt(~plain.unknown) * plain.resolution <= cfg.robot_radius
+        assert np.array_equal(plain.near_unknown(cfg.robot_radius), unk)
+        surface = plain.unknown & ndimage.binary_dilation(plain.occupied, structure=np.ones((3, 3), bool))
+        pad = np.pad(plain.unknown & ~surface, 1, constant_values=True)
+        near = pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
+        assert np.array_equal(frontier_cells(plain), plain.free & near)
+        checked.append(view.shape)
+
+    res = run_exploration("bookstore", seed=1, max_time=240, truth_every_step=False, on_step=on_step)
+    assert len(checked) >= 5 and res.agent.mapper.layers.n_window > 0
