@@ -113,8 +113,24 @@ MAP_PLAN = ("grid upkeep (integrate, rebuild)", "map view", "costmap", "Dijkstra
             "frontiers (clusters, goals, count)", "frontier seen? (per node)", "path blocked? (per node)")
 
 
-def _instrument(spent: dict[str, float]) -> None:
+def stage_targets() -> list[tuple[str, Any, str]]:
+    """``(stage, owner, name)`` of every wrapped function (an owner is a module or a class)."""
     import importlib
+
+    out = []
+    for stage, targets in STAGES.items():
+        for module, attr in targets:
+            owner: Any = importlib.import_module(module)
+            *path, name = attr.split(".")
+            for p in path:
+                owner = getattr(owner, p)
+            if name not in owner.__dict__:
+                raise AttributeError(f"{module}.{attr} does not exist (the stage {stage!r} is out of date)")
+            out.append((stage, owner, name))
+    return out
+
+
+def _instrument(spent: dict[str, float]) -> None:
 
     def timed(stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -125,19 +141,14 @@ def _instrument(spent: dict[str, float]) -> None:
                 spent[stage] += time.process_time() - t
         return wrapper
 
-    for stage, targets in STAGES.items():
+    for stage in STAGES:
         spent[stage] = 0.0
-        for module, attr in targets:
-            mod = importlib.import_module(module)
-            owner: Any = mod
-            *path, name = attr.split(".")
-            for p in path:
-                owner = getattr(owner, p)
-            raw = owner.__dict__[name]
-            if isinstance(raw, classmethod):
-                setattr(owner, name, classmethod(timed(stage, raw.__func__)))
-            else:
-                setattr(owner, name, timed(stage, getattr(owner, name)))
+    for stage, owner, name in stage_targets():
+        raw = owner.__dict__[name]
+        if isinstance(raw, classmethod):
+            setattr(owner, name, classmethod(timed(stage, raw.__func__)))
+        else:
+            setattr(owner, name, timed(stage, raw))
 
 
 def one(which: str, max_time: float, seed: int, queue: Any) -> None:
@@ -180,6 +191,8 @@ def main() -> int:
     args = ap.parse_args()
     if args.quick:
         args.big_time, args.small_time = 600.0, 300.0
+    if not (args.big_time > 0 and args.small_time > 0):
+        ap.error("--big-time and --small-time must be > 0 s")
     if not SMALL.exists():
         print(f"skip: {SMALL} not found (the AWS bookstore is the small-map reference)", file=sys.stderr)
         return 0

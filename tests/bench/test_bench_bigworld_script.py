@@ -1,0 +1,50 @@
+"""benchmarks/bench_bigworld.py: bad options, the stage table's targets, the office floor."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_bigworld.py"
+
+
+def _load():
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import bench_bigworld
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    return bench_bigworld
+
+
+def test_a_bad_time_exits_2_with_one_line() -> None:
+    p = subprocess.run([sys.executable, str(SCRIPT), "--small-time", "-5"], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines()[-1] == "bench_bigworld.py: error: --big-time and --small-time must be > 0 s"
+
+
+def test_every_stage_names_an_existing_function() -> None:
+    bb = _load()
+    targets = bb.stage_targets()
+    assert {stage for stage, _, _ in targets} == set(bb.STAGES)
+    assert set(bb.MAP_PLAN) <= set(bb.STAGES)
+    bb.STAGES["bogus"] = [("slamstop.explore.maps", "no_such_function")]
+    try:
+        with pytest.raises(AttributeError, match="no_such_function does not exist"):
+            bb.stage_targets()
+    finally:
+        del bb.STAGES["bogus"]
+
+
+def test_the_scripts_office_floor_is_closed_connected_and_seeded() -> None:
+    bb = _load()
+    w = bb.office_floor(seed=3)
+    assert w.size == pytest.approx((54.1, 59.1))
+    assert w.is_closed()
+    assert w.reachable_free_area(0.2) > 0.99 * w.free_area  # every room has a door the robot fits through
+    assert np.array_equal(bb.office_floor(seed=3).occupied, w.occupied)
+    assert not np.array_equal(bb.office_floor(seed=4).occupied, w.occupied)
