@@ -6,8 +6,11 @@ section of docs/benchmarks.md:
 
 One exploration of a 54 x 59 m office floor (``--big-time``, default 3600 s simulated) and one
 of the AWS bookstore (``--small-time``, default 1200 s; its whole exploration), side by side in
-one run, each in its own child process (one core, SLAM included; peak memory = the child's
-maximum resident set). The office floor is ``office:size=54x59,seed=0`` when the world
+one run, each in its own child process after a 30 s warm-up run in the ``room`` world (numba
+caches; one core, SLAM included; peak memory = the child's maximum resident set). With
+``--baseline SRC`` the same two runs are made with the package in ``SRC`` (another
+checkout's ``src/``), for the stage times before and after and a check that the step records
+are identical. The office floor is ``office:size=54x59,seed=0`` when the world
 generator knows that spec, else the floor this script draws (rooms of 3.5-6 m on both sides
 of four 2 m corridors and a spine, 0.9 m doors, boxes as clutter; nothing is written to disk).
 
@@ -20,11 +23,14 @@ factor is simulated time / the child's CPU time.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
-import multiprocessing
+import os
 import platform
 import resource
 import shlex
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -151,10 +157,12 @@ def _instrument(spent: dict[str, float]) -> None:
             setattr(owner, name, timed(stage, raw))
 
 
-def one(which: str, max_time: float, seed: int, queue: Any) -> None:
-    """Child process: one timed exploration; puts its numbers on ``queue``."""
+def one(which: str, max_time: float, seed: int) -> dict[str, Any]:
+    """One timed exploration (in a child process: the peak memory is the process's)."""
     spent: dict[str, float] = {}
     _instrument(spent)
+    run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)  # numba: compile / load caches
+    spent.update(dict.fromkeys(spent, 0.0))
     if which == "big":
         world, made = big_world(seed)
     else:
@@ -164,21 +172,51 @@ def one(which: str, max_time: float, seed: int, queue: Any) -> None:
     cpu = time.process_time() - c0
     truth = res.truth()
     agent = res.agent
-    queue.put({"which": which, "made": made, "world": world.name, "size": world.size, "sim": res.sim_time_s,
-               "cpu": cpu, "steps": len(res.records), "nodes": agent.slam.n_nodes,
-               "coverage": truth["coverage"], "grid": agent.grid.shape, "rebuilds": agent.mapper.keeper.n_rebuilds,
-               "windows": agent.mapper.layers.n_window, "full": agent.mapper.layers.n_full,
-               "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "spent": spent})
+    layers = getattr(agent.mapper, "layers", None)  # (None in a baseline without the layer cache)
+    return {"which": which, "made": made, "world": world.name, "size": list(world.size), "sim": res.sim_time_s,
+            "cpu": cpu, "steps": len(res.records), "nodes": agent.slam.n_nodes,
+            "coverage": truth["coverage"], "grid": list(agent.grid.shape), "rebuilds": agent.mapper.keeper.n_rebuilds,
+            "windows": None if layers is None else layers.n_window, "full": None if layers is None else layers.n_full,
+            "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "spent": spent,
+            "steps_sha": hashlib.sha256("".join(json.dumps(r.to_dict(), sort_keys=True)
+                                                for r in res.records).encode()).hexdigest()[:12]}
 
 
-def run_child(which: str, max_time: float, seed: int) -> dict[str, Any]:
-    ctx = multiprocessing.get_context("fork")
-    q = ctx.Queue()
-    p = ctx.Process(target=one, args=(which, max_time, seed, q))
-    p.start()
-    out: dict[str, Any] = q.get()
-    p.join()
+def run_child(which: str, max_time: float, seed: int, src: Path | None = None) -> dict[str, Any]:
+    """:func:`one` in a fresh interpreter (with ``src`` first on its path: a baseline checkout)."""
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")])
+    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed)], env=env,
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"the {which} run failed:\n{p.stderr}")
+    out: dict[str, Any] = json.loads(p.stdout.strip().splitlines()[-1])
     return out
+
+
+def _stage_rows(runs: dict[str, dict[str, Any]]) -> tuple[list[str], dict[str, float]]:
+    """The table by stage (ms per step and per node) and the map/plan total per step of each run."""
+    keys = list(runs)
+    head = "| stage | " + " | ".join(f"{k}: ms per step" for k in keys) + " | ratio big / small |" + \
+        " | ".join(f" {k}: ms per node" for k in keys) + " |"
+    rows = [head, "|---|" + "---|" * (2 * len(keys) + 1)]
+    total = {k: 0.0 for k in keys}
+    for stage in [*STAGES, "MAP/PLAN"]:
+        if stage == "MAP/PLAN":
+            spent = {k: sum(runs[k]["spent"][st] for st in MAP_PLAN) for k in keys}
+            name = "**map/plan stages together**"
+        else:
+            spent = {k: runs[k]["spent"][stage] for k in keys}
+            name = stage
+        per_step = {k: 1000 * spent[k] / runs[k]["steps"] for k in keys}
+        per_node = {k: 1000 * spent[k] / runs[k]["nodes"] for k in keys}
+        if stage == "MAP/PLAN":
+            total = per_step
+        ratio = per_step["big"] / per_step["small"] if per_step["small"] > 0 else math.nan
+        rows.append(f"| {name} | " + " | ".join(f"{per_step[k]:.1f}" for k in keys) + f" | {ratio:.2f} | "
+                    + " | ".join(f"{per_node[k]:.2f}" for k in keys) + " |")
+    return rows, total
 
 
 def main() -> int:
@@ -188,58 +226,69 @@ def main() -> int:
     ap.add_argument("--big-time", type=float, default=3600.0)
     ap.add_argument("--small-time", type=float, default=1200.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--baseline", type=Path, metavar="SRC",
+                    help="also run the same two explorations with the package in SRC (the src/ folder of "
+                         "another checkout, e.g. `git worktree add /tmp/base main`): stage times before/after")
+    ap.add_argument("--child", nargs=3, metavar=("WHICH", "TIME", "SEED"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        print(json.dumps(one(args.child[0], float(args.child[1]), int(args.child[2]))))
+        return 0
     if args.quick:
         args.big_time, args.small_time = 600.0, 300.0
     if not (args.big_time > 0 and args.small_time > 0):
         ap.error("--big-time and --small-time must be > 0 s")
+    if args.baseline is not None and not (args.baseline / "slamstop").is_dir():
+        ap.error(f"--baseline {args.baseline}: no slamstop package there")
     if not SMALL.exists():
         print(f"skip: {SMALL} not found (the AWS bookstore is the small-map reference)", file=sys.stderr)
         return 0
-    big = run_child("big", args.big_time, args.seed)
-    small = run_child("small", args.small_time, args.seed)
-    rows = ["| stage | big: ms per step | small: ms per step | ratio big / small | big: ms per node | "
-            "small: ms per node |", "|---|---|---|---|---|---|"]
-    tot = {"big": 0.0, "small": 0.0}
-    for stage in STAGES:
-        b, s = big["spent"][stage], small["spent"][stage]
-        if stage in MAP_PLAN:
-            tot["big"] += b
-            tot["small"] += s
-        pb, ps = 1000 * b / big["steps"], 1000 * s / small["steps"]
-        rows.append(f"| {stage} | {pb:.1f} | {ps:.1f} | {pb / ps if ps > 0 else math.nan:.2f} | "
-                    f"{1000 * b / big['nodes']:.2f} | {1000 * s / small['nodes']:.2f} |")
-    mb, ms = 1000 * tot["big"] / big["steps"], 1000 * tot["small"] / small["steps"]
-    rows.append(f"| **map/plan stages together** | **{mb:.1f}** | **{ms:.1f}** | **{mb / ms:.2f}** | "
-                f"{1000 * tot['big'] / big['nodes']:.2f} | {1000 * tot['small'] / small['nodes']:.2f} |")
-    rtf_b, rtf_s = big["sim"] / big["cpu"], small["sim"] / small["cpu"]
-    runs = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
-            "grid rebuilds | clearance windows / whole | peak RSS (MB) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in (big, small):
-        runs.append(f"| {r['which']} | {r['made']}, {r['size'][0]:.0f} x {r['size'][1]:.0f} m | {r['sim']:.0f} | "
-                    f"{r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | {r['nodes']} | "
-                    f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']} | "
-                    f"{r['windows']} / {r['full']} | {r['rss_mb']:.0f} |")
+    runs = {"big": run_child("big", args.big_time, args.seed), "small": run_child("small", args.small_time, args.seed)}
+    base: dict[str, dict[str, Any]] = {}
+    if args.baseline is not None:
+        base = {"big": run_child("big", args.big_time, args.seed, args.baseline),
+                "small": run_child("small", args.small_time, args.seed, args.baseline)}
+    rows, total = _stage_rows(runs)
+    table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
+             "grid rebuilds | clearance windows / whole | peak RSS (MB) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label, group in (("", runs), ("baseline ", base)):
+        for r in group.values():
+            lay = "-" if r["windows"] is None else f"{r['windows']} / {r['full']}"
+            table.append(f"| {label}{r['which']} | {r['made']}, {r['size'][0]:.0f} x {r['size'][1]:.0f} m | "
+                         f"{r['sim']:.0f} | {r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | {r['nodes']} | "
+                         f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']} | "
+                         f"{lay} | {r['rss_mb']:.0f} |")
+    rtf_b, rtf_s = runs["big"]["sim"] / runs["big"]["cpu"], runs["small"]["sim"] / runs["small"]["cpu"]
+    peak = max(r["rss_mb"] for r in runs.values())
+    ratio = total["big"] / total["small"]
     verdict = [
         f"RTF >= 50 on the big world: {'met' if rtf_b >= 50 else 'missed'} ({rtf_b:.1f}); within 1.5x of the "
         f"small map's: {'met' if rtf_s / rtf_b <= 1.5 else 'missed'} (small / big = {rtf_s / rtf_b:.2f}); "
-        f"peak memory <= 1 GB: {'met' if max(big['rss_mb'], small['rss_mb']) <= 1024 else 'missed'}; "
-        f"map/plan stages per step within 2x: {'met' if mb / ms <= 2 else 'missed'} ({mb / ms:.2f}x).",
-    ]
+        f"peak memory <= 1 GB: {'met' if peak <= 1024 else 'missed'} ({peak:.0f} MB); "
+        f"map/plan stages per step within 2x: {'met' if ratio <= 2 else 'missed'} ({ratio:.2f}x)."]
+    before: list[str] = []
+    if base:
+        same = all(base[k]["steps_sha"] == runs[k]["steps_sha"] for k in runs)
+        brows, btotal = _stage_rows(base)
+        before = ["", f"Baseline (`--baseline {args.baseline}`, the same runs with that package): step records "
+                  f"{'identical' if same else 'DIFFERENT'} (sha256 of the records), map/plan stages per step "
+                  f"{btotal['big']:.1f} / {btotal['small']:.1f} ms (big / small, ratio "
+                  f"{btotal['big'] / btotal['small']:.2f}); now {total['big']:.1f} / {total['small']:.1f} ms "
+                  f"({btotal['big'] / total['big']:.2f}x / {btotal['small'] / total['small']:.2f}x faster).", "",
+                  *brows]
     body = "\n".join([
         f"Command: `.venv/bin/python benchmarks/bench_bigworld.py {shlex.join(sys.argv[1:])}` "
         f"(commit {git_commit()}, {cpu_name()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
-        "one process per run, one after the other; seed "
-        f"{args.seed}, default settings).", "",
+        f"each run in its own process, one after the other; seed {args.seed}, default settings).", "",
         "Targets (issue 15): CPU real-time factor >= 50 on a ~54 x 59 m map over 3600 s and within 1.5x of "
         "the small map's; peak memory <= 1 GB; the map/plan stages' time per step within 2x of the same "
         "stages on the AWS bookstore.", "",
-        *runs, "", *rows, "", *verdict, "",
+        *table, "", *rows, "", *verdict, *before, "",
         "Stage times are CPU times of the stage's functions summed over the run (wrapped by the script), "
         "divided by the run's steps (and nodes); \"map/plan stages\" = grid upkeep, map view, costmap, "
         "Dijkstra / A*, frontiers and the two per-node checks (not SLAM, not the candidates' utility, "
-        "whose cost grows with the graph, not the map).",
+        "whose cost grows with the graph, not the map). Peak RSS = the child process's maximum resident set.",
     ])
     publish(body, args.write, SECTION)
     return 0

@@ -8,7 +8,7 @@ from scipy import ndimage
 
 from slamstop.bench.run import run_exploration
 from slamstop.explore import ExploreConfig
-from slamstop.explore.frontiers import frontier_cells
+from slamstop.explore.frontiers import frontier_cells, zone_labels
 from slamstop.explore.maps import LayerCache, MapView, costmap, dilate8, free_clearance, near_unknown
 
 
@@ -107,3 +107,19 @@ def test_costmap_frontiers_of_an_exploration_equal_the_whole_map_reference() -> 
 
     res = run_exploration("bookstore", seed=1, max_time=240, truth_every_step=False, on_step=on_step)
     assert len(checked) >= 5 and res.agent.mapper.layers.n_window > 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_zone_labels_on_the_masks_box_equal_the_whole_grids(seed: int) -> None:
+    """Ties included: clusters on a lattice make many cells equidistant from two clusters."""
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((90, 120), bool)
+    r0, c0 = int(rng.integers(10, 40)), int(rng.integers(10, 50))
+    mask[r0:r0 + 40:6, c0:c0 + 60:5] = True  # isolated cells at even spacings: ties everywhere
+    mask[rng.integers(r0, r0 + 40, 30), rng.integers(c0, c0 + 60, 30)] = True
+    labels, _ = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    for radius in (0.3, 0.6, 2.0):
+        dist, (ir, ic) = ndimage.distance_transform_edt(~mask, return_indices=True)
+        ref = np.where(dist * 0.05 <= radius, labels[ir, ic], 0)
+        assert np.array_equal(zone_labels(mask, labels, 0.05, radius), ref)
+    assert not zone_labels(np.zeros((5, 5), bool), np.zeros((5, 5), np.int32), 0.05, 0.6).any()

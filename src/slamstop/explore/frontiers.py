@@ -26,7 +26,7 @@ from scipy import ndimage
 from ..errors import ConfigError
 from .maps import MapView, dilate8
 
-__all__ = ["Frontier", "frontier_cells", "find_frontiers", "Blacklist"]
+__all__ = ["Frontier", "frontier_cells", "find_frontiers", "zone_labels", "Blacklist"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
@@ -69,6 +69,30 @@ def frontier_cells(view: MapView) -> np.ndarray:
     return cells
 
 
+def zone_labels(mask: np.ndarray, labels: np.ndarray, resolution: float, search_radius: float) -> np.ndarray:
+    """The label of the nearest cell of ``mask`` for every cell within ``search_radius`` (m) of
+    one, else 0 (``labels`` labels the mask's cells).
+
+    The distance transform (with indices) runs on the bounding box of the mask grown by the
+    radius: every feature (mask cell) is inside it, so each of its lines holds the same
+    features as the whole grid's, shifted, and the transform's choices (ties included, decided
+    by coordinate differences) are those of the whole grid; cells outside are farther than
+    the radius from every mask cell."""
+    out = np.zeros(mask.shape, dtype=labels.dtype)
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return out
+    cols = np.flatnonzero(mask.any(axis=0))
+    pad = int(math.ceil(search_radius / resolution)) + 1
+    ny, nx = mask.shape
+    r0, r1 = max(int(rows[0]) - pad, 0), min(int(rows[-1]) + pad + 1, ny)
+    c0, c1 = max(int(cols[0]) - pad, 0), min(int(cols[-1]) + pad + 1, nx)
+    sub = mask[r0:r1, c0:c1]
+    dist, (ir, ic) = ndimage.distance_transform_edt(~sub, return_indices=True)
+    out[r0:r1, c0:c1] = np.where(dist * resolution <= search_radius, labels[r0:r1, c0:c1][ir, ic], 0)
+    return out
+
+
 def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray | None = None,
                    preferred: np.ndarray | None = None, search_radius: float = 0.6) -> list[Frontier]:
     """Frontier clusters of ``view``, largest first (ties: lowest first cell).
@@ -95,8 +119,7 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
     if reach_cost is not None:
         # every cell within search_radius of a frontier cell belongs to the zone of the cluster
         # of its nearest frontier cell (one distance transform for all clusters)
-        dist, (ir, ic) = ndimage.distance_transform_edt(~mask, return_indices=True)
-        zone_label = np.where(dist * res <= search_radius, labels[ir, ic], 0)
+        zone_label = zone_labels(mask, labels, res, search_radius)
     out: list[tuple[int, int, Frontier]] = []
     for lab in range(1, n + 1):
         if sizes[lab] < min_cells:
