@@ -32,6 +32,7 @@ bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmar
 	$(PY) benchmarks/bench_sim.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
+	$(PY) benchmarks/bench_bigworld.py --write docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -94,6 +94,10 @@ def test_costmap_frontiers_of_an_exploration_equal_the_whole_map_reference() -> 
 
     def on_step(res, rec) -> None:
         view = res.agent.view
+        whole = MapView.from_grid(res.agent.grid, occupied_above=cfg.occupied_above)
+        for layer in ("free", "occupied", "known"):  # the view updated node by node = the whole grid's
+            assert np.array_equal(getattr(view, layer), getattr(whole, layer)), layer
+        assert view.origin == whole.origin
         plain = MapView(view.free, view.occupied, view.known, view.resolution, view.origin)
         a, b = costmap(view, cfg), costmap(plain, cfg)
         assert _same(a.cost, b.cost) and _same(a.clearance, b.clearance) and _same(a.preferred, b.preferred)
@@ -106,7 +110,7 @@ def test_costmap_frontiers_of_an_exploration_equal_the_whole_map_reference() -> 
         checked.append(view.shape)
 
     res = run_exploration("bookstore", seed=1, max_time=240, truth_every_step=False, on_step=on_step)
-    assert len(checked) >= 5 and res.agent.mapper.layers.n_window > 0
+    assert len(checked) >= 5 and res.agent.mapper.layers.n_window > 0 and res.agent.mapper.view_updates > 100
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -123,3 +127,22 @@ def test_zone_labels_on_the_masks_box_equal_the_whole_grids(seed: int) -> None:
         ref = np.where(dist * 0.05 <= radius, labels[ir, ic], 0)
         assert np.array_equal(zone_labels(mask, labels, 0.05, radius), ref)
     assert not zone_labels(np.zeros((5, 5), bool), np.zeros((5, 5), np.int32), 0.05, 0.6).any()
+
+
+def test_the_grid_reports_the_box_of_the_cells_it_wrote() -> None:
+    from slamstop.slam import OccupancyGrid
+
+    g = OccupancyGrid(resolution=0.1)
+    angles = np.linspace(-1.0, 1.0, 9)
+    g.integrate(np.array([0.0, 0.0, 0.0]), np.full(9, 1.5), angles)
+    assert g.take_touched() is not None and g.take_touched() is None
+    before = g.log_odds.copy()
+    arr = g.log_odds
+    g.integrate(np.array([0.2, 0.1, 0.3]), np.full(9, 0.8), angles)
+    assert g.log_odds is arr  # no growth: the same array, written in the box only
+    r0, r1, c0, c1 = g.take_touched()
+    outside = np.ones(arr.shape, bool)
+    outside[r0:r1, c0:c1] = False
+    assert np.array_equal(arr[outside], before[outside]) and not np.array_equal(arr, before)
+    g.integrate(np.array([0.0, 0.0, 0.0]), np.full(9, 9.0), angles)  # beyond the margin: the grid grows
+    assert g.log_odds is not arr

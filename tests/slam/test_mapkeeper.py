@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,7 +19,8 @@ class _Graph:
 
 
 class FakeSlam:
-    """What MapKeeper reads of a GraphSlam: angles, node scans, node poses, poses_version."""
+    """What MapKeeper reads of a GraphSlam: angles, node scans (``nodes[k].ranges`` / ``.hits``),
+    node poses, poses_version."""
 
     def __init__(self, beams: int = 61) -> None:
         self.angles = np.linspace(-math.pi / 2, math.pi / 2, beams)
@@ -30,6 +32,10 @@ class FakeSlam:
     @property
     def n_nodes(self) -> int:
         return len(self.node_ranges)
+
+    @property
+    def nodes(self) -> list[SimpleNamespace]:
+        return [SimpleNamespace(ranges=r, hits=h) for r, h in zip(self.node_ranges, self.node_hits, strict=True)]
 
     def add(self, pose: tuple[float, float, float], ranges: np.ndarray, hits: np.ndarray | None = None) -> None:
         self.node_ranges.append(np.asarray(ranges, dtype=float))

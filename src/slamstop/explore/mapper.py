@@ -11,8 +11,9 @@ the pose estimate (:class:`Mapper`).
   all node scans if an optimisation moved a node by more than one cell (rotations weighted
   by the laser range) since it was drawn (:class:`~slamstop.slam.mapkeeper.MapKeeper`).
 * **Map view.** :attr:`Mapper.view` is the grid as free / occupied / known layers
-  (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed; the views
-  share one :class:`~slamstop.explore.maps.LayerCache`, so each costmap's clearance is derived
+  (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed (from the
+  last view and the box of the cells written since, while the grid array is the same); the
+  views share one :class:`~slamstop.explore.maps.LayerCache`, so each costmap's clearance is derived
   from the previous one around what changed.
 * **Pose.** :meth:`Mapper.pose_estimate`: the last node's estimate composed with the odometry
   since that node.
@@ -68,6 +69,9 @@ class Mapper:
         self.layers = LayerCache()
         self._view: MapView | None = None
         self._view_revision = -1
+        self._view_array: np.ndarray | None = None  # the grid array the view was made of
+        #: views made from the previous one and the box of the cells written since (not the whole grid)
+        self.view_updates = 0
         self.sense(force=True)
 
     @property
@@ -114,7 +118,14 @@ class Mapper:
     def view(self) -> MapView:
         """The grid as a :class:`MapView` (cached until the grid changes)."""
         if self._view is None or self._view_revision != self.keeper.revision:
-            self._view = MapView.from_grid(self.grid, occupied_above=self.occupied_above, layers=self.layers)
+            box = self.grid.take_touched()
+            if self._view is not None and self.grid.log_odds is self._view_array:
+                # same array since the last view (no growth, no rebuild): only the box changed
+                self._view = self._view.updated(self.grid, box, self.occupied_above)
+                self.view_updates += 1
+            else:
+                self._view = MapView.from_grid(self.grid, occupied_above=self.occupied_above, layers=self.layers)
+            self._view_array = self.grid.log_odds
             self._view_revision = self.keeper.revision
         return self._view
 

@@ -48,6 +48,17 @@ def _logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
+def _classify(grid: object, lo: np.ndarray, occupied_above: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Free, occupied and known cells of the log-odds ``lo`` under ``grid``'s thresholds."""
+    thr = grid.occupied_thresh if occupied_above is None else float(occupied_above)  # type: ignore[attr-defined]
+    # p = 1 / (1 + exp(-l)) is increasing: compare the log-odds with the thresholds' logits
+    # (p exactly at a threshold is neither; the rounding of logit is far below any l step)
+    known = lo != 0
+    occ = lo > _logit(thr)
+    free = known & (lo < _logit(grid.free_thresh))  # type: ignore[attr-defined]
+    return free, occ, known
+
+
 @dataclass(frozen=True)
 class MapView:
     """A snapshot of an occupancy grid as three boolean layers.
@@ -123,15 +134,21 @@ class MapView:
 
         ``layers``: the :class:`LayerCache` the view derives its costmap layers from (the
         mapper's, shared by its successive views)."""
-        lo = grid.log_odds  # type: ignore[attr-defined]
-        thr = grid.occupied_thresh if occupied_above is None else float(occupied_above)  # type: ignore[attr-defined]
-        # p = 1 / (1 + exp(-l)) is increasing: compare the log-odds with the thresholds' logits
-        # (p exactly at a threshold is neither; the rounding of logit is far below any l step)
-        known = lo != 0
-        occ = lo > _logit(thr)
-        free = known & (lo < _logit(grid.free_thresh))  # type: ignore[attr-defined]
+        free, occ, known = _classify(grid, grid.log_odds, occupied_above)  # type: ignore[attr-defined]
         o = grid.origin  # type: ignore[attr-defined]
         return cls(free, occ, known, float(grid.resolution), (float(o[0]), float(o[1])), layers)  # type: ignore[attr-defined]
+
+    def updated(self, grid: object, box: list[int] | None, occupied_above: float | None = None) -> MapView:
+        """The view of ``grid`` made from this one (a view of the same grid array, before the
+        cells in ``box`` = ``[row0, row1, col0, col1]`` were written): the layers are copied and
+        the box is classified again; equal to :meth:`from_grid` when nothing outside the box
+        changed."""
+        free, occ, known = self.free.copy(), self.occupied.copy(), self.known.copy()
+        if box is not None:
+            r0, r1, c0, c1 = box
+            sub = grid.log_odds[r0:r1, c0:c1]  # type: ignore[attr-defined]
+            free[r0:r1, c0:c1], occ[r0:r1, c0:c1], known[r0:r1, c0:c1] = _classify(grid, sub, occupied_above)
+        return MapView(free, occ, known, self.resolution, self.origin, self.layers)
 
     @classmethod
     def from_strings(cls, rows: list[str], resolution: float = 1.0,

@@ -101,10 +101,20 @@ class OccupancyGrid:
         self.occupied_thresh, self.free_thresh = float(occupied_thresh), float(free_thresh)
         self.origin = np.zeros(2)
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        #: ``[row0, row1, col0, col1]`` (half-open) bounding box of the cells written since the
+        #: last :meth:`take_touched` (``None``: none), in the cells of the current ``log_odds``
+        #: (a new array, after a growth or a clear, starts without; readers check identity)
+        self.touched: list[int] | None = None
+
+    def take_touched(self) -> list[int] | None:
+        """The box of the cells written since the last call (see :attr:`touched`), and forget it."""
+        box, self.touched = self.touched, None
+        return box
 
     # --- updates ----------------------------------------------------------------------------
     def clear(self) -> None:
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        self.touched = None
 
     def _ensure(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """Grow the grid (with a margin) so that it covers the box [lo, hi]."""
@@ -135,6 +145,7 @@ class OccupancyGrid:
             new[r0 : r0 + ny, c0 : c0 + nx] = self.log_odds
         self.log_odds = new
         self.origin = new_lo
+        self.touched = None  # boxes are in the cells of one array
 
     def integrate(
         self, pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, hits: np.ndarray | None = None
@@ -173,6 +184,14 @@ class OccupancyGrid:
         lo = np.array([min(ex.min(), sx.min()), min(ey.min(), sy.min())])
         hi = np.array([max(ex.max(), sx.max()), max(ey.max(), sy.max())])
         self._ensure(lo, hi)
+        ny, nx = self.log_odds.shape
+        res = self.resolution
+        c0, r0 = (int(v) for v in np.floor((lo - self.origin) / res))
+        c1, r1 = (int(v) + 1 for v in np.floor((hi - self.origin) / res))  # every traced cell is in this box
+        box = [max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)]
+        t = self.touched
+        self.touched = box if t is None else [min(t[0], box[0]), max(t[1], box[1]), min(t[2], box[2]),
+                                              max(t[3], box[3])]
         _integrate(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
                    np.ascontiguousarray(sx), np.ascontiguousarray(sy), ex, ey, hm,
                    self.l_free, self.l_occ, self.l_min, self.l_max)
