@@ -8,9 +8,12 @@ One exploration of a 54 x 59 m office floor (``--big-time``, default 3600 s simu
 of the AWS bookstore (``--small-time``, default 1200 s; its whole exploration), side by side in
 one run, each in its own child process after a 30 s warm-up run in the ``room`` world (numba
 caches; one core, SLAM included; peak memory = the child's maximum resident set). With
-``--baseline SRC`` the same two runs are made with the package in ``SRC`` (another
-checkout's ``src/``), for the stage times before and after and a check that the step records
-are identical. The office floor is ``office:size=54x59,seed=0`` when the world
+``--baseline SRC`` the same two runs are made with the package in ``SRC`` (another checkout's
+``src/``), for the stage times before and after and a check that the step records are
+identical. With ``--repeat N`` every run is made N times, in rounds, and the fastest (least CPU
+time) is reported: on a shared machine the host's load only adds time (in one round on this
+2-CPU machine with a load of 9, the same SLAM code took 1.4x the CPU time of another round).
+The office floor is ``office:size=54x59,seed=0`` when the world
 generator knows that spec, else the floor this script draws (rooms of 3.5-6 m on both sides
 of four 2 m corridors and a spine, 0.9 m doors, boxes as clutter; nothing is written to disk).
 
@@ -195,6 +198,21 @@ def run_child(which: str, max_time: float, seed: int, src: Path | None = None) -
     return out
 
 
+def fastest_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run with the least CPU time of repeats of one job (deterministic: the step records
+    must agree), with the slowest CPU time as ``cpu_max``."""
+    for r in runs[1:]:
+        if r["steps_sha"] != runs[0]["steps_sha"]:
+            raise SystemExit(f"repeated {r['which']} runs differ: not deterministic")
+    best = dict(min(runs, key=lambda r: r["cpu"]))
+    best["cpu_max"] = max(r["cpu"] for r in runs)
+    return best
+
+
+def _spread(r: dict[str, Any]) -> str:
+    return f" (max {r['cpu_max']:.1f})" if r.get("cpu_max", r["cpu"]) > r["cpu"] else ""
+
+
 def _stage_rows(runs: dict[str, dict[str, Any]]) -> tuple[list[str], dict[str, float]]:
     """The table by stage (ms per step and per node) and the map/plan total per step of each run."""
     keys = list(runs)
@@ -226,6 +244,9 @@ def main() -> int:
     ap.add_argument("--big-time", type=float, default=3600.0)
     ap.add_argument("--small-time", type=float, default=1200.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="make every run this many times, in rounds, and report the fastest of each (CPU time; "
+                         "on a shared machine the host's load only adds time); the repeats must agree bit for bit")
     ap.add_argument("--baseline", type=Path, metavar="SRC",
                     help="also run the same two explorations with the package in SRC (the src/ folder of "
                          "another checkout, e.g. `git worktree add /tmp/base main`): stage times before/after")
@@ -238,16 +259,25 @@ def main() -> int:
         args.big_time, args.small_time = 600.0, 300.0
     if not (args.big_time > 0 and args.small_time > 0):
         ap.error("--big-time and --small-time must be > 0 s")
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
     if args.baseline is not None and not (args.baseline / "slamstop").is_dir():
         ap.error(f"--baseline {args.baseline}: no slamstop package there")
     if not SMALL.exists():
         print(f"skip: {SMALL} not found (the AWS bookstore is the small-map reference)", file=sys.stderr)
         return 0
-    runs = {"big": run_child("big", args.big_time, args.seed), "small": run_child("small", args.small_time, args.seed)}
+    jobs = [("big", args.big_time, None), ("small", args.small_time, None)]
+    if args.baseline is not None:
+        jobs += [("big", args.big_time, args.baseline), ("small", args.small_time, args.baseline)]
+    done: dict[tuple[str, Path | None], list[dict[str, Any]]] = {(w, src): [] for w, _, src in jobs}
+    for _ in range(args.repeat):  # in rounds: repeats minutes apart see different states of a shared host
+        for which, max_time, src in jobs:
+            done[(which, src)].append(run_child(which, max_time, args.seed, src))
+    fastest = {key: fastest_of(group) for key, group in done.items()}
+    runs = {"big": fastest[("big", None)], "small": fastest[("small", None)]}
     base: dict[str, dict[str, Any]] = {}
     if args.baseline is not None:
-        base = {"big": run_child("big", args.big_time, args.seed, args.baseline),
-                "small": run_child("small", args.small_time, args.seed, args.baseline)}
+        base = {"big": fastest[("big", args.baseline)], "small": fastest[("small", args.baseline)]}
     rows, total = _stage_rows(runs)
     table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
              "grid rebuilds | clearance windows / whole | peak RSS (MB) |",
@@ -256,7 +286,8 @@ def main() -> int:
         for r in group.values():
             lay = "-" if r["windows"] is None else f"{r['windows']} / {r['full']}"
             table.append(f"| {label}{r['which']} | {r['made']}, {r['size'][0]:.0f} x {r['size'][1]:.0f} m | "
-                         f"{r['sim']:.0f} | {r['cpu']:.1f} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | {r['nodes']} | "
+                         f"{r['sim']:.0f} | {r['cpu']:.1f}{_spread(r)} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | "
+                         f"{r['nodes']} | "
                          f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']} | "
                          f"{lay} | {r['rss_mb']:.0f} |")
     rtf_b, rtf_s = runs["big"]["sim"] / runs["big"]["cpu"], runs["small"]["sim"] / runs["small"]["cpu"]
@@ -280,7 +311,8 @@ def main() -> int:
     body = "\n".join([
         f"Command: `.venv/bin/python benchmarks/bench_bigworld.py {shlex.join(sys.argv[1:])}` "
         f"(commit {git_commit()}, {cpu_name()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
-        f"each run in its own process, one after the other; seed {args.seed}, default settings).", "",
+        f"each run in its own process, one after the other, {args.repeat} round(s), the fastest of each "
+        f"reported (its CPU time; the slowest in brackets); seed {args.seed}, default settings).", "",
         "Targets (issue 15): CPU real-time factor >= 50 on a ~54 x 59 m map over 3600 s and within 1.5x of "
         "the small map's; peak memory <= 1 GB; the map/plan stages' time per step within 2x of the same "
         "stages on the AWS bookstore.", "",

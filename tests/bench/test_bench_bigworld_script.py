@@ -48,3 +48,12 @@ def test_the_scripts_office_floor_is_closed_connected_and_seeded() -> None:
     assert w.reachable_free_area(0.2) > 0.99 * w.free_area  # every room has a door the robot fits through
     assert np.array_equal(bb.office_floor(seed=3).occupied, w.occupied)
     assert not np.array_equal(bb.office_floor(seed=4).occupied, w.occupied)
+
+
+def test_fastest_of_keeps_the_least_cpu_time_and_refuses_differing_repeats() -> None:
+    bb = _load()
+    run = {"which": "big", "steps_sha": "abc", "spent": {}}
+    best = bb.fastest_of([dict(run, cpu=c) for c in (30.0, 21.5, 25.0)])
+    assert best["cpu"] == 21.5 and best["cpu_max"] == 30.0 and bb._spread(best) == " (max 30.0)"
+    with pytest.raises(SystemExit, match="repeated big runs differ: not deterministic"):
+        bb.fastest_of([dict(run, cpu=1.0), dict(run, cpu=2.0, steps_sha="abd")])
