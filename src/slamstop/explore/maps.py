@@ -197,7 +197,8 @@ class Costmap:
 
     Attributes:
         cost: float array, ``inf`` where not traversable.
-        clearance: distance (m) of every cell centre to the nearest occupied cell centre.
+        clearance: distance (m) of every free cell centre to the nearest occupied cell centre
+            (``MapView.free_clearance``: ``nan`` at cells that are not free).
         preferred: traversable cells outside the inflation margin (goals are chosen here).
     """
 
