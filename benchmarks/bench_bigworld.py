@@ -107,7 +107,7 @@ def big_world(seed: int = 0) -> tuple[World, str]:
 STAGES: dict[str, list[tuple[str, str]]] = {
     "SLAM front end": [("slamstop.slam.frontend", "GraphSlam.add_scan")],
     "grid upkeep (integrate, rebuild)": [("slamstop.slam.mapkeeper", "MapKeeper.update")],
-    "map view": [("slamstop.explore.maps", "MapView.from_grid")],
+    "map view": [("slamstop.explore.mapper", "Mapper.view")],
     "costmap": [("slamstop.explore.planner", "costmap"), ("slamstop.explore.driver", "costmap")],
     "Dijkstra / A*": [("slamstop.explore.planner", "dijkstra"), ("slamstop.explore.driver", "dijkstra"),
                       ("slamstop.explore.driver", "astar"), ("slamstop.explore.recovery", "dijkstra")],
@@ -156,6 +156,8 @@ def _instrument(spent: dict[str, float]) -> None:
         raw = owner.__dict__[name]
         if isinstance(raw, classmethod):
             setattr(owner, name, classmethod(timed(stage, raw.__func__)))
+        elif isinstance(raw, property):
+            setattr(owner, name, property(timed(stage, raw.fget)))
         else:
             setattr(owner, name, timed(stage, raw))
 
