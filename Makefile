@@ -48,6 +48,7 @@ bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmar
 	$(PY) benchmarks/bench_slam.py --write docs/benchmarks.md
 	$(PY) benchmarks/bench_explore.py --repeat 3 --write docs/benchmarks.md
 	$(PY) benchmarks/bench_sweep.py --write docs/benchmarks.md
+	$(PY) benchmarks/bench_bigworld.py --write docs/benchmarks.md
 
 # ROS 1 (Noetic-era rospy from Debian bookworm) for `slamstop ros1 monitor` (docs/ros.md): installs
 # the Debian packages when root and missing, then .venv-ros1, a --system-site-packages venv of
