@@ -79,7 +79,8 @@ def one(name: str, seed: int, utility: str, max_time: float) -> dict:
     g = res.agent.slam.graph
     return {"name": name, "seed": seed, "coverage": truth["coverage"], "ate": truth["ate_rmse_m"],
             "collisions": res.sim.collisions, "t85": f"{t85[0]:.0f}" if t85 else "never",
-            "nodes": g.n_nodes, "closures": g.n_loop_closures, "sim": res.sim_time_s, "wall": wall,
+            "nodes": g.n_nodes, "closures": g.n_loop_closures, "false": truth["false_closures"],
+            "sim": res.sim_time_s, "wall": wall,
             "cpu": cpu, "slam": res.agent.slam_seconds, "load": os.getloadavg()[0], "steal": steal}
 
 
@@ -87,7 +88,7 @@ def _one(args: tuple) -> dict:
     return one(*args)
 
 
-_QUALITY = ("coverage", "ate", "collisions", "t85", "nodes", "closures", "sim")
+_QUALITY = ("coverage", "ate", "collisions", "t85", "nodes", "closures", "false", "sim")
 
 
 def best_of(runs: list[dict]) -> dict:
@@ -107,7 +108,7 @@ def _spread(r: dict) -> str:
 
 def row(r: dict) -> str:
     return (f"| {r['name']} | {r['seed']} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} | "
-            f"{r['nodes']} | {r['closures']} | {r['ate']:.3f} | {r['sim']:.0f} | {r['wall']:.1f} | "
+            f"{r['nodes']} | {r['closures']} | {r['false']} | {r['ate']:.3f} | {r['sim']:.0f} | {r['wall']:.1f} | "
             f"{r['sim'] / r['wall']:.1f} | {r['cpu']:.1f}{_spread(r)} | {r['sim'] / r['cpu']:.1f} | "
             f"{100 * r['slam'] / r['wall']:.0f} % | {r['sim'] / max(r['wall'] - r['slam'], 1e-9):.0f} | "
             f"{r['load']:.1f} | "
@@ -132,10 +133,11 @@ def main() -> int:
     args = ap.parse_args()
     if args.repeat < 1 or args.jobs < 1:
         ap.error("--repeat and --jobs must be >= 1")
-    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures | ATE (m) "
+    rows = ["| world | seed | coverage at end | time to 85 % (s) | collisions | nodes | loop closures "
+            "| false closures | ATE (m) "
             "| sim time (s) | wall time (s) | RTF | CPU time (s) | CPU RTF | SLAM share of wall | RTF without SLAM "
             "| load | steal |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     names = []
     for name in args.worlds:
         spec = WORLDS[name]
@@ -171,6 +173,7 @@ def main() -> int:
     cpu_rtf = np.array([r["sim"] / r["cpu"] for r in results])
     ate = np.array([r["ate"] for r in results])
     coll = sum(r["collisions"] for r in results)
+    false = sum(r["false"] for r in results)
     head = [
         f"Command: `.venv/bin/python benchmarks/bench_explore.py {shlex.join(sys.argv[1:])}` "
         f"({platform.machine()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
@@ -182,6 +185,7 @@ def main() -> int:
     if len(results):
         head.append(f"Summary: coverage min {100 * cov.min():.1f} % / mean {100 * cov.mean():.1f} % "
                     f"({int(np.sum(cov >= 0.85))}/{len(cov)} runs >= 85 %), {coll} collisions in total, "
+                    f"{false} false loop closures in total, "
                     f"ATE max {ate.max():.3f} m, wall RTF min {rtf.min():.1f} / mean {rtf.mean():.1f}, "
                     f"CPU RTF min {cpu_rtf.min():.1f} / mean {cpu_rtf.mean():.1f} (target 50 on one core, judged "
                     f"by CPU time: {'met' if cpu_rtf.min() >= 50 else f'missed by a factor {50 / cpu_rtf.min():.1f}'};"
@@ -190,7 +194,8 @@ def main() -> int:
         "Columns: coverage = fraction of the world's observable cells known in the SLAM map "
         "(`slamstop.bench.metrics.coverage`); wall time = the exploration's own (the per-step coverage "
         "checks are timed and subtracted); CPU time = the process's user + system time, measured the same way; "
-        "ATE = RMS "
+        "false closures = accepted loop closures whose relative pose errs by more than 0.2 m or 3° against "
+        "the truth (`slamstop.bench.metrics.false_closures`); ATE = RMS "
         "error of the node positions vs truth at the end (start frame, no alignment); SLAM share = time in "
         "`GraphSlam.add_scan` (sequential and "
         "loop-closure scan matching, ISAM2); RTF without SLAM = simulated time / (wall time − SLAM time), "

@@ -10,6 +10,8 @@ world point ``p`` is ``start⁻¹ ⊕ p`` in the map frame. No alignment is fitt
   the true poses expressed in the start frame (same timestamps), and their maximum.
 * :func:`map_error`: for every estimated *occupied* cell, the distance from its centre (mapped
   into the world) to the centre of the nearest true obstacle cell; RMSE and maximum (m).
+* :func:`false_closures`: the accepted loop-closure edges whose measured relative pose differs
+  from the truth's relative pose of their two nodes by more than 0.2 m or 3 degrees.
 """
 
 from __future__ import annotations
@@ -21,9 +23,14 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
-from ..graph.se2 import between, compose
+from ..graph.se2 import between, compose, wrap_angle
 
-__all__ = ["coverage", "ate_rmse", "map_error", "to_start_frame"]
+__all__ = ["coverage", "ate_rmse", "map_error", "to_start_frame", "false_closures", "closure_errors",
+           "FALSE_CLOSURE_XY", "FALSE_CLOSURE_THETA"]
+
+#: a loop closure is false when its relative pose errs by more than this (m) or this (rad)
+FALSE_CLOSURE_XY = 0.2
+FALSE_CLOSURE_THETA = math.radians(3.0)
 
 
 def to_start_frame(start: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -83,3 +90,30 @@ def map_error(world: Any, grid: Any, start: np.ndarray) -> tuple[float, float, i
     d = np.zeros(len(rows))  # outside the world grid is obstacle: distance 0
     d[inside] = dist[wr[inside], wc[inside]]
     return float(math.sqrt(np.mean(d**2))), float(d.max()), int(len(rows))
+
+
+def closure_errors(graph: Any, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every loop-closure edge of ``graph`` (``i -> j`` with ``|i - j| != 1``) against the truth:
+    its index in the graph's edge list, and the translational (m) and rotational (rad, absolute)
+    error of the measured relative pose ``z`` against the true one, ``T_i⁻¹ ⊕ T_j``, i.e. of
+    ``z⁻¹ ⊕ (T_i⁻¹ ⊕ T_j)``. ``truth``: the true poses ``(n, 3)`` of the graph's nodes (any
+    common frame: the relative poses do not depend on it)."""
+    T = np.asarray(truth, dtype=float).reshape(-1, 3)
+    if len(T) < graph.n_nodes:
+        raise ConfigError(f"the graph has {graph.n_nodes} nodes, the truth {len(T)} poses")
+    idx = np.flatnonzero(graph.is_loop_closure)
+    if len(idx) == 0:
+        return idx, np.zeros(0), np.zeros(0)
+    i, j = graph.edge_i[idx], graph.edge_j[idx]
+    rel = between(T[i], T[j])
+    err = between(np.asarray(graph.measurements, dtype=float)[idx], rel)
+    return idx, np.hypot(err[:, 0], err[:, 1]), np.abs(wrap_angle(err[:, 2]))
+
+
+def false_closures(graph: Any, truth: np.ndarray, *, max_xy: float = FALSE_CLOSURE_XY,
+                   max_theta: float = FALSE_CLOSURE_THETA) -> int:
+    """How many loop closures of ``graph`` are false against ``truth`` (see
+    :func:`closure_errors`): translational error above ``max_xy`` (m) or rotational error above
+    ``max_theta`` (rad)."""
+    _, e_xy, e_th = closure_errors(graph, truth)
+    return int(np.count_nonzero((e_xy > max_xy) | (e_th > max_theta)))

@@ -37,7 +37,7 @@ from ..io.atomic import output_dir, save_figure, write_text_atomic
 from ..sim import DiffDriveRobot, Laser, OdometryNoise, Simulation, World, load_world
 from ..slam import SlamConfig
 from ..stopping import Monitor, StepRecord
-from .metrics import ate_rmse, coverage, map_error, to_start_frame
+from .metrics import ate_rmse, coverage, false_closures, map_error, to_start_frame
 
 if TYPE_CHECKING:
     from ..io.mcap_writer import McapBagWriter
@@ -175,6 +175,9 @@ class RunSummary:
     collisions: int
     #: the ``truth`` of the last step record (simulation only)
     truth: dict[str, Any] | None = None
+    #: accepted loop closures that are false against the simulator's truth (relative-pose
+    #: error above 0.2 m or 3 degrees, :func:`slamstop.bench.metrics.false_closures`)
+    false_closures: int | None = None
     #: the run folder, when the run was written to one
     out_dir: str | None = None
 
@@ -223,6 +226,7 @@ class ExplorationResult:
             wall_time_s=round(self.wall_time_s, 3), real_time_factor=round(self.real_time_factor, 2),
             nodes=g.n_nodes, edges=g.n_edges, loop_closures=g.n_loop_closures, collisions=self.sim.collisions,
             truth=None if last is None else last.truth, out_dir=out_dir,
+            false_closures=false_closures(g, np.asarray(self.robot.scan_truth).reshape(-1, 3)[: g.n_nodes]),
         )
 
 
@@ -235,7 +239,8 @@ def truth_metrics(world: World, sim: Simulation, robot: SimRobot, agent: ActiveS
     rmse, amax = ate_rmse(est, tru)
     m_rmse, m_max, _ = map_error(world, agent.grid, start)
     return {"coverage": cov, "ate_rmse_m": rmse, "ate_max_m": amax, "collisions": sim.collisions,
-            "true_distance_m": sim.distance, "map_rmse_m": m_rmse, "map_max_m": m_max}
+            "true_distance_m": sim.distance, "map_rmse_m": m_rmse, "map_max_m": m_max,
+            "false_closures": false_closures(agent.slam.graph, tru)}
 
 
 def make_simulation(world: World, sim: SimConfig) -> Simulation:

@@ -33,11 +33,12 @@ __all__ = ["COLUMNS", "TRUTH_KEYS", "trigger_row", "rows_from_records", "aggrega
            "format_markdown", "format_latex", "write_csv", "read_csv"]
 
 #: The record's ``truth`` keys the table reads (missing keys give NaN).
-TRUTH_KEYS = {"coverage": "coverage", "map_rmse_m": "map_rmse_m", "map_max_m": "map_max_m", "ate_rmse_m": "ate_rmse_m"}
+TRUTH_KEYS = {"coverage": "coverage", "map_rmse_m": "map_rmse_m", "map_max_m": "map_max_m", "ate_rmse_m": "ate_rmse_m",
+              "false_closures": "false_closures"}
 
 #: Flat row columns: identification, then the metrics at the trigger.
 COLUMNS = ["world", "seed", "criterion", "fired", "step", "time_s", "area_m2", "coverage_pct",
-           "map_rmse_m", "map_max_m", "ate_rmse_m", "nodes", "degree", "optimizations", "d_opt"]
+           "map_rmse_m", "map_max_m", "ate_rmse_m", "nodes", "degree", "optimizations", "d_opt", "false_closures"]
 
 #: Metric columns of the table: (column, header, decimals).
 METRICS = [
@@ -67,6 +68,7 @@ def trigger_row(world: str, seed: int, trigger: Trigger) -> dict[str, Any]:
         "ate_rmse_m": _nan(truth.get(TRUTH_KEYS["ate_rmse_m"])),
         "nodes": rec.nodes, "degree": 2.0 * rec.edges / rec.nodes if rec.nodes else float("nan"),
         "optimizations": rec.optimizations, "d_opt": rec.d_opt,
+        "false_closures": _nan(truth.get(TRUTH_KEYS["false_closures"])),
     })
     return row
 
