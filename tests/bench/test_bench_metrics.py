@@ -85,3 +85,66 @@ def test_map_error() -> None:
     assert mx == pytest.approx(0.15)
     assert rmse == pytest.approx(math.sqrt(0.15**2 / 2))
     assert map_error(w, OccupancyGrid(), w.start) == (0.0, 0.0, 0)
+
+
+def _relative(a, b) -> np.ndarray:
+    """b seen from a, by explicit rotation matrices (independent of slamstop.graph.se2)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    R = np.array([[c, -s], [s, c]])
+    d = R.T @ (np.asarray(b[:2], float) - np.asarray(a[:2], float))
+    th = (b[2] - a[2] + math.pi) % (2 * math.pi) - math.pi
+    return np.array([d[0], d[1], th])
+
+
+def _offset(z, dx: float, dy: float, dth: float) -> np.ndarray:
+    """z followed by a small motion (dx, dy, dth) in z's own frame."""
+    c, s = math.cos(z[2]), math.sin(z[2])
+    return np.array([z[0] + c * dx - s * dy, z[1] + s * dx + c * dy, z[2] + dth])
+
+
+def _loop_graph(closures):
+    """A square path of truth poses (world frame, not the start frame), exact odometry and the
+    given loop-closure edges ``(i, j, measurement)``."""
+    from slamstop.graph import PoseGraph
+
+    truth = np.array([[2.0, -1.0, 0.3], [3.0, -0.5, 1.2], [2.6, 0.7, 2.5], [1.4, 0.4, -2.9],
+                      [1.5, -0.8, -1.1], [2.1, -1.05, 0.35]])
+    g = PoseGraph()
+    info = np.eye(3) * 100.0
+    for p in truth:
+        g.add_node(p)
+    for k in range(len(truth) - 1):
+        g.add_edge(k, k + 1, _relative(truth[k], truth[k + 1]), info)
+    for i, j, z in closures:
+        g.add_edge(i, j, z, info)
+    return g, truth
+
+
+def test_false_closures_a_right_and_wrong_edges() -> None:
+    from slamstop.bench.metrics import closure_errors, false_closures
+
+    base = _loop_graph([])[1]
+    right = _offset(_relative(base[0], base[5]), 0.05, -0.03, math.radians(1.0))   # within 0.2 m / 3 deg
+    shifted = _offset(_relative(base[0], base[4]), 0.15, 0.15, 0.0)                # 0.212 m: false
+    turned = _offset(_relative(base[1], base[5]), 0.0, 0.0, math.radians(-3.5))    # 3.5 deg: false
+    g, truth = _loop_graph([(0, 5, right), (0, 4, shifted), (1, 5, turned)])
+    idx, e_xy, e_th = closure_errors(g, truth)
+    assert list(idx) == [5, 6, 7]  # the odometry edges (|i - j| = 1) are not closures
+    np.testing.assert_allclose(e_xy, [math.hypot(0.05, 0.03), math.hypot(0.15, 0.15), 0.0], atol=1e-12)
+    np.testing.assert_allclose(e_th, np.radians([1.0, 0.0, 3.5]), atol=1e-12)
+    assert false_closures(g, truth) == 2
+    assert false_closures(g, truth, max_xy=0.25, max_theta=math.radians(4.0)) == 0
+    # the truth in another frame gives the same answer: only relative poses count
+    moved = np.array([_offset(np.array([5.0, 3.0, 2.0]), *p) for p in truth])
+    assert false_closures(g, moved) == 2
+    # a graph without closures has none
+    g0, truth0 = _loop_graph([])
+    assert false_closures(g0, truth0) == 0
+
+
+def test_false_closures_needs_a_truth_pose_per_node() -> None:
+    from slamstop.bench.metrics import false_closures
+
+    g, truth = _loop_graph([])
+    with pytest.raises(ConfigError, match="the graph has 6 nodes, the truth 5 poses"):
+        false_closures(g, truth[:5])

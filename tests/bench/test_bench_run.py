@@ -41,6 +41,10 @@ def test_explore_to_dir_writes_every_output(tmp_path) -> None:
     # the start pose in the world frame: the first scan was taken there
     assert run["start_pose_world"] == pytest.approx(list(res.robot.scan_truth[0]))
     assert run["summary"] == res.summary(str(out)).to_dict()
+    # false loop closures, recounted from the written graph and truth
+    from slamstop.bench.metrics import false_closures
+
+    assert run["summary"]["false_closures"] == recs[-1].truth["false_closures"] == false_closures(g, tru)
     from slamstop.config import load_config
 
     conf = load_config(out / "config.yaml")
