@@ -192,3 +192,30 @@ def test_record_times_never_go_back(tmp_path: Path) -> None:
     run = run_slam(log, step_distance=0.099)             # a record at (almost) every scan
     times = [r.time_s for r in run.steps]
     assert len(times) > 5 and all(b >= a for a, b in itertools.pairwise(times))
+
+
+def test_trajectory_heading_is_the_physical_lasers_for_interlaced_scans(tmp_path: Path) -> None:
+    # a standing robot whose interlaced laser starts its scans at -90, -89.75, -89.5, -89.25 deg:
+    # the reader rotates each scan's frame by that offset to put the beams on one grid; the
+    # written trajectory must be the physical laser's, so one heading for every scan
+    res = math.radians(1.0)
+    robot = (3.0, 1.0, 0.4)
+    laser = (3.0 + 0.22 * math.cos(0.4), 1.0 + 0.22 * math.sin(0.4), 0.4)
+    lines = []
+    for s in range(8):
+        q = s % 4
+        n = 181 if q == 0 else 180
+        r = " ".join(f"{2.0 + 0.3 * math.sin(0.05 * i):.3f}" for i in range(n))
+        pose = " ".join(f"{v:.6f}" for v in (*laser, *robot))
+        lines.append(f"ROBOTLASER1 0 {-math.pi / 2 + q * math.radians(0.25):.6f} {math.pi:.6f} {res:.6f} 81.9 0.01 0 "
+                     f"{n} {r} 0 {pose} 0.0 0.0 0.5 0.3 0.0 {10.0 + 0.1 * s:.6f} nohost {0.1 * s:.6f}\n")
+    path = tmp_path / "interlaced.clf"
+    path.write_text("".join(lines))
+    log = read_carmen(path)
+    assert log.angle_offsets is not None and np.ptp(log.angle_offsets) == pytest.approx(math.radians(0.75), abs=1e-6)
+    _, poses = run_slam(log).trajectory()
+    assert np.ptp(poses[:, 0]) < 1e-9 and np.ptp(poses[:, 1]) < 1e-9
+    assert np.ptp(poses[:, 2]) < 1e-6  # the frames' headings differ by the offsets (0.75 deg)
+    write_outputs(run_slam(log), tmp_path / "out")
+    _, written = read_tum(tmp_path / "out" / "trajectory.tum")
+    assert np.ptp(written[:, 2]) < 1e-5

@@ -52,6 +52,9 @@ class SlamRun:
     max_range: float = math.inf
     step_distance: float = 5.0     # a step record every this many metres
     log_path: str | None = None
+    #: (n_scans,) the rotation (rad) of each scan's frame against the physical laser
+    #: (``CarmenLog.angle_offsets``: interlaced ROBOTLASER1 scans; None or 0 otherwise)
+    angle_offsets: np.ndarray | None = None
 
     def config_dict(self) -> dict[str, Any]:
         """The run's settings as the ``slam`` and ``stopping`` sections of a run configuration
@@ -63,9 +66,14 @@ class SlamRun:
         return self.slam.graph
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
-        """(n_scans,) timestamps and (n_scans, 3) corrected poses of every scan."""
-        return self.timestamps, interpolate_trajectory(
-            self.graph.poses, self.slam.node_odometry, self.scan_node, self.scan_odometry)
+        """(n_scans,) timestamps and (n_scans, 3) corrected poses of every scan, in the physical
+        laser frame: the SLAM estimates the frame each scan's beams were put in, which an
+        interlaced scan's ``angle_offsets`` rotate against the laser (same origin), so the
+        offset is taken off the heading."""
+        poses = interpolate_trajectory(self.graph.poses, self.slam.node_odometry, self.scan_node, self.scan_odometry)
+        if self.angle_offsets is not None:
+            poses[:, 2] = wrap_angle(poses[:, 2] - np.asarray(self.angle_offsets, float))
+        return self.timestamps, poses
 
     def summary(self) -> SlamSummary:
         g = self.graph
@@ -172,7 +180,8 @@ def run_slam(
         progress(chunk)
     return SlamRun(slam=slam, grid=grid, timestamps=log.timestamps.copy(), scan_odometry=log.odometry.copy(),
                    scan_node=scan_node, steps=steps, elapsed_s=time.perf_counter() - t0, max_range=log.max_range,
-                   step_distance=float(step_distance), log_path=None if log.path is None else str(log.path))
+                   step_distance=float(step_distance), log_path=None if log.path is None else str(log.path),
+                   angle_offsets=None if log.angle_offsets is None else log.angle_offsets.copy())
 
 
 def write_outputs(run: SlamRun, out_dir: str | Path, *, config_yaml: str | None = None,
