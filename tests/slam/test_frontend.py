@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -59,8 +60,12 @@ def test_loop_closure_removes_drift(loop_drive) -> None:
 
 def test_without_loop_closures_the_drift_stays(loop_drive) -> None:
     T, odom, R, H, ang = loop_drive
-    s, est = _run(T, odom, R, H, ang, SlamConfig(loop_max_per_node=0))
-    _, est_lc = _run(T, odom, R, H, ang, SlamConfig())
+    # the front end of the fixed search with a 6-node local map, which drifts by 0.15 m at the
+    # end of this drive; the default 20-node one drifts by only 0.12 m, too little to tell the
+    # closures' pull from the match noise (the adaptive search on this drive: test_loops.py)
+    old = SlamConfig(loop_search="fixed", local_map_nodes=6)
+    s, est = _run(T, odom, R, H, ang, dataclasses.replace(old, loop_max_per_node=0))
+    _, est_lc = _run(T, odom, R, H, ang, old)
     assert s.graph.n_loop_closures == 0 and s.n_optimizations == 0
     assert ate_rmse(est_lc, T) < ate_rmse(est, T)
     # the end of the drive: closures pull it back onto the truth
@@ -102,10 +107,12 @@ def test_loop_closures_the_back_end_drops_are_counted_and_not_kept(loop_drive, m
     T, odom, R, H, ang = loop_drive
     real_update = GtsamBackend.update
     dropped: list[int] = []
+    batches: list[int] = []
 
     def update(self: GtsamBackend) -> list[int]:
         ids = real_update(self)
-        if ids and len(dropped) < 3:       # the first three batches with closures "fail"
+        if ids and len(batches) < 3:       # the first three batches with closures "fail"
+            batches.append(len(ids))
             dropped.extend(ids)
             self.remove_factors(ids)
             self.dropped_loops.extend(ids)
@@ -114,7 +121,9 @@ def test_loop_closures_the_back_end_drops_are_counted_and_not_kept(loop_drive, m
 
     monkeypatch.setattr(GtsamBackend, "update", update)
     s, est = _run(T, odom, R, H, ang, SlamConfig())
-    assert len(dropped) == 3 and s.loop_rejections["solver"] == 3
+    # (a batch holds one closure, or with the adaptive search's consistency check the two or
+    # more of a consistent set accepted together)
+    assert len(batches) == 3 and s.loop_rejections["solver"] == len(dropped) >= 3
     assert s.n_rejected_loops == sum(s.loop_rejections.values())
     assert s.graph.n_loop_closures == len(s.loop_closures) >= 10
     assert ate_rmse(est, T) < 0.10
