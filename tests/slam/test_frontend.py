@@ -60,9 +60,9 @@ def test_loop_closure_removes_drift(loop_drive) -> None:
 
 def test_without_loop_closures_the_drift_stays(loop_drive) -> None:
     T, odom, R, H, ang = loop_drive
-    # the front end of the fixed search with a 6-node local map, which drifts by 0.15 m at the
-    # end of this drive; the default 20-node one drifts by only 0.12 m, too little to tell the
-    # closures' pull from the match noise (the adaptive search on this drive: test_loops.py)
+    # the fixed search with a 6-node local map (the defaults), which drifts by 0.15 m at the end
+    # of this drive; a 20-node one drifts by only 0.12 m, too little to tell the closures' pull
+    # from the match noise (the adaptive search on this drive: test_loops.py)
     old = SlamConfig(loop_search="fixed", local_map_nodes=6)
     s, est = _run(T, odom, R, H, ang, dataclasses.replace(old, loop_max_per_node=0))
     _, est_lc = _run(T, odom, R, H, ang, old)

@@ -208,12 +208,12 @@ def dark_drive():
 def test_drift_beyond_the_fixed_window_is_closed_by_the_adaptive_search(dark_drive) -> None:
     T, odom, R, H, ang = dark_drive
     assert np.count_nonzero(~H.any(axis=1)) > 100          # the dark hall: scans without a return
-    # the drift at the first revisit of the start, before any closure: measured 3.49 m (3.69 m
-    # with a 6-node local map)
+    # the drift at the first revisit of the start, before any closure: measured 3.69 m (3.49 m
+    # with a 20-node local map)
     back = next(k for k in range(len(T) // 2, len(T)) if np.hypot(*(T[k, :2] - T[0, :2])) < 0.5)
     _, est0 = _run(T, odom, R, H, ang, SlamConfig(loop_max_per_node=0), stop_at=back + 1)
     drift = float(np.hypot(*(est0[-1, :2] - T[back, :2])))
-    assert drift > 3.0 and drift == pytest.approx(3.49, abs=0.05)
+    assert drift > 3.0 and drift == pytest.approx(3.69, abs=0.05)
     # today's fixed window (1.5 m, 15 deg) does not close it
     sf, estf = _run(T, odom, R, H, ang, SlamConfig(loop_search="fixed"))
     assert sf.graph.n_loop_closures == 0 and ate_rmse(estf, T) > 1.0

@@ -33,7 +33,7 @@ class SlamConfig(Section):
     #: keeps the lookup grids of long-range (unclipped) scans small
     match_max_range: Positive = 10.0
     #: local map for sequential matching: scans of the last N nodes
-    local_map_nodes: PositiveInt = 20
+    local_map_nodes: PositiveInt = 6
     #: sequential search window: half sizes (m, rad)
     seq_window_xy: Positive = 0.25
     seq_window_theta: Positive = math.radians(8.0)  # noqa: RUF009 (an immutable float)
@@ -71,7 +71,7 @@ class SlamConfig(Section):
     #: within ``loop_radius``) or ``"adaptive"`` (candidate region and window sized by the
     #: uncertainty of the relative pose, each match gated against the prediction and accepted
     #: only with a pairwise-consistent partner; docs/slam.md, "Adaptive loop search")
-    loop_search: Literal["fixed", "adaptive"] = "adaptive"
+    loop_search: Literal["fixed", "adaptive"] = "fixed"
     #: adaptive: the window's half sizes and the candidate region's margin are this many
     #: standard deviations of the relative pose (3: 99.7 % per axis)
     loop_sigma_k: Positive = 3.0
