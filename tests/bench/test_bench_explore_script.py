@@ -31,10 +31,13 @@ def _load():
 def test_best_of_keeps_the_fastest_run_and_the_slowest_time() -> None:
     be = _load()
     run = {"name": "house", "seed": 0, "coverage": 0.98, "ate": 0.04, "collisions": 0, "t85": "500",
-           "nodes": 900, "closures": 700, "sim": 1200.0, "wall": 20.0, "slam": 12.0, "load": 1.0, "steal": 0.0}
+           "nodes": 900, "closures": 700, "false": 1, "sim": 1200.0, "wall": 20.0, "slam": 12.0, "load": 1.0,
+           "steal": 0.0}
     runs = [dict(run, cpu=c) for c in (21.0, 17.5, 25.0)]
     best = be.best_of(runs)
     assert best["cpu"] == 17.5 and best["cpu_max"] == 25.0
-    assert "(max 25.0)" in be.row(best)
+    assert "(max 25.0)" in be.row(best) and "| 700 | 1 | 0.040 |" in be.row(best)
     with pytest.raises(SystemExit, match="differ: not deterministic"):
         be.best_of([dict(run, cpu=20.0), dict(run, cpu=19.0, nodes=901)])
+    with pytest.raises(SystemExit, match="differ: not deterministic"):
+        be.best_of([dict(run, cpu=20.0), dict(run, cpu=19.0, false=2)])
