@@ -245,3 +245,34 @@ def test_candidate_errors():
         evaluate_candidates(g, [Candidate(1, [1.0], [(3, 2, 1.0)])])
     with pytest.raises(GraphError, match="positive"):
         evaluate_candidates(g, [Candidate(1, [0.0])])
+
+
+def test_long_candidates_on_one_blas_thread_equal_the_threaded_computation():
+    # chains of 130-260 new nodes with loop closures: dense matrices past OpenBLAS's
+    # 128-row threading threshold, factorised on one thread inside log_t_candidates
+    from threadpoolctl import threadpool_info
+
+    from slamstop.graph.incremental import _candidate_log_ts, log_t_candidates
+    from slamstop.graph.reduce import contract_low_degree
+    from slamstop.graph.sparse import Cholesky, reduced_laplacian
+
+    rng = np.random.default_rng(7)
+    g = random_connected(300, 120, rng)
+    cands = []
+    for k in (130, 180, 260):
+        lcs = [(int(rng.integers(0, k)), int(rng.integers(1, g.n_nodes)), float(rng.uniform(1, 100)))
+               for _ in range(60)]
+        cands.append(Candidate(int(rng.integers(1, g.n_nodes)), rng.uniform(1, 100, k).tolist(), lcs))
+    before = [p["num_threads"] for p in threadpool_info()]
+    _, got = log_t_candidates(g.n_nodes, g.edge_i, g.edge_j, g.weights, cands)
+    assert [p["num_threads"] for p in threadpool_info()] == before  # the limit is undone
+    # the old computation: the same dense algebra with the process's own BLAS threads
+    touched = sorted({c.attach for c in cands} | {t for c in cands for _, t, _ in c.loop_closures})
+    offset, n_core, ci, cj, cw, core_id = contract_low_degree(g.n_nodes, g.edge_i, g.edge_j, g.weights,
+                                                              keep=touched)
+    factor = Cholesky(reduced_laplacian(n_core, ci, cj, cw))
+    block = factor.inverse_block(core_id[np.array(touched)] - 1)
+    old = _candidate_log_ts(offset + factor.logdet, block, {v: k for k, v in enumerate(touched)}, cands)
+    np.testing.assert_allclose(got, old, rtol=1e-13, atol=0)
+    for c, lt in zip(cands, got, strict=True):  # and an independent dense determinant
+        assert lt == pytest.approx(_rebuilt_log_t(g, c), rel=1e-9)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]  # no types shipped
 
 from ..errors import GraphError
 from .criteria import log_d_optimality
@@ -28,6 +29,17 @@ from .spanning import log_graph_d_optimality, log_t_from_edges
 from .sparse import Cholesky, amd_ordering, check_connected, default_backend, reduced_laplacian
 
 __all__ = ["SpanningTreeTracker", "Candidate", "evaluate_candidates", "log_t_candidates"]
+
+#: the BLAS/LAPACK thread pools of the process, found once (the candidates' dense algebra runs
+#: on one thread, see :func:`log_t_candidates`)
+_BLAS: ThreadpoolController | None = None
+
+
+def _blas() -> ThreadpoolController:
+    global _BLAS
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS
 
 
 def _weight(weight_or_information: object) -> float:
@@ -358,6 +370,18 @@ def log_t_candidates(
         assert factor is not None  # touched nodes are kept, so the core has node 0 and them
         block = factor.inverse_block(core_id[np.array(touched)] - 1)
 
+    # The per-candidate matrices are small (tens to a few hundred rows): on one thread.
+    # OpenBLAS factorises a matrix of 128 rows or more on all cores, which on the small
+    # matrices of long candidate paths (big worlds) costs several times the one-thread time,
+    # CPU and wall, more on a loaded machine.
+    with _blas().limit(limits=1, user_api="blas"):
+        out = _candidate_log_ts(log_t, block, pos, candidates)
+    return log_t, out
+
+
+def _candidate_log_ts(log_t: float, block: np.ndarray, pos: dict[int, int],
+                      candidates: Sequence[Candidate]) -> np.ndarray:
+    """log t of each candidate from the core's log t and L^-1 block among the touched nodes."""
     out = np.empty(len(candidates))
     for idx, c in enumerate(candidates):
         olds = sorted(({c.attach} | {t for _, t, _ in c.loop_closures}) - {0})
@@ -382,7 +406,7 @@ def log_t_candidates(
             _stamp(m, n_t + k, t_pos.get(target, -1), float(w))
         cm = np.linalg.cholesky(m)
         out[idx] = log_t + 2.0 * float(np.log(np.diag(cm)).sum()) + log_x
-    return log_t, out
+    return out
 
 
 def evaluate_candidates(graph: PoseGraph, candidates: Sequence[Candidate], *, backend: str | None = None) -> np.ndarray:
