@@ -7,6 +7,7 @@ Sub-commands are added by ``_add_<name>(subparsers)`` functions listed in ``_COM
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, TypeAlias
@@ -639,5 +640,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def run() -> None:
+    """The ``slamstop`` program: :func:`main` on ``sys.argv``, then exit with its code.
+
+    Once :func:`main` has returned, every output is written: a Ctrl-C during the interpreter's
+    shutdown has nothing left to stop, so it is ignored (else Python prints an "Exception
+    ignored ... KeyboardInterrupt" traceback for a run that is complete).
+    """
+    code = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

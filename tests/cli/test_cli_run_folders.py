@@ -41,7 +41,7 @@ MOMENTS = 3  # kills per signal (plus one during start-up)
 
 
 def _cmd(out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-c", "import sys; from slamstop.cli import main; sys.exit(main())",
+    return [sys.executable, "-c", "from slamstop.cli import run; run()",
             *ARGS, "--out", str(out), *extra]
 
 
