@@ -45,3 +45,16 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def max_rel_diff(got: list[dict], want: list[dict]) -> float:
+    """The largest relative difference of the float fields of two equally long lists of records
+    (step records as dicts); infinite when any other field differs."""
+    worst = 0.0
+    for a, b in zip(got, want, strict=True):
+        for k, v in b.items():
+            if isinstance(v, float):
+                worst = max(worst, abs(a[k] - v) / max(abs(v), 1e-300))
+            elif a[k] != v:
+                return float("inf")
+    return worst

@@ -37,7 +37,7 @@ from slamstop.io.bagconvert import carmen_to_bag
 from slamstop.slam import run_slam
 from slamstop.stopping import StepRecord, replay
 
-from _docs import cpu_name, publish  # benchmarks/ is on sys.path when run as a script
+from _docs import cpu_name, max_rel_diff, publish  # benchmarks/ is on sys.path when run as a script
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "ros"))
@@ -50,17 +50,6 @@ INTEL = ROOT.parent / "shared" / "data" / "logs" / "intel.clf.bz2"
 PY = ROOT / ".venv-ros1" / "bin" / "python"
 STOP = "gamma:threshold=2,window=3"
 DURATION_S = 2691.0
-
-
-def _max_rel(got: list[dict], want: list[dict]) -> float:
-    worst = 0.0
-    for a, b in zip(got, want, strict=True):
-        for k, v in b.items():
-            if isinstance(v, float):
-                worst = max(worst, abs(a[k] - v) / max(abs(v), 1e-300))
-            elif a[k] != v:
-                return float("inf")
-    return worst
 
 
 def run(rate: float, work: Path) -> dict:
@@ -109,7 +98,7 @@ def run(rate: float, work: Path) -> dict:
         "processed": counts.get("processed", 0),
         "dropped": {k: v for k, v in counts.items() if k.startswith("dropped") or k == "errors"},
         "steps": len(got), "steps_offline": len(want),
-        "max_rel": _max_rel(got, want) if len(got) == len(want) else float("inf"),
+        "max_rel": max_rel_diff(got, want) if len(got) == len(want) else float("inf"),
         "lag_p50": float(np.percentile(lags, 50)), "lag_p95": float(np.percentile(lags, 95)),
         "lag_max": float(lags.max()), "play_s": result["info"]["played_s"], "offline_s": offline_s,
         "stop_node": next((s["step"] for _e, s in steps if s["stopped"]), None), "stop_replay": trigger.step,
