@@ -17,13 +17,23 @@ Measured:
   Streaming means the reader's memory grows with its output, not with the file: nothing of
   the file is held, only the decoded arrays.
 
-Target (issue 11): >= 5000 LaserScans/s; memory flat on a bag ten times the Intel log.
+* **the same SLAM run** (``--slam``): ``run_slam`` (default settings, a step every metre) over
+  the CARMEN log and over each 1x bag, node count, loop closures and the RMSE / maximum of the
+  per-scan trajectory against the CARMEN run's (no alignment: both start at the first node). A
+  fourth run, the CARMEN log with every range multiplied by 1 + 1e-9, shows how much the SLAM
+  itself moves under an input change that small (the front end's decisions are discrete), so the
+  bags' numbers can be read against it.
+
+Target (issue 11): >= 5000 LaserScans/s; memory flat on a bag ten times the Intel log; through
+the SLAM, node count within 1 % and trajectory within 0.02 m RMSE of the CARMEN run's.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import platform
 import subprocess
 import sys
@@ -31,13 +41,17 @@ import tempfile
 import time
 from pathlib import Path
 
-from slamstop.io import read_bag, read_carmen
+import numpy as np
+
+from slamstop.io import CarmenLog, read_bag, read_carmen
 from slamstop.io.bagconvert import carmen_to_bag
+from slamstop.slam import SlamConfig
+from slamstop.slam.pipeline import run_slam
 
 from _docs import cpu_name, publish  # benchmarks/ is on sys.path when run as a script
 
 SECTION = "## Bag reading"
-COMMAND = ".venv/bin/python benchmarks/bench_bags.py --write docs/benchmarks.md"
+COMMAND = ".venv/bin/python benchmarks/bench_bags.py --slam --write docs/benchmarks.md"
 INTEL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "logs" / "intel.clf.bz2"
 
 #: run in a fresh interpreter: memory before and at the peak of one read_bag, and the output's size
@@ -72,12 +86,42 @@ def probe(path: Path) -> dict[str, float]:
     return result
 
 
+def slam_rows(log: CarmenLog, bags: dict[str, Path]) -> list[str]:
+    """The same SLAM run from the CARMEN log, each bag and a 1e-9 perturbation of the log."""
+    runs: dict[str, CarmenLog] = {"CARMEN log": log}
+    runs.update({label: read_bag(path) for label, path in bags.items()})
+    runs["CARMEN log, ranges x (1 + 1e-9) (the SLAM's own sensitivity)"] = dataclasses.replace(
+        log, ranges=log.ranges * (1 + 1e-9))
+    rows = ["### The same SLAM run from the bags (the whole log)\n",
+            "`run_slam(log, SlamConfig(), step_distance=1.0)`; trajectory: every scan's corrected pose, "
+            "compared with the CARMEN run's scan by scan, no alignment.\n",
+            "| input | nodes | loop closures | trajectory RMSE vs CARMEN (m) | max (m) | wall (s) |",
+            "|---|---|---|---|---|---|"]
+    ref = None
+    for label, data in runs.items():
+        t0 = time.perf_counter()
+        run = run_slam(data, SlamConfig(), step_distance=1.0)
+        wall = time.perf_counter() - t0
+        poses = run.trajectory()[1]
+        if ref is None:
+            ref, rmse, worst = poses, 0.0, 0.0
+        else:
+            e = np.hypot(poses[:, 0] - ref[:, 0], poses[:, 1] - ref[:, 1])
+            rmse, worst = math.sqrt(float(np.mean(e**2))), float(e.max())
+        print(f"bench_bags: SLAM over {label}: {run.graph.n_nodes} nodes, {wall:.0f} s", file=sys.stderr)
+        rows.append(f"| {label} | {run.graph.n_nodes} | {run.graph.n_loop_closures} | {rmse:.4f} | "
+                    f"{worst:.4f} | {wall:.0f} |")
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--write", type=Path, help="markdown file whose bag-reading section to (re)write")
     ap.add_argument("--repeat", type=int, default=5, help="timing runs of each 1x bag (the fastest is kept)")
     ap.add_argument("--times", type=int, default=10, help="the large bags hold the log this many times")
     ap.add_argument("--log", type=Path, default=INTEL, help="the CARMEN log (default: the Intel log)")
+    ap.add_argument("--slam", action="store_true",
+                    help="also run the SLAM over the log and the 1x bags and compare the trajectories (~5 min)")
     ap.add_argument("--workdir", type=Path, default=None,
                     help="folder for the bags (kept, and reused when present); default: a temporary folder")
     args = ap.parse_args()
@@ -111,6 +155,7 @@ def main() -> int:
             rates[kind] = n / best
         mem = {key: probe(path) for key, path in bags.items()}
         sizes = {key: path.stat().st_size for key, path in bags.items()}
+        slam = slam_rows(log, {"ROS 1 `.bag`": bags["ros1", 1], "ROS 2 `.mcap`": bags["mcap", 1]}) if args.slam else []
 
     mib = 1024 * 1024
     rows = [
@@ -158,6 +203,7 @@ def main() -> int:
     if build:
         made = ", ".join(f"{kind} {times}x {s:.0f} s" for (kind, times), s in sorted(build.items()))
         rows.append(f"\nWriting the bags (`carmen_to_bag`, this run): {made}.")
+    rows += ["", *slam] if slam else []
     publish("\n".join(rows), args.write, SECTION)
     return 0
 

@@ -1,5 +1,5 @@
 """The Intel Research Lab log converted to a ROS 1 .bag and a ROS 2 MCAP bag reads back as the
-CARMEN log (to the float32 of LaserScan) and gives the same SLAM nodes.
+CARMEN log (both store scans as a LaserScan does, in float32) and gives the same SLAM run.
 
 The converter (:func:`slamstop.io.bagconvert.carmen_to_bag`, shared with
 ``benchmarks/bench_bags.py``) writes ``/scan`` and ``/odom`` at each FLASER line's timestamp (made
@@ -35,13 +35,15 @@ def test_intel_as_a_bag(tmp_path: Path, data_file, kind: str, name: str) -> None
     log = read_carmen(data_file("logs", "intel.clf.bz2")).head(N_SCANS)
     bag = read_bag(carmen_to_bag(log, tmp_path / name, kind))
     assert bag.n_scans == log.n_scans and bag.max_range == log.max_range
-    np.testing.assert_allclose(bag.angles, log.angles, atol=5e-8)
-    np.testing.assert_allclose(bag.odometry, log.odometry, atol=1e-12)
+    # the CARMEN reader stores scans as a LaserScan does (float32), so the inputs are the same
+    np.testing.assert_array_equal(bag.angles, log.angles)
+    np.testing.assert_array_equal(bag.ranges, log.ranges)
     np.testing.assert_array_equal(bag.hits, log.hits)
-    np.testing.assert_allclose(bag.ranges, log.ranges, rtol=2**-24, atol=0)
+    np.testing.assert_allclose(bag.odometry, log.odometry, atol=1e-12)  # yaw through a quaternion
     cfg = SlamConfig()
     a, b = run_slam(log, cfg, step_distance=1.0), run_slam(bag, cfg, step_distance=1.0)
-    assert abs(a.graph.n_nodes - b.graph.n_nodes) <= 0.01 * a.graph.n_nodes
+    assert b.graph.n_nodes == a.graph.n_nodes and b.graph.n_loop_closures == a.graph.n_loop_closures
+    np.testing.assert_allclose(b.trajectory()[1], a.trajectory()[1], atol=1e-9)
     assert a.steps and len(b.steps) == len(a.steps) and set(b.steps[0].to_dict()) == set(a.steps[0].to_dict())
 
 

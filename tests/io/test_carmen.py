@@ -134,4 +134,21 @@ def test_intel_log() -> None:
     assert len(log.odom_poses) == 26915
     assert log.duration == pytest.approx(2691, abs=5)
     assert np.all(log.ranges <= 5.0) and not log.hits[log.ranges >= 5.0].any()
-    assert math.isclose(log.angles[1] - log.angles[0], math.radians(1.0))
+    assert math.isclose(log.angles[1] - log.angles[0], math.radians(1.0), rel_tol=1e-6)  # float32 ends
+
+
+def test_scans_are_stored_as_a_laserscan_holds_them(tmp_path: Path) -> None:
+    """Readings rounded to float32 and angles evenly between float32 ends, so that a log and
+    the same log in a bag are the same input (the reference here: numpy's float32 casts)."""
+    p = tmp_path / "f32.clf"
+    r = [1.2345678, 2.0000001, 79.99999999, 80.0]
+    p.write_text("FLASER 4 " + " ".join(map(str, r)) + " 0 0 0 0 0 0 1 h 1\n")
+    log = read_carmen(p, max_range=80.0)
+    f32 = np.array(r, dtype=np.float32).astype(np.float64)
+    np.testing.assert_array_equal(log.ranges[0], np.minimum(f32, 80.0))
+    np.testing.assert_array_equal(log.hits[0], f32 < 80.0)
+    assert log.hits[0].tolist() == [True, True, False, False]   # 79.99999999 is 80 in float32
+    a = log.angles
+    assert a[0] == float(np.float32(-math.pi / 2)) and a[-1] == float(np.float32(math.pi / 4))
+    np.testing.assert_allclose(np.diff(a), math.pi / 4, rtol=1e-6)
+    np.testing.assert_allclose(a, -math.pi / 2 + math.pi * np.arange(4) / 4, atol=5e-8)

@@ -67,7 +67,7 @@ def carmen_to_bag(log: CarmenLog, path: str | os.PathLike[str], kind: str, *, re
             for s, t in _stamps(log, repeat):
                 w.odometry("/odom", t, "odom", "base_link", log.odometry[s])
                 w.laser_scan("/scan", t, "laser", ranges[s], angle_min=a0, angle_increment=inc,
-                             range_min=0.0, range_max=log.max_range)
+                             range_min=0.0, range_max=log.max_range, angle_max=float(log.angles[-1]))
         return p
     try:
         from rosbags.rosbag1 import Writer
@@ -106,7 +106,7 @@ def carmen_to_bag(log: CarmenLog, path: str | os.PathLike[str], kind: str, *, re
                     twist=T["geometry_msgs/msg/Twist"](linear=zero3, angular=zero3), covariance=np.zeros(36)))
             bag.write(c_odom, t, ts.serialize_ros1(odom, "nav_msgs/msg/Odometry"))
             scan = T["sensor_msgs/msg/LaserScan"](
-                header=header(t, "laser"), angle_min=a0, angle_max=a0 + (log.n_beams - 1) * inc,
+                header=header(t, "laser"), angle_min=a0, angle_max=float(log.angles[-1]),
                 angle_increment=inc, time_increment=0.0, scan_time=0.0, range_min=0.0, range_max=log.max_range,
                 ranges=ranges[s].astype(np.float32), intensities=np.zeros(0, np.float32))
             bag.write(c_scan, t, ts.serialize_ros1(scan, "sensor_msgs/msg/LaserScan"))

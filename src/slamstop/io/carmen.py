@@ -35,6 +35,14 @@ The reader never interleaves the two: it uses the stream with more valid lines (
 a tie, as it states its own geometry and range limit), ignores the other and says so with a
 warning.
 
+**Scans as a LaserScan holds them.** The readings are rounded to float32 and the beam angles
+are spread evenly between float32 end angles (:func:`laserscan_ranges`,
+:func:`laserscan_angles`), which is how ``sensor_msgs/LaserScan`` stores them, so a log and the
+same log written as a ROS bag are the same input to the SLAM (bit for bit; the front end turns
+input differences of 1e-9 into different matches). The float32 rounding is at most 5e-7 relative,
+which is below the printed precision of the logs (millimetres); the angles move by less than
+5e-8 rad.
+
 **FLASER** (unchanged): beam i is at ``-fov/2 + i * fov / n`` (``fov_deg``, default 180°),
 ``laser_poses`` = ``x y theta``, ``odometry`` = ``odom_x odom_y odom_theta`` as logged,
 ``max_range`` = the argument (default :data:`DEFAULT_LASER_MAX_RANGE`).
@@ -87,7 +95,8 @@ import numpy as np
 from ..errors import FormatError
 from .files import open_regular
 
-__all__ = ["CarmenLog", "read_carmen", "DEFAULT_LASER_MAX_RANGE", "MAX_COORDINATE", "MAX_TIMESTAMP",
+__all__ = ["CarmenLog", "read_carmen", "laserscan_angles", "laserscan_ranges", "DEFAULT_LASER_MAX_RANGE",
+           "MAX_COORDINATE", "MAX_TIMESTAMP",
            "MAX_TIME_JITTER_S"]
 
 #: Range limit used when none is given: the SICK LMS of the classic CARMEN logs reports
@@ -223,6 +232,23 @@ def _check_scan(kind: str, s: _Scan, p: Path) -> None:
             raise FormatError(f"{kind} timestamp {t:.6g}: beyond the limit |t| <= {MAX_TIMESTAMP:g} s", p, s.lineno)
 
 
+def laserscan_angles(first: float, last: float, n: int) -> np.ndarray:
+    """``n`` beam angles from ``first`` to ``last`` as a ``sensor_msgs/LaserScan`` carries them:
+    both ends rounded to float32 (its ``angle_min`` / ``angle_max`` fields), the beams evenly
+    between (what :func:`slamstop.io.read_bag` takes from such a message)."""
+    return np.linspace(float(np.float32(first)), float(np.float32(last)), n)
+
+
+def laserscan_ranges(raw: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """(ranges, hits) of logged readings as a LaserScan carries them: each reading rounded to
+    float32 (its ``ranges`` field; CARMEN logs print centimetres or millimetres, so nothing of
+    the reading is lost: float32 keeps 5e-7 relative), readings at or beyond ``limit`` clipped to
+    it and flagged no-return."""
+    r = np.asarray(raw, dtype=np.float64).astype(np.float32).astype(np.float64)
+    hits = r < limit
+    return np.minimum(r, limit), hits
+
+
 def _checked_ranges(fields: list[str]) -> np.ndarray:
     r = np.array(fields, dtype=float)
     if not np.all(np.isfinite(r)):
@@ -319,7 +345,8 @@ def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]
     steps = round(first.fov / res)
     if steps > 0 and abs(first.fov / steps - res) <= _RES_ROUNDING:
         res = first.fov / steps  # 0.017453 logged, 3.141593 / 180 meant
-    return s0 + res * np.arange(n_beams), starts - s0, n_beams
+    angles = laserscan_angles(s0, s0 + res * (n_beams - 1), n_beams)
+    return angles, starts - angles[0], n_beams
 
 
 def _check_times(kind: str, scans: list[_Scan], p: Path) -> None:
@@ -441,7 +468,7 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                     "the log holds scans of different lasers", p, s.lineno)
         raw = np.vstack([s.ranges for s in scans])
         fov = math.radians(fov_deg)
-        angles = -0.5 * fov + fov * np.arange(n_beams) / n_beams
+        angles = laserscan_angles(-0.5 * fov, -0.5 * fov + fov * (n_beams - 1) / n_beams, n_beams)
         odometry = base
         offsets = np.zeros(len(scans))
         mount: tuple[float, float, float] | None = None
@@ -466,8 +493,7 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
         spin[:, 2] = offsets
         odometry = _compose(_compose(base, np.broadcast_to(m, base.shape)), spin)
 
-    hits = raw < limit
-    ranges = np.minimum(raw, limit)
+    ranges, hits = laserscan_ranges(raw, limit)
     return CarmenLog(
         path=str(p), ranges=ranges, hits=hits, angles=angles,
         laser_poses=laser_poses, odometry=odometry,
