@@ -72,6 +72,8 @@ def _not_empty_list(items: tuple[Any, ...]) -> str | None:
 
 
 CriterionSpec = Annotated[str, Check(_spec_problem)]
+#: The most processes a sweep may start (``bench.jobs``).
+MAX_JOBS = 1024
 WorldSpec = Annotated[str, Check(_not_empty)]
 
 
@@ -152,8 +154,9 @@ class BenchConfig(Section):
     worlds: Annotated[tuple[WorldSpec, ...], Check(_not_empty_list)] = ("bookstore", "house")
     #: seeds per world (seeds 0..seeds-1)
     seeds: PositiveInt = 5
-    #: parallel processes (``executor: ray`` without ``address``: the CPUs of the local Ray)
-    jobs: PositiveInt = 2
+    #: parallel processes (``executor: ray`` without ``address``: the CPUs of the local Ray);
+    #: at most 1024 (each is a process with its own interpreter and world: ~0.3-0.5 GB)
+    jobs: Annotated[int, Range(ge=1, le=MAX_JOBS)] = 2
     #: who runs the explorations: ``local`` (``jobs`` processes on this machine) or ``ray``
     #: (one Ray task per run; ``pip install 'slamstop[ray]'``, docs/cluster.md); same results
     executor: Literal["local", "ray"] = "local"

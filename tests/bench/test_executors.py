@@ -307,3 +307,24 @@ def test_ray_resume_and_a_failing_task(ray_cluster, local_sweep, map_yaml, tmp_p
     monkeypatch.undo()
     run_bench(cfg, out)
     assert _tree(out) == _tree(local_sweep)
+
+
+def test_a_pool_never_has_more_processes_than_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--jobs 100000`` for one run once forked 100 000 interpreters (a fork-start pool starts
+    all its workers at once): the pool is sized to the runs, and bench.jobs is capped."""
+    import slamstop.bench.executors as ex
+
+    sizes: list[int] = []
+
+    class Spy:
+        def __init__(self, max_workers: int, **_: object) -> None:
+            sizes.append(max_workers)
+            raise RuntimeError("spy: no pool needed")
+
+    monkeypatch.setattr(ex, "ProcessPoolExecutor", Spy)
+    with pytest.raises(RuntimeError, match="spy"):
+        list(LocalExecutor(jobs=500).run([("spec-a", "a"), ("spec-b", "b")]))  # type: ignore[list-item]
+    assert sizes == [2]
+    with pytest.raises(ConfigError, match=r"bench.jobs must be an integer in \[1, 1024\], got 1025"):
+        RunConfig().with_values({"bench.jobs": 1025})
+    assert main(["bench", "--preset", "smoke", "--jobs", "100000", "--seeds", "1", "--out", "unused"]) == 2

@@ -89,7 +89,7 @@ class LocalExecutor:
         # at most ``jobs`` runs handed to the pool at a time (a pool queues more than it runs, and
         # what it has queued it runs even after a Ctrl-C)
         queue = iter(tasks)
-        pool = ProcessPoolExecutor(max_workers=self.jobs)
+        pool = ProcessPoolExecutor(max_workers=max(1, min(self.jobs, len(tasks))))  # no idle ones
         try:
             running = {pool.submit(run_one, spec, folder) for spec, folder in islice(queue, self.jobs)}
             while running:
