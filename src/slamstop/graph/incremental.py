@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]  # no types shipped
 
 from ..errors import GraphError
@@ -26,7 +25,7 @@ from .criteria import log_d_optimality
 from .posegraph import PoseGraph, _Growable
 from .reduce import contract_low_degree
 from .spanning import log_graph_d_optimality, log_t_from_edges
-from .sparse import Cholesky, amd_ordering, check_connected, default_backend, reduced_laplacian
+from .sparse import Cholesky, amd_ordering, check_connected, laplacian_factor
 
 __all__ = ["SpanningTreeTracker", "Candidate", "evaluate_candidates", "log_t_candidates"]
 
@@ -185,10 +184,7 @@ class SpanningTreeTracker:
         ei, ej, w = self._ei.view, self._ej.view, self._w.view
         if self._n > 1:
             check_connected(self._n, ei, ej)
-            lap = reduced_laplacian(self._n, ei, ej, w)
-            backend = self.backend or default_backend(lap.shape[0], lap.nnz)
-            ordering = self._extended_ordering(lap) if backend == "cholmod" else None
-            factor = Cholesky(lap, backend=backend, ordering=ordering)
+            factor = laplacian_factor(self._n, ei, ej, w, backend=self.backend, ordering=self._extended_ordering)
             self.log_t = factor.logdet
         else:
             factor = None
@@ -203,9 +199,10 @@ class SpanningTreeTracker:
         return log_t_from_edges(self._n, self._ei.view, self._ej.view, np.log(self._w.view), backend=self.backend)
 
     # --- internals -------------------------------------------------------------------------
-    def _extended_ordering(self, lap: sp.csc_matrix) -> np.ndarray:
-        """The cached ordering extended by the rows added since (last), or a fresh AMD one."""
-        m = lap.shape[0]
+    def _extended_ordering(self, lap: object) -> np.ndarray:
+        """The cached ordering extended by the rows added since (last), or a fresh AMD one of
+        ``lap``, the reduced Laplacian of all nodes (for CHOLMOD refactorisations)."""
+        m = self._n - 1
         p = self._ordering
         if p is None or m - self._ordered > self.reorder_after:
             p = amd_ordering(lap)
@@ -276,7 +273,8 @@ class SpanningTreeTracker:
                     grown[:q] = self._y[:q]
                 self._y = grown
             self._y[q] = y
-            col = self._y[: q + 1] @ y
+            nz = np.flatnonzero(y)  # y is zero off v's path to the root of the elimination tree
+            col = self._y[: q + 1, nz] @ y[nz]
             self._x_oo[q, : q + 1] = col
             self._x_oo[: q + 1, q] = col
         else:  # X[., v] = L0^-1 e_v, and X[v, u] from the columns cached before
@@ -360,7 +358,7 @@ def log_t_candidates(
     touched = sorted(({c.attach for c in candidates} | {t for c in candidates for _, t, _ in c.loop_closures}) - {0})
     offset, n_core, ci, cj, cw, core_id = contract_low_degree(n, edge_i, edge_j, weights, keep=touched)
     if n_core > 1:
-        factor = Cholesky(reduced_laplacian(n_core, ci, cj, cw), backend=backend)
+        factor = laplacian_factor(n_core, ci, cj, cw, backend=backend)
         log_t = offset + factor.logdet
     else:
         factor, log_t = None, offset

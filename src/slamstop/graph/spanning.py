@@ -14,7 +14,7 @@ import numpy as np
 
 from .posegraph import PoseGraph
 from .reduce import contract_low_degree
-from .sparse import Cholesky, check_connected, reduced_laplacian
+from .sparse import check_connected, laplacian_factor
 
 __all__ = ["log_spanning_trees", "graph_d_optimality", "log_graph_d_optimality", "log_t_from_edges"]
 
@@ -43,8 +43,7 @@ def log_t_from_edges(
         offset, n, edge_i, edge_j, w, _ = contract_low_degree(n, edge_i, edge_j, w)
         if n == 1:
             return offset
-    lap = reduced_laplacian(n, edge_i, edge_j, w)
-    return offset + Cholesky(lap, backend=backend).logdet
+    return offset + laplacian_factor(n, edge_i, edge_j, w, backend=backend).logdet
 
 
 def log_spanning_trees(graph: PoseGraph, *, reduce: bool = True, backend: str | None = None) -> float:

@@ -10,6 +10,7 @@ bit), see :func:`default_backend`. Nothing here forms a dense determinant.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from importlib.util import find_spec
 from typing import Any
 
@@ -22,7 +23,7 @@ from .reduce import count_components
 
 __all__ = [
     "reduced_laplacian", "check_connected", "Cholesky", "available_backends", "default_backend", "amd_ordering",
-    "CHOLMOD_MIN_ORDER", "CHOLMOD_MIN_DEGREE",
+    "CHOLMOD_MIN_ORDER", "CHOLMOD_MIN_DEGREE", "laplacian_factor",
 ]
 
 try:  # pragma: no cover - exercised implicitly when the wheel is present
@@ -75,15 +76,51 @@ def _cvxopt_upper(upper: sp.csc_matrix) -> Any:
     )
 
 
-def amd_ordering(A: sp.spmatrix, upper: bool = True) -> np.ndarray:
+def _cvxopt_laplacian_upper(n: int, edge_i: np.ndarray, edge_j: np.ndarray, weights: np.ndarray,
+                            anchor: int = 0) -> Any:
+    """The upper triangle of :func:`reduced_laplacian` as a cvxopt sparse matrix, built from the
+    edge triplets directly (cvxopt sums repeated entries while it compresses the columns): no
+    SciPy COO -> CSC conversion and no second copy. The same matrix up to the order in which
+    repeated edges are added (rounding)."""
+    cvx = _cvx()[0]
+    ei = np.asarray(edge_i, dtype=np.int64)
+    ej = np.asarray(edge_j, dtype=np.int64)
+    w = np.asarray(weights, dtype=float)
+    ri = ei - (ei > anchor)
+    rj = ej - (ej > anchor)
+    keep_i = ei != anchor
+    keep_j = ej != anchor
+    off = keep_i & keep_j
+    diag = np.bincount(ri[keep_i], weights=w[keep_i], minlength=n - 1) + np.bincount(
+        rj[keep_j], weights=w[keep_j], minlength=n - 1
+    )
+    d_idx = np.arange(n - 1, dtype=np.int64)
+    rows = np.concatenate([np.minimum(ri[off], rj[off]), d_idx])
+    cols = np.concatenate([np.maximum(ri[off], rj[off]), d_idx])
+    vals = np.concatenate([-w[off], diag])
+    return cvx.spmatrix(cvx.matrix(vals), cvx.matrix(rows), cvx.matrix(cols), (n - 1, n - 1))
+
+
+def _scipy_upper(mat: Any) -> sp.csc_matrix:
+    """A cvxopt sparse matrix as a SciPy CSC matrix (for error messages)."""
+    colptr, rowind, vals = (np.array(x).ravel() for x in mat.CCS)
+    return sp.csc_matrix((vals.astype(float), rowind, colptr), shape=mat.size)
+
+
+def amd_ordering(A: Any, upper: bool = True) -> np.ndarray:
     """SuiteSparse AMD fill-reducing ordering of a symmetric matrix (needs the cvxopt wheel):
-    row ``p[k]`` of ``A`` is eliminated k-th. ``A`` is its upper triangle or the full matrix."""
+    row ``p[k]`` of ``A`` is eliminated k-th. ``A`` is its upper triangle or the full matrix
+    (SciPy), or the upper triangle as a cvxopt sparse matrix."""
     if not _HAVE_CHOLMOD:
         raise GraphError("the AMD ordering needs the cvxopt wheel (pip install 'slamstop[sparse]')")
-    tri = sp.csc_matrix(A) if upper else sp.triu(A, format="csc")
-    if tri.shape[0] == 0:
+    if not isinstance(A, sp.spmatrix | sp.sparray):
+        mat = A
+    else:
+        tri = sp.csc_matrix(A) if upper else sp.csc_matrix(sp.triu(A))
+        mat = _cvxopt_upper(tri) if tri.shape[0] else None
+    if mat is None or mat.size[0] == 0:
         return np.zeros(0, dtype=np.int64)
-    return np.array(_cvx()[2].order(_cvxopt_upper(tri), uplo="U"), dtype=np.int64).ravel()
+    return np.array(_cvx()[2].order(mat, uplo="U"), dtype=np.int64).ravel()
 
 
 def reduced_laplacian(
@@ -206,7 +243,7 @@ class Cholesky:
         if not np.all(np.isfinite(A.data)):
             raise _not_positive_definite(A)
         if backend == "cholmod":
-            self._factor_cholmod(A, upper, ordering)
+            self._factor_cholmod(_cvxopt_upper(sp.triu(A, format="csc") if not upper else A), ordering)
         elif backend == "qdldl":
             try:
                 self._solver = _qdldl.Solver(A, upper=upper)
@@ -229,10 +266,24 @@ class Cholesky:
                 raise _not_positive_definite(A)
             self.logdet = float(np.log(u).sum())
 
-    def _factor_cholmod(self, A: sp.csc_matrix, upper: bool, ordering: np.ndarray | None) -> None:
-        """Supernodal LL^T of A by CHOLMOD (AMD, or the given ordering taken as it is)."""
+    @classmethod
+    def _of_cvxopt(cls, mat: Any, ordering: np.ndarray | None) -> Cholesky:
+        """The CHOLMOD factor of an upper triangle given as a cvxopt sparse matrix."""
+        self = cls.__new__(cls)
+        self.n = mat.size[0]
+        self.backend = "cholmod"
+        if self.n == 0:
+            self.logdet = 0.0
+            return self
+        if not np.all(np.isfinite(np.array(mat.V))):
+            raise _not_positive_definite(_scipy_upper(mat))
+        self._factor_cholmod(mat, ordering)
+        return self
+
+    def _factor_cholmod(self, mat: Any, ordering: np.ndarray | None) -> None:
+        """Supernodal LL^T by CHOLMOD (AMD, or the given ordering taken as it is) of the upper
+        triangle ``mat`` (a cvxopt sparse matrix)."""
         cvx, chm, _ = _cvx()
-        mat = _cvxopt_upper(sp.triu(A, format="csc") if not upper else A)
         perm = None
         if ordering is not None:
             p = np.asarray(ordering, dtype=np.int64)
@@ -248,13 +299,13 @@ class Cholesky:
             self._F = chm.symbolic(mat, uplo="U") if perm is None else chm.symbolic(mat, p=perm, uplo="U")
             chm.numeric(mat, self._F)
         except ArithmeticError:  # "not positive definite" at some column
-            raise _not_positive_definite(A) from None
+            raise _not_positive_definite(_scipy_upper(mat)) from None
         finally:
             chm.options.clear()
             chm.options.update(saved)
         d = np.array(chm.diag(self._F)).ravel()
         if np.any(d <= 0) or not np.all(np.isfinite(d)):
-            raise _not_positive_definite(A)
+            raise _not_positive_definite(_scipy_upper(mat))
         self.logdet = 2.0 * float(np.log(d).sum())
 
     @property
@@ -271,7 +322,7 @@ class Cholesky:
         rhs = cvx.matrix(np.asfortranarray(np.asarray(b, dtype=float).reshape(self.n, -1)))
         chm.solve(self._F, rhs, sys=7)  # P' x = b: x = P b
         chm.solve(self._F, rhs, sys=4)  # L x = P b
-        return np.array(rhs).reshape(np.shape(b))
+        return np.asarray(rhs).reshape(np.shape(b), order="F")  # a view of cvxopt's (column-major) result
 
     def inverse_block(self, idx: np.ndarray) -> np.ndarray:
         """``B[a, b] = (A^-1)[idx[a], idx[b]]``, the principal block of the inverse over ``idx``.
@@ -279,11 +330,14 @@ class Cholesky:
         With CHOLMOD from whitened unit vectors (``Y^T Y``); otherwise from full solves,
         ``B[a, b] = (A^-1 e_idx[b])[idx[a]]`` (symmetric up to rounding)."""
         idx = np.asarray(idx, dtype=np.int64)
-        e = np.zeros((self.n, len(idx)))
+        e = np.zeros((self.n, len(idx)), order="F")
         e[idx, np.arange(len(idx))] = 1.0
         if self.can_whiten:
             y = self.whiten(e)
-            block: np.ndarray = y.T @ y
+            # L^-1 P e_v is zero off the path from v to the root of the elimination tree: the
+            # product over the rows where some column is non-zero (a few tenths of them)
+            ys = y[np.flatnonzero(y.any(axis=1))]
+            block: np.ndarray = ys.T @ ys
             return block
         return self.solve(e)[idx, :]
 
@@ -305,3 +359,37 @@ class Cholesky:
         else:
             x = np.column_stack([self._solver.solve(np.ascontiguousarray(b[:, k])) for k in range(b.shape[1])])
         return x
+
+
+def laplacian_factor(
+    n: int,
+    edge_i: np.ndarray,
+    edge_j: np.ndarray,
+    weights: np.ndarray,
+    *,
+    backend: str | None = None,
+    ordering: np.ndarray | Callable[[Any], np.ndarray] | None = None,
+) -> Cholesky:
+    """The factor of the reduced weighted Laplacian (anchor node 0) of an n-node multigraph:
+    ``Cholesky(reduced_laplacian(n, edge_i, edge_j, weights), backend=backend, ordering=...)``,
+    except that CHOLMOD's matrix is built from the edges directly (no SciPy matrix in between).
+
+    ``ordering`` is a permutation (it selects CHOLMOD, as in :class:`Cholesky`) or a function
+    that is given the matrix (a form :func:`amd_ordering` accepts) and returns one; the function
+    is called only when the backend is CHOLMOD, and its ordering is used as it is.
+    """
+    m = n - 1
+    fixed = ordering if isinstance(ordering, np.ndarray) else None
+    order_of = None if isinstance(ordering, np.ndarray) else ordering
+    if _HAVE_CHOLMOD and m > 0 and (
+        backend == "cholmod"
+        or (backend is None and (fixed is not None or _qdldl is None or m >= CHOLMOD_MIN_ORDER))
+    ):
+        mat = _cvxopt_laplacian_upper(n, edge_i, edge_j, weights)
+        chosen = backend or ("cholmod" if fixed is not None else default_backend(m, len(mat)))
+        if chosen == "cholmod":
+            return Cholesky._of_cvxopt(mat, order_of(mat) if order_of is not None else fixed)
+    lap = reduced_laplacian(n, edge_i, edge_j, weights)
+    if order_of is not None and (backend or default_backend(m, lap.nnz)) == "cholmod":
+        fixed = order_of(lap)
+    return Cholesky(lap, backend=backend, ordering=fixed)
