@@ -6,7 +6,14 @@ import scipy.sparse as sp
 
 from slamstop import GraphError
 from slamstop.graph import sparse
-from slamstop.graph.sparse import Cholesky, amd_ordering, available_backends, default_backend, reduced_laplacian
+from slamstop.graph.sparse import (
+    Cholesky,
+    amd_ordering,
+    available_backends,
+    default_backend,
+    laplacian_factor,
+    reduced_laplacian,
+)
 
 from _graphs import dense_laplacian, random_connected
 
@@ -128,3 +135,71 @@ def test_inverse_block_matches_the_dense_inverse(backend):
     else:
         with pytest.raises(GraphError, match=f"whiten needs a non-empty cholmod factor, not '{backend}'"):
             f.whiten(np.ones(dense.shape[0]))
+
+
+def _edges(seed: int, n: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A random multigraph (repeated edges, some edges at the anchor) and its dense anchored Laplacian."""
+    rng = np.random.default_rng(seed)
+    g = random_connected(n, 2 * n, rng)
+    ei, ej, w = g.edge_i, g.edge_j, g.weights
+    # repeat a third of the edges, some reversed, so that entries are sums of several edges
+    rep = rng.choice(len(ei), size=len(ei) // 3)
+    ei, ej, w = np.r_[ei, ej[rep]], np.r_[ej, ei[rep]], np.r_[w, rng.uniform(0.1, 10.0, len(rep))]
+    return n, ei, ej, w, dense_laplacian(n, ei, ej, w)[1:, 1:]
+
+
+@pytest.mark.parametrize("backend", [None, *BACKENDS])
+def test_laplacian_factor_matches_dense_and_the_scipy_matrix(backend):
+    for seed, n in ((0, 30), (1, 200)):
+        n, ei, ej, w, dense = _edges(seed, n)
+        f = laplacian_factor(n, ei, ej, w, backend=backend)
+        assert f.backend == (backend or default_backend(n - 1, reduced_laplacian(n, ei, ej, w).nnz))
+        assert f.logdet == pytest.approx(np.linalg.slogdet(dense)[1], rel=1e-12)
+        b = np.random.default_rng(seed).normal(size=(n - 1, 2))
+        np.testing.assert_allclose(f.solve(b), np.linalg.solve(dense, b), rtol=1e-9, atol=1e-12)
+        ref = Cholesky(reduced_laplacian(n, ei, ej, w), backend=backend)
+        assert f.logdet == pytest.approx(ref.logdet, rel=1e-14)
+
+
+@needs_cholmod
+def test_laplacian_factor_builds_cholmods_matrix_from_the_edges(monkeypatch):
+    n, ei, ej, w, dense = _edges(2, 60)
+    expected = np.linalg.slogdet(dense)[1]
+    calls = []
+
+    def spy(mat):
+        calls.append(mat)
+        return amd_ordering(mat)
+
+    # large enough for the default switch (monkeypatched bounds): CHOLMOD, the matrix straight from the edges
+    monkeypatch.setattr(sparse, "CHOLMOD_MIN_ORDER", 10)
+    monkeypatch.setattr(sparse, "CHOLMOD_MIN_DEGREE", 1.0)
+    monkeypatch.setattr(sparse, "reduced_laplacian", None)  # never built on the CHOLMOD path
+    f = laplacian_factor(n, ei, ej, w, ordering=spy)
+    assert f.backend == "cholmod" and len(calls) == 1
+    assert not isinstance(calls[0], sp.spmatrix)  # the cvxopt matrix itself
+    import cvxopt
+
+    np.testing.assert_allclose(np.array(cvxopt.matrix(calls[0])), np.triu(dense), rtol=1e-15)  # repeats summed
+    assert f.logdet == pytest.approx(expected, rel=1e-12)
+    p = np.random.default_rng(0).permutation(n - 1)
+    assert laplacian_factor(n, ei, ej, w, ordering=p).logdet == pytest.approx(expected, rel=1e-12)
+    # below the switch: QDLDL, and a function ordering is not called
+    monkeypatch.undo()
+    calls.clear()
+    f = laplacian_factor(n, ei, ej, w, ordering=spy)
+    assert f.backend == "qdldl" and not calls
+    assert laplacian_factor(n, ei, ej, w, backend="cholmod", ordering=spy).backend == "cholmod" and len(calls) == 1
+
+
+@needs_cholmod
+def test_laplacian_factor_errors_on_the_cholmod_path():
+    n, ei, ej, w, _ = _edges(3, 20)
+    with pytest.raises(GraphError, match="infinite or NaN entries"):
+        laplacian_factor(n, ei, ej, np.r_[w[:-1], np.inf], backend="cholmod")
+    with pytest.raises(GraphError, match="not positive definite"):  # node 19 cut off: singular
+        keep = (ei != 19) & (ej != 19)
+        laplacian_factor(n, ei[keep], ej[keep], w[keep], backend="cholmod")
+    with pytest.raises(GraphError, match=r"the ordering must be a permutation of 0\.\.18"):
+        laplacian_factor(n, ei, ej, w, ordering=np.zeros(n - 1, dtype=np.int64))
+    assert laplacian_factor(1, ei[:0], ej[:0], w[:0], backend="cholmod").logdet == 0.0
