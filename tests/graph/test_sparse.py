@@ -73,11 +73,11 @@ def test_cholmod_leaves_the_callers_options_alone():
     import cvxopt.cholmod
 
     upper, _ = _laplacian(5)
-    cvxopt.cholmod.options["supernodal"] = 0
+    cvxopt.cholmod.options.update({"supernodal": 0, "nmethods": 1})  # nmethods = 1 without an ordering fails
     try:
         Cholesky(upper, backend="cholmod")
         Cholesky(upper, ordering=np.arange(upper.shape[0]))
-        assert cvxopt.cholmod.options == {"supernodal": 0}
+        assert cvxopt.cholmod.options == {"supernodal": 0, "nmethods": 1}
     finally:
         cvxopt.cholmod.options.clear()
 

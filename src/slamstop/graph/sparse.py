@@ -293,8 +293,8 @@ class Cholesky:
         # CHOLMOD's options are one global dict of the cvxopt module: set ours, restore the caller's
         saved = dict(chm.options)
         chm.options["supernodal"] = 2  # LL^T, so diag(L) gives the log-determinant
-        if perm is not None:
-            chm.options["nmethods"] = 1  # the given ordering as it is, no trials of AMD beside it
+        # the given ordering as it is (no trials of AMD beside it), or CHOLMOD's default choice (AMD)
+        chm.options["nmethods"] = 1 if perm is not None else 0
         try:
             self._F = chm.symbolic(mat, uplo="U") if perm is None else chm.symbolic(mat, p=perm, uplo="U")
             chm.numeric(mat, self._F)
