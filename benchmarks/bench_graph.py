@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import tempfile
@@ -55,17 +56,6 @@ def best_of(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
-
-
-def side_by_side(fns: dict, repeats: int) -> dict:
-    """Minimum wall time (s) of each function over ``repeats`` rounds, one call of each per round."""
-    best = {k: math.inf for k in fns}
-    for _ in range(repeats):
-        for k, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            best[k] = min(best[k], time.perf_counter() - t0)
-    return best
 
 
 def dense_log_t(g) -> float:
@@ -190,15 +180,36 @@ def bench_candidates(rows: list[str], n: int, count: int = 50) -> None:
     print("\n".join(rows[-5:]), flush=True)
 
 
-def bench_revisit_log_t(rows: list[str], tmp: Path, sizes: tuple[int, ...], dense_up_to: int) -> None:
+def side_by_side_cpu(fns: dict, repeats: int) -> tuple[dict, dict]:
+    """Best wall and best CPU (process) time (s) of each function over ``repeats`` rounds, one call
+    of each per round. The sparse paths run on one thread, so their CPU time is their wall time
+    on a quiet host; on a loaded one it is the steadier of the two."""
+    wall = {k: math.inf for k in fns}
+    cpu = {k: math.inf for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            c1, t1 = time.process_time(), time.perf_counter()
+            wall[k], cpu[k] = min(wall[k], t1 - t0), min(cpu[k], c1 - c0)
+    return wall, cpu
+
+
+#: The issue's measurements on a quiet host (n = 10 000 revisit graph): the QDLDL path and dense slogdet
+ISSUE_QDLDL_MS, ISSUE_DENSE_MS = 57.0, 6200.0
+
+
+def bench_revisit_log_t(rows: list[str], tmp: Path, sizes: tuple[int, ...], dense_up_to: int) -> dict:
     rows.append("### log t(G) of freshly read revisit-heavy graphs\n")
     rows.append("`revisit_graph(n, seed=0)`: a random walk (0.5 m steps) in a 24 x 24 m box, each node closing loops "
                 "with up to two older nodes within 0.6 m; written to g2o and read back. QDLDL is the path of every "
                 "graph before CHOLMOD was added (and still of graphs below the switch); \"default\" is what "
-                "`log_spanning_trees(g)` does now.\n")
+                "`log_spanning_trees(g)` does now. Sparse times are CPU times (one thread: a quiet host's wall "
+                "time), dense slogdet (two BLAS threads) is given as wall time and CPU time.\n")
     rows.append("| n | edges | d | core n | backend (default) | QDLDL path (ms) | CHOLMOD path (ms) | default (ms) "
-                "| dense slogdet (ms) | QDLDL / default | dense / QDLDL | dense / default |")
+                "| dense slogdet, wall (ms) | dense slogdet, CPU (ms) | QDLDL / default | dense wall / default |")
     rows.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    last: dict = {}
     for n in sizes:
         path = tmp / f"revisit_{n}.g2o"
         write_graph(revisit_graph(n, seed=0), path)
@@ -212,19 +223,130 @@ def bench_revisit_log_t(rows: list[str], tmp: Path, sizes: tuple[int, ...], dens
             fns["cholmod"] = lambda g=g: log_spanning_trees(g, backend="cholmod")
         for fn in fns.values():
             fn()
-        t = side_by_side(fns, 9)
+        _, t = side_by_side_cpu(fns, 15)
         ref = log_spanning_trees(g, backend="qdldl")
         assert abs(log_spanning_trees(g) - ref) <= 1e-12 * abs(ref)
-        dense = r_q = r_d = "—"
+        dense_w = dense_c = r_d = "—"
         if n <= dense_up_to:
-            t_dense = best_of(lambda g=g: dense_log_t(g), 1)
+            tw, tc = side_by_side_cpu({"dense": lambda g=g: dense_log_t(g)}, 1)
             assert abs(dense_log_t(g) - ref) <= 1e-9 * abs(ref)
-            dense, r_q, r_d = f"{t_dense * 1e3:.0f}", f"{t_dense / t['qdldl']:.0f}x", f"{t_dense / t['default']:.0f}x"
+            dense_w, dense_c, r_d = f"{tw['dense'] * 1e3:.0f}", f"{tc['dense'] * 1e3:.0f}", \
+                f"{tw['dense'] / t['default']:.0f}x"
+            last = {"n": n, "qdldl": t["qdldl"], "default": t["default"], "dense_wall": tw["dense"]}
         chol = f"{t['cholmod'] * 1e3:.2f}" if "cholmod" in t else "—"
         rows.append(
             f"| {n} | {g.n_edges} | {g.average_degree:.2f} | {n_core} | {chosen} | {t['qdldl'] * 1e3:.2f} | {chol} "
-            f"| {t['default'] * 1e3:.2f} | {dense} | {t['qdldl'] / t['default']:.2f}x | {r_q} | {r_d} |"
+            f"| {t['default'] * 1e3:.2f} | {dense_w} | {dense_c} | {t['qdldl'] / t['default']:.2f}x | {r_d} |"
         )
+        print(rows[-1], flush=True)
+    rows.append("")
+    if last.get("n") == 10_000:
+        speed = last["qdldl"] / last["default"]
+        rows.append(f"On a quiet host (the issue's: QDLDL path {ISSUE_QDLDL_MS:.0f} ms, dense "
+                    f"{ISSUE_DENSE_MS / 1e3:.1f} s at n = 10 000) the default path's {speed:.2f}x over QDLDL gives "
+                    f"{ISSUE_QDLDL_MS / speed:.1f} ms, i.e. **{ISSUE_DENSE_MS * speed / ISSUE_QDLDL_MS:.0f}x dense** "
+                    f"(measured here, against a dense reference slowed by the load: "
+                    f"{last['dense_wall'] / last['default']:.0f}x).\n")
+    return last
+
+
+def _column_counts(mat, p) -> np.ndarray:
+    """Column counts of L (P A P^T = L L^T) for the ordering p (a simplicial factor, not timed)."""
+    import cvxopt
+    import cvxopt.cholmod as chm
+
+    saved = dict(chm.options)
+    chm.options.update({"supernodal": 0, "nmethods": 1})
+    try:
+        f = chm.symbolic(mat, p=cvxopt.matrix(np.asarray(p, dtype=np.int64)), uplo="U")
+        chm.numeric(mat, f)
+        lf = chm.getfactor(f)
+    finally:
+        chm.options.clear()
+        chm.options.update(saved)
+    return np.bincount(np.array(lf.J).ravel(), minlength=mat.size[0]).astype(float)
+
+
+def bench_revisit_profile(rows: list[str], n: int) -> None:
+    """Where the default path's time goes on the n-node revisit graph, and what other orderings
+    would give (ordering time, fill, flops, numeric factorisation)."""
+    import cvxopt
+    import cvxopt.amd
+    import cvxopt.cholmod as chm
+
+    from slamstop.graph.sparse import _cvxopt_laplacian_upper, check_connected
+
+    g = revisit_graph(n, seed=0)
+    ei, ej, lw = g.edge_i, g.edge_j, g.log_weights
+    w = np.exp(lw)
+    _, n_core, ci, cj, cw, _ = contract_low_degree(g.n_nodes, ei, ej, w)
+    mat = _cvxopt_laplacian_upper(n_core, ci, cj, cw)
+    m = mat.size[0]
+    p_amd = np.array(cvxopt.amd.order(mat, uplo="U"), dtype=np.int64).ravel()
+    saved = dict(chm.options)
+
+    def symbolic(p):
+        chm.options.update({"supernodal": 2, "nmethods": 1})
+        try:
+            return chm.symbolic(mat, p=cvxopt.matrix(p), uplo="U")
+        finally:
+            chm.options.clear()
+            chm.options.update(saved)
+
+    f_amd = symbolic(p_amd)
+    stages = {
+        "check_connected (union-find)": lambda: check_connected(g.n_nodes, ei, ej),
+        "contraction of leaves and chains (numba)": lambda: contract_low_degree(g.n_nodes, ei, ej, w),
+        "CHOLMOD matrix from the core's edges": lambda: _cvxopt_laplacian_upper(n_core, ci, cj, cw),
+        "AMD ordering": lambda: cvxopt.amd.order(mat, uplo="U"),
+        "symbolic analysis (given the AMD ordering)": lambda: symbolic(p_amd),
+        "numeric factorisation (supernodal LL^T)": lambda: chm.numeric(mat, f_amd),
+        "log_spanning_trees(g), all of it": lambda: log_spanning_trees(g),
+    }
+    _, t = side_by_side_cpu(stages, 15)
+    cc = _column_counts(mat, p_amd)
+    rows.append(f"### Where the time goes (default path, n = {n})\n")
+    rows.append(f"`revisit_graph({n}, seed=0)`: core of {m + 1} nodes, nnz(L) = {int(cc.sum())}, "
+                f"{np.sum(cc ** 2) / 1e6:.0f} M multiply-adds (sum of squared column counts) with AMD. CPU times, "
+                "best of 15, the stages called in turn.\n")
+    rows.append("| stage | CPU (ms) | share of the total |")
+    rows.append("|---|---|---|")
+    total = t["log_spanning_trees(g), all of it"]
+    for name, v in t.items():
+        rows.append(f"| {name} | {v * 1e3:.2f} | {v / total:.0%} |")
+    rows.append("")
+    print("\n".join(rows[-len(t) - 2:]), flush=True)
+
+    # orderings of the same core: their cost against the fill and flops they leave to the numeric phase
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    full = reduced_laplacian(n_core, ci, cj, cw, upper=False).tocsr()
+    orderings = {"AMD (SuiteSparse, the default)": lambda: np.array(cvxopt.amd.order(mat, uplo="U")).ravel(),
+                 "reverse Cuthill-McKee (SciPy)": lambda: reverse_cuthill_mckee(full, symmetric_mode=True)}
+    try:
+        import pymetis  # not a dependency: measured when installed
+
+        off = full.copy()
+        off.setdiag(0)
+        off.eliminate_zeros()
+        adj = pymetis.CSRAdjacency(off.indptr.astype(np.int64), off.indices.astype(np.int64))
+        orderings["METIS nested dissection (pymetis, defaults)"] = lambda: np.asarray(
+            pymetis.nested_dissection(adj)[0])
+    except ImportError:
+        pass
+    _, t_ord = side_by_side_cpu(orderings, 5)
+    rows.append("### Orderings of the same core\n")
+    rows.append("What another fill-reducing ordering would buy: its CPU time, the fill and multiply-adds it leaves, "
+                "and CHOLMOD's symbolic + numeric factorisation with it (CPU ms, best of 5).\n")
+    rows.append("| ordering | ordering (ms) | nnz(L) | M multiply-adds | symbolic + numeric (ms) "
+                "| ordering + factorisation (ms) |")
+    rows.append("|---|---|---|---|---|---|")
+    for name, fn in orderings.items():
+        p = np.asarray(fn(), dtype=np.int64)
+        cc = _column_counts(mat, p)
+        _, tf = side_by_side_cpu({"f": lambda p=p: chm.numeric(mat, symbolic(p))}, 5 if cc.sum() < 5e6 else 1)
+        rows.append(f"| {name} | {t_ord[name] * 1e3:.2f} | {int(cc.sum())} | {np.sum(cc ** 2) / 1e6:.0f} "
+                    f"| {tf['f'] * 1e3:.2f} | {(t_ord[name] + tf['f']) * 1e3:.2f} |")
         print(rows[-1], flush=True)
     rows.append("")
 
@@ -251,7 +373,7 @@ def bench_revisit_tracker(rows: list[str], n: int, tail: int) -> None:
     rows.append(f"`revisit_graph({n}, seed=0)`: the tracker holds the first {n - tail} nodes, then follows the last "
                 f"{tail} nodes and their loop closures in arrival order (refactorising when the touched set passes "
                 "`max_active` = 80, here every ~30 nodes).\n")
-    rows.append("| tracker | mean per node (ms) | refactorisations | AMD orderings | rel. error vs full |")
+    rows.append("| tracker | mean per node, CPU (ms) | refactorisations | AMD orderings | rel. error vs full |")
     rows.append("|---|---|---|---|---|")
     for name, kw in variants.items():
         if "backend" not in kw and "cholmod" not in available_backends():
@@ -260,9 +382,9 @@ def bench_revisit_tracker(rows: list[str], n: int, tail: int) -> None:
         for _ in range(2):
             t = SpanningTreeTracker.from_graph(head, **kw)
             r0, o0 = t.refactorizations, t.orderings
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             _feed(t, ei, ej, w)
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
         rel = abs(t.log_t - full) / abs(full)
         rows.append(f"| {name} | {min(times) / tail * 1e3:.3f} | {t.refactorizations - r0} | {t.orderings - o0} "
                     f"| {rel:.1e} |")
@@ -282,11 +404,11 @@ def bench_revisit_candidates(rows: list[str], n: int, count: int = 50) -> None:
     fns = {"qdldl": lambda: log_t_candidates(n, g.edge_i, g.edge_j, g.weights, cands, backend="qdldl")[1],
            "default": lambda: log_t_candidates(n, g.edge_i, g.edge_j, g.weights, cands)[1]}
     err = float(np.max(np.abs(fns["default"]() / fns["qdldl"]() - 1)))
-    t = side_by_side(fns, 5)
+    _, t = side_by_side_cpu(fns, 7)
     rows.append("### Candidate evaluation on a revisit-heavy graph\n")
     rows.append(f"{count} candidates (20-node chains, 1-3 loop closures each) on `revisit_graph({n}, seed=0)`: "
                 "one factorisation of the core and one solve per touched node.\n")
-    rows.append("| method | time (ms) | speed-up |")
+    rows.append("| method | CPU time (ms) | speed-up |")
     rows.append("|---|---|---|")
     rows.append(f"| QDLDL (the path before: one solve call per touched node) | {t['qdldl'] * 1e3:.1f} | 1x |")
     rows.append(f"| default (CHOLMOD, all touched nodes in one solve) | {t['default'] * 1e3:.1f} "
@@ -328,11 +450,13 @@ def revisit(args: argparse.Namespace) -> None:
     rows = [
         "Command: `.venv/bin/python benchmarks/bench_graph.py --only revisit --write docs/benchmarks.md` "
         f"({platform.machine()}, {platform.python_version()}, numpy {np.__version__}, backends "
-        f"{', '.join(available_backends())}; {time.strftime('%Y-%m-%d')}). Times are the best of several calls, "
-        "the paths of one row called in turn.\n",
+        f"{', '.join(available_backends())}; {time.strftime('%Y-%m-%d')}; load average {os.getloadavg()[0]:.1f} "
+        "on 2 cores at the start). Times are the best of several calls, the paths of one row called in turn.\n",
     ]
     with tempfile.TemporaryDirectory() as tmp:
         bench_revisit_log_t(rows, Path(tmp), (1_000, 2_000, 4_000, 6_000, 10_000), args.dense_up_to)
+    if "cholmod" in available_backends():
+        bench_revisit_profile(rows, 10_000)
     bench_revisit_tracker(rows, 10_000, 1_000)
     bench_revisit_candidates(rows, 10_000)
     body = "\n".join(rows)
