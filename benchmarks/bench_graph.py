@@ -267,7 +267,7 @@ def _column_counts(mat, p) -> np.ndarray:
     return np.bincount(np.array(lf.J).ravel(), minlength=mat.size[0]).astype(float)
 
 
-def bench_revisit_profile(rows: list[str], n: int) -> None:
+def bench_revisit_profile(rows: list[str], n: int) -> dict:
     """Where the default path's time goes on the n-node revisit graph, and what other orderings
     would give (ordering time, fill, flops, numeric factorisation)."""
     import cvxopt
@@ -321,7 +321,8 @@ def bench_revisit_profile(rows: list[str], n: int) -> None:
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
     full = reduced_laplacian(n_core, ci, cj, cw, upper=False).tocsr()
-    orderings = {"AMD (SuiteSparse, the default)": lambda: np.array(cvxopt.amd.order(mat, uplo="U")).ravel(),
+    AMD, METIS = "AMD (SuiteSparse, the default)", "METIS nested dissection (pymetis, defaults)"
+    orderings = {AMD: lambda: np.array(cvxopt.amd.order(mat, uplo="U")).ravel(),
                  "reverse Cuthill-McKee (SciPy)": lambda: reverse_cuthill_mckee(full, symmetric_mode=True)}
     try:
         import pymetis  # not a dependency: measured when installed
@@ -330,7 +331,7 @@ def bench_revisit_profile(rows: list[str], n: int) -> None:
         off.setdiag(0)
         off.eliminate_zeros()
         adj = pymetis.CSRAdjacency(off.indptr.astype(np.int64), off.indices.astype(np.int64))
-        orderings["METIS nested dissection (pymetis, defaults)"] = lambda: np.asarray(
+        orderings[METIS] = lambda: np.asarray(
             pymetis.nested_dissection(adj)[0])
     except ImportError:
         pass
@@ -341,6 +342,7 @@ def bench_revisit_profile(rows: list[str], n: int) -> None:
     rows.append("| ordering | ordering (ms) | nnz(L) | M multiply-adds | symbolic + numeric (ms) "
                 "| ordering + factorisation (ms) |")
     rows.append("|---|---|---|---|---|---|")
+    out = {"total": total, "amd": t["AMD ordering"], "numeric": t["numeric factorisation (supernodal LL^T)"]}
     for name, fn in orderings.items():
         p = np.asarray(fn(), dtype=np.int64)
         cc = _column_counts(mat, p)
@@ -348,7 +350,11 @@ def bench_revisit_profile(rows: list[str], n: int) -> None:
         rows.append(f"| {name} | {t_ord[name] * 1e3:.2f} | {int(cc.sum())} | {np.sum(cc ** 2) / 1e6:.0f} "
                     f"| {tf['f'] * 1e3:.2f} | {(t_ord[name] + tf['f']) * 1e3:.2f} |")
         print(rows[-1], flush=True)
+        key = {AMD: "amd", METIS: "metis"}.get(name)
+        if key:
+            out.update({f"{key}_order": t_ord[name], f"{key}_fact": tf["f"], f"{key}_flops": np.sum(cc ** 2)})
     rows.append("")
+    return out
 
 
 def _feed(tracker: SpanningTreeTracker, ei: list, ej: list, w: list) -> None:
@@ -446,6 +452,39 @@ def main() -> int:
     return 0
 
 
+def _quiet(speed: float) -> float:
+    """The dense / sparse ratio on the issue's quiet host for a path ``speed`` times the QDLDL path."""
+    return ISSUE_DENSE_MS * speed / ISSUE_QDLDL_MS
+
+
+def revisit_reading(last: dict, prof: dict) -> str:
+    """The paragraph under the revisit tables: what the numbers say about the 400x target."""
+    text = ("Reading the tables: the host was shared (load average in the command line above), so the sparse times "
+            "are CPU times and the dense reference's wall time is inflated many times over (the \"dense wall /\" "
+            "column); the ratio to carry over is QDLDL / default, measured side by side. Below the switch (core "
+            "order < 4000 or mean degree < 4) the default is QDLDL and the times are the same path's.")
+    if last.get("n") == 10_000 and prof:
+        speed = last["qdldl"] / last["default"]
+        text += (f" At n = 10 000 the default path is {speed:.2f}x the QDLDL path, ~{_quiet(speed):.0f}x dense on the "
+                 f"issue's quiet host: short of the 400x target. \"Where the time goes\" says why: the numeric "
+                 f"factorisation ({prof['numeric'] * 1e3:.1f} ms) and AMD ({prof['amd'] * 1e3:.1f} ms) are most of it, "
+                 "and no ordering at hand is both cheap and good.")
+        if "metis_fact" in prof:
+            free = prof["total"] - prof["amd"] - prof["amd_fact"] + prof["metis_fact"]
+            text += (f" METIS leaves {prof['metis_flops'] / 1e6:.0f} M multiply-adds instead of "
+                     f"{prof['amd_flops'] / 1e6:.0f} M, but its symbolic + numeric factorisation is only "
+                     f"{1 - prof['metis_fact'] / prof['amd_fact']:.0%} faster ({prof['metis_fact'] * 1e3:.1f} against "
+                     f"{prof['amd_fact'] * 1e3:.1f} ms: the symbolic analysis does not "
+                     "shrink, and at these supernode sizes the numeric phase is not bound by the flops), and it "
+                     f"costs {prof['metis_order'] / prof['amd_order']:.0f}x AMD to "
+                     f"compute. Even with METIS's ordering for free the path would take ~{free * 1e3:.1f} ms, "
+                     f"{last['qdldl'] / free:.1f}x QDLDL, ~{_quiet(last['qdldl'] / free):.0f}x dense on a quiet host.")
+    text += (" The tracker's rows: the ordering reused, and half-solves for the touched old nodes whose dot products "
+             "run over the non-zero entries only; the candidates: one whitened block solve, its product over the "
+             "rows where it is non-zero, instead of a solve per touched node.\n")
+    return text
+
+
 def revisit(args: argparse.Namespace) -> None:
     rows = [
         "Command: `.venv/bin/python benchmarks/bench_graph.py --only revisit --write docs/benchmarks.md` "
@@ -454,11 +493,11 @@ def revisit(args: argparse.Namespace) -> None:
         "on 2 cores at the start). Times are the best of several calls, the paths of one row called in turn.\n",
     ]
     with tempfile.TemporaryDirectory() as tmp:
-        bench_revisit_log_t(rows, Path(tmp), (1_000, 2_000, 4_000, 6_000, 10_000), args.dense_up_to)
-    if "cholmod" in available_backends():
-        bench_revisit_profile(rows, 10_000)
+        last = bench_revisit_log_t(rows, Path(tmp), (1_000, 2_000, 4_000, 6_000, 10_000), args.dense_up_to)
+    prof = bench_revisit_profile(rows, 10_000) if "cholmod" in available_backends() else {}
     bench_revisit_tracker(rows, 10_000, 1_000)
     bench_revisit_candidates(rows, 10_000)
+    rows.append(revisit_reading(last, prof))
     body = "\n".join(rows)
     if args.write:
         write_section(args.write, REVISIT_SECTION, body)
