@@ -5,6 +5,7 @@ only the uncertainty-sized search closes."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -22,6 +23,7 @@ from slamstop.slam.loops import (
     chi2_quantile,
     innovation_chi2,
     max_consistent_set,
+    n_independent,
     pair_chi2,
 )
 
@@ -167,6 +169,12 @@ def test_adaptive_settings_are_validated() -> None:
         SlamConfig(loop_pcm_min=0)
     with pytest.raises(ConfigError, match=r"slam.loop_drift_xy must be a finite number >= 0"):
         SlamConfig(loop_drift_xy=-1e-3)
+    with pytest.raises(ConfigError, match=r"slam.loop_alias_ratio must be a number in \[0, 1\], got 1.5"):
+        SlamConfig(loop_alias_ratio=1.5)
+    with pytest.raises(ConfigError, match=r"slam.loop_pcm_separation must be a finite number >= 0, got -1"):
+        SlamConfig(loop_pcm_separation=-1)
+    with pytest.raises(ConfigError, match=r"slam.loop_alias_radius must be a finite number > 0, got 0"):
+        SlamConfig(loop_alias_radius=0)
 
 
 def _run(T, odom, R, H, ang, config, stop_at=None):
@@ -263,8 +271,9 @@ def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_driv
     assert got == []                                      # one closure waits for a partner
     got = s._consistent(k0, [hyp(11, k0 - 2, bad)], np.zeros(0, np.int64))
     assert got == []                                      # the wrong one is not that partner
-    got = s._consistent(k0, [hyp(12, k0 - 1)], np.zeros(0, np.int64))
-    assert sorted((h.i, h.k) for h in got) == [(10, k0 - 3), (12, k0 - 1)]
+    # (old ends 1.5 m of travel apart: independent evidence, see the aliasing tests below)
+    got = s._consistent(k0, [hyp(15, k0 - 1)], np.zeros(0, np.int64))
+    assert sorted((h.i, h.k) for h in got) == [(10, k0 - 3), (15, k0 - 1)]
     got = s._consistent(k0, [hyp(13, k0)], np.zeros(0, np.int64))
     assert [(h.i, h.k) for h in got] == [(13, k0)]
     # the wrong one leaves the window unaccepted: counted as inconsistent
@@ -277,3 +286,95 @@ def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_driv
     before = s.loop_rejections["inconsistent"]
     s._consistent(k0 + cfg.loop_pcm_window, [], np.zeros(0, np.int64))
     assert s.loop_rejections["inconsistent"] == before + 1
+
+
+def test_independent_evidence_by_hand() -> None:
+    # a turn on the spot matched against one old place: one piece of evidence
+    assert n_independent([5.0, 5.0, 5.0, 5.01], [2.0, 2.0, 2.0, 2.0], 1.0) == 1
+    # a drive along an old corridor, a closure every 0.3 m: members 1 m apart are independent
+    # (0-3 and 4; not a chain of near pairs, which would join everything)
+    assert n_independent([5.0, 5.3, 5.6, 5.9, 6.2], [2.0, 2.3, 2.6, 2.9, 3.2], 1.0) == 2
+    assert n_independent(5.0 + 0.3 * np.arange(11), 2.0 + 0.3 * np.arange(11), 1.0) == 3
+    # one place matched against three separate passes: independent references
+    assert n_independent([5.0, 5.0, 5.0], [2.0, 8.0, 14.0], 1.0) == 3
+    # separation 0: every closure counts
+    assert n_independent([5.0, 5.0, 5.0], [2.0, 2.0, 2.0], 0.0) == 3
+    assert n_independent([], [], 1.0) == 0
+    with pytest.raises(SlamstopError, match=r"2 new and 1 old distances"):
+        n_independent([1.0, 2.0], [1.0], 1.0)
+
+
+@pytest.fixture(scope="module")
+def spin_drive():
+    """1.1 laps of the ring, then a full turn on the spot where the first lap passed."""
+    lap = loop_path(1.1)
+    end = lap[-1]
+    spin = np.array([(end[0], end[1], end[2] + 0.05 * a) for a in range(1, 127)])
+    T, odom, R, H, ang = drive(ring_world(), np.vstack([lap, spin]), np.random.default_rng(5))
+    s, _ = _run(T, odom, R, H, ang, SlamConfig(loop_search="adaptive", loop_max_per_node=0), stop_at=len(T))
+    scan_of = [int(np.flatnonzero(np.abs(odom - s.nodes[k].odom).sum(axis=1) < 1e-12)[0]) for k in range(s.n_nodes)]
+    spin_nodes = [k for k in range(s.n_nodes) if scan_of[k] * 2 >= len(lap)]
+    return s, T[scan_of], spin_nodes
+
+
+def _fresh(s: GraphSlam, **changes: float) -> GraphSlam:
+    """``s`` with an empty consistency window (and changed settings)."""
+    s._hyps, s._pair_cache = [], {}
+    s.config = dataclasses.replace(s.config, **changes)
+    s.loop_rejections = dict.fromkeys(REJECTION_REASONS, 0)
+    return s
+
+
+def _feed(s: GraphSlam, hyps: list[_Hypothesis]) -> list[list[tuple[int, int]]]:
+    """Each hypothesis into the window at its new node, as the front end does; what each
+    call accepted."""
+    return [[(g.i, g.k) for g in s._consistent(h.k, [h], np.zeros(0, np.int64))] for h in hyps]
+
+
+def test_an_aliased_chain_from_a_turn_on_the_spot_is_not_accepted(spin_drive) -> None:
+    """The mechanism of the false closures in the paper experiment: the nodes of a turn on the
+    spot all matched against one old node, all shifted the same 0.6 m along the corridor.
+    They agree with each other exactly, so plain PCM accepts them; counted as the one piece of
+    evidence they are, they wait for an independent closure, none comes, and they are
+    rejected."""
+    s, NT, spin_nodes = spin_drive
+    assert len(spin_nodes) >= 15
+    assert s.nodes[spin_nodes[-1]].distance - s.nodes[spin_nodes[0]].distance < 0.2
+    first_lap = [k for k in range(s.n_nodes) if s.nodes[k].distance < 15.0]
+    i = first_lap[int(np.argmin(np.hypot(*(NT[first_lap, :2] - NT[spin_nodes[0], :2]).T)))]
+    assert np.hypot(*(NT[i, :2] - NT[spin_nodes[0], :2])) < 0.3
+    c_m = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
+    shift = np.array([0.6, 0.0, 0.0])   # along the corridor (the ring's bottom side runs along x)
+
+    def aliased(k: int) -> _Hypothesis:
+        return _Hypothesis(i, k, between(NT[i], NT[k] + shift), np.linalg.inv(c_m), c_m, 0.8)
+
+    # plain PCM (every closure independent) takes them at the second one
+    got = _feed(_fresh(s, loop_pcm_separation=0.0), [aliased(k) for k in spin_nodes])
+    assert got[0] == [] and got[1] == [(i, spin_nodes[0]), (i, spin_nodes[1])]
+    # counted as one piece of evidence: never accepted, all rejected once out of the window
+    s = _fresh(s, loop_pcm_separation=1.0)
+    assert _feed(s, [aliased(k) for k in spin_nodes]) == [[]] * len(spin_nodes)
+    s._consistent(spin_nodes[-1] + s.config.loop_pcm_window, [], np.zeros(0, np.int64))
+    assert s.loop_rejections["inconsistent"] == len(spin_nodes)
+
+
+def test_a_true_chain_along_an_old_corridor_is_accepted(spin_drive) -> None:
+    """Closures of the second lap against the first, one a node: accepted as soon as the
+    window holds two closures 1 m of travel apart, and every later one with them."""
+    s, NT, spin_nodes = spin_drive
+    s = _fresh(s, loop_pcm_separation=1.0)
+    first_lap = [k for k in range(s.n_nodes) if s.nodes[k].distance < 15.0]
+    c_m = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
+    news = list(range(spin_nodes[0] - 9, spin_nodes[0]))
+    hyps = []
+    for k in news:
+        i = first_lap[int(np.argmin(np.hypot(*(NT[first_lap, :2] - NT[k, :2]).T)))]
+        hyps.append(_Hypothesis(i, k, between(NT[i], NT[k]), np.linalg.inv(c_m), c_m, 0.8))
+    got = _feed(s, hyps)
+    d = np.array([s.nodes[k].distance for k in news])
+    first = int(np.flatnonzero(d - d[0] >= 1.0)[0])
+    assert all(g == [] for g in got[:first])
+    assert got[first] == [(h.i, h.k) for h in hyps[: first + 1]]
+    assert all(g == [(h.i, h.k)] for g, h in zip(got[first + 1:], hyps[first + 1:], strict=True))
+    assert all(h.accepted for h in hyps)

@@ -52,8 +52,9 @@ def test_recovers_known_offsets_on_simulated_scans(offset) -> None:
     assert np.hypot(*(m.pose[:2] - p0[:2])) == pytest.approx(np.hypot(*(p1[:2] - p0[:2])), abs=0.02)
 
 
-def _exhaustive(matcher, ref, q, p0, window_xy, window_theta):
-    """Best lattice pose by trying every shift and angle, in plain numpy."""
+def _exhaustive(matcher, ref, q, p0, window_xy, window_theta, exclude=None):
+    """Best lattice pose by trying every shift and angle, in plain numpy (``exclude``: (pose,
+    radius): skip the shifts less than ``radius`` from the pose along both axes)."""
     res = matcher.resolution
     w = int(math.ceil(window_xy / res))
     na = int(math.ceil(window_theta / matcher.angle_resolution))
@@ -70,6 +71,9 @@ def _exhaustive(matcher, ref, q, p0, window_xy, window_theta):
         iy = np.floor((wy - lo[1]) / res).astype(int)
         for sx in range(-w, w + 1):
             for sy in range(-w, w + 1):
+                if exclude is not None and max(abs(p0[0] + sx * res - exclude[0][0]),
+                                               abs(p0[1] + sy * res - exclude[0][1])) < exclude[1] - 1e-9:
+                    continue
                 i, j = ix + sx, iy + sy
                 ok = (i >= 0) & (i < grid.shape[0]) & (j >= 0) & (j < grid.shape[1])
                 s = grid[i[ok], j[ok]].sum() / len(q)
@@ -101,6 +105,55 @@ def test_branch_and_bound_equals_exhaustive_search(case) -> None:
     best = _exhaustive(matcher, ref, q, p0, wxy, wth)
     assert m.score == pytest.approx(best[0], rel=1e-5)
     np.testing.assert_allclose(m.pose, best[1], atol=1e-9)
+
+
+@pytest.mark.parametrize("radius", [0.05, 0.12])
+def test_runner_up_equals_exhaustive_search_away_from_the_optimum(radius) -> None:
+    p0 = np.array([-5.0, -2.0, 0.0])
+    ref, q, _ = _sim_pair("house", p0, (0.07, -0.05, math.radians(2.0)), seed=4)
+    matcher = CorrelativeScanMatcher(resolution=0.03, angle_resolution=math.radians(1.0))
+    wxy, wth = 0.2, math.radians(4.0)
+    best = _exhaustive(matcher, ref, q, p0, wxy, wth)
+    second = _exhaustive(matcher, ref, q, p0, wxy, wth, exclude=(np.asarray(best[1]), radius))
+    assert 0 < second[0] < best[0]
+    assert max(abs(second[1][0] - best[1][0]), abs(second[1][1] - best[1][1])) >= radius - 1e-9
+    got = matcher.runner_up(ref, q, p0, wxy, wth, np.asarray(best[1]), radius)
+    assert got == pytest.approx(second[0], rel=1e-9)
+    m = matcher.match(ref, q, p0, window_xy=wxy, window_theta=wth, refine=False, alias_radius=radius)
+    assert m is not None and m.alt_score == pytest.approx(second[0], rel=1e-9)
+    # a floor above the runner-up: nothing (0); no radius: not searched
+    assert matcher.runner_up(ref, q, p0, wxy, wth, np.asarray(best[1]), radius, min_score=second[0] + 1e-3) == 0.0
+    assert matcher.match(ref, q, p0, window_xy=wxy, window_theta=wth, refine=False).alt_score == 0.0
+
+
+def _posts(period: float) -> np.ndarray:
+    """A wall along x with square posts every ``period`` m in front of it (perceptual aliasing:
+    the place looks the same one period further along), and a plain far wall."""
+    segs = [(-10.0, 1.0, 10.0, 1.0), (-10.0, -1.5, 10.0, -1.5)]
+    for x in np.arange(-10.0, 10.0, period):
+        segs += [(x, 0.9, x + 0.1, 0.9), (x, 0.8, x + 0.1, 0.8), (x, 0.8, x, 0.9), (x + 0.1, 0.8, x + 0.1, 0.9)]
+    return np.array(segs, dtype=float)
+
+
+def test_runner_up_sees_the_second_peak_of_an_aliased_place() -> None:
+    """Posts every 0.6 m: the pose one period away scores nearly as well as the true one; a
+    room with structure in every direction has no such second peak."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 361)
+    rng = np.random.default_rng(1)
+    matcher = CorrelativeScanMatcher()
+    ratios = {}
+    for name, segs, pose in (("posts", _posts(0.6), (0.03, 0.0, math.pi / 2)),
+                             ("room", corner_room(), (0.0, 0.0, 0.3))):
+        r0 = raycast(segs, pose, ang, 8.0)
+        r1 = raycast(segs, pose, ang, 8.0) + rng.normal(0.0, 0.01, len(ang))
+        ref = transform_points(scan_to_points(r0, ang, r0 < 8.0), pose)
+        q = decimate_points(scan_to_points(r1, ang, r1 < 7.99), 0.05)
+        m = matcher.match(ref, q, np.asarray(pose, float), window_xy=1.0, window_theta=math.radians(5.0))
+        assert m is not None and np.hypot(*(m.pose[:2] - np.asarray(pose[:2]))) < 0.03
+        alt = matcher.runner_up(ref, q, np.asarray(pose, float), 1.0, math.radians(5.0), m.pose, 0.2)
+        ratios[name] = alt / m.score
+    assert ratios["posts"] > 0.8      # measured 0.85: the posts at the ends of the view differ
+    assert ratios["room"] < 0.6       # measured 0.52: the flank of the one peak, 0.2 m away
 
 
 def _match_static(segments, pose, rng):

@@ -91,6 +91,15 @@ class SlamConfig(Section):
     #: closures, and rejected if it leaves the window without one
     loop_pcm_window: PositiveInt = 10
     loop_pcm_min: PositiveInt = 2
+    #: adaptive: closures whose new nodes and whose old nodes are both less than this travel
+    #: (m of odometry path) apart share their aliasing (consecutive scans against one place):
+    #: they count as one of the ``loop_pcm_min`` independent members of a consistent set
+    loop_pcm_separation: NonNegative = 1.0
+    #: adaptive: ambiguity test of a match: it is ``aliased`` (rejected) when the best pose of
+    #: the window at least ``loop_alias_radius`` (m) away from the optimum along x or y scores
+    #: at least ``loop_alias_ratio`` times the optimum (a second, distinct peak)
+    loop_alias_radius: Positive = 0.2
+    loop_alias_ratio: Fraction = 0.9
     #: scan matcher settings (``match_point_correlation``: how many query points count as one
     #: independent measurement in the match covariance, >= 1)
     match_resolution: Positive = 0.02

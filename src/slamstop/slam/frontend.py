@@ -38,7 +38,14 @@ from ..graph import PoseGraph
 from ..graph.se2 import between, compose, wrap_angle
 from .backend import GtsamBackend, edge_chi2
 from .config import SlamConfig
-from .loops import EdgeCovariances, chi2_quantile, innovation_chi2, max_consistent_set, pair_chi2
+from .loops import (
+    EdgeCovariances,
+    chi2_quantile,
+    innovation_chi2,
+    max_consistent_set,
+    n_independent,
+    pair_chi2,
+)
 from .scanmatch import (
     MatchResult,
     covariance_in_body_frame,
@@ -50,12 +57,13 @@ from .scanmatch import (
 __all__ = ["SlamConfig", "GraphSlam", "LoopClosure", "REJECTION_REASONS"]
 
 #: why a loop-closure match was not kept: ``ambiguous`` (translational sigma above
-#: ``loop_max_sigma``), ``innovation`` (adaptive: Mahalanobis test against the predicted
-#: relative pose), ``inconsistent`` (adaptive: left the consistency window without a
+#: ``loop_max_sigma``), ``aliased`` (adaptive: a second, distinct peak in the match's search
+#: window scores nearly as well), ``innovation`` (adaptive: Mahalanobis test against the
+#: predicted relative pose), ``inconsistent`` (adaptive: left the consistency window without a
 #: pairwise-consistent set of ``loop_pcm_min`` closures), ``residual`` (chi2 after the
 #: optimisation above ``loop_chi2_gate``), ``solver`` (the back end could not solve the graph
 #: with it and dropped it: :meth:`GtsamBackend.update`)
-REJECTION_REASONS = ("ambiguous", "innovation", "inconsistent", "residual", "solver")
+REJECTION_REASONS = ("ambiguous", "aliased", "innovation", "inconsistent", "residual", "solver")
 
 # coarse levels of the branch and bound for the adaptive (large) loop windows: 2^8 cells =
 # 5 m blocks at 2 cm, so a 15 m window has few roots; the matcher picks fewer when cheaper
@@ -81,6 +89,7 @@ class _Hypothesis:
     info: np.ndarray       # information (tangent space of k)
     cov: np.ndarray        # its inverse
     score: float
+    alt: float = 0.0       # runner-up response of the match (MatchResult.alt_score)
     accepted: bool = False
 
 
@@ -283,7 +292,7 @@ class GraphSlam:
         return chains
 
     def _near_match(self, ref: np.ndarray, nrm: np.ndarray, pts: np.ndarray,
-                    pose_k: np.ndarray) -> MatchResult | None:
+                    pose_k: np.ndarray, alias: bool = False) -> MatchResult | None:
         """The cheap first try of a loop closure (``loop_near_window_*``; None when off): the
         graph is usually consistent near a place seen before, so a small window first; its
         optimum counts only if it is inside the window, not on its border."""
@@ -291,7 +300,11 @@ class GraphSlam:
         wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
         if wxy <= 0:
             return None
-        m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
+        if alias:
+            m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm,
+                                   alias_radius=cfg.loop_alias_radius, alias_fraction=cfg.loop_alias_ratio)
+        else:
+            m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
         if m is not None:
             d = np.abs(m.pose - pose_k)
             d[2] = abs(wrap_angle(d[2]))
@@ -397,7 +410,8 @@ class GraphSlam:
             P = self.graph.poses
             ref, nrm = self._reference(chain)
             wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
-            m = self._near_match(ref, nrm, pts, pose_k)
+            m = self._near_match(ref, nrm, pts, pose_k, alias=cfg.loop_alias_ratio < 1.0)
+            alt = 0.0 if m is None else m.alt_score
             if m is None:
                 i0 = int(chain[np.argmin(np.hypot(P[chain, 0] - pose_k[0], P[chain, 1] - pose_k[1]))])
                 _, cov0 = self._edges.relative(i0, k, P, pred)
@@ -405,12 +419,18 @@ class GraphSlam:
                 if wxy <= 0 or max(wx, wy) > wxy or wt > wth:
                     self.n_wide_searches += 1
                     m = self._wide_matcher.match(ref, pts, pose_k, (wx, wy), wt, min_score=cfg.loop_min_score,
-                                                 reference_normals=nrm)
+                                                 reference_normals=nrm, alias_radius=cfg.loop_alias_radius,
+                                                 alias_fraction=cfg.loop_alias_ratio)
+                    if m is not None:
+                        alt = m.alt_score
             if m is None:
                 continue
             ev = np.linalg.eigvalsh(m.covariance[:2, :2])
             if math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma:
                 self.loop_rejections["ambiguous"] += 1
+                continue
+            if cfg.loop_alias_ratio < 1.0 and alt >= cfg.loop_alias_ratio * m.score:
+                self.loop_rejections["aliased"] += 1
                 continue
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
             meas = between(P[i], m.pose)
@@ -419,7 +439,7 @@ class GraphSlam:
             if innovation_chi2(t_pred, meas, cov_pred + cov_m) > self._gate:
                 self.loop_rejections["innovation"] += 1
                 continue
-            new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score)))
+            new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score), alt))
         accepted = self._consistent(k, new, pred)
         fids = [self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True) for h in accepted]
         live = set(self.backend.update())
@@ -452,8 +472,10 @@ class GraphSlam:
     def _consistent(self, k: int, new: list[_Hypothesis], pred: np.ndarray) -> list[_Hypothesis]:
         """Pairwise consistency over the sliding window: the hypotheses of the last
         ``loop_pcm_window`` nodes (accepted or pending) and the new ones; the pending members
-        of a largest mutually consistent set of at least ``loop_pcm_min`` are accepted (and
-        returned); pending ones that leave the window unaccepted are rejected."""
+        of a largest mutually consistent set holding at least ``loop_pcm_min`` independent
+        closures (:func:`~slamstop.slam.loops.n_independent`: closures of overlapping
+        scans against one place count once) are accepted (and returned); pending ones that
+        leave the window unaccepted are rejected."""
         cfg = self.config
         keep: list[_Hypothesis] = []
         for h in self._hyps:
@@ -473,7 +495,9 @@ class GraphSlam:
             for b in range(a + 1, n):
                 C[a, b] = C[b, a] = (H[a].accepted and H[b].accepted) or self._pair_consistent(H[a], H[b], pred)
         clique = max_consistent_set(C)
-        if len(clique) < cfg.loop_pcm_min:
+        d_new = [self.nodes[H[c].k].distance for c in clique]
+        d_old = [self.nodes[H[c].i].distance for c in clique]
+        if n_independent(d_new, d_old, cfg.loop_pcm_separation) < cfg.loop_pcm_min:
             return []
         out = [H[c] for c in clique if not H[c].accepted]
         for h in out:

@@ -19,7 +19,9 @@ combines them; docs/slam.md states the algorithm and what it over- and under-est
 * :func:`pair_chi2` and :func:`max_consistent_set`: pairwise consistency of two closures
   (the cycle closure 1, path between the new nodes, closure 2 reversed, path between the old
   nodes must be the identity; Mangelson et al. 2018, "PCM") and the largest mutually
-  consistent set (a maximum clique of the consistency graph).
+  consistent set (a maximum clique of the consistency graph); :func:`n_independent`: how
+  many independent pieces of evidence such a set holds (closures of overlapping scans against
+  one place share their aliasing and count once).
 
 Conventions: poses are (x, y, theta); a relative pose T_ab = x_a⁻¹ ⊕ x_b; its covariance is
 in the tangent space of b (right perturbation, T_ab ⊕ Exp(ξ)), the frame of GTSAM's
@@ -40,7 +42,7 @@ from ..errors import SlamstopError
 from ..graph.se2 import adjoint, between, between_one, compose_one, log_map
 
 __all__ = [
-    "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "chi2_quantile",
+    "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "chi2_quantile",
     "propagate", "invert_covariance_frame",
 ]
 
@@ -105,6 +107,26 @@ def pair_chi2(
     SA = propagate(cov1, t_new, cov_new)
     SB = propagate(cov_old, meas2, cov2)
     return innovation_chi2(A, B, SA + SB)
+
+
+def n_independent(new_distance: Sequence[float] | np.ndarray, old_distance: Sequence[float] | np.ndarray,
+                  separation: float) -> int:
+    """How many independent pieces of evidence a set of closures i -> k holds.
+
+    Two closures whose new nodes are less than ``separation`` of travel apart *and* whose old
+    nodes are too (``new_distance``, ``old_distance``: the odometry path length at each
+    closure's new and old node) are matches of overlapping scans against the same place: they
+    share its aliasing and are not independent. Returns the size of the largest subset whose
+    members are pairwise independent (exact: a maximum clique of the independence relation;
+    ``separation`` 0: every closure counts)."""
+    dn = np.asarray(new_distance, float).reshape(-1)
+    do = np.asarray(old_distance, float).reshape(-1)
+    if dn.shape != do.shape:
+        raise SlamstopError(f"{len(dn)} new and {len(do)} old distances")
+    if len(dn) == 0:
+        return 0
+    near = (np.abs(dn[:, None] - dn[None, :]) < separation) & (np.abs(do[:, None] - do[None, :]) < separation)
+    return len(max_consistent_set(~near))
 
 
 def max_consistent_set(consistent: np.ndarray) -> list[int]:

@@ -220,14 +220,26 @@ def _penalty(x0: int, y0: int, size: int, k_xy: float, p_min: float) -> float:
 
 
 @nb.njit(cache=True)
+def _inside(x0: int, y0: int, size: int, ex_x: int, ex_y: int, ex_r: int) -> bool:
+    """Whether the block of shifts [x0, x0+size) x [y0, y0+size) lies entirely within ``ex_r``
+    cells of (ex_x, ex_y) along both axes (never when ``ex_r < 0``)."""
+    if ex_r < 0:
+        return False
+    return (x0 >= ex_x - ex_r and x0 + size - 1 <= ex_x + ex_r
+            and y0 >= ex_y - ex_r and y0 + size - 1 <= ex_y + ex_r)
+
+
+@nb.njit(cache=True)
 def _branch_and_bound(
     levels: np.ndarray, ixs: np.ndarray, iys: np.ndarray, wx: int, wy: int, min_score: float, ang_pen: np.ndarray,
-    k_xy: float, p_min: float,
+    k_xy: float, p_min: float, ex_x: int = 0, ex_y: int = 0, ex_r: int = -1,
 ) -> tuple[int, int, int, float]:
     """Best (angle index, sx, sy, score) over shifts [-wx, wx] x [-wy, wy] of every angle.
 
     Scores are multiplied by ``ang_pen[a]`` and by the distance penalty (see ``_penalty``),
-    which is what makes a flat response (a corridor) prefer the initial guess.
+    which is what makes a flat response (a corridor) prefer the initial guess. With
+    ``ex_r >= 0`` the shifts within ``ex_r`` cells of (``ex_x``, ``ex_y``) along both axes are
+    excluded (blocks entirely inside are not visited): the best pose away from a given one.
 """
     H = levels.shape[0] - 1
     n_ang = ixs.shape[0]
@@ -247,12 +259,15 @@ def _branch_and_bound(
             for by in range(nry):
                 sx = -wx + bx * step
                 sy = -wy + by * step
+                if _inside(sx, sy, step, ex_x, ex_y, ex_r):
+                    continue
                 ra[k] = a
                 rx[k] = sx
                 ry[k] = sy
                 rs[k] = _score(top, ixs[a], iys[a], sx, sy) * ang_pen[a] * _penalty(sx, sy, step, k_xy, p_min)
                 k += 1
-    order = np.argsort(-rs)
+    nroot = k
+    order = np.argsort(-rs[:nroot])
     best = min_score * npts
     ba, bx_, by_ = -1, 0, 0
     cap = 4 * (H + 1) + 8
@@ -297,7 +312,7 @@ def _branch_and_bound(
                     continue
                 for dy in range(2):
                     yy = y0 + dy * half
-                    if yy > wy:
+                    if yy > wy or _inside(xx, yy, half, ex_x, ex_y, ex_r):
                         continue
                     cx[m] = xx
                     cy[m] = yy
@@ -449,6 +464,9 @@ class MatchResult:
     score: float
     covariance: np.ndarray
     n_points: int
+    #: the best lattice response in the window at least ``alias_radius`` away from the optimum
+    #: (along x or y), if it reaches ``alias_fraction`` x :attr:`score` (else 0; 0 when not asked)
+    alt_score: float = 0.0
 
     @property
     def information(self) -> np.ndarray:
@@ -514,6 +532,8 @@ class CorrelativeScanMatcher:
         refine: bool = True,
         reference_normals: np.ndarray | None = None,
         penalize: bool = False,
+        alias_radius: float = 0.0,
+        alias_fraction: float = 0.0,
     ) -> MatchResult | None:
         """Match ``query`` points (its own frame) against ``reference`` points (world frame).
 
@@ -531,6 +551,12 @@ class CorrelativeScanMatcher:
                 ``max(1 - 0.2 d^2 / distance_variance, min_penalty)`` (and the same for the
                 angle), so that among equally good poses (a corridor) the one nearest to the
                 guess wins. Used for sequential matching; the returned score is unpenalised.
+            alias_radius: > 0: search the window once more without the translations within
+                this distance (m, along both axes) of the optimum, for the runner-up response
+                (:attr:`MatchResult.alt_score`; a second, distinct peak that scores nearly as
+                well means the match is aliased). Ignored with ``penalize``.
+            alias_fraction: the runner-up counts only when it reaches this fraction of the
+                optimum's response (which prunes the second search).
 
         Returns:
             the best match, or None when there are no points or no pose reaches ``min_score``.
@@ -564,19 +590,69 @@ class CorrelativeScanMatcher:
             ang_pen = np.ones(len(dth))
             k_xy, p_min = 0.0, 1.0
         floor = float(min_score) * (p_min if penalize else 1.0)
-        a, sx, sy, _ = _branch_and_bound(_pyramid(grid, H), ixs, iys, wx_c, wy_c, floor, ang_pen, k_xy, p_min)
+        pyramid = _pyramid(grid, H)
+        a, sx, sy, _ = _branch_and_bound(pyramid, ixs, iys, wx_c, wy_c, floor, ang_pen, k_xy, p_min)
         if a < 0:
             return None
         pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])
         score = float(_score(grid, ixs[a], iys[a], sx, sy) / len(q))
         if score < min_score:
             return None
+        alt = 0.0
+        if alias_radius > 0 and not penalize:
+            r = max(int(math.ceil(alias_radius / res)) - 1, 0)
+            a2, _, _, s2 = _branch_and_bound(pyramid, ixs, iys, wx_c, wy_c, max(float(alias_fraction) * score, floor),
+                                             ang_pen, k_xy, p_min, int(sx), int(sy), r)
+            alt = float(s2) if a2 >= 0 else 0.0
         if refine:
             nrm = None if reference_normals is None else np.asarray(reference_normals, float).reshape(-1, 2)
             pose = self._refine(ref, q, pose, nrm, bounds[0])
         cov = self._covariance(grid, ox, oy, q, pose, score)
         pose[2] = (pose[2] + math.pi) % (2 * math.pi) - math.pi
-        return MatchResult(pose=pose, score=score, covariance=cov, n_points=len(q))
+        return MatchResult(pose=pose, score=score, covariance=cov, n_points=len(q), alt_score=alt)
+
+    def runner_up(
+        self,
+        reference: np.ndarray,
+        query: np.ndarray,
+        guess: np.ndarray,
+        window_xy: float | tuple[float, float],
+        window_theta: float,
+        best: np.ndarray,
+        radius: float,
+        min_score: float = 0.0,
+    ) -> float:
+        """The best lattice response of ``query`` in the window around ``guess`` (as in
+        :meth:`match`, unpenalised) over the translations at least ``radius`` (m, along x or
+        y) away from the pose ``best`` (all angles), or 0 when none reaches ``min_score``: the
+        score of a second, distinct peak (``match(..., alias_radius=...)`` does the same for
+        the window it searched)."""
+        ref = np.ascontiguousarray(np.asarray(reference, dtype=float).reshape(-1, 2))
+        q = np.asarray(query, dtype=float).reshape(-1, 2)
+        g = np.asarray(guess, dtype=float).reshape(3)
+        b = np.asarray(best, dtype=float).reshape(3)
+        if len(ref) == 0 or len(q) == 0 or radius <= 0:
+            return 0.0
+        res = self.resolution
+        n_half = int(math.ceil(window_theta / self.angle_resolution))
+        dth = np.arange(-n_half, n_half + 1) * self.angle_resolution
+        if isinstance(window_xy, tuple):
+            wx_c, wy_c = (int(math.ceil(float(v) / res)) for v in window_xy)
+        else:
+            wx_c = wy_c = int(math.ceil(window_xy / res))
+        w = max(wx_c, wy_c)
+        bounds = _bounds(ref)
+        H = self._levels_for(w, len(dth), len(q), ref, q, bounds)
+        lat = self._lattice(ref, q, g, dth, w, H, bounds)
+        if lat is None:
+            return 0.0
+        ox, oy, hi, ixs, iys = lat
+        grid = self._lookup_grid(ref, ox, oy, hi)
+        r = max(int(math.ceil(radius / res)) - 1, 0)
+        ex, ey = round((b[0] - g[0]) / res), round((b[1] - g[1]) / res)
+        a, _, _, sc = _branch_and_bound(_pyramid(grid, H), ixs, iys, wx_c, wy_c, float(min_score),
+                                        np.ones(len(dth)), 0.0, 1.0, int(ex), int(ey), r)
+        return float(sc) if a >= 0 else 0.0
 
     def response(self, reference: np.ndarray, query: np.ndarray, pose: np.ndarray) -> float:
         """The response (mean interpolated lookup value) of ``query`` at world ``pose``."""
