@@ -29,6 +29,7 @@ from slamstop.slam.loops import (
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _drive import ate_rmse, dark_hall_world, drive, loop_path, ring_world
+from _worlds import raycast
 
 
 def _chain(n: int, step: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, EdgeCovariances]:
@@ -378,3 +379,46 @@ def test_a_true_chain_along_an_old_corridor_is_accepted(spin_drive) -> None:
     assert got[first] == [(h.i, h.k) for h in hyps[: first + 1]]
     assert all(g == [(h.i, h.k)] for g, h in zip(got[first + 1:], hyps[first + 1:], strict=True))
     assert all(h.accepted for h in hyps)
+
+
+def _posts_corridor(period: float) -> np.ndarray:
+    """A 20 m corridor along x whose walls are zigzags of ``period`` m: seen from inside, every
+    place looks the same one period further along."""
+    segs = []
+    for x in np.arange(-10.0, 10.0, period):
+        h = period / 2
+        segs += [(x, 1.0, x + h, 0.8), (x + h, 0.8, x + period, 1.0)]
+        segs += [(x, -1.0, x + h, -0.8), (x + h, -0.8, x + period, -1.0)]
+    return np.array(segs, dtype=float)
+
+
+def test_matches_in_a_periodic_corridor_are_rejected_as_aliased() -> None:
+    """Out along the corridor, a turn on the spot, back: every match of the way back against
+    the way out has a second peak one period (0.35 m: beyond the ±0.3 m of the covariance's
+    lattice, so the match looks certain, and inside the ±0.4 m near window) away that scores
+    as well."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 361)
+    out = [(x, 0.0, 0.0) for x in np.arange(-4.0, 4.0, 0.1)]
+    turn = [(4.0, 0.0, 0.1 * a) for a in range(1, 32)]
+    back = [(x, 0.0, math.pi) for x in np.arange(4.0, -4.0, -0.1)]
+    T = np.array(out + turn + back)
+    rng = np.random.default_rng(0)
+    segs = _posts_corridor(0.35)
+    odom = T + np.column_stack([np.cumsum(rng.normal(0, 0.003, len(T))), np.zeros(len(T)), np.zeros(len(T))])
+
+    def run(cfg: SlamConfig) -> GraphSlam:
+        s = GraphSlam(ang, cfg)
+        for k in range(len(T)):
+            r = raycast(segs, T[k], ang, 5.0) + rng.normal(0, 0.005, len(ang))
+            s.add_scan(odom[k], np.minimum(r, 5.0), r < 4.99, time=0.1 * k)
+        return s
+
+    s = run(SlamConfig(loop_search="adaptive"))
+    assert s.loop_rejections["aliased"] >= 5
+    assert s.graph.n_loop_closures == 0
+    # without it, the matches of the drive back agree with each other (one period off, 1 m
+    # and more apart: independent evidence), so PCM takes them: every one is false
+    # (measured: 8, off by 0.33-1.05 m, one to three periods)
+    s0 = run(SlamConfig(loop_search="adaptive", loop_alias_ratio=1.0))
+    assert s0.loop_rejections["aliased"] == 0 and s0.graph.n_loop_closures >= 5
+    assert np.all(_closure_errors(s0, odom, T)[:, 0] > 0.3)
