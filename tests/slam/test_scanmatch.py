@@ -108,7 +108,7 @@ def test_branch_and_bound_equals_exhaustive_search(case) -> None:
 
 
 @pytest.mark.parametrize("radius", [0.05, 0.12])
-def test_runner_up_equals_exhaustive_search_away_from_the_optimum(radius) -> None:
+def test_alias_search_equals_exhaustive_search_away_from_the_optimum(radius) -> None:
     p0 = np.array([-5.0, -2.0, 0.0])
     ref, q, _ = _sim_pair("house", p0, (0.07, -0.05, math.radians(2.0)), seed=4)
     matcher = CorrelativeScanMatcher(resolution=0.03, angle_resolution=math.radians(1.0))
@@ -117,12 +117,13 @@ def test_runner_up_equals_exhaustive_search_away_from_the_optimum(radius) -> Non
     second = _exhaustive(matcher, ref, q, p0, wxy, wth, exclude=(np.asarray(best[1]), radius))
     assert 0 < second[0] < best[0]
     assert max(abs(second[1][0] - best[1][0]), abs(second[1][1] - best[1][1])) >= radius - 1e-9
-    got = matcher.runner_up(ref, q, p0, wxy, wth, np.asarray(best[1]), radius)
-    assert got == pytest.approx(second[0], rel=1e-9)
     m = matcher.match(ref, q, p0, window_xy=wxy, window_theta=wth, refine=False, alias_radius=radius)
-    assert m is not None and m.alt_score == pytest.approx(second[0], rel=1e-9)
+    assert m is not None and m.score == pytest.approx(best[0], rel=1e-5)
+    assert m.alt_score == pytest.approx(second[0], rel=1e-5)
     # a floor above the runner-up: nothing (0); no radius: not searched
-    assert matcher.runner_up(ref, q, p0, wxy, wth, np.asarray(best[1]), radius, min_score=second[0] + 1e-3) == 0.0
+    m = matcher.match(ref, q, p0, window_xy=wxy, window_theta=wth, refine=False, alias_radius=radius,
+                      alias_fraction=(second[0] + 1e-3) / best[0])
+    assert m is not None and m.alt_score == 0.0
     assert matcher.match(ref, q, p0, window_xy=wxy, window_theta=wth, refine=False).alt_score == 0.0
 
 
@@ -135,7 +136,7 @@ def _posts(period: float) -> np.ndarray:
     return np.array(segs, dtype=float)
 
 
-def test_runner_up_sees_the_second_peak_of_an_aliased_place() -> None:
+def test_alias_search_sees_the_second_peak_of_an_aliased_place() -> None:
     """Posts every 0.6 m: the pose one period away scores nearly as well as the true one; a
     room with structure in every direction has no such second peak."""
     ang = np.linspace(-math.pi / 2, math.pi / 2, 361)
@@ -148,10 +149,10 @@ def test_runner_up_sees_the_second_peak_of_an_aliased_place() -> None:
         r1 = raycast(segs, pose, ang, 8.0) + rng.normal(0.0, 0.01, len(ang))
         ref = transform_points(scan_to_points(r0, ang, r0 < 8.0), pose)
         q = decimate_points(scan_to_points(r1, ang, r1 < 7.99), 0.05)
-        m = matcher.match(ref, q, np.asarray(pose, float), window_xy=1.0, window_theta=math.radians(5.0))
+        m = matcher.match(ref, q, np.asarray(pose, float), window_xy=1.0, window_theta=math.radians(5.0),
+                          alias_radius=0.2)
         assert m is not None and np.hypot(*(m.pose[:2] - np.asarray(pose[:2]))) < 0.03
-        alt = matcher.runner_up(ref, q, np.asarray(pose, float), 1.0, math.radians(5.0), m.pose, 0.2)
-        ratios[name] = alt / m.score
+        ratios[name] = m.alt_score / m.score
     assert ratios["posts"] > 0.8      # measured 0.85: the posts at the ends of the view differ
     assert ratios["room"] < 0.6       # measured 0.52: the flank of the one peak, 0.2 m away
 

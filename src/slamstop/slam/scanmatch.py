@@ -611,49 +611,6 @@ class CorrelativeScanMatcher:
         pose[2] = (pose[2] + math.pi) % (2 * math.pi) - math.pi
         return MatchResult(pose=pose, score=score, covariance=cov, n_points=len(q), alt_score=alt)
 
-    def runner_up(
-        self,
-        reference: np.ndarray,
-        query: np.ndarray,
-        guess: np.ndarray,
-        window_xy: float | tuple[float, float],
-        window_theta: float,
-        best: np.ndarray,
-        radius: float,
-        min_score: float = 0.0,
-    ) -> float:
-        """The best lattice response of ``query`` in the window around ``guess`` (as in
-        :meth:`match`, unpenalised) over the translations at least ``radius`` (m, along x or
-        y) away from the pose ``best`` (all angles), or 0 when none reaches ``min_score``: the
-        score of a second, distinct peak (``match(..., alias_radius=...)`` does the same for
-        the window it searched)."""
-        ref = np.ascontiguousarray(np.asarray(reference, dtype=float).reshape(-1, 2))
-        q = np.asarray(query, dtype=float).reshape(-1, 2)
-        g = np.asarray(guess, dtype=float).reshape(3)
-        b = np.asarray(best, dtype=float).reshape(3)
-        if len(ref) == 0 or len(q) == 0 or radius <= 0:
-            return 0.0
-        res = self.resolution
-        n_half = int(math.ceil(window_theta / self.angle_resolution))
-        dth = np.arange(-n_half, n_half + 1) * self.angle_resolution
-        if isinstance(window_xy, tuple):
-            wx_c, wy_c = (int(math.ceil(float(v) / res)) for v in window_xy)
-        else:
-            wx_c = wy_c = int(math.ceil(window_xy / res))
-        w = max(wx_c, wy_c)
-        bounds = _bounds(ref)
-        H = self._levels_for(w, len(dth), len(q), ref, q, bounds)
-        lat = self._lattice(ref, q, g, dth, w, H, bounds)
-        if lat is None:
-            return 0.0
-        ox, oy, hi, ixs, iys = lat
-        grid = self._lookup_grid(ref, ox, oy, hi)
-        r = max(int(math.ceil(radius / res)) - 1, 0)
-        ex, ey = round((b[0] - g[0]) / res), round((b[1] - g[1]) / res)
-        a, _, _, sc = _branch_and_bound(_pyramid(grid, H), ixs, iys, wx_c, wy_c, float(min_score),
-                                        np.ones(len(dth)), 0.0, 1.0, int(ex), int(ey), r)
-        return float(sc) if a >= 0 else 0.0
-
     def response(self, reference: np.ndarray, query: np.ndarray, pose: np.ndarray) -> float:
         """The response (mean interpolated lookup value) of ``query`` at world ``pose``."""
         ref = np.asarray(reference, dtype=float).reshape(-1, 2)
