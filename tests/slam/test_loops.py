@@ -268,13 +268,14 @@ def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_driv
 
     bad = np.array([0.6, 0.0, math.radians(8.0)])
     s._hyps = []
-    got = s._consistent(k0, [hyp(10, k0 - 3)], np.zeros(0, np.int64))
+    got = s._consistent(k0, [hyp(10, k0 - 4)], np.zeros(0, np.int64))
     assert got == []                                      # one closure waits for a partner
     got = s._consistent(k0, [hyp(11, k0 - 2, bad)], np.zeros(0, np.int64))
     assert got == []                                      # the wrong one is not that partner
-    # (old ends 1.5 m of travel apart: independent evidence, see the aliasing tests below)
-    got = s._consistent(k0, [hyp(15, k0 - 1)], np.zeros(0, np.int64))
-    assert sorted((h.i, h.k) for h in got) == [(10, k0 - 3), (15, k0 - 1)]
+    # (new ends 1 m of travel or more apart: independent evidence, see the aliasing tests below)
+    assert s.nodes[k0].distance - s.nodes[k0 - 4].distance >= 1.0
+    got = s._consistent(k0, [hyp(15, k0)], np.zeros(0, np.int64))
+    assert sorted((h.i, h.k) for h in got) == [(10, k0 - 4), (15, k0)]
     got = s._consistent(k0, [hyp(13, k0)], np.zeros(0, np.int64))
     assert [(h.i, h.k) for h in got] == [(13, k0)]
     # the wrong one leaves the window unaccepted: counted as inconsistent
@@ -290,19 +291,16 @@ def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_driv
 
 
 def test_independent_evidence_by_hand() -> None:
-    # a turn on the spot matched against one old place: one piece of evidence
-    assert n_independent([5.0, 5.0, 5.0, 5.01], [2.0, 2.0, 2.0, 2.0], 1.0) == 1
+    # a turn on the spot: one piece of evidence
+    assert n_independent([5.0, 5.0, 5.0, 5.01], 1.0) == 1
+    # ... whatever old nodes it was matched against (two passes of one aliased place agree)
     # a drive along an old corridor, a closure every 0.3 m: members 1 m apart are independent
     # (0-3 and 4; not a chain of near pairs, which would join everything)
-    assert n_independent([5.0, 5.3, 5.6, 5.9, 6.2], [2.0, 2.3, 2.6, 2.9, 3.2], 1.0) == 2
-    assert n_independent(5.0 + 0.3 * np.arange(11), 2.0 + 0.3 * np.arange(11), 1.0) == 3
-    # one place matched against three separate passes: independent references
-    assert n_independent([5.0, 5.0, 5.0], [2.0, 8.0, 14.0], 1.0) == 3
+    assert n_independent([5.0, 5.3, 5.6, 5.9, 6.2], 1.0) == 2
+    assert n_independent(5.0 + 0.3 * np.arange(11), 1.0) == 3
     # separation 0: every closure counts
-    assert n_independent([5.0, 5.0, 5.0], [2.0, 2.0, 2.0], 0.0) == 3
-    assert n_independent([], [], 1.0) == 0
-    with pytest.raises(SlamstopError, match=r"2 new and 1 old distances"):
-        n_independent([1.0, 2.0], [1.0], 1.0)
+    assert n_independent([5.0, 5.0, 5.0], 0.0) == 3
+    assert n_independent([], 1.0) == 0
 
 
 @pytest.fixture(scope="module")

@@ -91,9 +91,9 @@ class SlamConfig(Section):
     #: closures, and rejected if it leaves the window without one
     loop_pcm_window: PositiveInt = 10
     loop_pcm_min: PositiveInt = 2
-    #: adaptive: closures whose new nodes and whose old nodes are both less than this travel
-    #: (m of odometry path) apart share their aliasing (consecutive scans against one place):
-    #: they count as one of the ``loop_pcm_min`` independent members of a consistent set
+    #: adaptive: closures whose new nodes are less than this travel (m of odometry path) apart
+    #: share their aliasing (overlapping scans of one place): they count as one of the
+    #: ``loop_pcm_min`` independent members of a consistent set
     loop_pcm_separation: NonNegative = 1.0
     #: adaptive: ambiguity test of a match: it is ``aliased`` (rejected) when the best pose of
     #: the window at least ``loop_alias_radius`` (m) away from the optimum along x or y scores

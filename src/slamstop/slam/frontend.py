@@ -496,8 +496,7 @@ class GraphSlam:
                 C[a, b] = C[b, a] = (H[a].accepted and H[b].accepted) or self._pair_consistent(H[a], H[b], pred)
         clique = max_consistent_set(C)
         d_new = [self.nodes[H[c].k].distance for c in clique]
-        d_old = [self.nodes[H[c].i].distance for c in clique]
-        if n_independent(d_new, d_old, cfg.loop_pcm_separation) < cfg.loop_pcm_min:
+        if n_independent(d_new, cfg.loop_pcm_separation) < cfg.loop_pcm_min:
             return []
         out = [H[c] for c in clique if not H[c].accepted]
         for h in out:

@@ -109,23 +109,20 @@ def pair_chi2(
     return innovation_chi2(A, B, SA + SB)
 
 
-def n_independent(new_distance: Sequence[float] | np.ndarray, old_distance: Sequence[float] | np.ndarray,
-                  separation: float) -> int:
+def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float) -> int:
     """How many independent pieces of evidence a set of closures i -> k holds.
 
-    Two closures whose new nodes are less than ``separation`` of travel apart *and* whose old
-    nodes are too (``new_distance``, ``old_distance``: the odometry path length at each
-    closure's new and old node) are matches of overlapping scans against the same place: they
-    share its aliasing and are not independent. Returns the size of the largest subset whose
-    members are pairwise independent (exact: a maximum clique of the independence relation;
-    ``separation`` 0: every closure counts)."""
+    Two closures whose new nodes are less than ``separation`` of travel apart
+    (``new_distance``: the odometry path length at each closure's new node) match overlapping
+    scans of one place: they share that place's aliasing, whichever old nodes they were
+    matched against (two old passes of an aliased place agree with each other and are aliased
+    alike), so they are not independent. Returns the size of the largest subset whose members
+    are pairwise at least ``separation`` apart (exact: a maximum clique; ``separation`` 0:
+    every closure counts)."""
     dn = np.asarray(new_distance, float).reshape(-1)
-    do = np.asarray(old_distance, float).reshape(-1)
-    if dn.shape != do.shape:
-        raise SlamstopError(f"{len(dn)} new and {len(do)} old distances")
     if len(dn) == 0:
         return 0
-    near = (np.abs(dn[:, None] - dn[None, :]) < separation) & (np.abs(do[:, None] - do[None, :]) < separation)
+    near = np.abs(dn[:, None] - dn[None, :]) < separation
     return len(max_consistent_set(~near))
 
 
