@@ -97,7 +97,7 @@ class SlamConfig(Section):
     loop_pcm_separation: NonNegative = 1.0
     #: adaptive: ambiguity test of a match: it is ``aliased`` (rejected) when the best pose of
     #: the window at least ``loop_alias_radius`` (m) away from the optimum along x or y scores
-    #: at least ``loop_alias_ratio`` times the optimum (a second, distinct peak)
+    #: at least ``loop_alias_ratio`` times the optimum (a second, distinct peak; ratio 1: no test)
     loop_alias_radius: Positive = 0.2
     loop_alias_ratio: Fraction = 0.9
     #: scan matcher settings (``match_point_correlation``: how many query points count as one
