@@ -16,8 +16,11 @@
   a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again.
 * ``loop_search="adaptive"``: the candidate region and the window come from the uncertainty
   of the relative pose (:mod:`slamstop.slam.loops`), each match is gated against the
-  prediction (Mahalanobis) and accepted only in a pairwise-consistent set (PCM); rejections
-  are counted by reason (``loop_rejections``). The default ``"fixed"`` is the search above.
+  prediction (Mahalanobis), rejected when a second, distinct peak of its response scores
+  nearly as well (``aliased``), and accepted only in a pairwise-consistent set (PCM) that holds
+  closures from scans at least ``loop_pcm_separation`` of travel apart (overlapping scans
+  share their aliasing); rejections are counted by reason (``loop_rejections``). The
+  default ``"fixed"`` is the search above.
 * Back end: :class:`~slamstop.slam.backend.GtsamBackend` (ISAM2, robust loop factors).
 
 The graph is exposed as a :class:`slamstop.graph.PoseGraph` (``GraphSlam.graph``) whose poses
