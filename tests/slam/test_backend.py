@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import gtsam
 import numpy as np
 import pytest
 
@@ -99,6 +100,11 @@ def test_loop_matches_dense_gauss_newton_and_counts_optimisations() -> None:
     assert len(ids) == 1 and b.n_optimizations == 1
     ref = _dense_gauss_newton(np.array(init), edges, np.diag([1e6, 1e6, 1e8]))
     np.testing.assert_allclose(b.optimize_batch(), ref, atol=1e-5)
+    # the estimate as an array: extracted once, handed out as copies
+    P = b.poses()
+    np.testing.assert_array_equal(P, gtsam.utilities.extractPose2(b._current()))
+    P[:] = 0.0
+    assert np.array_equal(b.poses(), gtsam.utilities.extractPose2(b._current())) and np.any(b.poses() != 0)
     # chi2 of an edge: e' Phi e with e the Logmap residual
     P = b.poses()
     e = _logmap(between(z, between(P[i], P[j])))

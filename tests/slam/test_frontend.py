@@ -72,6 +72,33 @@ def test_without_loop_closures_the_drift_stays(loop_drive) -> None:
     assert np.hypot(*(est_lc[-1, :2] - T[-1, :2])) < 0.5 * np.hypot(*(est[-1, :2] - T[-1, :2]))
 
 
+def test_cached_world_points_and_node_distances_equal_a_fresh_computation(loop_drive) -> None:
+    """The world points of a node are reused while its estimate is bit for bit the same: after
+    every scan (optimisations move part of the graph) they equal a fresh transform of the
+    node's points at its current pose, and ``node_distances`` lists ``nodes[k].distance``."""
+    from slamstop.slam.frontend import _transform_with_normals
+
+    T, odom, R, H, ang = loop_drive
+    s = GraphSlam(ang, SlamConfig())
+    kept = moved = 0
+    before = np.zeros((0, 3))
+    for k in range(0, len(T), 2):
+        s.add_scan(odom[k], R[k], H[k], time=0.1 * k)
+        P = s.graph.poses
+        n = min(len(before), s.n_nodes)
+        same = np.all(P[:n] == before[:n], axis=1)
+        kept, moved = kept + int(same.sum()), moved + int((~same).sum())
+        for i in range(s.n_nodes):
+            want, want_n = _transform_with_normals(s.nodes[i].points, s.nodes[i].normals, *map(float, P[i]))
+            got, got_n = s._world(i)
+            assert np.array_equal(got, want) and np.array_equal(got_n, want_n)
+            assert np.array_equal(s.node_points_world(i), want)
+        before = P.copy()
+    assert s.n_optimizations >= 3 and kept > 0 and moved > 0  # both paths of the cache were taken
+    np.testing.assert_array_equal(s.node_distances, [nd.distance for nd in s.nodes])
+    assert len(s.node_distances) == s.n_nodes > 64 and not s.node_distances.flags.writeable
+
+
 def test_information_matrices_are_symmetric_positive_definite(loop_drive) -> None:
     T, odom, R, H, ang = loop_drive
     s, _ = _run(T[:200], odom[:200], R[:200], H[:200], ang, SlamConfig())

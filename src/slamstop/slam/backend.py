@@ -115,6 +115,7 @@ class GtsamBackend:
         self._isam_index: list[int] = []
         self._loop: list[bool] = []
         self._values = gtsam.Values()          # last computed estimate (stale if _dirty)
+        self._values_array = np.zeros((0, 3))  # ... as an (n, 3) array (extracted once)
         self._dirty = False
         self._initial = gtsam.Values()         # every node's initial guess
         self.n_nodes = 0
@@ -208,7 +209,7 @@ class GtsamBackend:
         """The current estimate (computed when stale; ``BackendError`` if not finite)."""
         if self._dirty:
             values = self._isam.calculateEstimate()
-            _check_finite(values)
+            self._values_array = _finite_poses(values)
             self._values = values
             self._dirty = False
         return self._values
@@ -256,12 +257,13 @@ class GtsamBackend:
         for _ in range(iterations):
             isam.update()
         values = isam.calculateEstimate()
-        _check_finite(values)
+        array = _finite_poses(values)
         self._isam = isam
         self._isam_index = [-1] * len(self._factors)
         for fid, idx in zip(live, res.getNewFactorsIndices(), strict=True):
             self._isam_index[fid] = int(idx)
         self._values = values
+        self._values_array = array
         self._dirty = False
         self._estimate = None
 
@@ -297,6 +299,9 @@ class GtsamBackend:
             self._estimate = self._current()
         if self._estimate.size() == 0:
             return np.zeros((0, 3))
+        if self._estimate is self._values:  # its array was extracted when it was computed
+            out: np.ndarray = self._values_array.copy()
+            return out
         return gtsam.utilities.extractPose2(self._estimate)
 
     def optimize_batch(self, max_iterations: int = 50) -> np.ndarray:
@@ -312,19 +317,21 @@ class GtsamBackend:
         init = self._current()
         try:
             result = gtsam.LevenbergMarquardtOptimizer(clean, init, params).optimize()
-            _check_finite(result)
+            array = _finite_poses(result)
         except (RuntimeError, BackendError) as exc:
             # as in update(): Cholesky of a nearly indeterminate system; QR is stabler
             params.setLinearSolverType("MULTIFRONTAL_QR")
             try:
                 result = gtsam.LevenbergMarquardtOptimizer(clean, init, params).optimize()
-                _check_finite(result)
+                array = _finite_poses(result)
             except (RuntimeError, BackendError) as exc2:
                 raise BackendError(f"the final batch optimisation failed: {_one_line(exc)}; "
                                    f"with QR: {_one_line(exc2)}") from None
         self._values = result
+        self._values_array = array
         self._estimate = result
-        return gtsam.utilities.extractPose2(result)
+        out: np.ndarray = array.copy()
+        return out
 
     @property
     def error(self) -> float:
@@ -332,9 +339,14 @@ class GtsamBackend:
         return float(self._isam.getFactorsUnsafe().error(self._current()))
 
 
-def _check_finite(values: gtsam.Values) -> None:
-    if values.size() and not np.all(np.isfinite(gtsam.utilities.extractPose2(values))):
+def _finite_poses(values: gtsam.Values) -> np.ndarray:
+    """The ``(n, 3)`` poses of an estimate; ``BackendError`` if one is not finite."""
+    if values.size() == 0:
+        return np.zeros((0, 3))
+    poses: np.ndarray = gtsam.utilities.extractPose2(values)
+    if not np.all(np.isfinite(poses)):
         raise BackendError("the estimate is not finite")
+    return poses
 
 
 def _one_line(exc: BaseException) -> str:

@@ -127,7 +127,11 @@ class GraphSlam:
         self._wide_matcher = self.config.matcher(levels=_WIDE_LEVELS)
         self._gate = chi2_quantile(self.config.loop_gate_confidence, 3)
         self.poses_version = 0      # bumps whenever existing node poses change (optimisation)
-        self._world_pts: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+        # node k's scan points and normals in the world frame, and the pose (its bytes) they
+        # were transformed at: reused while the node's estimate is bit for bit the same (an
+        # optimisation moves only part of the graph)
+        self._world_pts: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
+        self._distances = np.zeros(64)  # odometry path length at each node (first n_nodes entries)
         self._distance = 0.0
         self._last_odom: np.ndarray | None = None
 
@@ -151,6 +155,14 @@ class GraphSlam:
         return self._distance
 
     @property
+    def node_distances(self) -> np.ndarray:
+        """Odometry path length (m) at which each node was made (``nodes[k].distance``; a
+        read-only view, one entry per node)."""
+        d: np.ndarray = self._distances[: len(self.nodes)]
+        d.flags.writeable = False
+        return d
+
+    @property
     def node_ranges(self) -> list[np.ndarray]:
         return [n.ranges for n in self.nodes]
 
@@ -167,13 +179,14 @@ class GraphSlam:
         return self._world(k)[0]
 
     def _world(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        cached = self._world_pts.get(k)
-        if cached is not None and cached[0] == self.poses_version:
-            return cached[1], cached[2]
         pose = self.graph.poses[k]
+        key = pose.tobytes()
+        cached = self._world_pts.get(k)
+        if cached is not None and cached[0] == key:
+            return cached[1], cached[2]
         pts, nrm = _transform_with_normals(self.nodes[k].points, self.nodes[k].normals,
                                            float(pose[0]), float(pose[1]), float(pose[2]))
-        self._world_pts[k] = (self.poses_version, pts, nrm)
+        self._world_pts[k] = (key, pts, nrm)
         return pts, nrm
 
     def _reference(self, nodes: Iterable[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -253,6 +266,9 @@ class GraphSlam:
         k = self.graph.add_node(pose)
         self.backend.add_node(pose)
         self.nodes.append(_Node(odom.copy(), pts, point_normals(pts), r.copy(), h.copy(), self._distance, float(time)))
+        if k >= len(self._distances):
+            self._distances = np.concatenate([self._distances, np.zeros(len(self._distances))])
+        self._distances[k] = self._distance
         return k
 
     def odometry_covariance(self, delta: np.ndarray) -> np.ndarray:
@@ -268,8 +284,8 @@ class GraphSlam:
 
     def _candidate_chains(self, k: int) -> list[np.ndarray]:
         cfg = self.config
-        dist = np.array([n.distance for n in self.nodes[:k]])
-        old = np.flatnonzero(dist < self.nodes[k].distance - cfg.loop_exclude_distance)
+        dist = self._distances[:k]
+        old = np.flatnonzero(dist < self._distances[k] - cfg.loop_exclude_distance)
         if len(old) < cfg.loop_chain_min:
             return []
         P = self.graph.poses
@@ -355,8 +371,8 @@ class GraphSlam:
         plus ``loop_sigma_k`` bounds on the translational sigma of k relative to it (the margin
         capped at ``loop_max_window_xy``)."""
         cfg = self.config
-        dist = np.array([n.distance for n in self.nodes[:k]])
-        old = np.flatnonzero(dist < self.nodes[k].distance - cfg.loop_exclude_distance)
+        dist = self._distances[:k]
+        old = np.flatnonzero(dist < self._distances[k] - cfg.loop_exclude_distance)
         if len(old) < cfg.loop_chain_min:
             return [], np.zeros(0, np.int64)
         P = self.graph.poses
