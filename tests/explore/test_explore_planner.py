@@ -11,7 +11,7 @@ from _fakes import ScriptedRobot
 from slamstop.explore import ExploreConfig
 from slamstop.explore.mapper import Mapper
 from slamstop.explore.maps import MapView
-from slamstop.explore.planner import Plan, Planner, cell_of, path_xy
+from slamstop.explore.planner import NodePoints, Plan, Planner, cell_of, path_xy
 from slamstop.explore.planning import extract_path
 
 RES = 0.1
@@ -131,3 +131,24 @@ def test_choice_is_the_best_scored_candidate() -> None:
     best = max(range(2), key=lambda k: (scored[k].score, -scored[k].length))
     assert choice.target == plan.targets[best] and choice.utility == scored[best].utility
     assert np.all(np.diff(np.hypot(*np.diff(choice.path_xy, axis=0).T)) < 0.05 + 1e-9)
+
+
+def test_node_points_are_the_nodes_world_points_made_when_read() -> None:
+    robot = ScriptedRobot(odometry=np.array([0.02, 0.0, 0.01]))
+    mapper = Mapper(robot, beam_step=1)
+    for _ in range(80):
+        mapper.advance(robot.odometry)
+    slam = mapper.slam
+    assert slam.n_nodes >= 3
+    pts = NodePoints(slam)
+    assert len(pts) == slam.n_nodes
+    for k in range(slam.n_nodes):
+        np.testing.assert_array_equal(pts[k], slam.node_points_world(k))
+    np.testing.assert_array_equal(pts[-1], slam.node_points_world(slam.n_nodes - 1))
+    assert [p.shape for p in pts[1:3]] == [slam.node_points_world(k).shape for k in (1, 2)]
+    with pytest.raises(IndexError, match="out of range"):
+        pts[slam.n_nodes]
+    # the planner's utility model reads the nodes' travel and points from the front end
+    model = Planner(slam, ExploreConfig(), fov=mapper.fov, max_range=mapper.max_range).utility_model(mapper.view)
+    np.testing.assert_array_equal(model.node_travel, [nd.distance for nd in slam.nodes])
+    assert len(model.node_points) == slam.n_nodes

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 
@@ -83,6 +84,66 @@ def test_dijkstra_field_matches_scipy_and_paths_follow_parents() -> None:
         if np.isfinite(g[tuple(t)]):
             p = extract_path(parent, tuple(t))
             assert tuple(p[0]) == s and tuple(p[-1]) == tuple(t)
+
+
+def _heapq_search(cost: np.ndarray, start: tuple[int, int],
+                  goal: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The search written in plain Python with :mod:`heapq` on ``(priority, cell)`` tuples: the
+    planner's costs, parents and tie-breaking (by cell index), bit for bit."""
+    ny, nx = cost.shape
+    g = np.full(ny * nx, np.inf)
+    parent = np.full(ny * nx, -1, dtype=np.int64)
+    closed = np.zeros(ny * nx, dtype=bool)
+    s = start[0] * nx + start[1]
+    t = -1 if goal is None else goal[0] * nx + goal[1]
+    g[s] = 0.0
+    heap = [(0.0, s)]
+    while heap:
+        _, u = heapq.heappop(heap)
+        if closed[u]:
+            continue
+        closed[u] = True
+        if u == t:
+            break
+        ur, uc = divmod(u, nx)
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+            vr, vc = ur + dr, uc + dc
+            if not (0 <= vr < ny and 0 <= vc < nx) or closed[vr * nx + vc] or not math.isfinite(cost[vr, vc]):
+                continue
+            if dr and dc and not (math.isfinite(cost[ur, vc]) and math.isfinite(cost[vr, uc])):
+                continue
+            v = vr * nx + vc
+            ng = g[u] + (math.sqrt(2.0) if dr and dc else 1.0) * 0.5 * (cost[ur, uc] + cost[vr, vc])
+            if ng < g[v]:
+                g[v], parent[v] = ng, u
+                h = 0.0
+                if t >= 0:
+                    ar, ac = abs(vr - goal[0]), abs(vc - goal[1])  # type: ignore[index]
+                    h = (math.sqrt(2.0) - 1.0) * min(ar, ac) + max(ar, ac)
+                heapq.heappush(heap, (ng + h, v))
+    return g.reshape(cost.shape), parent.reshape(cost.shape)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dijkstra_and_astar_equal_a_heapq_search_bit_for_bit(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    cost = _random_cost(rng, 40, 57, 0.2)
+    if seed % 2:
+        cost[np.isfinite(cost)] = 1.0  # uniform costs: ties everywhere (decided by the cell index)
+    if seed == 4:
+        cost = np.where(np.isfinite(cost), np.round(cost), np.inf)  # few distinct costs: equal sums
+    free = np.argwhere(np.isfinite(cost))
+    s, t = tuple(int(v) for v in free[len(free) // 3]), tuple(int(v) for v in free[-1])
+    g, parent = dijkstra(cost, s)
+    g_ref, parent_ref = _heapq_search(cost, s, None)
+    assert np.array_equal(g, g_ref) and np.array_equal(parent, parent_ref)
+    assert np.count_nonzero(np.isfinite(g)) > 1000
+    path, total = astar(cost, s, t)
+    ga, pa = _heapq_search(cost, s, t)
+    if math.isfinite(ga[t]):
+        assert total == ga[t] and np.array_equal(path, extract_path(pa, t))
+    else:
+        assert math.isinf(total) and path.shape == (0, 2)
 
 
 def test_uniform_open_grid_costs_are_octile_distances() -> None:

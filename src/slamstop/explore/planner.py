@@ -17,7 +17,9 @@ factorisation) and returns the best as a :class:`Choice`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import overload
 
 import numpy as np
 
@@ -28,7 +30,7 @@ from .maps import Costmap, MapView, costmap
 from .planning import densify, dijkstra, extract_path, smooth_path
 from .utility import UtilityModel, odometry_information, rank
 
-__all__ = ["Plan", "Target", "Choice", "Planner", "path_xy", "cell_of"]
+__all__ = ["Plan", "Target", "Choice", "Planner", "NodePoints", "path_xy", "cell_of"]
 
 
 def cell_of(view: MapView, xy: np.ndarray) -> tuple[int, int]:
@@ -98,6 +100,33 @@ class Choice:
     @property
     def frontier(self) -> Frontier | None:
         return self.target.frontier
+
+
+class NodePoints(Sequence[np.ndarray]):
+    """The world scan points of every node of ``slam`` at its current estimate, made when read
+    (``slam.node_points_world(k)``): a step's candidates look at the few nodes near their
+    paths, not at every node."""
+
+    def __init__(self, slam: GraphSlam) -> None:
+        self.slam = slam
+
+    def __len__(self) -> int:
+        return self.slam.n_nodes
+
+    @overload
+    def __getitem__(self, k: int) -> np.ndarray: ...
+
+    @overload
+    def __getitem__(self, k: slice) -> list[np.ndarray]: ...
+
+    def __getitem__(self, k: int | slice) -> np.ndarray | list[np.ndarray]:
+        if isinstance(k, slice):
+            return [self.slam.node_points_world(i) for i in range(len(self))[k]]
+        n = len(self)
+        i = int(k) + n if int(k) < 0 else int(k)
+        if not 0 <= i < n:
+            raise IndexError(f"node {k} out of range ({n} nodes)")
+        return self.slam.node_points_world(i)
 
 
 class Planner:
@@ -183,9 +212,7 @@ class Planner:
         """The utility of candidate paths extending the current graph on ``view``."""
         s = self.slam
         sc = s.config
-        pts = [s.node_points_world(k) for k in range(s.n_nodes)]
-        travel = np.array([nd.distance for nd in s.nodes])
-        return UtilityModel(s.graph, pts, travel, s.distance, view, node_spacing=sc.node_distance,
+        return UtilityModel(s.graph, NodePoints(s), s.node_distances, s.distance, view, node_spacing=sc.node_distance,
                             loop_exclude_distance=sc.loop_exclude_distance,
                             odometry_info=odometry_information(s, sc.node_distance), fov=self.fov,
                             max_range=self.max_range, config=self.cfg)

@@ -27,6 +27,7 @@ negative (losses grow with distance, gains are per metre).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -135,7 +136,9 @@ class UtilityModel:
 
     Args:
         graph: the current pose graph (poses = current estimate).
-        node_points: world (x, y) scan points recorded at each node (``len == n_nodes``).
+        node_points: world (x, y) scan points recorded at each node (``len == n_nodes``; a
+            sequence read only at the nodes a candidate may close a loop with, so it may make
+            them on demand).
         node_travel: odometry path length (m) at which each node was created.
         travel: path length (m) travelled so far.
         view: the current map.
@@ -171,10 +174,15 @@ class UtilityModel:
         seq = w[~lc]
         self.gamma_match = float(np.median(seq)) if len(seq) else self.gamma_odo
         self.gamma_loop = float(np.median(w[lc])) if lc.any() else self.gamma_match
-        self.u_now = float(graph_d_optimality(graph)) if graph.n_nodes > 1 else 1.0
         known = view.known.astype(np.int64)
         self._sat = np.pad(known.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
         self._tree = cKDTree(graph.poses[:, :2])
+
+    @functools.cached_property
+    def u_now(self) -> float:
+        """U of the current graph (1 below two nodes); computed when first needed (only the
+        ``per_metre`` ranking uses it)."""
+        return float(graph_d_optimality(self.graph)) if self.graph.n_nodes > 1 else 1.0
 
     # -------------------------------------------------------------------------- pieces
     def known_fraction(self, xy: np.ndarray) -> np.ndarray:
