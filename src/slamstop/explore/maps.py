@@ -221,20 +221,20 @@ def costmap(view: MapView, config: ExploreConfig | None = None) -> Costmap:
     clearance = view.free_clearance
     lethal = lethal_distance(cfg, res)
     c0 = cfg.robot_radius + cfg.inflation_margin
-    fr, fc = view.free_index
-    c = clearance[fr, fc]
+    free = view.free  # (boolean-mask indexing: the free cells in row-major order, as free_index)
+    c = clearance[free]
     with np.errstate(over="ignore"):
         extra = cfg.obstacle_cost * np.exp(-(c - c0) / cfg.obstacle_cost_decay)
     extra = np.minimum(extra, 4.0 * cfg.obstacle_cost)
     cost_free = 1.0 + extra
     if cfg.unknown_cost > 0 and view.unknown.any():
-        near = view.near_unknown(cfg.robot_radius)[fr, fc]
+        near = view.near_unknown(cfg.robot_radius)[free]
         cost_free = cost_free + cfg.unknown_cost * near
     lethal_free = c < lethal
     cost = np.full(view.shape, np.inf)
-    cost[fr, fc] = np.where(lethal_free, np.inf, cost_free)
+    cost[free] = np.where(lethal_free, np.inf, cost_free)
     preferred = np.zeros(view.shape, dtype=bool)
-    preferred[fr, fc] = ~lethal_free & (c >= c0)
+    preferred[free] = ~lethal_free & (c >= c0)
     return Costmap(cost, clearance, preferred, lethal)
 
 
@@ -314,6 +314,61 @@ def _window_d2(occ: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> np.ndarra
     return d2
 
 
+@nb.njit(cache=True)
+def _affected(occ: np.ndarray, free: np.ndarray, occ_r: np.ndarray, free_r: np.ndarray,
+              d2_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns (row-major order) of the free cells whose squared distance must be
+    computed again (:meth:`LayerCache.free_d2`): not free in the reference, without an
+    obstacle there, or no farther from the box of the cells whose occupancy changed than
+    their reference distance."""
+    ny, nx = occ.shape
+    a0, a1, b0, b1 = ny, -1, nx, -1  # the box of the changed cells (empty: a1 < 0)
+    for r in range(ny):
+        for c in range(nx):
+            if occ[r, c] != occ_r[r, c]:
+                a0 = min(a0, r)
+                a1 = max(a1, r)
+                b0 = min(b0, c)
+                b1 = max(b1, c)
+    n = 0
+    for r in range(ny):
+        for c in range(nx):
+            if free[r, c]:
+                n += 1
+    rows = np.empty(n, dtype=np.int64)
+    cols = np.empty(n, dtype=np.int64)
+    k = 0
+    for r in range(ny):
+        dy = max(max(a0 - r, r - a1), 0)
+        for c in range(nx):
+            if not free[r, c]:
+                continue
+            need = not free_r[r, c]
+            if not need and a1 >= 0:
+                old = d2_r[r, c]
+                dx = max(max(b0 - c, c - b1), 0)
+                need = old < 0 or dy * dy + dx * dx <= old
+            if need:
+                rows[k] = r
+                cols[k] = c
+                k += 1
+    return rows[:k], cols[:k]
+
+
+@nb.njit(cache=True)
+def _clearance_of(free: np.ndarray, d2: np.ndarray, resolution: float) -> np.ndarray:
+    """``sqrt(d2) · resolution`` at free cells (``inf`` where ``d2 < 0``: no obstacle), ``nan``
+    elsewhere."""
+    ny, nx = free.shape
+    out = np.full((ny, nx), np.nan)
+    for r in range(ny):
+        for c in range(nx):
+            if free[r, c]:
+                d = d2[r, c]
+                out[r, c] = np.inf if d < 0 else math.sqrt(float(d)) * resolution
+    return out
+
+
 class LayerCache:
     """Derives a view's free-cell clearance from the last one computed, for a sequence of
     views of one growing grid (the mapper's).
@@ -364,28 +419,17 @@ class LayerCache:
 
     def free_d2(self, view: MapView) -> np.ndarray:
         """Squared distance (cells²) of every free cell to the nearest occupied cell (``-1``
-        without obstacles; other cells: unspecified), and make ``view`` the reference."""
+        without obstacles; other cells: unspecified), and make ``view`` the reference (the
+        array returned is the reference's: the next call updates it in place)."""
         occ, free = view.occupied, view.free
         ny, nx = view.shape
-        fr, fc = view.free_index
         ref = self._embed(view)
         if ref is None:
             d2 = _window_d2(occ, 0, ny, 0, nx)
             self.n_full += 1
         else:
-            occ_r, free_r, d2_r = ref
-            d2 = d2_r.copy()
-            changed = occ != occ_r
-            need = ~free_r[fr, fc]
-            if changed.any():
-                rows = np.flatnonzero(changed.any(axis=1))
-                cols = np.flatnonzero(changed.any(axis=0))
-                a0, a1, b0, b1 = rows[0], rows[-1], cols[0], cols[-1]
-                dy = np.maximum(np.maximum(a0 - fr, fr - a1), 0).astype(np.int64)
-                dx = np.maximum(np.maximum(b0 - fc, fc - b1), 0).astype(np.int64)
-                old = d2_r[fr, fc]
-                need |= (old < 0) | (dy * dy + dx * dx <= old)
-            ar, ac = fr[need], fc[need]
+            occ_r, free_r, d2 = ref  # (d2 is the reference's own array or a copy: updated in place)
+            ar, ac = _affected(occ, free, occ_r, free_r, d2)
             if len(ar):
                 self._fill(occ, d2, ar, ac)
         self._ref = (view.resolution, view.origin[0], view.origin[1], occ, free, d2)
@@ -425,10 +469,5 @@ class LayerCache:
 
     def free_clearance(self, view: MapView) -> np.ndarray:
         """:attr:`MapView.free_clearance` of ``view`` (bit for bit), derived from the reference."""
-        d2 = self.free_d2(view)
-        out = np.full(view.shape, np.nan)
-        fr, fc = view.free_index
-        if len(fr):
-            d = d2[fr, fc]
-            out[fr, fc] = np.where(d < 0, np.inf, np.sqrt(np.maximum(d, 0).astype(np.float64)) * view.resolution)
+        out: np.ndarray = _clearance_of(view.free, self.free_d2(view), view.resolution)
         return out
