@@ -99,3 +99,50 @@ def test_errors(tmp_path: Path) -> None:
         OccupancyGrid().save(tmp_path / "m.yaml")
     with pytest.raises(SlamstopError, match="3 ranges but there are 2 beam angles"):
         OccupancyGrid().integrate((0, 0, 0), np.ones(3), np.zeros(2))
+
+
+def _trace_reference(lo: np.ndarray, ox: float, oy: float, res: float, sx, sy, ex, ey, hit,
+                     l_free: float, l_occ: float, l_min: float, l_max: float) -> None:
+    """The ray update in plain Python: Bresenham from the sensor cell, cells outside the grid
+    skipped, sums in double precision stored as float32 (what the kernel does)."""
+    ny, nx = lo.shape
+    for k in range(len(sx)):
+        x, y = math.floor((sx[k] - ox) / res), math.floor((sy[k] - oy) / res)
+        x1, y1 = math.floor((ex[k] - ox) / res), math.floor((ey[k] - oy) / res)
+        dx, dy = abs(x1 - x), -abs(y1 - y)
+        stx, sty = (1 if x < x1 else -1), (1 if y < y1 else -1)
+        err = dx + dy
+        while (x, y) != (x1, y1):
+            if 0 <= x < nx and 0 <= y < ny:
+                lo[y, x] = max(float(lo[y, x]) + l_free, l_min)
+            e2 = 2 * err
+            if e2 >= dy:
+                err, x = err + dy, x + stx
+            if e2 <= dx:
+                err, y = err + dx, y + sty
+        if 0 <= x1 < nx and 0 <= y1 < ny:
+            v = float(lo[y1, x1]) + (l_occ if hit[k] else l_free)
+            lo[y1, x1] = min(v, l_max) if hit[k] else max(v, l_min)
+
+
+def test_ray_kernel_equals_a_plain_bresenham_bit_for_bit() -> None:
+    """Rays with both ends inside the grid (the kernel's fast path, by flat index) and rays
+    leaving it (cell by cell, bounds checked), many through the same cells (clamping)."""
+    from slamstop.slam.grid import _integrate
+
+    rng = np.random.default_rng(5)
+    n = 3000
+    sx, sy = rng.uniform(-0.2, 3.2, n), rng.uniform(-0.2, 2.2, n)
+    th, r = rng.uniform(-math.pi, math.pi, n), rng.uniform(0.0, 1.5, n)
+    ex, ey = sx + r * np.cos(th), sy + r * np.sin(th)
+    hit = rng.random(n) < 0.6
+    ex[-200:], ey[-200:], hit[-200:] = 1.525, 1.025, True  # the last rays hit one cell: the upper clamp
+    got = np.zeros((40, 60), dtype=np.float32)
+    want = got.copy()
+    args = (0.0, 0.0, 0.05, sx, sy, ex, ey, hit, -0.4, 0.9, -4.0, 4.0)
+    _integrate(got, *args)
+    _trace_reference(want, *args)
+    inside = (sx >= 0) & (sx < 3.0) & (sy >= 0) & (sy < 2.0) & (ex >= 0) & (ex < 3.0) & (ey >= 0) & (ey < 2.0)
+    assert 0.1 < inside.mean() < 0.9
+    assert got.tobytes() == want.tobytes()
+    assert np.any(got == -4.0) and np.any(got == 4.0)  # both clamps reached

@@ -39,6 +39,7 @@ def _integrate(
     hit: np.ndarray, l_free: float, l_occ: float, l_min: float, l_max: float,
 ) -> None:
     ny, nx = lo.shape
+    flat = lo.reshape(-1)
     for k in range(sx.shape[0]):
         x0 = int(math.floor((sx[k] - ox) / res))
         y0 = int(math.floor((sy[k] - oy) / res))
@@ -50,19 +51,37 @@ def _integrate(
         sty = 1 if y0 < y1 else -1
         err = dx + dy
         x, y = x0, y0
-        while True:
-            if x == x1 and y == y1:
-                break
-            if 0 <= x < nx and 0 <= y < ny:
-                v = lo[y, x] + l_free
-                lo[y, x] = l_min if v < l_min else v
-            e2 = 2 * err
-            if e2 >= dy:
-                err += dy
-                x += stx
-            if e2 <= dx:
-                err += dx
-                y += sty
+        if 0 <= x0 < nx and 0 <= y0 < ny and 0 <= x1 < nx and 0 <= y1 < ny:
+            # both ends inside: so is every cell of the line (in their bounding box); the
+            # same cells in the same order as below, by their flat index
+            i = y0 * nx + x0
+            step_y = sty * nx
+            while x != x1 or y != y1:
+                v = flat[i] + l_free
+                flat[i] = l_min if v < l_min else v
+                e2 = 2 * err
+                if e2 >= dy:
+                    err += dy
+                    x += stx
+                    i += stx
+                if e2 <= dx:
+                    err += dx
+                    y += sty
+                    i += step_y
+        else:
+            while True:
+                if x == x1 and y == y1:
+                    break
+                if 0 <= x < nx and 0 <= y < ny:
+                    v = lo[y, x] + l_free
+                    lo[y, x] = l_min if v < l_min else v
+                e2 = 2 * err
+                if e2 >= dy:
+                    err += dy
+                    x += stx
+                if e2 <= dx:
+                    err += dx
+                    y += sty
         if 0 <= x1 < nx and 0 <= y1 < ny:
             if hit[k]:
                 v = lo[y1, x1] + l_occ
