@@ -59,6 +59,20 @@ def test_frontier_cells_match_definition() -> None:
     assert not got[drawn.index(1), 1]   # an interior cell of the left room
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_frontier_cells_of_random_maps_match_definition(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    shape = (int(rng.integers(1, 40)), int(rng.integers(1, 40)))
+    u = rng.random(shape)
+    free, occ = u < 0.5, u > 0.8
+    if seed == 3:
+        occ |= rng.random(shape) < 0.1  # cells both free and occupied: not unknown
+    view = MapView(free, occ, free | occ, 0.05, (0.0, 0.0))
+    got = frontier_cells(view)
+    assert got.dtype == bool and got.shape == shape
+    assert np.array_equal(got, _brute_frontier(view))
+
+
 def test_clusters_are_8_connected_components_with_min_size() -> None:
     rows = [
         "????????????",
