@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import numbers
 import types
@@ -284,6 +285,12 @@ def _check_tuple(value: Any, args: tuple[Any, ...], path: str) -> tuple[Any, ...
 def field_docs(cls: type) -> dict[str, str]:
     """The ``#:`` comment block written above each field in the class's source (a field that
     shares the block of the one before it gets none). Empty if the source is unavailable."""
+    return dict(_field_docs(cls))  # a copy: the cached one is shared
+
+
+@functools.cache
+def _field_docs(cls: type) -> dict[str, str]:
+    # cached per class: reading and parsing the source was most of `dump_config`'s time
     import inspect
 
     try:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import assume, example, given, settings
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from slamstop.config import RunConfig, dump_config, parse_config
@@ -343,15 +343,16 @@ def test_tum_round_trip(scratch: Path, rows: list[tuple[float, float, float, flo
     assert np.allclose(np.angle(np.exp(1j * (poses[:, 2] - a[:, 3]))), 0, atol=1e-6)
 
 
-@given(
-    grid=st.lists(st.lists(st.sampled_from([-1, 0, 100]), min_size=1, max_size=6), min_size=1, max_size=6),
-    resolution=st.floats(1e-3, 10),
-    ox=finite,
-    oy=finite,
+cells = st.sampled_from([-1, 0, 100])
+rectangular = st.integers(1, 6).flatmap(
+    lambda w: st.lists(st.lists(cells, min_size=w, max_size=w), min_size=1, max_size=6)
 )
+
+
+@given(grid=rectangular, resolution=st.floats(1e-3, 10), ox=finite, oy=finite)
 def test_map_round_trip(scratch: Path, grid: list[list[int]], resolution: float, ox: float, oy: float) -> None:
-    assume(len({len(r) for r in grid}) == 1)
     g = np.array(grid)
+    assert g.ndim == 2
     write_map_yaml(scratch / "rt.yaml", g, resolution, (ox, oy))
     back = read_map_yaml(scratch / "rt.yaml")
     assert np.array_equal(back.grid, g) and back.resolution == resolution and back.origin == (ox, oy, 0.0)
@@ -381,9 +382,9 @@ def test_criterion_spec_round_trip(spec: str, threshold: float, window: int, nes
     assert parse_criterion(format_criterion(criterion)) == criterion
 
 
-@settings(max_examples=max(10, (settings.default.max_examples or 60) // 6))  # ~150 ms an example
+# ~35 ms an example, nearly all of it PyYAML (pure Python) writing and reading the whole file
 @given(seed=st.integers(0, 2**31), max_time=st.floats(1, 1e6), threshold=st.floats(0.01, 1.0))
 def test_config_round_trip(seed: int, max_time: float, threshold: float) -> None:
     cfg = RunConfig().with_values({"sim.seed": seed, "sim.max_time": max_time, "slam.loop_min_score": threshold})
-    assert parse_config(dump_config(cfg)) == cfg
-    assert math.isfinite(parse_config(dump_config(cfg)).sim.max_time)
+    back = parse_config(dump_config(cfg))  # one dump and one load of the whole file
+    assert back == cfg and math.isfinite(back.sim.max_time)
