@@ -643,13 +643,22 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run() -> None:
     """The ``slamstop`` program: :func:`main` on ``sys.argv``, then exit with its code.
 
-    Once :func:`main` has returned, every output is written: a Ctrl-C during the interpreter's
-    shutdown has nothing left to stop, so it is ignored (else Python prints an "Exception
-    ignored ... KeyboardInterrupt" traceback for a run that is complete).
+    SIGTERM is a Ctrl-C (:func:`_terminated`). Once :func:`main` has returned, every output is
+    written: a Ctrl-C or SIGTERM during the interpreter's shutdown has nothing left to stop, so
+    it is ignored (else Python prints an "Exception ignored ... KeyboardInterrupt" traceback
+    for a run that is complete).
     """
+    signal.signal(signal.SIGTERM, _terminated)
     code = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     sys.exit(code)
+
+
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, a scheduler's stop) ends the command as a Ctrl-C does: the run folder
+    is marked partial, worker processes are stopped, exit code 130."""
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

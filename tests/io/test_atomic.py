@@ -137,3 +137,25 @@ def test_out_filled_meanwhile_is_not_replaced(tmp_path):
         out.mkdir()
         (out / "theirs").write_text("y")  # another run got there first
     assert _names(out) == ["theirs"] and _names(stage) == ["mine"]  # neither is lost
+
+
+def test_stale_temp_files_of_a_killed_sweep_are_removed_on_resume(tmp_path):
+    from slamstop.io.atomic import resumable_dir
+
+    out = tmp_path / "bench"
+    with resumable_dir(out):
+        pass
+    with atomic_path(out / "results.csv") as tmp:  # a temporary file is named with its writer's PID
+        assert tmp.name.startswith(f".results.csv.{os.getpid()}-") and tmp.name.endswith(".tmp.csv")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True)
+    pid = int(dead.stdout)  # a process that is gone
+    (out / "figures").mkdir()
+    stale = [out / f".results.csv.{pid}-a1b2.tmp.csv", out / "figures" / f".room_seed0_gamma.png.{pid}-x_y.tmp.png"]
+    live = out / "figures" / f".room_seed1_gamma.png.{os.getpid()}-zz.tmp.png"  # a live writer's: kept
+    unrelated = out / f".notes.{pid}.txt"
+    for p in [*stale, live, unrelated]:
+        p.write_bytes(b"\x89PNG")
+    with resumable_dir(out) as (_, resumed):
+        assert resumed
+    assert not any(p.exists() for p in stale) and live.exists() and unrelated.exists()

@@ -21,9 +21,14 @@ Ray is imported only inside :class:`RayExecutor` (``pip install 'slamstop[ray]'`
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import tempfile
+import threading
+import time
 from collections.abc import Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from importlib import metadata
 from itertools import islice
 from pathlib import Path, PurePosixPath
@@ -68,9 +73,14 @@ def make_executor(bench: BenchConfig) -> Executor:
 class LocalExecutor:
     """:func:`run_one` in this process (``jobs == 1``) or in a pool of ``jobs`` processes.
 
-    On Ctrl-C (which reaches the pool's processes too: each marks its run folder partial, or
-    leaves none before its first step record) or a failed run, the runs not yet started are
-    dropped."""
+    On Ctrl-C or SIGTERM (the CLI turns it into a KeyboardInterrupt), the runs not yet started
+    are dropped and the running ones are interrupted (each marks its run folder partial, or
+    leaves none before its first step record), whether the signal reached the whole process
+    group (a terminal's Ctrl-C) or this process only (``kill -INT``); on a failed run, the
+    runs not started are dropped and the running ones finish. A
+    worker process ends with the process that started it, even one killed with SIGKILL
+    (:func:`_worker_init`): what it was writing stays in a hidden sibling, removed by the
+    next run on that folder."""
 
     def __init__(self, jobs: int = 1) -> None:
         self.jobs = jobs
@@ -89,16 +99,76 @@ class LocalExecutor:
         # at most ``jobs`` runs handed to the pool at a time (a pool queues more than it runs, and
         # what it has queued it runs even after a Ctrl-C)
         queue = iter(tasks)
-        pool = ProcessPoolExecutor(max_workers=max(1, min(self.jobs, len(tasks))))  # no idle ones
+        pool = ProcessPoolExecutor(max_workers=max(1, min(self.jobs, len(tasks))),  # no idle ones
+                                   initializer=_worker_init, initargs=(os.getpid(),))
+
+        def submit(n: int) -> set[Future[RunSummary]]:
+            with _signals_held():  # a worker forked now starts with SIGINT and SIGTERM held back
+                return {pool.submit(_run_in_worker, spec, folder) for spec, folder in islice(queue, n)}
+
+        running: set[Future[RunSummary]] = set()
         try:
-            running = {pool.submit(run_one, spec, folder) for spec, folder in islice(queue, self.jobs)}
+            running = submit(self.jobs)
             while running:
                 done, running = wait(running, return_when=FIRST_COMPLETED)
                 for fut in done:
                     yield fut.result()
-                    running |= {pool.submit(run_one, spec, folder) for spec, folder in islice(queue, 1)}
+                    running |= submit(1)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM, perhaps to this process only: interrupt the runs
+            for pid in list(getattr(pool, "_processes", None) or {}):  # {pid: process} of the pool
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGINT)  # a run in progress marks its folder partial
+            raise
         finally:  # Ctrl-C or a failed run: the runs not started are dropped, the running ones end
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+_RUN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back in this thread (delivered when the block ends)."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, set(_RUN_SIGNALS))
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _worker_init(parent: int) -> None:
+    """Set up a pool process: SIGINT and SIGTERM are ignored between runs (a second Ctrl-C
+    must not kill it while it reports an interrupted run, nor print a traceback), and the
+    process ends (SIGKILL, as its parent did) as soon as its parent is gone: a worker never
+    outlives the sweep."""
+    for sig in _RUN_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, set(_RUN_SIGNALS))
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.1)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watch, name="slamstop-parent-watch", daemon=True).start()
+    if os.getppid() != parent:  # the parent died before the watch began
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _run_in_worker(spec: RunSpec, folder: Path) -> RunSummary:
+    """:func:`run_one` in a pool process: SIGINT and SIGTERM interrupt the run (its folder is
+    marked partial) only while it goes."""
+    for sig in _RUN_SIGNALS:
+        signal.signal(sig, _interrupt)
+    try:
+        return run_one(spec, folder)
+    finally:
+        for sig in _RUN_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
 
 
 # --------------------------------------------------------------------------- Ray

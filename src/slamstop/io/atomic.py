@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -28,7 +29,7 @@ from typing import Any
 from ..errors import SlamstopError
 
 __all__ = ["atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
-           "has_steps", "resumable_dir", "set_aside"]
+           "has_steps", "resumable_dir", "set_aside", "remove_stale_temp_files"]
 
 
 def _umask() -> int:
@@ -52,7 +53,8 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     if target.is_dir():
         raise SlamstopError(f"cannot write {target}: it is a directory")
     try:
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp" + target.suffix, dir=target.parent)
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}-", suffix=".tmp" + target.suffix,
+                                    dir=target.parent)
     except OSError as exc:
         raise SlamstopError(f"cannot write {target}: {exc.strerror or exc}") from None
     os.close(fd)
@@ -137,6 +139,21 @@ def _remove_stale_siblings(out: Path) -> None:
             shutil.rmtree(entry, ignore_errors=True)
 
 
+#: an :func:`atomic_path` temporary file: ``.NAME.PID-XXXX.tmp.EXT``
+_TEMP_FILE = re.compile(r"\.(?P<name>.+)\.(?P<pid>[0-9]+)-[A-Za-z0-9_]+\.tmp(?:\.[^.]*)?$")
+
+
+def remove_stale_temp_files(folder: Path) -> None:
+    """Remove the :func:`atomic_path` temporary files under ``folder`` whose process is gone
+    (a SIGKILL while the file was written; the file it was for is absent or an older one)."""
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            m = _TEMP_FILE.match(name)
+            if m and not _alive(int(m["pid"])):
+                with contextlib.suppress(OSError):
+                    os.unlink(os.path.join(root, name))
+
+
 def has_steps(folder: Path) -> bool:
     """Whether ``folder/steps.jsonl`` holds at least one record (a run worth keeping as partial)."""
     try:
@@ -170,9 +187,10 @@ def mark_run_json(folder: str | os.PathLike[str], complete: bool, reason: str | 
 
 @contextmanager
 def _no_sigint() -> Iterator[None]:
-    """Hold SIGINT back (it is delivered, as KeyboardInterrupt, when the block ends)."""
+    """Hold SIGINT (and SIGTERM, which the CLI turns into a KeyboardInterrupt) back: they are
+    delivered when the block ends."""
     try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     except (AttributeError, OSError, ValueError):  # no pthread_sigmask (not POSIX)
         yield
         return
@@ -297,7 +315,9 @@ def resumable_dir(path: str | os.PathLike[str], *, marker: str = "bench.json") -
       :func:`staged_dir`).
     * On an error or Ctrl-C, ``marker`` gets ``"complete": false`` and the reason (SIGINT
       held back meanwhile); the exception propagates. SIGKILL leaves ``marker`` at
-      ``"running"``; either way the next run on ``path`` takes the folder up.
+      ``"running"`` (and perhaps an :func:`atomic_path` temporary file, which the next run
+      on ``path`` removes when its process is gone); either way the next run on ``path``
+      takes the folder up.
 
     Raises:
         SlamstopError: a bad ``path`` (as :func:`staged_dir`), or a non-empty folder without
@@ -314,6 +334,8 @@ def resumable_dir(path: str | os.PathLike[str], *, marker: str = "bench.json") -
         raise SlamstopError(f"{shown} exists, is not empty and is not a sweep folder (no {marker}); "
                             "use --overwrite to replace it")
     output_dir(out)
+    if resumed:
+        remove_stale_temp_files(out)  # what a killed sweep was writing (results.csv, figures...)
     mark_run_json(out, False, "running", name=marker)
     try:
         yield out, resumed
