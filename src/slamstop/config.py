@@ -36,9 +36,7 @@ from .settings import (
     NonNegative,
     NonNegativeInt,
     Positive,
-    PositiveInt,
     Range,
-    Seconds,
     Section,
     field_docs,
     unknown_key_message,
@@ -48,7 +46,7 @@ from .slam.config import SlamConfig
 __all__ = [
     "RunConfig", "SimConfig", "StoppingConfig", "BenchConfig", "ExploreConfig", "SlamConfig",
     "PRESETS", "PAPER_CRITERIA", "STUDY_CRITERIA", "get_preset", "paper_worlds", "load_config", "dump_config",
-    "parse_config", "apply_overrides", "resolve_config", "yaml_load",
+    "parse_config", "apply_overrides", "resolve_config", "yaml_load", "MAX_SIM_TIME", "MAX_SEEDS", "MAX_JOBS",
 ]
 
 
@@ -74,6 +72,9 @@ def _not_empty_list(items: tuple[Any, ...]) -> str | None:
 CriterionSpec = Annotated[str, Check(_spec_problem)]
 #: The most processes a sweep may start (``bench.jobs``).
 MAX_JOBS = 1024
+#: The longest simulated run (``sim.max_time``, s) and the most seeds per world of a sweep (``bench.seeds``)
+MAX_SIM_TIME = 1e7
+MAX_SEEDS = 100_000
 WorldSpec = Annotated[str, Check(_not_empty)]
 
 
@@ -95,8 +96,9 @@ class SimConfig(Section):
     #: of the simulation (odometry and range noise): the same seed gives the same run bit for
     #: bit (``bench``: seeds 0..N-1)
     seed: NonNegativeInt = 0
-    #: simulated seconds to explore (a run may also end earlier by ``stopping``)
-    max_time: Seconds = 1200.0
+    #: simulated seconds to explore (a run may also end earlier by ``stopping``); at most
+    #: 10^7 s (116 days: beyond any run that could finish)
+    max_time: Annotated[float, Range(gt=0, le=MAX_SIM_TIME)] = 1200.0
     #: for a map_server map: close wall gaps up to this width (m)
     close_gaps: NonNegative = 0.5
     #: control period (s) and time between laser scans (s)
@@ -152,8 +154,8 @@ class BenchConfig(Section):
 
     #: world presets or map_server ``.yaml`` files
     worlds: Annotated[tuple[WorldSpec, ...], Check(_not_empty_list)] = ("bookstore", "house")
-    #: seeds per world (seeds 0..seeds-1)
-    seeds: PositiveInt = 5
+    #: seeds per world (seeds 0..seeds-1), at most 10^5
+    seeds: Annotated[int, Range(ge=1, le=MAX_SEEDS)] = 5
     #: parallel processes (``executor: ray`` without ``address``: the CPUs of the local Ray);
     #: at most 1024 (each is a process with its own interpreter and world: ~0.3-0.5 GB)
     jobs: Annotated[int, Range(ge=1, le=MAX_JOBS)] = 2

@@ -313,6 +313,23 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         r"--max-time must be a positive number of seconds, got inf",
     ),
     "explore --out ''": (lambda t: ["explore", "--max-time", "1", "--out", ""], r"the output folder must not be empty"),
+    # found by the second probe (docs/reliability.md): each a traceback, a hang or a run that never ends
+    "explore --max-time 1e20": (
+        lambda t: ["explore", "--max-time", "1e20", "--out", OUT],
+        r"sim\.max_time must be a number in \(0, 10000000\], got 1e\+20",
+    ),
+    "bench --jobs 10^30": (
+        lambda t: ["bench", "--preset", "smoke", "--jobs", "9" * 30, "--out", OUT],
+        r"bench\.jobs must be an integer in \[1, 1024\], got 9{30}",
+    ),
+    "bench --seeds 10^30": (
+        lambda t: ["bench", "--preset", "smoke", "--seeds", "9" * 30, "--out", OUT],
+        r"bench\.seeds must be an integer in \[1, 100000\], got 9{30}",
+    ),
+    "study --seeds 10^6": (
+        lambda t: ["study", "--preset", "smoke", "--seeds", "1000000", "--out", OUT],
+        r"bench\.seeds must be an integer in \[1, 100000\], got 1000000",
+    ),
 }
 
 

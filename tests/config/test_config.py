@@ -61,7 +61,7 @@ def test_overrides_apply_in_order_and_are_checked() -> None:
     ("slam.loop_min_score=1.5", r"slam.loop_min_score must be a number in \[0, 1\], got 1.5"),
     ("slam.robust_kernel=tukey", "slam.robust_kernel must be one of 'cauchy', 'huber', got 'tukey' \\(or null\\)"),
     ("stopping.criteria=[gamma:window=0]", r"stopping.criteria\[0\] is not a valid criterion .*window"),
-    ("sim.max_time=.inf", "sim.max_time must be a finite number > 0, got inf"),
+    ("sim.max_time=.inf", r"sim.max_time must be a number in \(0, 10000000\], got inf"),
     ("explore.robot_radius=0.3", r"explore.robot_radius \(0.3\) must equal sim.robot_radius \(0.2\)"),
     ("bench.worlds=[]", "bench.worlds must list at least one entry"),
     ("sim.world=' '", "sim.world must not be empty"),
