@@ -627,11 +627,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warnings(command: str) -> Callable[..., None]:
+    """``warnings.showwarning`` for the CLI: ``slamstop CMD: warning: TEXT`` (its first line),
+    without Python's source line and file position."""
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: object = None, line: str | None = None) -> None:
+        text = str(message).strip().splitlines()
+        print(f"slamstop {command}: warning: {text[0] if text else category.__name__}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warnings(args.command)
+            return int(args.func(args) or 0)
     except SlamstopError as exc:
         print(f"slamstop {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -101,13 +101,14 @@ class SimConfig(Section):
     max_time: Annotated[float, Range(gt=0, le=MAX_SIM_TIME)] = 1200.0
     #: for a map_server map: close wall gaps up to this width (m)
     close_gaps: NonNegative = 0.5
-    #: control period (s) and time between laser scans (s)
-    dt: Positive = 0.05
+    #: control period (s; at least 10^-4 s) and time between laser scans (s)
+    dt: Annotated[float, Range(ge=1e-4)] = 0.05
     scan_period: Positive = 0.2
-    #: laser: field of view (deg), beams, range (m), range noise standard deviation (m)
+    #: laser: field of view (deg), beams (at most 10^5), range (m, at most 1000), range noise
+    #: standard deviation (m)
     laser_fov_deg: Annotated[float, Range(gt=0, le=360)] = 180.0
-    laser_beams: Annotated[int, Range(ge=2)] = 1500
-    laser_max_range: Positive = 5.0
+    laser_beams: Annotated[int, Range(ge=2, le=100_000)] = 1500
+    laser_max_range: Annotated[float, Range(gt=0, le=1000)] = 5.0
     laser_noise_std: NonNegative = 0.01
     #: robot: body radius (m, must equal ``explore.robot_radius``), speed limits (m/s, rad/s)
     robot_radius: Positive = 0.2

@@ -326,6 +326,28 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         lambda t: ["bench", "--preset", "smoke", "--seeds", "9" * 30, "--out", OUT],
         r"bench\.seeds must be an integer in \[1, 100000\], got 9{30}",
     ),
+    "explore --set sim.dt=1e-300": (
+        lambda t: ["explore", "--max-time", "1", "--set", "sim.dt=1e-300", "--out", OUT],
+        r"sim\.dt must be a finite number >= 0\.0001, got 1e-300",
+    ),
+    "explore --set sim.laser_beams=10^8": (
+        lambda t: ["explore", "--max-time", "1", "--set", "sim.laser_beams=100000000", "--out", OUT],
+        r"sim\.laser_beams must be an integer in \[2, 100000\], got 100000000",
+    ),
+    "explore --set sim.laser_max_range=1e300": (
+        lambda t: ["explore", "--max-time", "1", "--set", "sim.laser_max_range=1e300", "--out", OUT],
+        r"sim\.laser_max_range must be a number in \(0, 1000\], got 1e\+300",
+    ),
+    "tum position 1e308": (
+        lambda t: ["evaluate", "relations", _write(t, "a.tum", "0 0 0 0 0 0 0 1\n1 -1e308 0 0 0 0 0 1\n"),
+                   _write(t, "r.txt", "0 1 1 0 0 0 0 0\n")],
+        r"a\.tum:2: x y z beyond the limit \|v\| <= 1e\+09 m",
+    ),
+    "relations position 1e308": (
+        lambda t: ["evaluate", "relations", _write(t, "a.tum", "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n"),
+                   _write(t, "r.txt", "# t1 t2 x y z roll pitch yaw\n0 1 1e308 0 0 0 0 0\n")],
+        r"r\.txt:2: x y z beyond the limit",
+    ),
     "study --seeds 10^6": (
         lambda t: ["study", "--preset", "smoke", "--seeds", "1000000", "--out", OUT],
         r"bench\.seeds must be an integer in \[1, 100000\], got 1000000",
@@ -369,3 +391,15 @@ def test_bad_input_is_one_line_exit_2_nothing_written(
     assert re.search(pattern, lines[0]), lines[0]
     assert captured.out == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no output folder or picture
+
+
+def test_a_warning_is_one_line_too(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A library warning (a CARMEN line skipped) is one line, ``slamstop CMD: warning: ...``,
+    not Python's two (file:line: Category: text, then the source line)."""
+    log = _write(tmp_path, "a.clf", "FLASER \xff\n" + "".join(_flaser(0.1 * k, 0.1 * k) for k in range(5)))
+    main(["slam", log, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.splitlines()
+    warnings = [line for line in err if "warning" in line.lower()]
+    assert warnings and all(line.startswith("slamstop slam: warning: ") for line in warnings), err
+    assert re.search(r"a\.clf: skipped 1 malformed line\(s\); first at line 1", warnings[0]), warnings
+    assert not any("RuntimeWarning" in line or "read_carmen(" in line for line in err), err

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError, SlamstopError
-from .table import read_numeric_rows
+from .table import check_magnitude, read_numeric_rows
 
 __all__ = ["Relations", "RelationError", "read_relations", "relation_error", "evaluate_relations"]
 
@@ -53,7 +53,8 @@ class RelationError:
 
 def read_relations(path: str | Path) -> Relations:
     """Read a relations file (``t1 t2 x y z roll pitch yaw`` per line; ``#`` comments)."""
-    a, _ = read_numeric_rows(path, 8, "t1 t2 x y z roll pitch yaw")
+    a, lines = read_numeric_rows(path, 8, "t1 t2 x y z roll pitch yaw")
+    check_magnitude(a, lines, [2, 3, 4], "x y z", path)
     if not len(a):
         raise FormatError("no relations in the file", path)
     return Relations(a[:, 0].copy(), a[:, 1].copy(), a[:, [2, 3, 7]].copy())

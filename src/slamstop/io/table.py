@@ -11,7 +11,11 @@ import numpy as np
 from ..errors import FormatError
 from .files import open_regular, shorten
 
-__all__ = ["read_numeric_rows"]
+__all__ = ["read_numeric_rows", "check_magnitude", "MAX_POSITION_M"]
+
+#: the largest position (m) a TUM trajectory or a relation may hold: UTM-sized coordinates
+#: (~10^7 m) pass; beyond, differences of positions lose every digit or overflow
+MAX_POSITION_M = 1e9
 
 
 def read_numeric_rows(path: str | Path, columns: int, layout: str) -> tuple[np.ndarray, np.ndarray]:
@@ -40,3 +44,11 @@ def read_numeric_rows(path: str | Path, columns: int, layout: str) -> tuple[np.n
             rows.append(v)
             lines.append(lineno)
     return np.array(rows, dtype=float).reshape(-1, columns), np.array(lines, dtype=np.int64)
+
+
+def check_magnitude(a: np.ndarray, lines: np.ndarray, columns: list[int], names: str, path: str | Path) -> None:
+    """Refuse (FormatError with the line) a row whose ``columns`` exceed :data:`MAX_POSITION_M` in magnitude."""
+    big = np.any(np.abs(a[:, columns]) > MAX_POSITION_M, axis=1) if len(a) else np.zeros(0, bool)
+    if np.any(big):
+        k = int(np.argmax(big))
+        raise FormatError(f"{names} beyond the limit |v| <= {MAX_POSITION_M:g} m", path, int(lines[k]))

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import FormatError
 from .atomic import atomic_path
-from .table import read_numeric_rows
+from .table import check_magnitude, read_numeric_rows
 
 __all__ = ["write_tum", "read_tum", "yaw_to_quaternion", "quaternion_to_yaw"]
 
@@ -57,9 +57,11 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a TUM file; returns (n,) timestamps and (n, 3) poses (x, y, yaw).
 
     Raises:
-        FormatError: missing file, a line that is not eight numbers, or a zero quaternion.
+        FormatError: missing file, a line that is not eight numbers, a position beyond
+            :data:`~slamstop.io.table.MAX_POSITION_M`, or a zero quaternion.
     """
     a, lines = read_numeric_rows(path, 8, "t x y z qx qy qz qw")
+    check_magnitude(a, lines, [1, 2, 3], "x y z", path)
     zero = np.linalg.norm(a[:, 4:8], axis=1) < 1e-9
     if np.any(zero):
         raise FormatError("zero quaternion", path, int(lines[np.argmax(zero)]))
