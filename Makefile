@@ -40,6 +40,7 @@ lint: $(STAMP)   # ruff (rules in pyproject.toml), then mypy --strict over src/s
 fuzz: $(STAMP)   # long property-based campaign over every reader (docs/reliability.md); N examples per test
 	SLAMSTOP_HYPOTHESIS=fuzz SLAMSTOP_FUZZ_EXAMPLES=$${N:-100000} $(PY) -m pytest -q tests/io/test_fuzz.py \
 		-p no:cacheprovider --hypothesis-show-statistics
+	SLAMSTOP_SWEEP_KILLS=$${KILLS:-3} $(PY) -m pytest -q tests/cli/test_cli_sweep_kill.py -p no:cacheprovider  # sweeps killed at 3+3N moments
 
 bench: $(STAMP)   # every benchmark, each rewriting its section of docs/benchmarks.md (~27 min)
 	$(PY) benchmarks/bench_graph.py --write docs/benchmarks.md
