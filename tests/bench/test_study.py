@@ -144,4 +144,4 @@ def test_study_cli_and_preset(tmp_path, capsys) -> None:
     assert "| room | `temporal:limit_s=10` | 1 |" in capsys.readouterr().out
     assert (out / "stops.csv").read_text().count("\n") == 2
     assert main(["study", "--seeds", "0", "--out", str(tmp_path / "bad")]) == 2
-    assert "bench.seeds must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert "bench.seeds must be an integer in [1, 100000], got 0" in capsys.readouterr().err

@@ -65,7 +65,7 @@ def test_trigger_snapshots_saved(small_bench):
 
 
 def test_bad_bench_configs():
-    with pytest.raises(ConfigError, match=r"bench.seeds must be an integer >= 1, got 0"):
+    with pytest.raises(ConfigError, match=r"bench.seeds must be an integer in \[1, 100000\], got 0"):
         BenchConfig(seeds=0)
     with pytest.raises(ConfigError, match=r"bench\.worlds must list at least one entry"):
         BenchConfig(worlds=())

@@ -38,7 +38,7 @@ def test_bench_cli_errors(tmp_path, capsys):
     assert main(["bench", "--preset", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown preset 'nope'" in capsys.readouterr().err
     assert main(["bench", "--preset", "smoke", "--seeds", "0", "--out", str(tmp_path)]) == 2
-    assert "bench.seeds must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert "bench.seeds must be an integer in [1, 100000], got 0" in capsys.readouterr().err
 
 
 def test_config_dump(capsys):
