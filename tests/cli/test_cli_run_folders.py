@@ -81,7 +81,7 @@ def _validate(out: Path, reference: Path, *, killed: bool) -> str:
     """The folder's state ('absent', 'complete', 'partial'), asserting the contract."""
     siblings = [p.name for p in out.parent.iterdir() if p.name != out.name]
     if not killed:
-        assert siblings == [], f"SIGINT left {siblings}"
+        assert siblings == [], f"SIGINT or SIGTERM left {siblings}"
     else:
         assert all(s.startswith(f".{out.name}.stage-") or s.startswith(f".{out.name}.old-") for s in siblings)
         for s in siblings:  # what SIGKILL leaves is hidden and, since files are atomic, whole or a step prefix
@@ -146,6 +146,8 @@ def test_killed_runs_leave_whole_or_partial_folders(tmp_path: Path, reference: t
     cases = [(sig, float(d), True) for sig in (signal.SIGINT, signal.SIGKILL)
              for d in rng.uniform(0.0, 1.05 * window, MOMENTS)]
     cases += [(sig, float(rng.uniform(0.0, appeared)), False) for sig in (signal.SIGINT, signal.SIGKILL)]
+    # SIGTERM (`kill`) is a Ctrl-C for slamstop.cli.run: the same contract as SIGINT
+    cases += [(signal.SIGTERM, float(rng.uniform(0.0, 1.05 * window)), True)]
     results: list[tuple[int, Path, int, int]] = []
 
     def work(k: int) -> None:
@@ -164,9 +166,9 @@ def test_killed_runs_leave_whole_or_partial_folders(tmp_path: Path, reference: t
     for k, out, sig, rc in sorted(results, key=lambda r: r[0]):
         state = _validate(out, ref, killed=sig == signal.SIGKILL)
         states.append(state)
-        if sig == signal.SIGINT and cases[k][2]:
+        if sig in (signal.SIGINT, signal.SIGTERM) and cases[k][2]:
             # -SIGINT: the signal came after main() had returned (the run was complete)
-            assert rc in (0, 130) or (rc == -signal.SIGINT and state == "complete"), (k, rc, state)
+            assert rc in (0, 130) or (rc == -sig and state == "complete"), (k, rc, state)
         if sig == signal.SIGKILL:
             with staged_dir(out, overwrite=True):  # the next run on that --out removes what SIGKILL left
                 pass
