@@ -383,3 +383,30 @@ def test_errors_name_the_file_topic_and_message(tmp_path: Path) -> None:
         read_bag(p, max_range=-1.0)
     with pytest.raises(FormatError, match=r"laser_mount must be three finite numbers \(x, y, yaw\)"):
         read_bag(p, laser_mount=(1.0, 2.0))
+
+
+def test_poses_beyond_the_limit_and_scans_without_a_return_name_the_bag(tmp_path: Path) -> None:
+    """Found by the second CLI probe: a 1e308 or NaN odometry or mount gave numpy warnings and
+    a grid error naming no file; scans with no return (all NaN) said only "cannot save an empty
+    occupancy grid"."""
+    m = Maker("mcap")
+    odo = [("/odom", t, m.odom(t, (t / NS, 0.0, 0.0))) for t in range(0, 3 * NS, NS // 10)]
+    far = [("/odom", t, m.odom(t, (1e308, 0.0, 0.0))) for t in range(0, 3 * NS, NS // 10)]
+    static = [("/tf_static", 0, m.tf(0, [("base_link", "laser", (0.1, 0.0, 0.0))]))]
+    nan_mount = [("/tf_static", 0, m.tf(0, [("base_link", "laser", (math.nan, 0.0, 0.0))]))]
+    scans = [("/scan", t, m.scan(t, [1.0, 2.0, 3.0])) for t in range(NS // 20, 2 * NS, NS // 5)]
+    no_return = [("/scan", t, m.scan(t, [math.nan, math.inf, 9.0])) for t in range(NS // 20, 2 * NS, NS // 5)]
+    (tmp_path / "a").mkdir()
+    p = _bag(tmp_path / "a", scans + far + static)
+    with pytest.raises(FormatError, match=rf"^{p}: scan 0 of /scan: the laser's pose \(1e\+308, 0, 0\) from the "
+                       r"odometry and the mount must be finite, with \|x\|, \|y\| <= 1e\+09 m$"):
+        read_bag(p)
+    (tmp_path / "b").mkdir()
+    p = _bag(tmp_path / "b", scans + odo + nan_mount)
+    with pytest.raises(FormatError, match=r"scan 0 of /scan: the laser's pose \(nan, nan, nan\)"):
+        read_bag(p)
+    (tmp_path / "c").mkdir()
+    p = _bag(tmp_path / "c", no_return + odo + static)
+    with pytest.raises(FormatError, match=rf"^{p}: no reading of the 10 scans of /scan is a return \(each is NaN, inf "
+                       r"or outside range_min .. range_max\): nothing to map$"):
+        read_bag(p)

@@ -51,6 +51,7 @@ import numpy as np
 from ..errors import FormatError
 from .carmen import CarmenLog
 from .files import check_regular
+from .table import MAX_POSITION_M
 
 __all__ = ["read_bag", "is_bag", "bag_topics", "interpolate_se2", "scan_ranges", "scan_angles", "compose_se2",
            "yaw_of_quaternion",
@@ -730,7 +731,17 @@ def _read(bag: _Bag, max_range: float | None, scan_topic: str | None, odom_topic
         mount, mirrored = _planar(m)
         if mirrored:  # upside down: beam angle a points at -a in the base plane
             angles, ranges, hits = -angles[::-1], ranges[:, ::-1].copy(), hits[:, ::-1].copy()
-    laser_odom = compose_se2(base_odom, np.broadcast_to(mount, base_odom.shape))
+    with np.errstate(all="ignore"):  # a NaN or 1e308 pose is reported below, with the scan
+        laser_odom = compose_se2(base_odom, np.broadcast_to(mount, base_odom.shape))
+    far = ~np.all(np.abs(laser_odom) <= [MAX_POSITION_M, MAX_POSITION_M, math.inf], axis=1)  # NaN too
+    if np.any(far):
+        k = int(np.argmax(far))
+        x, y, yaw = (float(v) for v in laser_odom[k])
+        raise FormatError(f"scan {int(order[k])} of {scan}: the laser's pose ({x:g}, {y:g}, {yaw:g}) from the "
+                          f"odometry and the mount must be finite, with |x|, |y| <= {MAX_POSITION_M:g} m", p)
+    if not hits.any():
+        raise FormatError(f"no reading of the {len(t_scan)} scans of {scan} is a return (each is NaN, inf or "
+                          "outside range_min .. range_max): nothing to map", p)
 
     t_s = t_scan.astype(np.float64) / _NS
     return CarmenLog(
