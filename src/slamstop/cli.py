@@ -627,11 +627,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warnings(command: str) -> Callable[..., None]:
+    """``warnings.showwarning`` for the CLI: ``slamstop CMD: warning: TEXT`` (its first line),
+    without Python's source line and file position."""
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: object = None, line: str | None = None) -> None:
+        text = str(message).strip().splitlines()
+        print(f"slamstop {command}: warning: {text[0] if text else category.__name__}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warnings(args.command)
+            return int(args.func(args) or 0)
     except SlamstopError as exc:
         print(f"slamstop {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -643,13 +659,22 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run() -> None:
     """The ``slamstop`` program: :func:`main` on ``sys.argv``, then exit with its code.
 
-    Once :func:`main` has returned, every output is written: a Ctrl-C during the interpreter's
-    shutdown has nothing left to stop, so it is ignored (else Python prints an "Exception
-    ignored ... KeyboardInterrupt" traceback for a run that is complete).
+    SIGTERM is a Ctrl-C (:func:`_terminated`). Once :func:`main` has returned, every output is
+    written: a Ctrl-C or SIGTERM during the interpreter's shutdown has nothing left to stop, so
+    it is ignored (else Python prints an "Exception ignored ... KeyboardInterrupt" traceback
+    for a run that is complete).
     """
+    signal.signal(signal.SIGTERM, _terminated)
     code = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     sys.exit(code)
+
+
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, a scheduler's stop) ends the command as a Ctrl-C does: the run folder
+    is marked partial, worker processes are stopped, exit code 130."""
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":
