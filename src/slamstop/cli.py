@@ -41,7 +41,8 @@ def _config(args: argparse.Namespace, flags: dict[str, object] | None = None,
     defaults), then the command's ``flags`` (``{"sim.world": value}``; None skipped), then ``--set``."""
     from .config import resolve_config
 
-    return resolve_config(config_file=args.config, preset=getattr(args, "preset", None) or (
+    given = getattr(args, "preset", None)  # '' is a preset name (unknown), not "no preset"
+    return resolve_config(config_file=args.config, preset=given if given is not None else (
         None if args.config else preset), flags=flags, overrides=args.overrides)
 
 

@@ -390,7 +390,7 @@ def resolve_config(*, config_file: str | None = None, preset: str | None = None,
     command's own flags (``{"sim.world": ..., ...}``, ``None`` values skipped), then ``--set``."""
     if config_file is not None and preset is not None:
         raise ConfigError("give --config FILE or --preset NAME, not both")
-    base = load_config(config_file) if config_file is not None else get_preset(preset or "default")
+    base = load_config(config_file) if config_file is not None else get_preset("default" if preset is None else preset)
     given = {k: v for k, v in (flags or {}).items() if v is not None}
     if given:
         base = base.with_values(given)

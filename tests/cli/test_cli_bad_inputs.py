@@ -285,6 +285,19 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         lambda t: ["world", "show", "room", "--out", "/proc/slamstop-test.png"],
         r"cannot write /proc/slamstop-test\.png: ",
     ),
+    "world show --close-gaps nan (preset)": (
+        lambda t: ["world", "show", "room", "--close-gaps", "nan", "--out", OUT + ".png"],
+        r"close_gaps must be a distance >= 0 in metres, got nan",
+    ),
+    "world show --out FIFO": (
+        lambda t: ["world", "show", "room", "--out", _fifo(t, "w.png")],
+        r"cannot write .*w\.png: it is a FIFO \(named pipe\), not a regular file",
+    ),
+    "explore --bag FIFO": (
+        lambda t: ["explore", "--world", "room", "--max-time", "2", "--out", OUT, "--bag", _fifo(t, "b.mcap")],
+        r"cannot write .*b\.mcap: it is a FIFO \(named pipe\), not a regular file",
+    ),
+    "config dump --preset ''": (lambda t: ["config", "dump", "--preset", ""], r"unknown preset ''"),
     "world show --out DIR": (
         lambda t: ["world", "show", "room", "--out", _dir(t, "out.png")],
         r"cannot write .*out\.png: it is a directory",

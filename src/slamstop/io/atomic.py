@@ -20,6 +20,7 @@ import os
 import re
 import shutil
 import signal
+import stat
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SlamstopError
+from .files import _kind
 
 __all__ = ["atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
            "has_steps", "resumable_dir", "set_aside", "remove_stale_temp_files"]
@@ -46,12 +48,19 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     (0666 minus the umask); on any error it is removed and ``path`` is left as it was.
 
     Raises:
-        SlamstopError: ``path`` is an existing directory, or no file can be created beside it
+        SlamstopError: ``path`` is an existing directory or other non-regular file (a FIFO, a
+            device, a socket), or no file can be created beside it
             (a missing or read-only folder, ``/proc``); nothing is written then.
     """
     target = Path(path)
     if target.is_dir():
         raise SlamstopError(f"cannot write {target}: it is a directory")
+    try:
+        mode = target.stat().st_mode
+    except OSError:
+        mode = None  # absent (or unreadable: mkstemp below says so)
+    if mode is not None and not stat.S_ISREG(mode):  # a FIFO, a device, a socket: never replaced
+        raise SlamstopError(f"cannot write {target}: it is {_kind(mode)}, not a regular file")
     try:
         fd, name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}-", suffix=".tmp" + target.suffix,
                                     dir=target.parent)

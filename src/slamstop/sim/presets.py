@@ -239,10 +239,12 @@ def load_world(spec: str | os.PathLike[str], seed: int = 0, *, close_gaps: float
 
     Raises:
         ConfigError: neither a preset, nor a valid generator spec, nor an existing
-            ``.yaml``/``.yml`` file.
+            ``.yaml``/``.yml`` file; ``close_gaps`` not a finite distance >= 0 (for any world).
         FormatError: the map files are invalid.
     """
     text = os.fspath(spec)
+    if not (isinstance(close_gaps, (int, float)) and math.isfinite(close_gaps) and close_gaps >= 0):
+        raise ConfigError(f"close_gaps must be a distance >= 0 in metres, got {close_gaps!r}")  # for any world
     if text in PRESETS:
         return make_world(text, seed)
     if is_world_spec(text):
