@@ -665,6 +665,9 @@ def run() -> None:
     it is ignored (else Python prints an "Exception ignored ... KeyboardInterrupt" traceback
     for a run that is complete).
     """
+    from .io.atomic import redeliver_lost_interrupts
+
+    redeliver_lost_interrupts()  # a Ctrl-C that lands in a weakref callback still stops the run
     signal.signal(signal.SIGTERM, _terminated)
     code = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from ..config import BenchConfig
 from ..errors import ConfigError, SlamstopError
+from ..io.atomic import redeliver_lost_interrupts
 from .run import RunSummary
 from .sweep import RunSpec, run_one
 
@@ -143,6 +144,7 @@ def _worker_init(parent: int) -> None:
     outlives the sweep."""
     for sig in _RUN_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
+    redeliver_lost_interrupts()  # a SIGINT that lands in a weakref callback still interrupts the run
     signal.pthread_sigmask(signal.SIG_UNBLOCK, set(_RUN_SIGNALS))
 
     def watch() -> None:

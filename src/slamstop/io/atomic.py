@@ -21,7 +21,9 @@ import re
 import shutil
 import signal
 import stat
+import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -30,7 +32,8 @@ from typing import Any
 from ..errors import SlamstopError
 from .files import _kind
 
-__all__ = ["atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
+__all__ = ["redeliver_lost_interrupts",
+           "atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
            "has_steps", "resumable_dir", "set_aside", "remove_stale_temp_files"]
 
 
@@ -192,6 +195,32 @@ def mark_run_json(folder: str | os.PathLike[str], complete: bool, reason: str | 
         doc.pop("reason", None)
     write_text_atomic(path, json.dumps(doc, indent=2, default=float) + "\n")
     return path
+
+
+def redeliver_lost_interrupts() -> None:
+    """Make a Ctrl-C that Python would lose arrive after all.
+
+    A signal handler's KeyboardInterrupt (Ctrl-C; SIGTERM in the CLI) that fires while Python
+    runs a callback it cannot raise from (a weakref callback, ``__del__``, a GC finaliser) is
+    lost: Python prints "Exception ignored in ... KeyboardInterrupt" with a traceback and the
+    program goes on, so a run meant to stop keeps going. The ``sys.unraisablehook`` installed
+    here swallows such an interrupt and sends SIGINT to this process again 10 ms later (from a
+    helper thread), where its handler can raise. Other unraisable exceptions go to the hook
+    that was there before. Installing it twice is the same as once."""
+    previous = sys.unraisablehook
+    if getattr(previous, "_slamstop_redeliver", False):
+        return
+
+    def hook(unraisable: Any) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            timer = threading.Timer(0.01, os.kill, (os.getpid(), signal.SIGINT))
+            timer.daemon = True
+            timer.start()
+            return
+        previous(unraisable)
+
+    hook._slamstop_redeliver = True  # type: ignore[attr-defined]
+    sys.unraisablehook = hook
 
 
 @contextmanager
