@@ -159,3 +159,26 @@ def test_stale_temp_files_of_a_killed_sweep_are_removed_on_resume(tmp_path):
     with resumable_dir(out) as (_, resumed):
         assert resumed
     assert not any(p.exists() for p in stale) and live.exists() and unrelated.exists()
+
+
+def test_a_zombie_writes_nothing_so_its_leftovers_are_stale() -> None:
+    """A killed sweep's worker is a zombie until init reaps it: its hidden folders are stale."""
+    import subprocess
+    import time
+
+    from slamstop.io.atomic import _alive
+
+    assert _alive(os.getpid())
+    proc = subprocess.Popen(["sleep", "30"])
+    try:
+        assert _alive(proc.pid)
+        proc.kill()
+        for _ in range(200):  # a zombie: killed, not yet reaped (no wait() yet)
+            with open(f"/proc/{proc.pid}/stat", "rb") as f:
+                if f.read().rsplit(b")", 1)[1].split()[0] == b"Z":
+                    break
+            time.sleep(0.01)
+        assert not _alive(proc.pid)
+    finally:
+        proc.wait()
+    assert not _alive(proc.pid)

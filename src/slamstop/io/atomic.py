@@ -128,6 +128,8 @@ _SIBLING = re.compile(r"\.(?P<name>.+)\.(?:stage|old)-(?P<pid>[0-9]+)-[A-Za-z0-9
 
 
 def _alive(pid: int) -> bool:
+    """Whether process ``pid`` may still write: it exists and is not a zombie (a killed
+    sweep's worker is one until init reaps it, and a zombie writes nothing)."""
     if pid == os.getpid():
         return True
     try:
@@ -136,7 +138,14 @@ def _alive(pid: int) -> bool:
         return False
     except OSError:  # EPERM: a process of someone else's
         return True
-    return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            state = f.read().rsplit(b")", 1)[1].split()[0]  # the field after "(command)"
+    except FileNotFoundError:  # it ended just now (or no /proc: then kill(pid, 0) decides)
+        return not os.path.isdir("/proc/self")
+    except (OSError, IndexError):
+        return True
+    return state not in (b"Z", b"X")
 
 
 def _remove_stale_siblings(out: Path) -> None:
