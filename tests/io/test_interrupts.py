@@ -38,8 +38,8 @@ def test_an_interrupt_lost_in_a_weakref_callback_arrives_after_all() -> None:
     plain = _child("")  # the reference: Python loses it
     assert plain.stdout.strip() == "went on" and "Exception ignored" in plain.stderr
     fixed = _child("from slamstop.io.atomic import redeliver_lost_interrupts\nredeliver_lost_interrupts()\n"
-                   "redeliver_lost_interrupts()")  # twice: the same as once
-    assert fixed.stdout.strip() == "interrupted", fixed.stderr
+                   "redeliver_lost_interrupts(before=lambda: print('before', flush=True))")  # one hook, two calls
+    assert fixed.stdout.split() == ["before", "interrupted"], fixed.stderr
     assert "Exception ignored" not in fixed.stderr and "Traceback" not in fixed.stderr
 
 

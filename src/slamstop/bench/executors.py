@@ -144,7 +144,7 @@ def _worker_init(parent: int) -> None:
     outlives the sweep."""
     for sig in _RUN_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
-    redeliver_lost_interrupts()  # a SIGINT that lands in a weakref callback still interrupts the run
+    redeliver_lost_interrupts(before=_rearm)  # a SIGINT lost in a weakref callback still interrupts the run
     signal.pthread_sigmask(signal.SIG_UNBLOCK, set(_RUN_SIGNALS))
 
     def watch() -> None:
@@ -157,13 +157,30 @@ def _worker_init(parent: int) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+#: whether this worker's run has been interrupted (a run is interrupted once: a Ctrl-C at a
+#: terminal reaches the worker twice, from the process group and forwarded by the sweep, and
+#: a second KeyboardInterrupt would land in the first one's clean-up)
+_interrupted = False
+
+
 def _interrupt(signum: int, frame: object) -> None:
+    global _interrupted
+    if _interrupted:
+        return
+    _interrupted = True
     raise KeyboardInterrupt
+
+
+def _rearm() -> None:
+    """The interrupt was lost (raised where Python cannot raise): the next SIGINT counts."""
+    global _interrupted
+    _interrupted = False
 
 
 def _run_in_worker(spec: RunSpec, folder: Path) -> RunSummary:
     """:func:`run_one` in a pool process: SIGINT and SIGTERM interrupt the run (its folder is
-    marked partial) only while it goes."""
+    marked partial) only while it goes, once."""
+    _rearm()
     for sig in _RUN_SIGNALS:
         signal.signal(sig, _interrupt)
     try:

@@ -206,7 +206,11 @@ def mark_run_json(folder: str | os.PathLike[str], complete: bool, reason: str | 
     return path
 
 
-def redeliver_lost_interrupts() -> None:
+#: called (in the helper thread) just before a lost interrupt is sent again
+_BEFORE_REDELIVERY: list[Callable[[], None]] = []
+
+
+def redeliver_lost_interrupts(before: Callable[[], None] | None = None) -> None:
     """Make a Ctrl-C that Python would lose arrive after all.
 
     A signal handler's KeyboardInterrupt (Ctrl-C; SIGTERM in the CLI) that fires while Python
@@ -214,15 +218,23 @@ def redeliver_lost_interrupts() -> None:
     lost: Python prints "Exception ignored in ... KeyboardInterrupt" with a traceback and the
     program goes on, so a run meant to stop keeps going. The ``sys.unraisablehook`` installed
     here swallows such an interrupt and sends SIGINT to this process again 10 ms later (from a
-    helper thread), where its handler can raise. Other unraisable exceptions go to the hook
-    that was there before. Installing it twice is the same as once."""
+    helper thread), where its handler can raise. ``before`` (e.g. re-arming a one-shot handler)
+    is called in that thread just before. Other unraisable exceptions go to the hook that was
+    there before. The hook is installed once; each call adds its ``before``."""
+    if before is not None:
+        _BEFORE_REDELIVERY.append(before)
     previous = sys.unraisablehook
     if getattr(previous, "_slamstop_redeliver", False):
         return
 
+    def again() -> None:
+        for f in _BEFORE_REDELIVERY:
+            f()
+        os.kill(os.getpid(), signal.SIGINT)
+
     def hook(unraisable: Any) -> None:
         if isinstance(unraisable.exc_value, KeyboardInterrupt):
-            timer = threading.Timer(0.01, os.kill, (os.getpid(), signal.SIGINT))
+            timer = threading.Timer(0.01, again)
             timer.daemon = True
             timer.start()
             return
