@@ -19,19 +19,15 @@ import subprocess
 import sys
 import threading
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-from PIL import Image
 
+from _outputs import check_parses, files  # tests/ is on sys.path (rootdir conftest)
 from slamstop.cli import main
-from slamstop.graph.files import read_graph
 from slamstop.io.atomic import staged_dir
 from slamstop.io.steplog import read_steps
-from slamstop.io.tum import read_tum
 from slamstop.stopping import OrderedRecords
 
 ARGS = ["explore", "--world", "room", "--seed", "1", "--max-time", "15"]
@@ -45,36 +41,19 @@ def _cmd(out: Path, *extra: str) -> list[str]:
             *ARGS, "--out", str(out), *extra]
 
 
-def _files(folder: Path) -> set[str]:
-    return {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
+RUN_SUFFIXES = {".png", ".pgm", ".svg", ".yaml", ".json", ".g2o", ".tum", ".jsonl"}
 
 
 def _check_parses(folder: Path, *, killed: bool = False) -> None:
     """Every file of the folder is whole: it parses (the hidden sibling of a killed run may hold
     an atomic writer's temporary file too)."""
-    for rel in _files(folder):
+    for rel in files(folder):
         p = folder / rel
         if killed and p.name.startswith(".") and ".tmp" in p.name:
             continue
         assert not p.name.startswith("."), f"temporary file left: {rel}"
-        suffix = p.suffix
-        if suffix in (".png", ".pgm"):
-            with Image.open(p) as im:
-                im.load()
-        elif suffix == ".svg":
-            ET.parse(p)
-        elif suffix == ".yaml":
-            assert yaml.safe_load(p.read_text()) is not None
-        elif suffix == ".json":
-            json.loads(p.read_text())
-        elif suffix == ".g2o":
-            read_graph(p)
-        elif suffix == ".tum":
-            read_tum(p)
-        elif suffix == ".jsonl":
-            read_steps(p, OrderedRecords())
-        else:
-            raise AssertionError(f"unexpected file {rel}")
+        assert p.suffix in RUN_SUFFIXES, f"unexpected file {rel}"
+        check_parses(p)
 
 
 def _validate(out: Path, reference: Path, *, killed: bool) -> str:
@@ -93,7 +72,7 @@ def _validate(out: Path, reference: Path, *, killed: bool) -> str:
     steps = (out / "steps.jsonl").read_bytes()
     ref = (reference / "steps.jsonl").read_bytes()
     if run.get("complete") is True:
-        assert _files(out) == FINAL
+        assert files(out) == FINAL
         assert steps == ref
         for name in ("graph.g2o", "trajectory.tum", "truth.tum", "map.pgm"):
             assert (out / name).read_bytes() == (reference / name).read_bytes(), name
@@ -101,7 +80,7 @@ def _validate(out: Path, reference: Path, *, killed: bool) -> str:
     assert run["complete"] is False and run["reason"], run
     assert steps and steps.endswith(b"\n") and ref.startswith(steps), "steps.jsonl is not a clean prefix"
     assert len(read_steps(out / "steps.jsonl", OrderedRecords())) >= 1
-    assert _files(out) <= FINAL
+    assert files(out) <= FINAL
     return "partial"
 
 
@@ -114,7 +93,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float, fl
     appeared = _wait_stage(out, proc)
     assert proc.wait(60) == 0
     total = time.monotonic() - t0
-    assert json.loads((out / "run.json").read_text())["complete"] is True and _files(out) == FINAL
+    assert json.loads((out / "run.json").read_text())["complete"] is True and files(out) == FINAL
     return out, appeared, total
 
 
@@ -181,7 +160,7 @@ def test_refused_failed_and_overwritten(tmp_path: Path, capsys: pytest.CaptureFi
                                         monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "run"
     assert main([*ARGS, "--out", str(out)]) == 0
-    before = {rel: (out / rel).read_bytes() for rel in _files(out)}
+    before = {rel: (out / rel).read_bytes() for rel in files(out)}
     capsys.readouterr()
     # a non-empty --out is refused: one line, exit 2, the folder untouched
     assert main([*ARGS, "--out", str(out)]) == 2
@@ -197,7 +176,7 @@ def test_refused_failed_and_overwritten(tmp_path: Path, capsys: pytest.CaptureFi
 
     monkeypatch.setattr(run_mod, "_explore_recorded", boom)
     assert main([*ARGS, "--out", str(out), "--overwrite"]) == 2
-    assert {rel: (out / rel).read_bytes() for rel in _files(out)} == before
+    assert {rel: (out / rel).read_bytes() for rel in files(out)} == before
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
     monkeypatch.undo()
     # slam with --overwrite into the explore folder: slam's files only
@@ -207,8 +186,8 @@ def test_refused_failed_and_overwritten(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["slam", str(log), "--out", str(out)]) == 2
     assert "use --overwrite" in capsys.readouterr().err
     assert main(["slam", str(log), "--out", str(out), "--overwrite"]) == 0
-    files = _files(out)
-    assert "truth.tum" not in files and "figures/map_graph.png" not in files and "steps.jsonl" in files
+    written = files(out)
+    assert "truth.tum" not in written and "figures/map_graph.png" not in written and "steps.jsonl" in written
     assert json.loads((out / "run.json").read_text())["complete"] is True
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.clf", "run"]
     _check_parses(out)
@@ -219,4 +198,4 @@ def test_empty_out_folder_is_taken(tmp_path: Path) -> None:
     out.mkdir()
     os.chmod(out, 0o755)
     assert main([*ARGS[:-1], "5", "--out", str(out)]) == 0
-    assert _files(out) == FINAL
+    assert files(out) == FINAL

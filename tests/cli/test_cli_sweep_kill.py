@@ -20,7 +20,6 @@ the sweep process only (the OOM killer; its workers must not outlive it). Each t
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
@@ -28,18 +27,12 @@ import subprocess
 import sys
 import threading
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-from PIL import Image
 
-from slamstop.graph.files import read_graph
-from slamstop.io.steplog import read_steps
-from slamstop.io.tum import read_tum
-from slamstop.stopping import OrderedRecords
+from _outputs import check_parses, files  # tests/ is on sys.path (rootdir conftest)
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table in /proc")]
@@ -57,40 +50,8 @@ def _cmd(out: Path) -> list[str]:
     return [sys.executable, "-c", "from slamstop.cli import run; run()", *ARGS, "--out", str(out)]
 
 
-def _files(folder: Path) -> set[str]:
-    return {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
-
-
 def _hidden(folder: Path) -> list[str]:
     return sorted(p.relative_to(folder).as_posix() for p in folder.rglob(".*"))
-
-
-def _check_parses(p: Path) -> None:
-    """The file is whole: it parses as what its name says."""
-    suffix = p.suffix
-    if suffix in (".png", ".pgm"):
-        with Image.open(p) as im:
-            im.load()
-    elif suffix == ".svg":
-        ET.parse(p)
-    elif suffix == ".yaml":
-        assert yaml.safe_load(p.read_text()) is not None
-    elif suffix == ".json":
-        json.loads(p.read_text())
-    elif suffix == ".g2o":
-        read_graph(p)
-    elif suffix == ".tum":
-        read_tum(p)
-    elif suffix == ".jsonl":
-        read_steps(p, OrderedRecords())
-    elif suffix == ".csv":
-        rows = list(csv.reader(p.read_text().splitlines()))
-        assert rows and all(len(r) == len(rows[0]) for r in rows), p
-    elif suffix in (".md", ".tex"):
-        text = p.read_text()
-        assert text.endswith("\n") and ("|" in text if suffix == ".md" else "\\end{tabular}" in text), p
-    else:
-        raise AssertionError(f"unexpected file {p}")
 
 
 def _group_left(pgid: int) -> list[str]:
@@ -153,7 +114,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float, fl
     assert rc == 0 and not left, (err.decode()[-2000:], left)
     assert json.loads((out / "bench.json").read_text())["complete"] is True
     for k in range(3):
-        assert _files(out / "room" / f"seed_{k}") == RUN_FILES
+        assert files(out / "room" / f"seed_{k}") == RUN_FILES
     assert _hidden(out) == [] and sorted(p.name for p in out.parent.iterdir()) == ["bench", "bench.stderr"]
     return out, appeared, total
 
@@ -168,20 +129,20 @@ def _validate_run(folder: Path, ref: Path) -> str:
     """A run folder's state ('absent', 'complete', 'partial'), asserting the contract."""
     if not folder.exists():
         return "absent"
-    for rel in _files(folder):
+    for rel in files(folder):
         assert not Path(rel).name.startswith("."), f"temporary file in a run folder: {folder / rel}"
-        _check_parses(folder / rel)
+        check_parses(folder / rel)
     run = json.loads((folder / "run.json").read_text())
     steps = (folder / "steps.jsonl").read_bytes()
     ref_steps = (ref / "steps.jsonl").read_bytes()
     if run.get("complete") is True:
-        assert _files(folder) == RUN_FILES
+        assert files(folder) == RUN_FILES
         for name in ("steps.jsonl", "graph.g2o", "trajectory.tum", "truth.tum", "map.pgm", "config.yaml"):
             assert (folder / name).read_bytes() == (ref / name).read_bytes(), folder / name
         return "complete"
     assert run["complete"] is False and run["reason"], run
     assert steps and steps.endswith(b"\n") and ref_steps.startswith(steps), f"{folder}: not a clean prefix"
-    assert _files(folder) <= RUN_FILES
+    assert files(folder) <= RUN_FILES
     return "partial"
 
 
@@ -194,9 +155,9 @@ def _validate(out: Path, ref: Path, sig: int) -> list[str]:
         name = Path(rel).name
         # SIGKILL leaves a run being written in its hidden sibling, a file being written in its temporary file
         assert killed and (".stage-" in name or ".old-" in name or ".tmp" in name), f"{sig!r} left {rel}"
-    for rel in _files(out):
+    for rel in files(out):
         if ".tmp" not in Path(rel).name:  # whole files (in a hidden sibling too), but a writer's temporary
-            _check_parses(out / rel)
+            check_parses(out / rel)
     doc = json.loads((out / "bench.json").read_text())
     if killed:
         assert doc["complete"] is True or doc.get("reason") == "running", doc
@@ -277,8 +238,8 @@ def test_killed_sweeps_leave_whole_runs_and_resume_to_the_same_results(
         for name in TABLES:
             assert (out / name).read_bytes() == (ref / name).read_bytes(), f"{where}: {name} differs"
         assert _bench_doc(out) == _bench_doc(ref), where
-        assert _files(out) == _files(ref), f"{where}: {_files(out) ^ _files(ref)}"
-        for rel in _files(ref):
+        assert files(out) == files(ref), f"{where}: {files(out) ^ files(ref)}"
+        for rel in files(ref):
             if rel.endswith((".yaml", ".g2o", ".tum", ".pgm", ".jsonl", ".csv", ".md", ".tex")):
                 assert (out / rel).read_bytes() == (ref / rel).read_bytes(), f"{where}: {rel}"
         assert _hidden(out) == [] and sorted(p.name for p in out.parent.iterdir()) == ["bench", "bench.stderr"], where
