@@ -83,21 +83,11 @@ def _cvxopt_laplacian_upper(n: int, edge_i: np.ndarray, edge_j: np.ndarray, weig
     SciPy COO -> CSC conversion and no second copy. The same matrix up to the order in which
     repeated edges are added (rounding)."""
     cvx = _cvx()[0]
-    ei = np.asarray(edge_i, dtype=np.int64)
-    ej = np.asarray(edge_j, dtype=np.int64)
-    w = np.asarray(weights, dtype=float)
-    ri = ei - (ei > anchor)
-    rj = ej - (ej > anchor)
-    keep_i = ei != anchor
-    keep_j = ej != anchor
-    off = keep_i & keep_j
-    diag = np.bincount(ri[keep_i], weights=w[keep_i], minlength=n - 1) + np.bincount(
-        rj[keep_j], weights=w[keep_j], minlength=n - 1
-    )
+    lo, hi, w_off, diag = _laplacian_triplets(n, edge_i, edge_j, weights, anchor)
     d_idx = np.arange(n - 1, dtype=np.int64)
-    rows = np.concatenate([np.minimum(ri[off], rj[off]), d_idx])
-    cols = np.concatenate([np.maximum(ri[off], rj[off]), d_idx])
-    vals = np.concatenate([-w[off], diag])
+    rows = np.concatenate([lo, d_idx])
+    cols = np.concatenate([hi, d_idx])
+    vals = np.concatenate([-w_off, diag])
     return cvx.spmatrix(cvx.matrix(vals), cvx.matrix(rows), cvx.matrix(cols), (n - 1, n - 1))
 
 
@@ -123,14 +113,10 @@ def amd_ordering(A: Any, upper: bool = True) -> np.ndarray:
     return np.array(_cvx()[2].order(mat, uplo="U"), dtype=np.int64).ravel()
 
 
-def reduced_laplacian(
-    n: int, edge_i: np.ndarray, edge_j: np.ndarray, weights: np.ndarray, anchor: int = 0, upper: bool = True
-) -> sp.csc_matrix:
-    """The weighted Laplacian of an n-node multigraph with the anchor's row and column removed.
-
-    Repeated edges add. With ``upper=True`` only the upper triangle is stored (what QDLDL
-    reads). Reduced index of node v is ``v`` for v < anchor and ``v - 1`` above it.
-    """
+def _laplacian_triplets(n: int, edge_i: np.ndarray, edge_j: np.ndarray, weights: np.ndarray, anchor: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The reduced Laplacian's entries: (row, column) of each off-diagonal edge entry in the
+    upper triangle (reduced indices), its weight, and the diagonal (weighted degrees)."""
     ei = np.asarray(edge_i, dtype=np.int64)
     ej = np.asarray(edge_j, dtype=np.int64)
     w = np.asarray(weights, dtype=float)
@@ -139,20 +125,30 @@ def reduced_laplacian(
     keep_i = ei != anchor
     keep_j = ej != anchor
     off = keep_i & keep_j
-    lo = np.minimum(ri[off], rj[off])
-    hi = np.maximum(ri[off], rj[off])
     diag = np.bincount(ri[keep_i], weights=w[keep_i], minlength=n - 1) + np.bincount(
         rj[keep_j], weights=w[keep_j], minlength=n - 1
     )
+    return np.minimum(ri[off], rj[off]), np.maximum(ri[off], rj[off]), w[off], diag
+
+
+def reduced_laplacian(
+    n: int, edge_i: np.ndarray, edge_j: np.ndarray, weights: np.ndarray, anchor: int = 0, upper: bool = True
+) -> sp.csc_matrix:
+    """The weighted Laplacian of an n-node multigraph with the anchor's row and column removed.
+
+    Repeated edges add. With ``upper=True`` only the upper triangle is stored (what QDLDL
+    reads). Reduced index of node v is ``v`` for v < anchor and ``v - 1`` above it.
+    """
+    lo, hi, w_off, diag = _laplacian_triplets(n, edge_i, edge_j, weights, anchor)
     d_idx = np.arange(n - 1)
     if upper:
         rows = np.concatenate([lo, d_idx])
         cols = np.concatenate([hi, d_idx])
-        vals = np.concatenate([-w[off], diag])
+        vals = np.concatenate([-w_off, diag])
     else:
         rows = np.concatenate([lo, hi, d_idx])
         cols = np.concatenate([hi, lo, d_idx])
-        vals = np.concatenate([-w[off], -w[off], diag])
+        vals = np.concatenate([-w_off, -w_off, diag])
     return sp.csc_matrix((vals, (rows, cols)), shape=(n - 1, n - 1))
 
 
