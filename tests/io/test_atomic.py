@@ -182,3 +182,11 @@ def test_a_zombie_writes_nothing_so_its_leftovers_are_stale() -> None:
     finally:
         proc.wait()
     assert not _alive(proc.pid)
+
+
+def test_a_fifo_is_never_replaced_by_an_output(tmp_path):
+    fifo = tmp_path / "out.txt"
+    os.mkfifo(fifo)
+    with pytest.raises(SlamstopError, match=r"cannot write .*out\.txt: it is a FIFO \(named pipe\), not a regular"):
+        write_text_atomic(fifo, "x")
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
