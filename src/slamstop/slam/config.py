@@ -100,6 +100,14 @@ class SlamConfig(Section):
     #: at least ``loop_alias_ratio`` times the optimum (a second, distinct peak; ratio 1: no test)
     loop_alias_radius: Positive = 0.2
     loop_alias_ratio: Fraction = 0.9
+    #: adaptive: the ambiguity test looks for the second peak within at least this half size
+    #: (m) around the estimate, also when the match came from the smaller near window (shelves
+    #: and doors repeat every 0.3-1 m, so the true pose can lie just outside it)
+    loop_alias_window: NonNegative = 1.0
+    #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
+    #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
+    #: and such matches err by 3-4 deg at a claimed 0.7-1 deg
+    loop_max_sigma_theta: Positive = math.radians(0.6)  # noqa: RUF009 (an immutable float)
     #: scan matcher settings (``match_point_correlation``: how many query points count as one
     #: independent measurement in the match covariance, >= 1)
     match_resolution: Positive = 0.02

@@ -321,7 +321,8 @@ class GraphSlam:
             return None
         if alias:
             m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm,
-                                   alias_radius=cfg.loop_alias_radius, alias_fraction=cfg.loop_alias_ratio)
+                                   alias_radius=cfg.loop_alias_radius, alias_fraction=cfg.loop_alias_ratio,
+                                   alias_window=cfg.loop_alias_window)
         else:
             m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
         if m is not None:
@@ -439,13 +440,15 @@ class GraphSlam:
                     self.n_wide_searches += 1
                     m = self._wide_matcher.match(ref, pts, pose_k, (wx, wy), wt, min_score=cfg.loop_min_score,
                                                  reference_normals=nrm, alias_radius=cfg.loop_alias_radius,
-                                                 alias_fraction=cfg.loop_alias_ratio)
+                                                 alias_fraction=cfg.loop_alias_ratio,
+                                                 alias_window=cfg.loop_alias_window)
                     if m is not None:
                         alt = m.alt_score
             if m is None:
                 continue
             ev = np.linalg.eigvalsh(m.covariance[:2, :2])
-            if math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma:
+            if (math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma
+                    or math.sqrt(max(m.covariance[2, 2], 0.0)) > cfg.loop_max_sigma_theta):
                 self.loop_rejections["ambiguous"] += 1
                 continue
             if cfg.loop_alias_ratio < 1.0 and alt >= cfg.loop_alias_ratio * m.score:
@@ -472,9 +475,13 @@ class GraphSlam:
                 self._sync_poses()
             return
         poses = self.backend.poses()
+        failed = [self.nodes[h.k].distance for h, _ in pairs
+                  if edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate]
         bad: list[int] = []
         for h, fid in pairs:
-            if edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate:
+            # a closure failing the residual gate takes the closures of its overlapping scans
+            # (one piece of evidence, less than loop_pcm_separation of travel apart) with it
+            if any(abs(self.nodes[h.k].distance - d) < cfg.loop_pcm_separation for d in failed):
                 bad.append(fid)
                 self._hyps.remove(h)
             else:

@@ -229,6 +229,11 @@ def _inside(x0: int, y0: int, size: int, ex_x: int, ex_y: int, ex_r: int) -> boo
             and y0 >= ex_y - ex_r and y0 + size - 1 <= ex_y + ex_r)
 
 
+#: the runner-up search of the ambiguity test covers the optimum's angle and this many
+#: angle steps either side (an alias is a shift: the next shelf, the next door)
+_ALIAS_ANGLES = 2
+
+
 @nb.njit(cache=True)
 def _branch_and_bound(
     levels: np.ndarray, ixs: np.ndarray, iys: np.ndarray, wx: int, wy: int, min_score: float, ang_pen: np.ndarray,
@@ -534,6 +539,7 @@ class CorrelativeScanMatcher:
         penalize: bool = False,
         alias_radius: float = 0.0,
         alias_fraction: float = 0.0,
+        alias_window: float = 0.0,
     ) -> MatchResult | None:
         """Match ``query`` points (its own frame) against ``reference`` points (world frame).
 
@@ -557,6 +563,9 @@ class CorrelativeScanMatcher:
                 well means the match is aliased). Ignored with ``penalize``.
             alias_fraction: the runner-up counts only when it reaches this fraction of the
                 optimum's response (which prunes the second search).
+            alias_window: the runner-up search covers at least this half size (m) around
+                ``guess``, also when the window is smaller (a second peak just outside a
+                small window is an alias all the same); the match itself stays in the window.
 
         Returns:
             the best match, or None when there are no points or no pose reaches ``min_score``.
@@ -574,6 +583,8 @@ class CorrelativeScanMatcher:
             w = max(wx_c, wy_c)
         else:
             w = wx_c = wy_c = int(math.ceil(window_xy / res))
+        wa = int(math.ceil(alias_window / res)) if alias_radius > 0 and not penalize else 0
+        w = max(w, wa)  # the lattice covers the runner-up search's window too
         ref = np.ascontiguousarray(ref)
         bounds = _bounds(ref)  # the reference's extent, used by the levels, lattice and refinement
         H = self._levels_for(w, len(dth), len(q), ref, q, bounds)
@@ -601,8 +612,11 @@ class CorrelativeScanMatcher:
         alt = 0.0
         if alias_radius > 0 and not penalize:
             r = max(int(math.ceil(alias_radius / res)) - 1, 0)
-            a2, _, _, s2 = _branch_and_bound(pyramid, ixs, iys, wx_c, wy_c, max(float(alias_fraction) * score, floor),
-                                             ang_pen, k_xy, p_min, int(sx), int(sy), r)
+            # at the optimum's heading and its neighbours (an alias is a shift: the next shelf)
+            lo, hi = max(a - _ALIAS_ANGLES, 0), min(a + _ALIAS_ANGLES + 1, len(dth))
+            a2, _, _, s2 = _branch_and_bound(pyramid, ixs[lo:hi], iys[lo:hi], max(wx_c, wa), max(wy_c, wa),
+                                             max(float(alias_fraction) * score, floor),
+                                             ang_pen[lo:hi], k_xy, p_min, int(sx), int(sy), r)
             alt = float(s2) if a2 >= 0 else 0.0
         if refine:
             nrm = None if reference_normals is None else np.asarray(reference_normals, float).reshape(-1, 2)
