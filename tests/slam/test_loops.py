@@ -25,6 +25,7 @@ from slamstop.slam.loops import (
     max_consistent_set,
     n_independent,
     pair_chi2,
+    share_fate,
 )
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -176,6 +177,10 @@ def test_adaptive_settings_are_validated() -> None:
         SlamConfig(loop_pcm_separation=-1)
     with pytest.raises(ConfigError, match=r"slam.loop_alias_radius must be a finite number > 0, got 0"):
         SlamConfig(loop_alias_radius=0)
+    with pytest.raises(ConfigError, match=r"slam.loop_max_sigma_theta must be a finite number > 0, got 0"):
+        SlamConfig(loop_max_sigma_theta=0)
+    with pytest.raises(ConfigError, match=r"slam.loop_alias_window must be a finite number >= 0, got -1"):
+        SlamConfig(loop_alias_window=-1)
 
 
 def _run(T, odom, R, H, ang, config, stop_at=None):
@@ -301,6 +306,33 @@ def test_independent_evidence_by_hand() -> None:
     # separation 0: every closure counts
     assert n_independent([5.0, 5.0, 5.0], 0.0) == 3
     assert n_independent([], 1.0) == 0
+
+
+def test_share_fate_by_hand() -> None:
+    # a batch: a turn on the spot at 5.0 m (three closures), a drive at 6.2 and 6.5 m
+    d = [5.0, 5.0, 5.01, 6.2, 6.5]
+    # nothing failed: nothing falls
+    assert share_fate(d, [False] * 5, 1.0).tolist() == [False] * 5
+    # one closure of the turn failed: the whole turn falls, the drive stays (1.19 m away)
+    assert share_fate(d, [False, True, False, False, False], 1.0).tolist() == [True, True, True, False, False]
+    # the drive's first closure failed: the second (0.3 m on) falls with it; the turn (1.2 m back) stays
+    assert share_fate(d, [False, False, False, True, False], 1.0).tolist() == [False, False, False, True, True]
+    # separation 0: only the failed ones
+    assert share_fate(d, [True, False, False, False, False], 0.0).tolist() == [True, False, False, False, False]
+    assert share_fate([], [], 1.0).tolist() == []
+    with pytest.raises(ValueError, match="2 distances, 1 flags"):
+        share_fate([1.0, 2.0], [True], 1.0)
+
+
+def test_rotationally_uncertain_matches_are_ambiguous(ring_drive) -> None:
+    """A match whose heading sigma exceeds ``loop_max_sigma_theta`` is rejected as ambiguous:
+    with a cap below every match's sigma nothing is closed; the default keeps the loop."""
+    T, odom, R, H, ang = ring_drive
+    s, _ = _run(T, odom, R, H, ang, SlamConfig(loop_search="adaptive", loop_max_sigma_theta=1e-6))
+    assert s.graph.n_loop_closures == 0 and s.loop_rejections["ambiguous"] >= 10
+    s0, _ = _run(T, odom, R, H, ang, SlamConfig(loop_search="adaptive"))
+    assert s0.graph.n_loop_closures >= 10
+    assert s0.loop_rejections["ambiguous"] < s.loop_rejections["ambiguous"]
 
 
 @pytest.fixture(scope="module")

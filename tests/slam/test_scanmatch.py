@@ -52,19 +52,24 @@ def test_recovers_known_offsets_on_simulated_scans(offset) -> None:
     assert np.hypot(*(m.pose[:2] - p0[:2])) == pytest.approx(np.hypot(*(p1[:2] - p0[:2])), abs=0.02)
 
 
-def _exhaustive(matcher, ref, q, p0, window_xy, window_theta, exclude=None):
+def _exhaustive(matcher, ref, q, p0, window_xy, window_theta, exclude=None, lattice_xy=None, angles=None):
     """Best lattice pose by trying every shift and angle, in plain numpy (``exclude``: (pose,
-    radius): skip the shifts less than ``radius`` from the pose along both axes)."""
+    radius): skip the shifts less than ``radius`` from the pose along both axes; ``lattice_xy``:
+    the window the matcher's lattice was laid out for, if larger; ``angles``: (theta, n): only
+    the angles within n steps of theta)."""
     res = matcher.resolution
     w = int(math.ceil(window_xy / res))
+    w_lat = max(w, int(math.ceil((lattice_xy or 0.0) / res)))
     na = int(math.ceil(window_theta / matcher.angle_resolution))
-    H = matcher._levels_for(w, 2 * na + 1, len(q), ref, q)
-    ox, oy, hi, _, _ = matcher._lattice(ref, q, p0, np.arange(-na, na + 1) * matcher.angle_resolution, w, H)
+    H = matcher._levels_for(w_lat, 2 * na + 1, len(q), ref, q)
+    ox, oy, hi, _, _ = matcher._lattice(ref, q, p0, np.arange(-na, na + 1) * matcher.angle_resolution, w_lat, H)
     lo = np.array([ox, oy])                      # the matcher's lattice origin
     grid = matcher._lookup_grid(ref, ox, oy, hi)
     best = (-1.0, None)
     for da in np.arange(-na, na + 1) * matcher.angle_resolution:
         th = p0[2] + da
+        if angles is not None and abs(th - angles[0]) > (angles[1] + 0.5) * matcher.angle_resolution:
+            continue
         wx = p0[0] + np.cos(th) * q[:, 0] - np.sin(th) * q[:, 1]
         wy = p0[1] + np.sin(th) * q[:, 0] + np.cos(th) * q[:, 1]
         ix = np.floor((wx - lo[0]) / res).astype(int)
@@ -155,6 +160,37 @@ def test_alias_search_sees_the_second_peak_of_an_aliased_place() -> None:
         ratios[name] = m.alt_score / m.score
     assert ratios["posts"] > 0.8      # measured 0.85: the posts at the ends of the view differ
     assert ratios["room"] < 0.6       # measured 0.52: the flank of the one peak, 0.2 m away
+
+
+def test_alias_window_sees_a_second_peak_outside_a_small_window() -> None:
+    """Posts every 0.6 m, matched in a ±0.2 m window: the next post's peak is outside it, so the
+    runner-up search of the window alone misses it; with ``alias_window`` = 1 m it is found
+    (exhaustive search over the larger window at the optimum's angle and two steps either side,
+    away from the optimum). The match itself is the same either way."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 361)
+    rng = np.random.default_rng(1)
+    segs, pose = _posts(0.6), np.array([0.03, 0.0, math.pi / 2])
+    r0 = raycast(segs, pose, ang, 8.0)
+    r1 = raycast(segs, pose, ang, 8.0) + rng.normal(0.0, 0.01, len(ang))
+    ref = transform_points(scan_to_points(r0, ang, r0 < 8.0), pose)
+    q = decimate_points(scan_to_points(r1, ang, r1 < 7.99), 0.05)
+    matcher = CorrelativeScanMatcher(resolution=0.04, angle_resolution=math.radians(1.0))
+    wth = math.radians(3.0)
+    kw = dict(window_xy=0.2, window_theta=wth, refine=False, alias_radius=0.2)
+    small = matcher.match(ref, q, pose, **kw)
+    wide = matcher.match(ref, q, pose, **kw, alias_window=1.0)
+    assert small is not None and wide is not None
+    # the same optimum (the larger lattice may move the lookup grid's origin: within a cell)
+    assert np.abs(small.pose[:2] - wide.pose[:2]).max() <= matcher.resolution + 1e-9
+    assert small.alt_score / small.score < 0.8
+    assert wide.alt_score / wide.score > 0.8
+    best = _exhaustive(matcher, ref, q, pose, 0.2, wth, lattice_xy=1.0)
+    assert best[0] == pytest.approx(wide.score, rel=1e-5)
+    np.testing.assert_allclose(best[1], wide.pose, atol=1e-9)
+    second = _exhaustive(matcher, ref, q, pose, 1.0, wth, exclude=(np.asarray(best[1]), 0.2),
+                         angles=(best[1][2], 2))
+    assert max(abs(second[1][0] - best[1][0]), abs(second[1][1] - best[1][1])) > 0.4   # the next post
+    assert wide.alt_score == pytest.approx(second[0], rel=1e-5)
 
 
 def _match_static(segments, pose, rng):

@@ -48,6 +48,7 @@ from .loops import (
     max_consistent_set,
     n_independent,
     pair_chi2,
+    share_fate,
 )
 from .scanmatch import (
     MatchResult,
@@ -475,13 +476,14 @@ class GraphSlam:
                 self._sync_poses()
             return
         poses = self.backend.poses()
-        failed = [self.nodes[h.k].distance for h, _ in pairs
-                  if edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate]
+        # a closure failing the residual gate takes the closures of its overlapping scans
+        # (one piece of evidence) with it
+        drop = share_fate([self.nodes[h.k].distance for h, _ in pairs],
+                          [edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate for h, _ in pairs],
+                          cfg.loop_pcm_separation)
         bad: list[int] = []
-        for h, fid in pairs:
-            # a closure failing the residual gate takes the closures of its overlapping scans
-            # (one piece of evidence, less than loop_pcm_separation of travel apart) with it
-            if any(abs(self.nodes[h.k].distance - d) < cfg.loop_pcm_separation for d in failed):
+        for (h, fid), out in zip(pairs, drop, strict=True):
+            if out:
                 bad.append(fid)
                 self._hyps.remove(h)
             else:

@@ -21,7 +21,8 @@ combines them; docs/slam.md states the algorithm and what it over- and under-est
   nodes must be the identity; Mangelson et al. 2018, "PCM") and the largest mutually
   consistent set (a maximum clique of the consistency graph); :func:`n_independent`: how
   many independent pieces of evidence such a set holds (closures of overlapping scans against
-  one place share their aliasing and count once).
+  one place share their aliasing and count once); :func:`share_fate`: the closures that fall
+  with one the optimiser rejects (the rest of its piece of evidence).
 
 Conventions: poses are (x, y, theta); a relative pose T_ab = x_a⁻¹ ⊕ x_b; its covariance is
 in the tangent space of b (right perturbation, T_ab ⊕ Exp(ξ)), the frame of GTSAM's
@@ -42,8 +43,8 @@ from ..errors import SlamstopError
 from ..graph.se2 import adjoint, between, between_one, compose_one, log_map
 
 __all__ = [
-    "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "chi2_quantile",
-    "propagate", "invert_covariance_frame",
+    "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "share_fate",
+    "chi2_quantile", "propagate", "invert_covariance_frame",
 ]
 
 
@@ -124,6 +125,23 @@ def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float)
         return 0
     near = np.abs(dn[:, None] - dn[None, :]) < separation
     return len(max_consistent_set(~near))
+
+
+def share_fate(new_distance: Sequence[float] | np.ndarray, failed: Sequence[bool] | np.ndarray,
+               separation: float) -> np.ndarray:
+    """Which closures of a just-accepted batch fall with the ones that ``failed`` (the residual
+    gate after the optimisation): the failed ones and every closure whose new node is less
+    than ``separation`` of travel from a failed one's (``new_distance``: the odometry path
+    length at each closure's new node). Such closures match overlapping scans of one place,
+    one piece of evidence (:func:`n_independent`): when the optimiser rejects part of it, the
+    rest is suspect too. Returns a boolean mask over the batch."""
+    dn = np.asarray(new_distance, float).reshape(-1)
+    bad = np.asarray(failed, bool).reshape(-1)
+    if len(dn) != len(bad):
+        raise ValueError(f"{len(dn)} distances, {len(bad)} flags")
+    if not bad.any():
+        return bad.copy()
+    return np.any(np.abs(dn[:, None] - dn[None, bad]) < separation, axis=1) | bad
 
 
 def max_consistent_set(consistent: np.ndarray) -> list[int]:
