@@ -1,8 +1,10 @@
 import json
 import os
 import stat
+import signal
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -190,3 +192,19 @@ def test_a_fifo_is_never_replaced_by_an_output(tmp_path):
     with pytest.raises(SlamstopError, match=r"cannot write .*out\.txt: it is a FIFO \(named pipe\), not a regular"):
         write_text_atomic(fifo, "x")
     assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_a_ctrl_c_just_after_the_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch):
+    """The signal arrives as mkstemp returns (before the caller knows the name): the
+    KeyboardInterrupt still comes, and neither the target nor a temporary file is left."""
+    real = tempfile.mkstemp
+
+    def mkstemp_then_ctrl_c(*args, **kwargs):
+        out = real(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        write_text_atomic(tmp_path / "config.yaml", "a: 1\n")
+    assert list(tmp_path.iterdir()) == []

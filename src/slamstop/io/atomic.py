@@ -64,20 +64,47 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         mode = None  # absent (or unreadable: mkstemp below says so)
     if mode is not None and not stat.S_ISREG(mode):  # a FIFO, a device, a socket: never replaced
         raise SlamstopError(f"cannot write {target}: it is {_kind(mode)}, not a regular file")
+    name: str | None = None
     try:
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}-", suffix=".tmp" + target.suffix,
-                                    dir=target.parent)
-    except OSError as exc:
-        raise SlamstopError(f"cannot write {target}: {exc.strerror or exc}") from None
-    os.close(fd)
-    tmp = Path(name)
-    try:
+        # a Ctrl-C between creating the file and knowing its name would leave it behind
+        with _interrupts_deferred():
+            try:
+                fd, name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}-",
+                                            suffix=".tmp" + target.suffix, dir=target.parent)
+            except OSError as exc:
+                raise SlamstopError(f"cannot write {target}: {exc.strerror or exc}") from None
+            os.close(fd)
+        tmp = Path(name)
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        if name is not None and os.path.lexists(name):
+            os.unlink(name)
+
+
+@contextmanager
+def _interrupts_deferred() -> Iterator[None]:
+    """A SIGINT or SIGTERM that arrives inside is held back and raised again when the block
+    ends, to the handler there was before (Python runs signal handlers in the main thread
+    only, so elsewhere this does nothing; blocking the signal instead would not do: a signal
+    sent to the process is taken by any thread that does not block it, e.g. a BLAS thread's)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+
+    def hold(signum: int, frame: Any) -> None:
+        held.append(signum)
+
+    old = {sig: signal.signal(sig, hold) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        for sig in dict.fromkeys(held):
+            signal.raise_signal(sig)
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
