@@ -130,7 +130,9 @@ def _run_replay(args: argparse.Namespace) -> int:
 def _add_slam(sub: Subparsers) -> None:
     p = sub.add_parser("slam", help="graph SLAM over a CARMEN log or a ROS bag; writes map, graph, trajectory, steps",
                        description="Graph SLAM over a CARMEN log or a ROS bag (ROS 1 .bag, ROS 2 bag folder with "
-                       "sqlite3 or MCAP storage, bare .mcap): LaserScan + Odometry or /tf (docs/bags.md).")
+                       "sqlite3 or MCAP storage, bare .mcap): LaserScan + Odometry or /tf (docs/bags.md). "
+                       "Settings: --preset NAME (default logs: the adaptive loop search) or --config FILE, "
+                       "then --set KEY=VALUE.")
     p.add_argument("log", help="CARMEN log (.clf, .clf.bz2) or bag (.bag, ROS 2 bag folder, .mcap, .db3)")
     p.add_argument("--out", required=True, help="output folder (written whole; see --overwrite)")
     _add_overwrite(p)
@@ -147,7 +149,7 @@ def _add_slam(sub: Subparsers) -> None:
     b.add_argument("--laser-mount", default=None, metavar="X,Y,YAW",
                    help="the laser's pose in the base frame (m, m, rad) instead of /tf_static")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    _add_config_args(p)
+    _add_config_args(p, preset=True)
     p.set_defaults(func=_run_slam)
 
 
@@ -163,7 +165,7 @@ def _run_slam(args: argparse.Namespace) -> int:
     from .io.carmen import read_carmen
     from .slam.pipeline import slam_to_dir
 
-    cfg = _config(args, {"slam.max_range": args.max_range})
+    cfg = _config(args, {"slam.max_range": args.max_range}, preset="logs")
     bag_options = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic, "laser_frame": args.laser_frame,
                    "base_frame": args.base_frame, "odom_frame": args.odom_frame}
     mount = None if args.laser_mount is None else _floats(args.laser_mount, 3, "--laser-mount X,Y,YAW")

@@ -261,6 +261,13 @@ def _study() -> RunConfig:
                      bench=BenchConfig(worlds=worlds, seeds=20))
 
 
+def _logs() -> RunConfig:
+    # real robot logs and bags (`slamstop slam`): drift is real and unknown, so the loop search
+    # is sized by the graph's uncertainty and verified (docs/slam.md, "Adaptive loop search"),
+    # and the local map reaches back past a turn on the spot (fr079's junction)
+    return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20))
+
+
 #: Named presets: name -> factory (factories, so map paths are looked up when asked for).
 #: ``default`` is :class:`RunConfig` as it is.
 PRESETS: dict[str, Callable[[], RunConfig]] = {
@@ -269,6 +276,7 @@ PRESETS: dict[str, Callable[[], RunConfig]] = {
     "paper-all": _paper_all,
     "smoke": _smoke,
     "study": _study,
+    "logs": _logs,
 }
 
 

@@ -21,6 +21,7 @@ from slamstop.slam.frontend import REJECTION_REASONS, _Hypothesis
 from slamstop.slam.loops import (
     EdgeCovariances,
     chi2_quantile,
+    far_from_a_near_fit,
     innovation_chi2,
     max_consistent_set,
     n_independent,
@@ -322,6 +323,21 @@ def test_share_fate_by_hand() -> None:
     assert share_fate([], [], 1.0).tolist() == []
     with pytest.raises(ValueError, match="2 distances, 1 flags"):
         share_fate([1.0, 2.0], [True], 1.0)
+
+
+def test_a_far_optimum_where_the_prediction_fits_nearly_as_well_is_aliased() -> None:
+    # bookstore seed 9 (measured): near the prediction 0.39 at the truth, the wide window's
+    # optimum 0.59 a shelf (0.59 m) away: 0.66 < 0.75, kept; 0.50 against 0.64 (seed 4): 0.78, aliased
+    z = np.zeros(3)
+    shelf = np.array([0.0, 0.59, 0.0])
+    assert not far_from_a_near_fit(0.39, z, 0.59, shelf, 0.75, 0.2)
+    assert far_from_a_near_fit(0.50, z, 0.64, shelf, 0.75, 0.2)
+    # the near window's best on the flank of the far peak (0.1 m from it): the same peak, kept
+    assert not far_from_a_near_fit(0.60, shelf - [0, 0.1, 0], 0.64, shelf, 0.75, 0.2)
+    # the distance is along x or y (a box), as the ambiguity test's exclusion
+    assert far_from_a_near_fit(0.60, np.array([0.2, 0.0, 0.0]), 0.64, z, 0.75, 0.2)
+    # ratio 1: no test
+    assert not far_from_a_near_fit(0.64, z, 0.64, shelf, 1.0, 0.2)
 
 
 def test_rotationally_uncertain_matches_are_ambiguous(ring_drive) -> None:

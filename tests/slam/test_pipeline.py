@@ -17,7 +17,7 @@ from slamstop.graph.se2 import compose
 from slamstop.io import read_carmen, read_map_yaml, read_tum
 from slamstop.io.steplog import read_steps
 from slamstop.sim import Laser
-from slamstop.slam import interpolate_trajectory, run_slam, write_outputs
+from slamstop.slam import SlamConfig, interpolate_trajectory, run_slam, write_outputs
 from slamstop.stopping import REQUIRED_KEYS, StepRecord
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -130,11 +130,12 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
         assert (out / name).is_file(), name
     import dataclasses
 
-    from slamstop.config import load_config
-    from slamstop.slam import SlamConfig
+    from slamstop.config import get_preset, load_config
 
     cfg = load_config(out / "config.yaml")      # the run's complete configuration (the CLI writes it)
-    assert cfg.slam == dataclasses.replace(SlamConfig(), max_range=5.0) and cfg.stopping.step_distance == 5.0
+    # `slamstop slam` starts from the logs preset (the adaptive loop search)
+    assert cfg.slam == dataclasses.replace(get_preset("logs").slam, max_range=5.0)
+    assert cfg.slam.loop_search == "adaptive" and cfg.stopping.step_distance == 5.0
     run_doc = json.loads((out / "run.json").read_text())
     assert run_doc["log"] == str(path) and run_doc["summary"]["beams"] == 180
     assert {k: v for k, v in run_doc["summary"].items() if k != "elapsed_s"} == \
@@ -148,6 +149,11 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     for name in ("steps.jsonl", "trajectory.tum", "graph.g2o", "config.yaml"):
         assert (out / name).read_bytes() == (again / name).read_bytes(), name
     assert len(read_steps(other / "steps.jsonl")) > len(read_steps(out / "steps.jsonl"))
+    # --preset default: the library's defaults (the fixed search), the rest as before
+    fixed = tmp_path / "fixed"
+    assert main(["slam", str(path), "--preset", "default", "--max-range", "5", "--out", str(fixed)]) == 0
+    capsys.readouterr()
+    assert load_config(fixed).slam == dataclasses.replace(SlamConfig(), max_range=5.0)
     assert main(["slam", str(tmp_path / "missing.clf"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("slamstop slam: error: ") and "no such file" in err and err.count("\n") == 1

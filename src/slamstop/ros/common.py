@@ -239,12 +239,13 @@ def _from_parameter(name: str, value: Any, kind: str) -> Any:
 # ---------------------------------------------------------------------------- command line
 def options_from_args(args: argparse.Namespace, extra: Mapping[str, Any] | None = None) -> MonitorOptions:
     """:class:`MonitorOptions` from :func:`add_monitor_arguments`' flags: ``--config`` (else the
-    defaults), ``--max-range``, ``--set``, then the flags, then ``extra`` (e.g. the ROS
-    parameters given on the command line; names as in :data:`PARAMETERS`)."""
+    ``logs`` preset, as ``slamstop slam``: a real robot's SLAM), ``--max-range``, ``--set``, then
+    the flags, then ``extra`` (e.g. the ROS parameters given on the command line; names as in
+    :data:`PARAMETERS`)."""
     from ..config import resolve_config
 
-    cfg = resolve_config(config_file=args.config, flags={"slam.max_range": args.max_range},
-                         overrides=args.overrides)
+    cfg = resolve_config(config_file=args.config, preset=None if args.config else "logs",
+                         flags={"slam.max_range": args.max_range}, overrides=args.overrides)
     values = {name: getattr(args, name) for name in PARAMETERS if getattr(args, name, None) is not None}
     values.update(extra or {})
     base = MonitorOptions.from_run_config(cfg)

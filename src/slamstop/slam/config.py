@@ -104,6 +104,11 @@ class SlamConfig(Section):
     #: (m) around the estimate, also when the match came from the smaller near window (shelves
     #: and doors repeat every 0.3-1 m, so the true pose can lie just outside it)
     loop_alias_window: NonNegative = 1.0
+    #: adaptive: a match from the uncertainty-sized (wide) window is ``aliased`` when the best pose
+    #: of the near window around the prediction, at a distinct place (``loop_alias_radius`` away),
+    #: scores at least ``loop_wide_ratio`` times as well: where the prediction fits nearly as
+    #: well, the far optimum is a repeat of the place (the next shelf), not drift (1: no test)
+    loop_wide_ratio: Fraction = 0.75
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

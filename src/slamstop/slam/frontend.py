@@ -44,6 +44,7 @@ from .config import SlamConfig
 from .loops import (
     EdgeCovariances,
     chi2_quantile,
+    far_from_a_near_fit,
     innovation_chi2,
     max_consistent_set,
     n_independent,
@@ -316,22 +317,31 @@ class GraphSlam:
         """The cheap first try of a loop closure (``loop_near_window_*``; None when off): the
         graph is usually consistent near a place seen before, so a small window first; its
         optimum counts only if it is inside the window, not on its border."""
+        return self._near_search(ref, nrm, pts, pose_k, alias)[0]
+
+    def _near_search(self, ref: np.ndarray, nrm: np.ndarray, pts: np.ndarray, pose_k: np.ndarray,
+                     alias: bool = False, floor: float | None = None) -> tuple[MatchResult | None, MatchResult | None]:
+        """:meth:`_near_match`, and the best pose of the near window whatever its response and
+        place (None if below ``floor``, default ``loop_min_score``; responses below
+        ``loop_min_score`` give no match)."""
         cfg = self.config
         wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
         if wxy <= 0:
-            return None
+            return None, None
+        lo = cfg.loop_min_score if floor is None else min(floor, cfg.loop_min_score)
         if alias:
-            m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm,
+            m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=lo, reference_normals=nrm,
                                    alias_radius=cfg.loop_alias_radius, alias_fraction=cfg.loop_alias_ratio,
                                    alias_window=cfg.loop_alias_window)
         else:
-            m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=cfg.loop_min_score, reference_normals=nrm)
-        if m is not None:
-            d = np.abs(m.pose - pose_k)
-            d[2] = abs(wrap_angle(d[2]))
-            if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
-                return None
-        return m
+            m = self.matcher.match(ref, pts, pose_k, wxy, wth, min_score=lo, reference_normals=nrm)
+        if m is None or m.score < cfg.loop_min_score:
+            return None, m
+        d = np.abs(m.pose - pose_k)
+        d[2] = abs(wrap_angle(d[2]))
+        if max(d[0], d[1]) > wxy - 2 * cfg.match_resolution or d[2] > wth - 2 * cfg.match_angle_resolution:
+            return None, m
+        return m, m
 
     def _close_loops(self, k: int) -> None:
         cfg = self.config
@@ -431,8 +441,10 @@ class GraphSlam:
             P = self.graph.poses
             ref, nrm = self._reference(chain)
             wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
-            m = self._near_match(ref, nrm, pts, pose_k, alias=cfg.loop_alias_ratio < 1.0)
+            m, near = self._near_search(ref, nrm, pts, pose_k, alias=cfg.loop_alias_ratio < 1.0,
+                                             floor=cfg.loop_wide_ratio * cfg.loop_min_score)
             alt = 0.0 if m is None else m.alt_score
+            wide = m is None
             if m is None:
                 i0 = int(chain[np.argmin(np.hypot(P[chain, 0] - pose_k[0], P[chain, 1] - pose_k[1]))])
                 _, cov0 = self._edges.relative(i0, k, P, pred)
@@ -453,6 +465,10 @@ class GraphSlam:
                 self.loop_rejections["ambiguous"] += 1
                 continue
             if cfg.loop_alias_ratio < 1.0 and alt >= cfg.loop_alias_ratio * m.score:
+                self.loop_rejections["aliased"] += 1
+                continue
+            if wide and near is not None and far_from_a_near_fit(near.score, near.pose, m.score, m.pose,
+                                                                 cfg.loop_wide_ratio, cfg.loop_alias_radius):
                 self.loop_rejections["aliased"] += 1
                 continue
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])

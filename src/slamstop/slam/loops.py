@@ -44,6 +44,7 @@ from ..graph.se2 import adjoint, between, between_one, compose_one, log_map
 
 __all__ = [
     "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "share_fate",
+    "far_from_a_near_fit",
     "chi2_quantile", "propagate", "invert_covariance_frame",
 ]
 
@@ -142,6 +143,21 @@ def share_fate(new_distance: Sequence[float] | np.ndarray, failed: Sequence[bool
     if not bad.any():
         return bad.copy()
     return np.any(np.abs(dn[:, None] - dn[None, bad]) < separation, axis=1) | bad
+
+
+def far_from_a_near_fit(near_score: float, near_pose: np.ndarray, score: float, pose: np.ndarray,
+                        ratio: float, radius: float) -> bool:
+    """Whether a match from the uncertainty-sized window (response ``score`` at ``pose``) is
+    aliased because the near window around the prediction fits nearly as well elsewhere: its
+    best pose (``near_score`` at ``near_pose``; below the minimum response, or on the window's
+    border, else it would have been the match) scores at least ``ratio`` times as well and lies
+    at least ``radius`` away along x or y (closer, it is the flank of the same peak). Where the
+    prediction itself fits nearly as well, a far optimum is a repeat of the place (the next
+    shelf, one period on), not drift. ``ratio`` 1: never."""
+    if ratio >= 1.0:
+        return False
+    d = np.abs(np.asarray(near_pose, float)[:2] - np.asarray(pose, float)[:2])
+    return bool(near_score >= ratio * score and d.max() >= radius)
 
 
 def max_consistent_set(consistent: np.ndarray) -> list[int]:
