@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from slamstop.bench.run import run_exploration
+from slamstop.config import RunConfig, apply_overrides
+from slamstop.errors import ConfigError
 from slamstop.explore import ExploreConfig
 from slamstop.sim import load_world
 
@@ -54,8 +56,8 @@ def _steal_s() -> float:
         return 0.0
 
 
-def one(name: str, seed: int, utility: str, max_time: float) -> dict:
-    """One timed exploration; the table row's numbers."""
+def one(name: str, seed: int, utility: str, max_time: float, overrides: tuple[str, ...] = ()) -> dict:
+    """One timed exploration; the table row's numbers (``overrides``: ``slam.KEY=VALUE`` settings)."""
     world = load_world(WORLDS[name], seed)
     world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
     t85: list[float] = []
@@ -70,8 +72,9 @@ def one(name: str, seed: int, utility: str, max_time: float) -> dict:
         spent[1] += time.process_time() - c
 
     c0, s0, w0 = time.process_time(), _steal_s(), time.perf_counter()
+    slam = apply_overrides(RunConfig(), list(overrides)).slam
     res = run_exploration(world, seed=seed, max_time=max_time, config=ExploreConfig(utility=utility),
-                          truth_every_step=False, on_step=on_step)
+                          slam_config=slam, truth_every_step=False, on_step=on_step)
     cpu = time.process_time() - c0 - spent[1]
     steal = (_steal_s() - s0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1))
     wall = res.wall_time_s - spent[0]
@@ -128,6 +131,8 @@ def main() -> int:
                          "on a shared machine noise only adds time); the runs must agree bit for bit")
     ap.add_argument("--jobs", type=int, default=1,
                     help="runs in parallel (quality sweeps; the times are then those of a shared machine)")
+    ap.add_argument("--set", nargs="+", default=[], metavar="slam.KEY=VALUE", dest="overrides",
+                    help="SLAM settings of every run, e.g. slam.loop_search=adaptive slam.local_map_nodes=20")
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
@@ -145,7 +150,14 @@ def main() -> int:
             print(f"skip {name}: {spec} not found", file=sys.stderr)
             continue
         names.append(name)
-    jobs = [(name, seed, args.utility, args.max_time) for name in names for seed in args.seeds]
+    bad = [o for o in args.overrides if not o.startswith("slam.")]
+    if bad:
+        ap.error(f"--set takes slam.KEY=VALUE settings only, not {', '.join(bad)}")
+    try:
+        apply_overrides(RunConfig(), args.overrides)
+    except ConfigError as exc:
+        ap.error(str(exc))
+    jobs = [(name, seed, args.utility, args.max_time, tuple(args.overrides)) for name in names for seed in args.seeds]
     n_jobs = len(jobs)
     jobs = jobs * args.repeat  # in rounds: repeats minutes apart see different states of a shared host
     results = []
@@ -165,7 +177,7 @@ def main() -> int:
         compare = ["", "The paper's ranking (argmax U, `--utility dopt`) on seed 0, same code:", "",
                    "| world | coverage at end | time to 85 % (s) | collisions |", "|---|---|---|---|"]
         for name in names:
-            r = one(name, 0, "dopt", args.max_time)
+            r = one(name, 0, "dopt", args.max_time, tuple(args.overrides))
             compare.append(f"| {name} | {100 * r['coverage']:.1f} % | {r['t85']} | {r['collisions']} |")
             print(compare[-1], flush=True)
     cov = np.array([r["coverage"] for r in results])
