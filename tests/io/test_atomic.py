@@ -1,7 +1,7 @@
 import json
 import os
-import stat
 import signal
+import stat
 import subprocess
 import sys
 import tempfile

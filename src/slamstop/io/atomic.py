@@ -103,8 +103,8 @@ def _interrupts_deferred() -> Iterator[None]:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, signal.SIG_DFL if handler is None else handler)
-        for sig in dict.fromkeys(held):
-            signal.raise_signal(sig)
+        for signum in dict.fromkeys(held):
+            signal.raise_signal(signum)
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:

@@ -140,9 +140,10 @@ def share_fate(new_distance: Sequence[float] | np.ndarray, failed: Sequence[bool
     bad = np.asarray(failed, bool).reshape(-1)
     if len(dn) != len(bad):
         raise ValueError(f"{len(dn)} distances, {len(bad)} flags")
-    if not bad.any():
-        return bad.copy()
-    return np.any(np.abs(dn[:, None] - dn[None, bad]) < separation, axis=1) | bad
+    out: np.ndarray = bad.copy()
+    if bad.any():
+        out |= np.any(np.abs(dn[:, None] - dn[None, bad]) < separation, axis=1)
+    return out
 
 
 def far_from_a_near_fit(near_score: float, near_pose: np.ndarray, score: float, pose: np.ndarray,

@@ -613,10 +613,10 @@ class CorrelativeScanMatcher:
         if alias_radius > 0 and not penalize:
             r = max(int(math.ceil(alias_radius / res)) - 1, 0)
             # at the optimum's heading and its neighbours (an alias is a shift: the next shelf)
-            lo, hi = max(a - _ALIAS_ANGLES, 0), min(a + _ALIAS_ANGLES + 1, len(dth))
-            a2, _, _, s2 = _branch_and_bound(pyramid, ixs[lo:hi], iys[lo:hi], max(wx_c, wa), max(wy_c, wa),
+            a_lo, a_hi = max(int(a) - _ALIAS_ANGLES, 0), min(int(a) + _ALIAS_ANGLES + 1, len(dth))
+            a2, _, _, s2 = _branch_and_bound(pyramid, ixs[a_lo:a_hi], iys[a_lo:a_hi], max(wx_c, wa), max(wy_c, wa),
                                              max(float(alias_fraction) * score, floor),
-                                             ang_pen[lo:hi], k_xy, p_min, int(sx), int(sy), r)
+                                             ang_pen[a_lo:a_hi], k_xy, p_min, int(sx), int(sy), r)
             alt = float(s2) if a2 >= 0 else 0.0
         if refine:
             nrm = None if reference_normals is None else np.asarray(reference_normals, float).reshape(-1, 2)
