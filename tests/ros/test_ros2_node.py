@@ -46,13 +46,15 @@ def _monitor(py: str, *flags: str) -> list[str]:
 @pytest.mark.slow
 def test_node_stops_the_explorer_at_the_step_replay_says(ros2_python: str, tmp_path: Path) -> None:
     pytest.importorskip("rosbags", reason="the bags extra (rosbags) is not installed")
+    from slamstop.config import get_preset
     from slamstop.io.bags import read_bag
     from slamstop.slam import run_slam
 
     bag = make_bag(tmp_path / "drive.mcap")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a last scan after the last odometry
-        want = [r.to_dict() for r in run_slam(read_bag(bag), step_distance=1.0).steps]
+        # the node's SLAM settings without --config: the logs preset, as `slamstop slam`'s
+        want = [r.to_dict() for r in run_slam(read_bag(bag), get_preset("logs").slam, step_distance=1.0).steps]
     at = replay([_record(d) for d in want], [STOP])[0].step
     assert at is not None and 3 <= at < len(want) - 3
 
