@@ -163,25 +163,21 @@ def test_pairwise_consistency_by_hand() -> None:
     assert max_consistent_set(np.ones((4, 4), dtype=bool)) == [0, 1, 2, 3]
 
 
-def test_adaptive_settings_are_validated() -> None:
-    with pytest.raises(ConfigError, match=r"slam.loop_search must be one of"):
-        SlamConfig(loop_search="wide")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match=r"slam.loop_gate_confidence must be a number in \(0, 1\), got 1"):
-        SlamConfig(loop_gate_confidence=1.0)
-    with pytest.raises(ConfigError, match=r"slam.loop_pcm_min must be an integer >= 1, got 0"):
-        SlamConfig(loop_pcm_min=0)
-    with pytest.raises(ConfigError, match=r"slam.loop_drift_xy must be a finite number >= 0"):
-        SlamConfig(loop_drift_xy=-1e-3)
-    with pytest.raises(ConfigError, match=r"slam.loop_alias_ratio must be a number in \[0, 1\], got 1.5"):
-        SlamConfig(loop_alias_ratio=1.5)
-    with pytest.raises(ConfigError, match=r"slam.loop_pcm_separation must be a finite number >= 0, got -1"):
-        SlamConfig(loop_pcm_separation=-1)
-    with pytest.raises(ConfigError, match=r"slam.loop_alias_radius must be a finite number > 0, got 0"):
-        SlamConfig(loop_alias_radius=0)
-    with pytest.raises(ConfigError, match=r"slam.loop_max_sigma_theta must be a finite number > 0, got 0"):
-        SlamConfig(loop_max_sigma_theta=0)
-    with pytest.raises(ConfigError, match=r"slam.loop_alias_window must be a finite number >= 0, got -1"):
-        SlamConfig(loop_alias_window=-1)
+@pytest.mark.parametrize("key, value, message", [
+    ("loop_search", "wide", r"slam.loop_search must be one of"),
+    ("loop_gate_confidence", 1.0, r"slam.loop_gate_confidence must be a number in \(0, 1\), got 1"),
+    ("loop_pcm_min", 0, r"slam.loop_pcm_min must be an integer >= 1, got 0"),
+    ("loop_drift_xy", -1e-3, r"slam.loop_drift_xy must be a finite number >= 0"),
+    ("loop_alias_ratio", 1.5, r"slam.loop_alias_ratio must be a number in \[0, 1\], got 1.5"),
+    ("loop_pcm_separation", -1, r"slam.loop_pcm_separation must be a finite number >= 0, got -1"),
+    ("loop_alias_radius", 0, r"slam.loop_alias_radius must be a finite number > 0, got 0"),
+    ("loop_max_sigma_theta", 0, r"slam.loop_max_sigma_theta must be a finite number > 0, got 0"),
+    ("loop_alias_window", -1, r"slam.loop_alias_window must be a finite number >= 0, got -1"),
+    ("loop_wide_ratio", 1.5, r"slam.loop_wide_ratio must be a number in \[0, 1\], got 1.5"),
+])
+def test_adaptive_settings_are_validated(key, value, message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        SlamConfig(**{key: value})
 
 
 def _run(T, odom, R, H, ang, config, stop_at=None):
