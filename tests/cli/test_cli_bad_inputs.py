@@ -298,6 +298,15 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         r"cannot write .*b\.mcap: it is a FIFO \(named pipe\), not a regular file",
     ),
     "config dump --preset ''": (lambda t: ["config", "dump", "--preset", ""], r"unknown preset ''"),
+    "slam --preset unknown": (
+        lambda t: ["slam", _write(t, "a.clf", _flaser(0, 0)), "--preset", "log", "--out", OUT],
+        r"unknown preset 'log' \(have: default, paper, paper-all, smoke, study, logs\)",
+    ),
+    "slam --preset and --config": (
+        lambda t: ["slam", _write(t, "a.clf", _flaser(0, 0)), "--preset", "logs",
+                   "--config", _write(t, "c.yaml", "slam:\n  loop_search: fixed\n"), "--out", OUT],
+        r"give --config FILE or --preset NAME, not both",
+    ),
     "world show --out DIR": (
         lambda t: ["world", "show", "room", "--out", _dir(t, "out.png")],
         r"cannot write .*out\.png: it is a directory",
