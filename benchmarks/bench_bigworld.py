@@ -162,7 +162,16 @@ def _instrument(spent: dict[str, float]) -> None:
             setattr(owner, name, timed(stage, raw))
 
 
-def one(which: str, max_time: float, seed: int) -> dict[str, Any]:
+def _config(redraw: str) -> Any:
+    """The explorer's settings: the defaults, or the defaults with ``map_redraw=redraw``."""
+    if redraw == "rebuild":
+        return None  # (a baseline package may not know map_redraw)
+    from slamstop.explore import ExploreConfig
+
+    return ExploreConfig(map_redraw=redraw)  # type: ignore[arg-type]
+
+
+def one(which: str, max_time: float, seed: int, redraw: str = "rebuild") -> dict[str, Any]:
     """One timed exploration (in a child process: the peak memory is the process's)."""
     spent: dict[str, float] = {}
     _instrument(spent)
@@ -173,7 +182,7 @@ def one(which: str, max_time: float, seed: int) -> dict[str, Any]:
     else:
         world, made = load_world(SMALL, seed), "AWS bookstore"
     c0 = time.process_time()
-    res = run_exploration(world, seed=seed, max_time=max_time, truth_every_step=False)
+    res = run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw), truth_every_step=False)
     cpu = time.process_time() - c0
     truth = res.truth()
     agent = res.agent
@@ -181,18 +190,67 @@ def one(which: str, max_time: float, seed: int) -> dict[str, Any]:
     return {"which": which, "made": made, "world": world.name, "size": list(world.size), "sim": res.sim_time_s,
             "cpu": cpu, "steps": len(res.records), "nodes": agent.slam.n_nodes,
             "coverage": truth["coverage"], "grid": list(agent.grid.shape), "rebuilds": agent.mapper.keeper.n_rebuilds,
+            "redrawn": getattr(agent.mapper.keeper, "n_redrawn", None),
             "windows": None if layers is None else layers.n_window, "full": None if layers is None else layers.n_full,
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "spent": spent,
             "steps_sha": hashlib.sha256("".join(json.dumps(r.to_dict(), sort_keys=True)
                                                 for r in res.records).encode()).hexdigest()[:12]}
 
 
-def run_child(which: str, max_time: float, seed: int, src: Path | None = None) -> dict[str, Any]:
+def redraw_events(max_time: float, seed: int) -> dict[str, Any]:
+    """The big-world run with ``map_redraw="partial"``, where every partial redraw of the grid
+    (``MapKeeper._redraw_moved``) is timed next to a whole rebuild of the same state (every node
+    at its current estimate, into a scratch grid: what a rebuild does), and checked bit for bit
+    against a rebuild at the drawn poses in the grid's own frame."""
+    from slamstop.slam import OccupancyGrid
+    from slamstop.slam.mapkeeper import MapKeeper
+
+    events: list[dict[str, Any]] = []
+    raw = MapKeeper._redraw_moved
+
+    def timed(self: MapKeeper) -> None:
+        n, before = len(self.built), self.n_redrawn
+        t = time.process_time()
+        raw(self)
+        partial = time.process_time() - t
+        r, h = self._scans(0, n)
+        t = time.process_time()
+        OccupancyGrid(resolution=self.grid.resolution).rebuild(self.slam.graph.poses[:n], r, self.angles, h)
+        whole = time.process_time() - t
+        ref = OccupancyGrid(resolution=self.grid.resolution)
+        ref.origin, ref.log_odds = self.grid.origin.copy(), np.zeros_like(self.grid.log_odds)
+        ref.integrate_many(self.built, r, self.angles, h)
+        events.append({"nodes": n, "redrawn": self.n_redrawn - before, "partial": partial, "whole": whole,
+                       "exact": bool(np.array_equal(ref.log_odds, self.grid.log_odds))})
+
+    MapKeeper._redraw_moved = timed  # type: ignore[method-assign]
+    run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)
+    events.clear()
+    world, _ = big_world(seed)
+    run_exploration(world, seed=seed, max_time=max_time, config=_config("partial"), truth_every_step=False)
+    return {"events": events}
+
+
+def redraw_rows(events: list[dict[str, Any]]) -> list[str]:
+    """The side-by-side table of :func:`redraw_events`."""
+    n = sum(e["nodes"] for e in events)
+    again = sum(e["redrawn"] for e in events)
+    part, whole = sum(e["partial"] for e in events), sum(e["whole"] for e in events)
+    exact = sum(e["exact"] for e in events)
+    return ["| redraw events | nodes drawn by whole rebuilds | nodes drawn again (partial) | whole rebuilds, CPU (s) "
+            "| partial redraws, CPU (s) | speed-up | equal to a rebuild at the drawn poses |",
+            "|---|---|---|---|---|---|---|",
+            f"| {len(events)} | {n} | {again} ({100 * again / max(n, 1):.0f} %) | {whole:.2f} | {part:.2f} | "
+            f"{whole / part if part > 0 else math.nan:.2f}x | {exact} of {len(events)} |"]
+
+
+def run_child(which: str, max_time: float, seed: int, src: Path | None = None,
+              redraw: str = "rebuild") -> dict[str, Any]:
     """:func:`one` in a fresh interpreter (with ``src`` first on its path: a baseline checkout)."""
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")])
-    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed)], env=env,
+    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed), redraw], env=env,
                        capture_output=True, text=True)
     if p.returncode != 0:
         raise SystemExit(f"the {which} run failed:\n{p.stderr}")
@@ -215,13 +273,15 @@ def _spread(r: dict[str, Any]) -> str:
     return f" (max {r['cpu_max']:.1f})" if r.get("cpu_max", r["cpu"]) > r["cpu"] else ""
 
 
-def _stage_rows(runs: dict[str, dict[str, Any]]) -> tuple[list[str], dict[str, float]]:
-    """The table by stage (ms per step and per node) and the map/plan total per step of each run."""
+def _stage_rows(runs: dict[str, dict[str, Any]]) -> tuple[list[str], dict[str, float], dict[str, float]]:
+    """The table by stage (ms per step and per node) and the map/plan total per step and per
+    node of each run."""
     keys = list(runs)
     head = "| stage | " + " | ".join(f"{k}: ms per step" for k in keys) + " | ratio big / small |" + \
         " | ".join(f" {k}: ms per node" for k in keys) + " |"
     rows = [head, "|---|" + "---|" * (2 * len(keys) + 1)]
     total = {k: 0.0 for k in keys}
+    total_node = {k: 0.0 for k in keys}
     for stage in [*STAGES, "MAP/PLAN"]:
         if stage == "MAP/PLAN":
             spent = {k: sum(runs[k]["spent"][st] for st in MAP_PLAN) for k in keys}
@@ -232,11 +292,11 @@ def _stage_rows(runs: dict[str, dict[str, Any]]) -> tuple[list[str], dict[str, f
         per_step = {k: 1000 * spent[k] / runs[k]["steps"] for k in keys}
         per_node = {k: 1000 * spent[k] / runs[k]["nodes"] for k in keys}
         if stage == "MAP/PLAN":
-            total = per_step
+            total, total_node = per_step, per_node
         ratio = per_step["big"] / per_step["small"] if per_step["small"] > 0 else math.nan
         rows.append(f"| {name} | " + " | ".join(f"{per_step[k]:.1f}" for k in keys) + f" | {ratio:.2f} | "
                     + " | ".join(f"{per_node[k]:.2f}" for k in keys) + " |")
-    return rows, total
+    return rows, total, total_node
 
 
 def main() -> int:
@@ -252,10 +312,14 @@ def main() -> int:
     ap.add_argument("--baseline", type=Path, metavar="SRC",
                     help="also run the same two explorations with the package in SRC (the src/ folder of "
                          "another checkout, e.g. `git worktree add /tmp/base main`): stage times before/after")
-    ap.add_argument("--child", nargs=3, metavar=("WHICH", "TIME", "SEED"), help=argparse.SUPPRESS)
+    ap.add_argument("--map-redraw", choices=("rebuild", "partial"), default="rebuild",
+                    help="explore.map_redraw of the runs (not of the baseline's): rebuild (the default) or partial")
+    ap.add_argument("--child", nargs=4, metavar=("WHICH", "TIME", "SEED", "REDRAW"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(one(args.child[0], float(args.child[1]), int(args.child[2]))))
+        which, t_child, seed_child, redraw = args.child[0], float(args.child[1]), int(args.child[2]), args.child[3]
+        print(json.dumps(redraw_events(t_child, seed_child) if which == "redraw"
+                         else one(which, t_child, seed_child, redraw)))
         return 0
     if args.quick:
         args.big_time, args.small_time = 600.0, 300.0
@@ -274,23 +338,26 @@ def main() -> int:
     done: dict[tuple[str, Path | None], list[dict[str, Any]]] = {(w, src): [] for w, _, src in jobs}
     for _ in range(args.repeat):  # in rounds: repeats minutes apart see different states of a shared host
         for which, max_time, src in jobs:
-            done[(which, src)].append(run_child(which, max_time, args.seed, src))
+            redraw = args.map_redraw if src is None else "rebuild"
+            done[(which, src)].append(run_child(which, max_time, args.seed, src, redraw))
     fastest = {key: fastest_of(group) for key, group in done.items()}
     runs = {"big": fastest[("big", None)], "small": fastest[("small", None)]}
     base: dict[str, dict[str, Any]] = {}
     if args.baseline is not None:
         base = {"big": fastest[("big", args.baseline)], "small": fastest[("small", args.baseline)]}
-    rows, total = _stage_rows(runs)
+    rows, total, total_node = _stage_rows(runs)
+    events = run_child("redraw", args.big_time, args.seed)["events"]
     table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
-             "grid rebuilds | clearance windows / whole | peak RSS (MB) |",
+             "grid redraws (nodes drawn again) | clearance windows / whole | peak RSS (MB) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for label, group in (("", runs), ("baseline ", base)):
         for r in group.values():
             lay = "-" if r["windows"] is None else f"{r['windows']} / {r['full']}"
+            redrawn = "" if r.get("redrawn") is None else f" ({r['redrawn']})"
             table.append(f"| {label}{r['which']} | {r['made']}, {r['size'][0]:.0f} x {r['size'][1]:.0f} m | "
                          f"{r['sim']:.0f} | {r['cpu']:.1f}{_spread(r)} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | "
                          f"{r['nodes']} | "
-                         f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']} | "
+                         f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']}{redrawn} | "
                          f"{lay} | {r['rss_mb']:.0f} |")
     rtf_b, rtf_s = runs["big"]["sim"] / runs["big"]["cpu"], runs["small"]["sim"] / runs["small"]["cpu"]
     peak = max(r["rss_mb"] for r in runs.values())
@@ -299,11 +366,13 @@ def main() -> int:
         f"RTF >= 50 on the big world: {'met' if rtf_b >= 50 else 'missed'} ({rtf_b:.1f}); within 1.5x of the "
         f"small map's: {'met' if rtf_s / rtf_b <= 1.5 else 'missed'} (small / big = {rtf_s / rtf_b:.2f}); "
         f"peak memory <= 1 GB: {'met' if peak <= 1024 else 'missed'} ({peak:.0f} MB); "
-        f"map/plan stages per step within 2x: {'met' if ratio <= 2 else 'missed'} ({ratio:.2f}x)."]
+        f"map/plan stages per step within 2x: {'met' if ratio <= 2 else 'missed'} ({ratio:.2f}x; per node "
+        f"{total_node['big'] / total_node['small']:.2f}x, with {runs['big']['nodes'] / runs['big']['steps']:.1f} "
+        f"against {runs['small']['nodes'] / runs['small']['steps']:.1f} nodes per step)."]
     before: list[str] = []
     if base:
         same = all(base[k]["steps_sha"] == runs[k]["steps_sha"] for k in runs)
-        brows, btotal = _stage_rows(base)
+        brows, btotal, _ = _stage_rows(base)
         before = ["", f"Baseline (`--baseline {args.baseline}`, the same runs with that package): step records "
                   f"{'identical' if same else 'DIFFERENT'} (sha256 of the records), map/plan stages per step "
                   f"{btotal['big']:.1f} / {btotal['small']:.1f} ms (big / small, ratio "
@@ -314,11 +383,16 @@ def main() -> int:
         f"Command: `.venv/bin/python benchmarks/bench_bigworld.py {shlex.join(sys.argv[1:])}` "
         f"(commit {git_commit()}, {cpu_name()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
         f"each run in its own process, one after the other, {args.repeat} round(s), the fastest of each "
-        f"reported (its CPU time; the slowest in brackets); seed {args.seed}, default settings).", "",
+        f"reported (its CPU time; the slowest in brackets); seed {args.seed}, default settings"
+        f"{'' if args.map_redraw == 'rebuild' else f', explore.map_redraw={args.map_redraw} (not the baseline)'}).",
+        "",
         "Targets (issue 15): CPU real-time factor >= 50 on a ~54 x 59 m map over 3600 s and within 1.5x of "
         "the small map's; peak memory <= 1 GB; the map/plan stages' time per step within 2x of the same "
         "stages on the AWS bookstore.", "",
         *table, "", *rows, "", *verdict, *before, "",
+        "The grid's partial redraws of the big run, each timed next to a whole rebuild of the same state "
+        "(the keeper's way before; one more run of the big world, same seed), and compared with a rebuild at "
+        "the drawn poses:", "", *redraw_rows(events), "",
         "Stage times are CPU times of the stage's functions summed over the run (wrapped by the script), "
         "divided by the run's steps (and nodes); \"map/plan stages\" = grid upkeep, map view, costmap, "
         "Dijkstra / A*, frontiers and the two per-node checks (not SLAM, not the candidates' utility, "

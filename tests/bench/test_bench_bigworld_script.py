@@ -57,3 +57,11 @@ def test_fastest_of_keeps_the_least_cpu_time_and_refuses_differing_repeats() -> 
     assert best["cpu"] == 21.5 and best["cpu_max"] == 30.0 and bb._spread(best) == " (max 30.0)"
     with pytest.raises(SystemExit, match="repeated big runs differ: not deterministic"):
         bb.fastest_of([dict(run, cpu=1.0), dict(run, cpu=2.0, steps_sha="abd")])
+
+
+def test_the_redraw_table_sums_the_events() -> None:
+    bb = _load()
+    events = [{"nodes": 100, "redrawn": 30, "partial": 0.01, "whole": 0.03, "exact": True},
+              {"nodes": 300, "redrawn": 70, "partial": 0.03, "whole": 0.09, "exact": False}]
+    row = bb.redraw_rows(events)[-1]
+    assert row == "| 2 | 400 | 100 (25 %) | 0.12 | 0.04 | 3.00x | 1 of 2 |"

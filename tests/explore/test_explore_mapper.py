@@ -84,3 +84,23 @@ def test_pose_estimate_composes_the_last_node_with_the_odometry_since() -> None:
     t, poses = m.node_trajectory()
     np.testing.assert_array_equal(t, [0.0])
     np.testing.assert_array_equal(poses, [[x, y, th]])
+
+
+def test_map_redraw_partial_keeps_the_grid_equal_to_a_rebuild_at_the_drawn_poses() -> None:
+    from slamstop.bench.run import run_exploration
+    from slamstop.explore import ExploreConfig
+
+    res = run_exploration("bookstore", seed=0, max_time=240.0, config=ExploreConfig(map_redraw="partial"),
+                          truth_every_step=False)
+    res.agent.mapper.refresh()            # (the drive after the last step's refresh moved nodes)
+    keeper = res.agent.mapper.keeper
+    assert keeper.partial and keeper.n_rebuilds > 0 and keeper.n_redrawn < keeper.n_rebuilds * keeper.n_integrated
+    ref = OccupancyGrid(resolution=keeper.grid.resolution)
+    ref.origin, ref.log_odds = keeper.grid.origin.copy(), np.zeros_like(keeper.grid.log_odds)
+    r, h = keeper._scans(0, keeper.n_integrated)
+    ref.integrate_many(keeper.built, r, keeper.angles, h)
+    np.testing.assert_array_equal(keeper.grid.log_odds, ref.log_odds)
+    d = res.agent.slam.graph.poses[: keeper.n_integrated] - keeper.built
+    shift = np.hypot(d[:, 0], d[:, 1]) + keeper.rotation_arm * np.abs(np.angle(np.exp(1j * d[:, 2])))
+    assert shift.max() <= 0.05 + 1e-9
+    assert ExploreConfig().map_redraw == "rebuild"   # (the default)

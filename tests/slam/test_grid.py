@@ -146,3 +146,22 @@ def test_ray_kernel_equals_a_plain_bresenham_bit_for_bit() -> None:
     assert 0.1 < inside.mean() < 0.9
     assert got.tobytes() == want.tobytes()
     assert np.any(got == -4.0) and np.any(got == 4.0)  # both clamps reached
+
+
+def test_a_grid_grows_with_the_margin_around_it_or_with_tight_growth_on_the_passed_sides() -> None:
+    angles = np.array([0.0])
+    g = OccupancyGrid(resolution=0.05)
+    g.integrate(np.array([0.0, 0.0, 0.0]), np.array([1.0]), angles)   # a 1 m ray along +x
+    assert g.extent() == pytest.approx((-2.0, 3.0, -2.0, 2.0))        # the ray's box and a 2 m margin
+    g.integrate(np.array([0.0, 0.0, 0.0]), np.array([4.0]), angles)   # the old box and the new, 2 m around
+    assert g.extent() == pytest.approx((-4.0, 6.0, -4.0, 4.0))
+    g = OccupancyGrid(resolution=0.05, tight_growth=True)
+    g.integrate(np.array([0.0, 0.0, 0.0]), np.array([1.0]), angles)
+    x0, x1, y0, y1 = g.extent()
+    assert (x0, x1, y0, y1) == pytest.approx((-2.0, 3.0, -2.0, 2.0))
+    g.integrate(np.array([0.0, 0.0, 0.0]), np.array([4.0]), angles)   # passes the +x side only
+    assert g.extent() == pytest.approx((x0, 6.0, y0, y1))
+    g.integrate(np.array([0.0, 0.0, np.pi / 2]), np.array([3.0]), angles)  # the +y side only
+    assert g.extent() == pytest.approx((x0, 6.0, y0, 5.0))
+    r, c = g.world_to_cell(np.array([[0.525, 0.025], [0.025, 2.525]])).T
+    assert np.all(g.log_odds[r, c] < 0)                                  # both rays' cells, in place

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from slamstop.errors import ConfigError
+from slamstop.errors import ConfigError, SlamstopError
 from slamstop.slam import OccupancyGrid
 from slamstop.slam.mapkeeper import MapKeeper
 
@@ -192,3 +192,113 @@ def test_beam_step_and_no_return_range() -> None:
 def test_bad_options(kwargs: dict[str, float], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         MapKeeper(FakeSlam(), OccupancyGrid(resolution=0.05), **kwargs)  # type: ignore[arg-type]
+
+
+# --- partial redraws ---------------------------------------------------------------------------
+def _rebuilt_in_frame(keeper: MapKeeper) -> np.ndarray:
+    """An independent reference: every node drawn at its drawn pose (``keeper.built``), in node
+    order, into an empty grid with the keeper's frame (origin and shape)."""
+    s, g = keeper.slam, keeper.grid
+    ref = OccupancyGrid(resolution=g.resolution)
+    ref.origin = g.origin.copy()
+    ref.log_odds = np.zeros_like(g.log_odds)
+    r = np.array(s.node_ranges)[:, :: keeper.beam_step]
+    h = np.array(s.node_hits)[:, :: keeper.beam_step]
+    ref.integrate_many(keeper.built, r, keeper.angles, h)
+    assert ref.log_odds.shape == g.log_odds.shape  # the reference did not grow
+    return ref.log_odds
+
+
+def _corridor_walk(n: int, rng: np.random.Generator) -> FakeSlam:
+    """A robot driving 0.25 m per node along a 30 m corridor and back, scans of 2-4 m."""
+    s = FakeSlam(beams=91)
+    for k in range(n):
+        x = 0.25 * (k % 120) if (k // 120) % 2 == 0 else 30.0 - 0.25 * (k % 120)
+        s.add((x, 0.5 * math.sin(0.1 * k), 0.05 * k), 2.0 + 2.0 * rng.random(91))
+    return s
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_partial_redraw_equals_a_rebuild_at_the_drawn_poses(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    s = _corridor_walk(240, rng)
+    keeper = MapKeeper(s, OccupancyGrid(resolution=0.05, tight_growth=True), tolerance=1.0, rotation_arm=5.0,
+                       lazy=False, partial=True, beam_step=2)
+    full = MapKeeper(s, OccupancyGrid(resolution=0.05), tolerance=1.0, rotation_arm=5.0, lazy=False,
+                     beam_step=2)
+    keeper.update()
+    full.update()
+    tol = 1.0 * 0.05
+    for _ in range(6):
+        P = s.graph.poses.copy()
+        # a "loop closure": one stretch of nodes moves (some far, some below the tolerance), the rest
+        # jitters a little
+        a = int(rng.integers(0, len(P) - 40))
+        b = a + int(rng.integers(5, 40))
+        P[a:b, :2] += rng.normal(0.0, 0.08, (b - a, 2))
+        P[a:b, 2] += rng.normal(0.0, 0.01, b - a)
+        P[:, :2] += rng.normal(0.0, 0.004, (len(P), 2))
+        s.optimise(P)
+        keeper.update()
+        full.update()
+        np.testing.assert_array_equal(keeper.grid.log_odds, _rebuilt_in_frame(keeper))
+        d = P - keeper.built
+        assert np.all(np.hypot(d[:, 0], d[:, 1]) + 5.0 * np.abs(d[:, 2]) <= tol + 1e-12)
+    assert keeper.n_rebuilds == full.n_rebuilds == 6
+    # the partial redraws drew fewer scans than the rebuilds' 6 x 240
+    assert full.n_redrawn == 6 * 240 and keeper.n_redrawn < 0.8 * full.n_redrawn
+
+
+def test_partial_redraw_grows_the_grid_and_force_rebuilds() -> None:
+    s = _three_nodes()
+    keeper = MapKeeper(s, OccupancyGrid(resolution=0.05), tolerance=1.0, rotation_arm=5.0, lazy=False,
+                       partial=True)
+    keeper.update()
+    shape = keeper.grid.shape
+    P = s.graph.poses.copy()
+    P[2, :2] += (6.0, 1.0)                 # beyond the grid's 2 m margin
+    s.optimise(P)
+    keeper.update()
+    assert keeper.grid.shape != shape and keeper.n_rebuilds == 1
+    assert keeper.n_redrawn == 3           # node 2's old tiles are the others' too
+    np.testing.assert_array_equal(keeper.built, P)
+    np.testing.assert_array_equal(keeper.grid.log_odds, _rebuilt_in_frame(keeper))  # the cells it left: cleared
+    P[0, 0] += 0.01                        # within the tolerance: nothing happens
+    s.optimise(P)
+    keeper.update()
+    assert keeper.n_rebuilds == 1
+    keeper.update(force=True)              # a forced update is a whole rebuild at the current poses
+    assert keeper.n_rebuilds == 2 and keeper.n_redrawn == 6 and _same(keeper.grid, _fresh(s))
+
+
+def test_tile_masks_and_box_tests_against_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    g = OccupancyGrid(resolution=0.05)
+    g.cover(np.array([[-3.0, -2.0, 9.0, 4.0]]))
+    boxes = np.column_stack([rng.uniform(-4, 9, 30), rng.uniform(-3, 4, 30), np.zeros(30), np.zeros(30)])
+    boxes[:, 2:] = boxes[:, :2] + rng.uniform(0, 3, (30, 2))
+    boxes[0] = (np.inf, np.inf, -np.inf, -np.inf)          # empty
+    boxes[1] = (20.0, 20.0, 21.0, 21.0)                    # outside the grid
+    tiles = g.tiles_of(boxes[:10])
+    ny, nx = g.shape
+    cell = np.zeros((ny, nx), bool)                        # brute force: the cells of each box
+    for b in boxes[:10]:
+        c0, r0 = np.floor((b[:2] - g.origin) / g.resolution)
+        c1, r1 = np.floor((b[2:] - g.origin) / g.resolution)
+        if np.isfinite(c0) and c0 <= c1:
+            cell[max(int(r0), 0):max(int(r1) + 1, 0), max(int(c0), 0):max(int(c1) + 1, 0)] = True
+    t = 32
+    want = np.array([[cell[i * t:(i + 1) * t, j * t:(j + 1) * t].any() for j in range(tiles.shape[1])]
+                     for i in range(tiles.shape[0])])
+    np.testing.assert_array_equal(tiles, want)
+    cells_of_tiles = np.repeat(np.repeat(tiles, t, 0), t, 1)[:ny, :nx]
+    for b, meet in zip(boxes, g.boxes_meet(tiles, boxes), strict=True):
+        c0, r0 = np.floor((b[:2] - g.origin) / g.resolution)
+        c1, r1 = np.floor((b[2:] - g.origin) / g.resolution)
+        if not (np.isfinite(c0) and c0 <= c1):
+            assert not meet
+            continue
+        sub = cells_of_tiles[max(int(r0), 0):max(int(r1) + 1, 0), max(int(c0), 0):max(int(c1) + 1, 0)]
+        assert meet == bool(sub.any())
+    with pytest.raises(SlamstopError, match="tile mask"):
+        g.redraw(tiles[:-1], np.zeros((1, 3)), np.ones((1, 3)), np.zeros(3))

@@ -11,13 +11,19 @@ from typing import ClassVar, Literal, get_args
 
 from ..settings import Fraction, NonNegative, OpenFraction, Positive, PositiveInt, Section
 
-__all__ = ["ExploreConfig", "UTILITY_MODES", "UtilityMode"]
+__all__ = ["ExploreConfig", "MAP_REDRAWS", "MapRedraw", "UTILITY_MODES", "UtilityMode"]
 
 #: how candidates are ranked: ``"dopt"`` = argmax U of the hypothetical graph (the paper);
 #: ``"per_metre"`` = the change of log U divided by the path length (gains) or multiplied by
 #: it (losses), i.e. distance-normalised.
 UtilityMode = Literal["dopt", "per_metre"]
 UTILITY_MODES: tuple[str, ...] = get_args(UtilityMode)
+
+#: how the grid follows a correction that moved nodes by more than a cell: ``"rebuild"`` = every
+#: node drawn again at its estimate; ``"partial"`` = only the moved nodes get their estimate, and
+#: only the tiles their rays met are redrawn (:class:`slamstop.slam.mapkeeper.MapKeeper`).
+MapRedraw = Literal["rebuild", "partial"]
+MAP_REDRAWS: tuple[str, ...] = get_args(MapRedraw)
 
 
 @dataclass(frozen=True)
@@ -93,3 +99,7 @@ class ExploreConfig(Section):
     #: every this many-th beam of a scan goes into the explorer's occupancy grid (the SLAM
     #: front end matches all beams)
     map_beam_step: PositiveInt = 3
+    #: how the grid follows a correction (``MapRedraw``): ``"rebuild"`` (every node drawn again:
+    #: exact at the current estimates) or ``"partial"`` (the moved nodes' tiles only: the cost
+    #: follows the correction, not the map; every node within a cell of its estimate)
+    map_redraw: MapRedraw = "rebuild"

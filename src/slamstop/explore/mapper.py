@@ -7,9 +7,12 @@ the pose estimate (:class:`Mapper`).
   (``node_distance`` / ``node_angle``), so every scan becomes a node. The first scan is taken
   when the mapper is made.
 * **Map upkeep.** Each new node's scan is integrated into the grid at once (every
-  ``beam_step``-th beam, no-return beams whole); :meth:`Mapper.refresh` rebuilds the grid from
-  all node scans if an optimisation moved a node by more than one cell (rotations weighted
-  by the laser range) since it was drawn (:class:`~slamstop.slam.mapkeeper.MapKeeper`).
+  ``beam_step``-th beam, no-return beams whole); when an optimisation moved a node by more
+  than one cell (rotations weighted by the laser range) since it was drawn,
+  :meth:`Mapper.refresh` rebuilds the grid from all node scans at their estimates, or, with
+  ``partial``, draws only the moved nodes at their new estimates, redrawing the tiles their
+  rays met (:class:`~slamstop.slam.mapkeeper.MapKeeper`): the cost then follows the
+  correction's region, not the map's size.
 * **Map view.** :attr:`Mapper.view` is the grid as free / occupied / known layers
   (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed (from the
   last view and the box of the cells written since, while the grid array is the same); the
@@ -44,20 +47,23 @@ class Mapper:
         grid_resolution: occupancy grid cell size (m).
         beam_step: every ``beam_step``-th beam goes into the grid (matching uses all).
         occupied_above: occupancy probability above which a cell of the view is an obstacle.
+        partial: follow corrections by partial redraws instead of rebuilds (``map_redraw``).
     """
 
     def __init__(self, robot: RobotInterface, slam_config: SlamConfig | None = None, *,
-                 grid_resolution: float = 0.05, beam_step: int = 3, occupied_above: float = 0.5) -> None:
+                 grid_resolution: float = 0.05, beam_step: int = 3, occupied_above: float = 0.5,
+                 partial: bool = False) -> None:
         angles = np.asarray(robot.angles, dtype=float)
         self.robot = robot
         self.slam = GraphSlam(angles, slam_config)
-        self.grid = OccupancyGrid(resolution=grid_resolution)
+        self.grid = OccupancyGrid(resolution=grid_resolution, tight_growth=partial)
         #: laser range (m) and field of view (rad)
         self.max_range = float(robot.max_range)
         self.fov = float(angles.max() - angles.min()) if len(angles) > 1 else 0.0
         self.occupied_above = float(occupied_above)
         self.keeper = MapKeeper(self.slam, self.grid, beam_step=beam_step, no_return_range=None,
-                                tolerance=1.0, rotation_arm=self.max_range, lazy=False)
+                                tolerance=1.0, rotation_arm=self.max_range, lazy=False,
+                                partial=partial)
         #: odometry pose (the composition of every increment the robot reported)
         self.odom = np.zeros(3)
         #: robot time and odometry pose of every scan (every scan is a node)
@@ -109,8 +115,8 @@ class Mapper:
 
     # ------------------------------------------------------------------ map
     def refresh(self) -> MapView:
-        """Rebuild the grid if a node moved more than a cell since it was drawn (and integrate
-        any new node); the current view."""
+        """Rebuild the grid (or redraw the moved nodes, with ``partial``) if a node moved more
+        than a cell since it was drawn, and integrate any new node; the current view."""
         self.keeper.update()
         return self.view
 

@@ -29,8 +29,10 @@ from ..errors import SlamstopError
 
 #: The largest occupancy grid (float32 log-odds) built, in bytes: 2 GiB.
 MAX_GRID_BYTES = 2 * 2**30
+#: :meth:`OccupancyGrid.redraw` works on square tiles of ``2**TILE_SHIFT`` cells (32: 1.6 m at 5 cm).
+TILE_SHIFT = 5
 
-__all__ = ["OccupancyGrid"]
+__all__ = ["OccupancyGrid", "ray_boxes"]
 
 
 @nb.njit(cache=True)
@@ -91,6 +93,81 @@ def _integrate(
                 lo[y1, x1] = l_min if v < l_min else v
 
 
+@nb.njit(cache=True)
+def _integrate_within(
+    lo: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
+    hit: np.ndarray, l_free: float, l_occ: float, l_min: float, l_max: float, tiles: np.ndarray, shift: int,
+) -> None:
+    """:func:`_integrate` restricted to the cells whose tile ``(row >> shift, col >> shift)`` is
+    set in ``tiles``: each of those cells gets the same updates in the same order. A ray whose
+    box of cells meets no such tile is skipped (a summed-area table of ``tiles``)."""
+    ny, nx = lo.shape
+    ty, tx = tiles.shape
+    sat = np.zeros((ty + 1, tx + 1), dtype=np.int64)
+    for i in range(ty):
+        for j in range(tx):
+            sat[i + 1, j + 1] = sat[i, j + 1] + sat[i + 1, j] - sat[i, j] + (1 if tiles[i, j] else 0)
+    for k in range(sx.shape[0]):
+        x0 = int(math.floor((sx[k] - ox) / res))
+        y0 = int(math.floor((sy[k] - oy) / res))
+        x1 = int(math.floor((ex[k] - ox) / res))
+        y1 = int(math.floor((ey[k] - oy) / res))
+        a0 = max(min(x0, x1), 0) >> shift
+        a1 = min(max(x0, x1), nx - 1) >> shift
+        b0 = max(min(y0, y1), 0) >> shift
+        b1 = min(max(y0, y1), ny - 1) >> shift
+        if a0 > a1 or b0 > b1 or sat[b1 + 1, a1 + 1] - sat[b0, a1 + 1] - sat[b1 + 1, a0] + sat[b0, a0] == 0:
+            continue
+        dx = abs(x1 - x0)
+        dy = -abs(y1 - y0)
+        stx = 1 if x0 < x1 else -1
+        sty = 1 if y0 < y1 else -1
+        err = dx + dy
+        x, y = x0, y0
+        while x != x1 or y != y1:
+            if 0 <= x < nx and 0 <= y < ny and tiles[y >> shift, x >> shift]:
+                v = lo[y, x] + l_free
+                lo[y, x] = l_min if v < l_min else v
+            e2 = 2 * err
+            if e2 >= dy:
+                err += dy
+                x += stx
+            if e2 <= dx:
+                err += dx
+                y += sty
+        if 0 <= x1 < nx and 0 <= y1 < ny and tiles[y1 >> shift, x1 >> shift]:
+            if hit[k]:
+                v = lo[y1, x1] + l_occ
+                lo[y1, x1] = l_max if v > l_max else v
+            else:
+                v = lo[y1, x1] + l_free
+                lo[y1, x1] = l_min if v < l_min else v
+
+
+def ray_boxes(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """``(n, 4)`` world boxes ``[x_min, y_min, x_max, y_max]`` of the rays of scan ``k`` taken at
+    ``poses[k]`` (the sensor position and every end of a finite, positive range: the rays
+    :meth:`OccupancyGrid.integrate_many` draws); a scan without such a ray has an empty box
+    (``x_min > x_max``)."""
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)
+    R = np.asarray(ranges, dtype=float).reshape(len(P), -1)
+    th = P[:, 2:3] + np.asarray(angles, dtype=float).reshape(1, -1)
+    ok = np.isfinite(R) & (R > 0)
+    with np.errstate(invalid="ignore"):
+        ex = np.where(ok, P[:, 0:1] + R * np.cos(th), np.nan)
+        ey = np.where(ok, P[:, 1:2] + R * np.sin(th), np.nan)
+    out = np.empty((len(P), 4))
+    some = ok.any(axis=1)
+    out[~some] = (np.inf, np.inf, -np.inf, -np.inf)
+    if some.any():
+        e_x, e_y, p = ex[some], ey[some], P[some]
+        out[some] = np.column_stack([np.minimum(np.nanmin(e_x, axis=1), p[:, 0]),
+                                     np.minimum(np.nanmin(e_y, axis=1), p[:, 1]),
+                                     np.maximum(np.nanmax(e_x, axis=1), p[:, 0]),
+                                     np.maximum(np.nanmax(e_y, axis=1), p[:, 1])])
+    return out
+
+
 class OccupancyGrid:
     """A log-odds occupancy grid (see the module docstring).
 
@@ -99,6 +176,9 @@ class OccupancyGrid:
         l_occ, l_free: log-odds increments of a hit and of a traversed cell.
         l_min, l_max: clamping bounds of the log-odds.
         occupied_thresh, free_thresh: probability thresholds for occupied / free cells.
+        tight_growth: a grid that must grow adds the 2 m margin on the sides the new rays pass
+            only, not around the whole grid (for a grid that is never rebuilt, e.g. kept by
+            partial redraws: it would otherwise gain the margin on every side at every growth).
     """
 
     def __init__(
@@ -110,6 +190,8 @@ class OccupancyGrid:
         l_max: float = 4.0,
         occupied_thresh: float = 0.65,
         free_thresh: float = 0.196,
+        *,
+        tight_growth: bool = False,
     ) -> None:
         if not (resolution > 0 and l_occ > 0 and l_free < 0 and l_min < 0 < l_max):
             raise SlamstopError("need resolution > 0, l_occ > 0 > l_free and l_min < 0 < l_max")
@@ -118,6 +200,7 @@ class OccupancyGrid:
         self.resolution = float(resolution)
         self.l_occ, self.l_free, self.l_min, self.l_max = float(l_occ), float(l_free), float(l_min), float(l_max)
         self.occupied_thresh, self.free_thresh = float(occupied_thresh), float(free_thresh)
+        self.tight_growth = bool(tight_growth)
         self.origin = np.zeros(2)
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
         #: ``[row0, row1, col0, col1]`` (half-open) bounding box of the cells written since the
@@ -136,19 +219,26 @@ class OccupancyGrid:
         self.touched = None
 
     def _ensure(self, lo: np.ndarray, hi: np.ndarray) -> None:
-        """Grow the grid (with a margin) so that it covers the box [lo, hi]."""
+        """Grow the grid so that it covers the box [lo, hi]: a new grid covers it with a 2 m
+        margin; a grid grows to cover both with the margin (with ``tight_growth``: by the margin
+        on the sides the box passes only)."""
         res = self.resolution
         ny, nx = self.log_odds.shape
+        margin = 2.0
         if nx and ny:
             cur_lo = self.origin
             cur_hi = self.origin + np.array([nx, ny]) * res
             if np.all(lo >= cur_lo) and np.all(hi < cur_hi):
                 return
-            lo = np.minimum(lo, cur_lo)
-            hi = np.maximum(hi, cur_hi)
-        margin = 2.0
-        new_lo = np.floor((lo - margin) / res) * res
-        new_hi = np.ceil((hi + margin) / res) * res
+            if self.tight_growth:
+                new_lo = np.where(lo < cur_lo, np.floor((lo - margin) / res) * res, cur_lo)
+                new_hi = np.where(hi >= cur_hi, np.ceil((hi + margin) / res) * res, cur_hi)
+            else:
+                lo = np.minimum(lo, cur_lo)
+                hi = np.maximum(hi, cur_hi)
+        if not (nx and ny and self.tight_growth):
+            new_lo = np.floor((lo - margin) / res) * res
+            new_hi = np.ceil((hi + margin) / res) * res
         cells = (new_hi - new_lo) / res
         if not (np.all(np.isfinite(cells)) and float(cells[0]) * float(cells[1]) * 4 <= MAX_GRID_BYTES):
             raise SlamstopError(
@@ -183,9 +273,28 @@ class OccupancyGrid:
         hits: Sequence[np.ndarray] | np.ndarray | None = None,
     ) -> None:
         """Add scans (one per pose); ``ranges[k]``/``hits[k]`` belong to ``poses[k]``."""
+        rays = self._rays(poses, ranges, angles, hits)
+        if rays is None:
+            return
+        sx, sy, ex, ey, hm = rays
+        lo = np.array([min(ex.min(), sx.min()), min(ey.min(), sy.min())])
+        hi = np.array([max(ex.max(), sx.max()), max(ey.max(), sy.max())])
+        self._ensure(lo, hi)
+        ny, nx = self.log_odds.shape
+        res = self.resolution
+        c0, r0 = (int(v) for v in np.floor((lo - self.origin) / res))
+        c1, r1 = (int(v) + 1 for v in np.floor((hi - self.origin) / res))  # every traced cell is in this box
+        self._touch([max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)])
+        _integrate(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
+                   sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min, self.l_max)
+
+    def _rays(self, poses: np.ndarray, ranges: Sequence[np.ndarray] | np.ndarray, angles: np.ndarray,
+              hits: Sequence[np.ndarray] | np.ndarray | None) -> tuple[np.ndarray, ...] | None:
+        """Starts, ends and hit flags of the rays of the scans (finite, positive ranges only);
+        ``None`` if there are none."""
         P = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(P) == 0:
-            return
+            return None
         R = np.asarray(ranges, dtype=float).reshape(len(P), -1)
         a = np.asarray(angles, dtype=float).reshape(-1)
         if R.shape[1] != len(a):
@@ -199,21 +308,92 @@ class OccupancyGrid:
         sy = np.broadcast_to(P[:, 1:2], R.shape)[ok]
         ex, ey, hm = ex[ok], ey[ok], Hm[ok]
         if len(ex) == 0:
-            return
-        lo = np.array([min(ex.min(), sx.min()), min(ey.min(), sy.min())])
-        hi = np.array([max(ex.max(), sx.max()), max(ey.max(), sy.max())])
-        self._ensure(lo, hi)
-        ny, nx = self.log_odds.shape
-        res = self.resolution
-        c0, r0 = (int(v) for v in np.floor((lo - self.origin) / res))
-        c1, r1 = (int(v) + 1 for v in np.floor((hi - self.origin) / res))  # every traced cell is in this box
-        box = [max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)]
+            return None
+        return np.ascontiguousarray(sx), np.ascontiguousarray(sy), ex, ey, hm
+
+    def _touch(self, box: list[int]) -> None:
         t = self.touched
         self.touched = box if t is None else [min(t[0], box[0]), max(t[1], box[1]), min(t[2], box[2]),
                                               max(t[3], box[3])]
-        _integrate(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
-                   np.ascontiguousarray(sx), np.ascontiguousarray(sy), ex, ey, hm,
-                   self.l_free, self.l_occ, self.l_min, self.l_max)
+
+    # --- partial redraws (tiles of 2**TILE_SHIFT cells) -------------------------------------
+    def cover(self, boxes: np.ndarray) -> None:
+        """Grow the grid (as :meth:`integrate_many` does) so that it covers the world boxes
+        ``[x_min, y_min, x_max, y_max]`` (empty boxes are ignored)."""
+        b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        b = b[b[:, 0] <= b[:, 2]]
+        if len(b):
+            self._ensure(np.array([b[:, 0].min(), b[:, 1].min()]), np.array([b[:, 2].max(), b[:, 3].max()]))
+
+    def _tile_ranges(self, boxes: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Inclusive tile index ranges (row0, row1, col0, col1) of world boxes, clipped to the grid;
+        a box outside the grid or empty gets row0 > row1."""
+        b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        ny, nx = self.log_odds.shape
+        res, (ox, oy) = self.resolution, self.origin
+        with np.errstate(invalid="ignore"):
+            c0 = np.floor((b[:, 0] - ox) / res)
+            r0 = np.floor((b[:, 1] - oy) / res)
+            c1 = np.floor((b[:, 2] - ox) / res)
+            r1 = np.floor((b[:, 3] - oy) / res)
+        empty = ~((c0 <= c1) & (r0 <= r1) & (c1 >= 0) & (r1 >= 0) & (c0 < nx) & (r0 < ny))
+        c0, c1 = (np.nan_to_num(np.clip(v, 0, max(nx - 1, 0))).astype(np.int64) >> TILE_SHIFT for v in (c0, c1))
+        r0, r1 = (np.nan_to_num(np.clip(v, 0, max(ny - 1, 0))).astype(np.int64) >> TILE_SHIFT for v in (r0, r1))
+        r0[empty], r1[empty] = 1, 0
+        return r0, r1, c0, c1
+
+    def tiles_of(self, boxes: np.ndarray) -> np.ndarray:
+        """Boolean ``(tile rows, tile cols)`` mask of the tiles (``2**TILE_SHIFT`` cells square,
+        from cell (0, 0)) that meet any of the world boxes."""
+        ny, nx = self.log_odds.shape
+        t = 1 << TILE_SHIFT
+        mask = np.zeros(((ny + t - 1) >> TILE_SHIFT, (nx + t - 1) >> TILE_SHIFT), dtype=bool)
+        for r0, r1, c0, c1 in zip(*self._tile_ranges(boxes), strict=True):
+            mask[r0 : r1 + 1, c0 : c1 + 1] = True
+        return mask
+
+    def boxes_meet(self, tiles: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """For each world box, whether it meets a tile set in ``tiles`` (a :meth:`tiles_of` mask)."""
+        r0, r1, c0, c1 = self._tile_ranges(boxes)
+        s = np.zeros((tiles.shape[0] + 1, tiles.shape[1] + 1), dtype=np.int64)  # summed-area table
+        s[1:, 1:] = np.cumsum(np.cumsum(tiles, axis=0), axis=1)
+        ok = r0 <= r1
+        r0, r1, c0, c1 = (np.where(ok, v, 0) for v in (r0, r1, c0, c1))
+        n = s[r1 + 1, c1 + 1] - s[r0, c1 + 1] - s[r1 + 1, c0] + s[r0, c0]
+        meet: np.ndarray = ok & (n > 0)
+        return meet
+
+    def redraw(
+        self,
+        tiles: np.ndarray,
+        poses: np.ndarray,
+        ranges: Sequence[np.ndarray] | np.ndarray,
+        angles: np.ndarray,
+        hits: Sequence[np.ndarray] | np.ndarray | None = None,
+    ) -> None:
+        """Clear the cells of the tiles set in ``tiles`` (a :meth:`tiles_of` mask of this grid)
+        and draw the scans into those cells only: they then hold what :meth:`rebuild` with these
+        scans would give them (in this grid's frame), provided every scan that reaches them is
+        among these, in the same order. Cells outside the tiles are left alone; the grid does
+        not grow (:meth:`cover` first)."""
+        ny, nx = self.log_odds.shape
+        if tiles.shape != ((ny + (1 << TILE_SHIFT) - 1) >> TILE_SHIFT, (nx + (1 << TILE_SHIFT) - 1) >> TILE_SHIFT):
+            raise SlamstopError(f"a tile mask of shape {tiles.shape} does not fit a grid of {ny} x {nx} cells")
+        if not tiles.any():
+            return
+        cells = np.repeat(np.repeat(tiles, 1 << TILE_SHIFT, axis=0), 1 << TILE_SHIFT, axis=1)[:ny, :nx]
+        self.log_odds[cells] = 0.0
+        rows, cols = np.nonzero(tiles)
+        t = 1 << TILE_SHIFT
+        self._touch([int(rows.min()) * t, min(int(rows.max() + 1) * t, ny), int(cols.min()) * t,
+                     min(int(cols.max() + 1) * t, nx)])
+        rays = self._rays(poses, ranges, angles, hits)
+        if rays is None:
+            return
+        sx, sy, ex, ey, hm = rays
+        _integrate_within(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
+                          sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min, self.l_max,
+                          np.ascontiguousarray(tiles, dtype=np.uint8), TILE_SHIFT)
 
     def rebuild(
         self,
