@@ -70,7 +70,7 @@ class MapKeeper:
         n_redrawn: node scans drawn again by them (all nodes per rebuild).
         built: ``(n_integrated, 3)`` the pose each node's scan is drawn at.
         boxes: ``(n_integrated, 4)`` world box ``[x_min, y_min, x_max, y_max]`` of each node's
-            drawn rays.
+            drawn rays (kept with ``partial`` only; else empty).
     """
 
     def __init__(self, slam: GraphSlam, grid: OccupancyGrid, *, beam_step: int = 1,
@@ -161,7 +161,8 @@ class MapKeeper:
                 r, h = self._scans(0, n)
                 self.grid.rebuild(poses[:n], r, self.angles, h)
                 self.built = poses[:n].copy()
-                self.boxes = ray_boxes(self.built, r, self.angles)
+                if self.partial:
+                    self.boxes = ray_boxes(self.built, r, self.angles)
                 self.reach = float(r.max()) if r.size else 0.0
                 self.n_redrawn += n
                 k0 = n
@@ -171,7 +172,8 @@ class MapKeeper:
             r, h = self._scans(k0, n)
             self.grid.integrate_many(poses[k0:n], r, self.angles, h)
             self.built = np.vstack([self.built, poses[k0:n]])
-            self.boxes = np.vstack([self.boxes, ray_boxes(poses[k0:n], r, self.angles)])
+            if self.partial:
+                self.boxes = np.vstack([self.boxes, ray_boxes(poses[k0:n], r, self.angles)])
             self.reach = max(self.reach, float(r.max()) if r.size else 0.0)
             self.revision += 1
         self.version = s.poses_version
