@@ -25,6 +25,7 @@ import platform
 import shlex
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,6 @@ import numpy as np
 from slamstop.bench.run import run_exploration
 from slamstop.config import RunConfig, apply_overrides
 from slamstop.errors import ConfigError
-from slamstop.explore import ExploreConfig
 from slamstop.sim import load_world
 
 from _docs import git_commit, publish  # benchmarks/ is on sys.path when run as a script
@@ -57,7 +57,8 @@ def _steal_s() -> float:
 
 
 def one(name: str, seed: int, utility: str, max_time: float, overrides: tuple[str, ...] = ()) -> dict:
-    """One timed exploration; the table row's numbers (``overrides``: ``slam.KEY=VALUE`` settings)."""
+    """One timed exploration; the table row's numbers (``overrides``: ``slam.KEY=VALUE`` and
+    ``explore.KEY=VALUE`` settings)."""
     world = load_world(WORLDS[name], seed)
     world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
     t85: list[float] = []
@@ -72,9 +73,9 @@ def one(name: str, seed: int, utility: str, max_time: float, overrides: tuple[st
         spent[1] += time.process_time() - c
 
     c0, s0, w0 = time.process_time(), _steal_s(), time.perf_counter()
-    slam = apply_overrides(RunConfig(), list(overrides)).slam
-    res = run_exploration(world, seed=seed, max_time=max_time, config=ExploreConfig(utility=utility),
-                          slam_config=slam, truth_every_step=False, on_step=on_step)
+    cfg = apply_overrides(RunConfig(), list(overrides))
+    res = run_exploration(world, seed=seed, max_time=max_time, config=replace(cfg.explore, utility=utility),
+                          slam_config=cfg.slam, truth_every_step=False, on_step=on_step)
     cpu = time.process_time() - c0 - spent[1]
     steal = (_steal_s() - s0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1))
     wall = res.wall_time_s - spent[0]
@@ -132,7 +133,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1,
                     help="runs in parallel (quality sweeps; the times are then those of a shared machine)")
     ap.add_argument("--set", nargs="+", default=[], metavar="slam.KEY=VALUE", dest="overrides",
-                    help="SLAM settings of every run, e.g. slam.loop_search=adaptive slam.local_map_nodes=20")
+                    help="SLAM or explorer settings of every run, e.g. slam.loop_search=adaptive "
+                         "slam.local_map_nodes=20 explore.map_redraw=partial (the utility: --utility)")
     ap.add_argument("--no-compare", action="store_true",
                     help="skip the comparison with the paper's argmax-U ranking (seed 0 of each world)")
     args = ap.parse_args()
@@ -150,9 +152,10 @@ def main() -> int:
             print(f"skip {name}: {spec} not found", file=sys.stderr)
             continue
         names.append(name)
-    bad = [o for o in args.overrides if not o.startswith("slam.")]
+    bad = [o for o in args.overrides if not o.startswith(("slam.", "explore.")) or o.startswith("explore.utility=")]
     if bad:
-        ap.error(f"--set takes slam.KEY=VALUE settings only, not {', '.join(bad)}")
+        ap.error(f"--set takes slam.KEY=VALUE and explore.KEY=VALUE settings only (the utility: --utility), "
+                 f"not {', '.join(bad)}")
     try:
         apply_overrides(RunConfig(), args.overrides)
     except ConfigError as exc:

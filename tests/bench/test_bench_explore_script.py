@@ -41,3 +41,32 @@ def test_best_of_keeps_the_fastest_run_and_the_slowest_time() -> None:
         be.best_of([dict(run, cpu=20.0), dict(run, cpu=19.0, nodes=901)])
     with pytest.raises(SystemExit, match="differ: not deterministic"):
         be.best_of([dict(run, cpu=20.0), dict(run, cpu=19.0, false=2)])
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("sim.seed=3", "--set takes slam.KEY=VALUE and explore.KEY=VALUE settings only"),
+    ("explore.utility=dopt", "(the utility: --utility), not explore.utility=dopt"),
+    ("explore.map_redraw=tiles", "explore.map_redraw must be one of 'rebuild', 'partial', got 'tiles'"),
+])
+def test_bad_settings_exit_2_with_one_line(setting: str, message: str) -> None:
+    p = subprocess.run([sys.executable, str(SCRIPT), "--set", setting], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert message in p.stderr.strip().splitlines()[-1]
+
+
+def test_one_run_passes_explorer_and_slam_settings(monkeypatch: pytest.MonkeyPatch) -> None:
+    be = _load()
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake(world, **kw):
+        seen.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(be, "run_exploration", fake)
+    with pytest.raises(Stop):
+        be.one("bookstore", 0, "dopt", 60.0, ("explore.map_redraw=partial", "slam.local_map_nodes=9"))
+    assert seen["config"].map_redraw == "partial" and seen["config"].utility == "dopt"
+    assert seen["slam_config"].local_map_nodes == 9
