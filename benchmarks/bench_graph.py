@@ -457,18 +457,40 @@ def _quiet(speed: float) -> float:
     return ISSUE_DENSE_MS * speed / ISSUE_QDLDL_MS
 
 
-def revisit_reading(last: dict, prof: dict) -> str:
-    """The paragraph under the revisit tables: what the numbers say about the 400x target."""
-    text = ("Reading the tables: the host was shared (load average in the command line above), so the sparse times "
-            "are CPU times and the dense reference's wall time is inflated many times over (the \"dense wall /\" "
-            "column); the ratio to carry over is QDLDL / default, measured side by side. Below the switch (core "
-            "order < 4000 or mean degree < 4) the default is QDLDL and the times are the same path's.")
+#: a load average below this (on 2 cores) makes the host quiet enough for the dense wall time to count
+QUIET_LOAD = 1.5
+
+
+def revisit_reading(last: dict, prof: dict, load: float = math.inf) -> str:
+    """The paragraph under the revisit tables: what the numbers say about the 400x target
+    (``load``: the host's load average at the start)."""
+    quiet = load < QUIET_LOAD
+    if quiet:
+        text = ("Reading the tables: the host was quiet (load average in the command line above), so the dense "
+                "reference's wall time (two BLAS threads, this machine's all) counts, side by side with the sparse "
+                "paths' times.")
+    else:
+        text = ("Reading the tables: the host was shared (load average in the command line above), so the sparse "
+                "times are CPU times and the dense reference's wall time is inflated many times over (the \"dense "
+                "wall /\" column); the ratio to carry over is QDLDL / default, measured side by side.")
+    text += (" Below the switch (core order < 4000 or mean degree < 4) the default is QDLDL and the times are the "
+             "same path's.")
     if last.get("n") == 10_000 and prof:
         speed = last["qdldl"] / last["default"]
-        text += (f" At n = 10 000 the default path is {speed:.2f}x the QDLDL path, ~{_quiet(speed):.0f}x dense on the "
-                 f"issue's quiet host: short of the 400x target. \"Where the time goes\" says why: the numeric "
-                 f"factorisation ({prof['numeric'] * 1e3:.1f} ms) and AMD ({prof['amd'] * 1e3:.1f} ms) are most of it, "
-                 "and no ordering at hand is both cheap and good.")
+        side = last["dense_wall"] / last["default"]
+        if quiet:
+            text += (f" At n = 10 000 the default path is {side:.0f}x dense measured side by side here: "
+                     f"{'above' if side >= 400 else 'short of'} the 400x target. The issue's own host ran dense "
+                     f"slogdet at {ISSUE_DENSE_MS / ISSUE_QDLDL_MS:.0f}x its QDLDL path, this machine at "
+                     f"{last['dense_wall'] / last['qdldl']:.0f}x. Carried over by the QDLDL path "
+                     f"({speed:.2f}x faster here), the default would be ~{_quiet(speed):.0f}x on that host, "
+                     f"{'above' if _quiet(speed) >= 400 else 'short of'} the target there.")
+        else:
+            text += (f" At n = 10 000 the default path is {speed:.2f}x the QDLDL path, ~{_quiet(speed):.0f}x dense "
+                     f"on the issue's quiet host: {'above' if _quiet(speed) >= 400 else 'short of'} the 400x target.")
+        text += (f" \"Where the time goes\" says what is left: the numeric factorisation "
+                 f"({prof['numeric'] * 1e3:.1f} ms) and AMD ({prof['amd'] * 1e3:.1f} ms) are most of it, and no "
+                 "ordering at hand is both cheap and good.")
         if "metis_fact" in prof:
             free = prof["total"] - prof["amd"] - prof["amd_fact"] + prof["metis_fact"]
             text += (f" METIS leaves {prof['metis_flops'] / 1e6:.0f} M multiply-adds instead of "
@@ -478,7 +500,8 @@ def revisit_reading(last: dict, prof: dict) -> str:
                      "shrink, and at these supernode sizes the numeric phase is not bound by the flops), and it "
                      f"costs {prof['metis_order'] / prof['amd_order']:.0f}x AMD to "
                      f"compute. Even with METIS's ordering for free the path would take ~{free * 1e3:.1f} ms, "
-                     f"{last['qdldl'] / free:.1f}x QDLDL, ~{_quiet(last['qdldl'] / free):.0f}x dense on a quiet host.")
+                     f"{last['qdldl'] / free:.1f}x QDLDL, ~{_quiet(last['qdldl'] / free):.0f}x dense on the issue's "
+                     "host" + (f", {last['dense_wall'] / free:.0f}x here." if quiet else "."))
     text += (" The tracker's rows: the ordering reused, and half-solves for the touched old nodes whose dot products "
              "run over the non-zero entries only; the candidates: one whitened block solve, its product over the "
              "rows where it is non-zero, instead of a solve per touched node.\n")
@@ -486,10 +509,11 @@ def revisit_reading(last: dict, prof: dict) -> str:
 
 
 def revisit(args: argparse.Namespace) -> None:
+    load = os.getloadavg()[0]
     rows = [
         "Command: `.venv/bin/python benchmarks/bench_graph.py --only revisit --write docs/benchmarks.md` "
         f"({platform.machine()}, {platform.python_version()}, numpy {np.__version__}, backends "
-        f"{', '.join(available_backends())}; {time.strftime('%Y-%m-%d')}; load average {os.getloadavg()[0]:.1f} "
+        f"{', '.join(available_backends())}; {time.strftime('%Y-%m-%d')}; load average {load:.1f} "
         "on 2 cores at the start). Times are the best of several calls, the paths of one row called in turn.\n",
     ]
     with tempfile.TemporaryDirectory() as tmp:
@@ -497,7 +521,7 @@ def revisit(args: argparse.Namespace) -> None:
     prof = bench_revisit_profile(rows, 10_000) if "cholmod" in available_backends() else {}
     bench_revisit_tracker(rows, 10_000, 1_000)
     bench_revisit_candidates(rows, 10_000)
-    rows.append(revisit_reading(last, prof))
+    rows.append(revisit_reading(last, prof, load))
     body = "\n".join(rows)
     if args.write:
         write_section(args.write, REVISIT_SECTION, body)
