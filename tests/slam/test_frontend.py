@@ -154,3 +154,18 @@ def test_loop_closures_the_back_end_drops_are_counted_and_not_kept(loop_drive, m
     assert s.n_rejected_loops == sum(s.loop_rejections.values())
     assert s.graph.n_loop_closures == len(s.loop_closures) >= 10
     assert ate_rmse(est, T) < 0.10
+
+
+def test_the_prior_gate_keeps_a_genuine_drift_closure_and_counts_what_it_rejects(loop_drive) -> None:
+    """``loop_prior_gate``: full-window matches are tested against the graph's own relative
+    pose and covariance. With the near window off, every match is a full-window one: the
+    drive's real closures pass the 99 % gate; at 1 % confidence the gate rejects some, as
+    ``innovation``, and without the gate nothing is."""
+    T, odom, R, H, ang = loop_drive
+    wide = SlamConfig(loop_near_window_xy=0.0)
+    s, est = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_prior_gate=True))
+    assert ate_rmse(est, T) < 0.10 and s.graph.n_loop_closures >= 10
+    strict, _ = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_prior_gate=True, loop_gate_confidence=0.01))
+    off, _ = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_gate_confidence=0.01))
+    assert strict.loop_rejections["innovation"] > 0 and strict.graph.n_loop_closures < s.graph.n_loop_closures
+    assert off.loop_rejections["innovation"] == 0 and off.graph.n_loop_closures >= s.graph.n_loop_closures

@@ -464,3 +464,58 @@ def test_matches_in_a_periodic_corridor_are_rejected_as_aliased() -> None:
     s0 = run(SlamConfig(loop_search="adaptive", loop_alias_ratio=1.0))
     assert s0.loop_rejections["aliased"] == 0 and s0.graph.n_loop_closures >= 5
     assert np.all(_closure_errors(s0, odom, T)[:, 0] > 0.3)
+
+
+def _chain_graph(rng: np.random.Generator, n: int):
+    from slamstop.graph import PoseGraph
+
+    g = PoseGraph()
+    g.add_node((0.0, 0.0, 0.0))
+    pose = np.zeros(3)
+    covs = []
+    for _ in range(n - 1):
+        z = np.array([rng.uniform(0.2, 0.6), rng.uniform(-0.1, 0.1), rng.uniform(-0.4, 0.4)])
+        a = rng.normal(size=(3, 3)) * np.array([0.02, 0.02, 0.01])
+        cov = a @ a.T + np.diag([1e-4, 1e-4, 4e-5])
+        pose = compose(pose[None], z[None])[0]
+        g.add_node(pose)
+        g.add_edge(g.n_nodes - 2, g.n_nodes - 1, z, np.linalg.inv(cov))
+        covs.append(cov)
+    return g, covs
+
+
+@pytest.mark.parametrize("i, k", [(0, 5), (2, 5), (1, 2)])
+def test_relative_covariance_of_a_chain_is_the_chain_composed(i: int, k: int) -> None:
+    """Without loops, the relative pose of two nodes depends only on the edges between them:
+    the graph's joint marginal mapped to the relative pose equals the covariances composed
+    along the chain (``propagate``), whatever the anchor."""
+    from slamstop.slam.loops import propagate, relative_covariance
+
+    g, covs = _chain_graph(np.random.default_rng(7), 6)
+    want = covs[i]
+    for j in range(i + 1, k):
+        want = propagate(want, g.measurements[j], covs[j])
+    np.testing.assert_allclose(relative_covariance(g, i, k), want, rtol=1e-9, atol=1e-15)
+
+
+def test_relative_covariance_matches_gtsam_marginals_with_a_loop() -> None:
+    """With a loop closure, against GTSAM's joint marginal of the two poses (the same body
+    perturbations), mapped to the relative pose by hand."""
+    from slamstop.slam.loops import relative_covariance
+
+    g, _ = _chain_graph(np.random.default_rng(3), 6)
+    z = between(g.poses[1][None], g.poses[5][None])[0] + np.array([0.01, -0.02, 0.005])
+    g.add_edge(1, 5, z, np.diag([400.0, 400.0, 900.0]))
+    fg = gtsam.NonlinearFactorGraph()
+    fg.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(*g.poses[0]), gtsam.noiseModel.Constrained.All(3)))
+    for a, b, m, info in zip(g.edge_i, g.edge_j, g.measurements, g.information, strict=True):
+        fg.add(gtsam.BetweenFactorPose2(int(a), int(b), gtsam.Pose2(*m), gtsam.noiseModel.Gaussian.Information(info)))
+    values = gtsam.Values()
+    for v, p in enumerate(g.poses):
+        values.insert(v, gtsam.Pose2(*p))
+    joint = gtsam.Marginals(fg, values).jointMarginalCovariance([2, 4]).fullMatrix()
+    ad = adjoint(inverse(between(g.poses[2][None], g.poses[4][None])))[0]
+    J = np.hstack([-ad, np.eye(3)])
+    np.testing.assert_allclose(relative_covariance(g, 2, 4), J @ joint @ J.T, rtol=1e-6, atol=1e-12)
+    with pytest.raises(SlamstopError, match="relative_covariance needs nodes"):
+        relative_covariance(g, 4, 2)

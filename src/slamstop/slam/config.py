@@ -109,6 +109,12 @@ class SlamConfig(Section):
     #: scores at least ``loop_wide_ratio`` times as well: where the prediction fits nearly as
     #: well, the far optimum is a repeat of the place (the next shelf), not drift (1: no test)
     loop_wide_ratio: Fraction = 0.75
+    #: fixed: test a match of the full loop window (found where the near window had none)
+    #: against the graph's relative pose of its two nodes: it is rejected (``innovation``) when
+    #: its Mahalanobis distance, with the relative pose's covariance from the graph's Fisher
+    #: information at the current estimates plus the match's, passes the ``loop_gate_confidence``
+    #: chi-square quantile (3 dof)
+    loop_prior_gate: bool = False
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

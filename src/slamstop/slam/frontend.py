@@ -13,7 +13,10 @@
   (largest search window) against the new scan.
 * Verification: response >= ``loop_min_score`` and translational standard deviation <=
   ``loop_max_sigma``; then, after the optimisation the closure triggers, a consistency check:
-  a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again.
+  a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again. With
+  ``loop_prior_gate``, a match of the full window (where the near window had none) is first
+  tested against the graph's relative pose of its two nodes, with that pose's covariance from
+  the graph's Fisher information (:func:`~slamstop.slam.loops.relative_covariance`).
 * ``loop_search="adaptive"``: the candidate region and the window come from the uncertainty
   of the relative pose (:mod:`slamstop.slam.loops`), each match is gated against the
   prediction (Mahalanobis), rejected when a second, distinct peak of its response scores
@@ -49,6 +52,7 @@ from .loops import (
     max_consistent_set,
     n_independent,
     pair_chi2,
+    relative_covariance,
     share_fate,
 )
 from .scanmatch import (
@@ -63,9 +67,10 @@ __all__ = ["SlamConfig", "GraphSlam", "LoopClosure", "REJECTION_REASONS"]
 
 #: why a loop-closure match was not kept: ``ambiguous`` (translational sigma above
 #: ``loop_max_sigma``), ``aliased`` (adaptive: a second, distinct peak in the match's search
-#: window scores nearly as well), ``innovation`` (adaptive: Mahalanobis test against the
-#: predicted relative pose), ``inconsistent`` (adaptive: left the consistency window without a
-#: pairwise-consistent set of ``loop_pcm_min`` closures), ``residual`` (chi2 after the
+#: window scores nearly as well), ``innovation`` (Mahalanobis test against the predicted
+#: relative pose: adaptive; fixed with ``loop_prior_gate``), ``inconsistent`` (adaptive: left
+#: the consistency window without a pairwise-consistent set of ``loop_pcm_min`` closures),
+#: ``residual`` (chi2 after the
 #: optimisation above ``loop_chi2_gate``), ``solver`` (the back end could not solve the graph
 #: with it and dropped it: :meth:`GtsamBackend.update`)
 REJECTION_REASONS = ("ambiguous", "aliased", "innovation", "inconsistent", "residual", "solver")
@@ -351,6 +356,7 @@ class GraphSlam:
         for chain in chains:
             ref, nrm = self._reference(chain)
             m = self._near_match(ref, nrm, self.nodes[k].points, pose_k)
+            wide = m is None
             if m is None:
                 m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
                                        min_score=cfg.loop_min_score, reference_normals=nrm)
@@ -363,7 +369,12 @@ class GraphSlam:
             P = self.graph.poses
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
             meas = between(P[i], m.pose)
-            info = _sym(np.linalg.inv(covariance_in_body_frame(m.covariance, m.pose[2])))
+            cov_m = covariance_in_body_frame(m.covariance, m.pose[2])
+            if wide and cfg.loop_prior_gate and innovation_chi2(
+                    between(P[i], P[k]), meas, relative_covariance(self.graph, i, k) + _sym(cov_m)) > self._gate:
+                self.loop_rejections["innovation"] += 1
+                continue
+            info = _sym(np.linalg.inv(cov_m))
             fid = self.backend.add_edge(i, k, meas, info, loop=True)
             added.append((i, meas, info, m.score, fid))
         live = set(self.backend.update())

@@ -40,11 +40,14 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.stats import chi2 as _chi2
 
 from ..errors import SlamstopError
+from ..graph import PoseGraph
+from ..graph.fim import fisher_information
 from ..graph.se2 import adjoint, between, between_one, compose_one, log_map
+from ..graph.sparse import Cholesky
 
 __all__ = [
     "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "share_fate",
-    "far_from_a_near_fit",
+    "far_from_a_near_fit", "relative_covariance",
     "chi2_quantile", "propagate", "invert_covariance_frame",
 ]
 
@@ -159,6 +162,25 @@ def far_from_a_near_fit(near_score: float, near_pose: np.ndarray, score: float, 
         return False
     d = np.abs(np.asarray(near_pose, float)[:2] - np.asarray(pose, float)[:2])
     return bool(near_score >= ratio * score and d.max() >= radius)
+
+
+def relative_covariance(graph: PoseGraph, i: int, k: int) -> np.ndarray:
+    """Covariance (tangent space of k) of the relative pose ``T_i⁻¹ T_k`` of two nodes of
+    ``graph``: the joint marginal of ``(x_i, x_k)`` from the inverse of the graph's anchored
+    Fisher information at its current estimates (:func:`~slamstop.graph.fim.fisher_information`;
+    node 0 fixed), mapped by ``δ = ξ_k − Ad(T_ik⁻¹) ξ_i`` (body perturbations). One sparse
+    factorisation; meant for the few matches that need it."""
+    if not 0 <= i < k < graph.n_nodes:
+        raise SlamstopError(f"relative_covariance needs nodes 0 <= i < k < {graph.n_nodes}, got {i}, {k}")
+    info = fisher_information(graph, upper=True)
+    blocks = [v for v in (i, k) if v != 0]
+    idx = np.concatenate([3 * (v - 1) + np.arange(3) for v in blocks])
+    joint = Cholesky(info, upper=True).inverse_block(idx)
+    t_ik = between_one(graph.poses[i], graph.poses[k])
+    J = np.hstack([-_adj(_inv(t_ik)), np.eye(3)]) if i != 0 else np.eye(3)
+    out: np.ndarray = J @ joint @ J.T
+    sym: np.ndarray = 0.5 * (out + out.T)
+    return sym
 
 
 def max_consistent_set(consistent: np.ndarray) -> list[int]:
