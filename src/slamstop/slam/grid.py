@@ -36,26 +36,65 @@ __all__ = ["OccupancyGrid", "ray_boxes"]
 
 
 @nb.njit(cache=True)
+def _clear_line(lo: np.ndarray, x0: int, y0: int, x1: int, y1: int, l_free: float, l_min: float,
+                tiles: np.ndarray, shift: int) -> None:
+    """Add ``l_free`` (clamped at ``l_min``) to the cells of the Bresenham line from (x0, y0) to
+    (x1, y1), its end excluded, that lie in the grid and in a tile ``(row >> shift, col >> shift)``
+    set in ``tiles``."""
+    ny, nx = lo.shape
+    dx = abs(x1 - x0)
+    dy = -abs(y1 - y0)
+    stx = 1 if x0 < x1 else -1
+    sty = 1 if y0 < y1 else -1
+    err = dx + dy
+    x, y = x0, y0
+    while x != x1 or y != y1:
+        if 0 <= x < nx and 0 <= y < ny and tiles[y >> shift, x >> shift]:
+            v = lo[y, x] + l_free
+            lo[y, x] = l_min if v < l_min else v
+        e2 = 2 * err
+        if e2 >= dy:
+            err += dy
+            x += stx
+        if e2 <= dx:
+            err += dx
+            y += sty
+
+
+@nb.njit(cache=True)
+def _mark_end(lo: np.ndarray, x1: int, y1: int, hit: bool, l_free: float, l_occ: float, l_min: float,
+              l_max: float) -> None:
+    """The end cell of a ray (in the grid): ``l_occ`` for a return, else ``l_free``, clamped."""
+    if hit:
+        v = lo[y1, x1] + l_occ
+        lo[y1, x1] = l_max if v > l_max else v
+    else:
+        v = lo[y1, x1] + l_free
+        lo[y1, x1] = l_min if v < l_min else v
+
+
+@nb.njit(cache=True)
 def _integrate(
     lo: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
     hit: np.ndarray, l_free: float, l_occ: float, l_min: float, l_max: float,
 ) -> None:
     ny, nx = lo.shape
     flat = lo.reshape(-1)
+    every = np.ones((1, 1), dtype=np.uint8)  # one tile holding every cell (row, col >> 62 = 0)
     for k in range(sx.shape[0]):
         x0 = int(math.floor((sx[k] - ox) / res))
         y0 = int(math.floor((sy[k] - oy) / res))
         x1 = int(math.floor((ex[k] - ox) / res))
         y1 = int(math.floor((ey[k] - oy) / res))
-        dx = abs(x1 - x0)
-        dy = -abs(y1 - y0)
-        stx = 1 if x0 < x1 else -1
-        sty = 1 if y0 < y1 else -1
-        err = dx + dy
-        x, y = x0, y0
         if 0 <= x0 < nx and 0 <= y0 < ny and 0 <= x1 < nx and 0 <= y1 < ny:
             # both ends inside: so is every cell of the line (in their bounding box); the
-            # same cells in the same order as below, by their flat index
+            # same cells in the same order as _clear_line, by their flat index
+            dx = abs(x1 - x0)
+            dy = -abs(y1 - y0)
+            stx = 1 if x0 < x1 else -1
+            sty = 1 if y0 < y1 else -1
+            err = dx + dy
+            x, y = x0, y0
             i = y0 * nx + x0
             step_y = sty * nx
             while x != x1 or y != y1:
@@ -71,26 +110,9 @@ def _integrate(
                     y += sty
                     i += step_y
         else:
-            while True:
-                if x == x1 and y == y1:
-                    break
-                if 0 <= x < nx and 0 <= y < ny:
-                    v = lo[y, x] + l_free
-                    lo[y, x] = l_min if v < l_min else v
-                e2 = 2 * err
-                if e2 >= dy:
-                    err += dy
-                    x += stx
-                if e2 <= dx:
-                    err += dx
-                    y += sty
+            _clear_line(lo, x0, y0, x1, y1, l_free, l_min, every, 62)
         if 0 <= x1 < nx and 0 <= y1 < ny:
-            if hit[k]:
-                v = lo[y1, x1] + l_occ
-                lo[y1, x1] = l_max if v > l_max else v
-            else:
-                v = lo[y1, x1] + l_free
-                lo[y1, x1] = l_min if v < l_min else v
+            _mark_end(lo, x1, y1, hit[k], l_free, l_occ, l_min, l_max)
 
 
 @nb.njit(cache=True)
@@ -118,30 +140,9 @@ def _integrate_within(
         b1 = min(max(y0, y1), ny - 1) >> shift
         if a0 > a1 or b0 > b1 or sat[b1 + 1, a1 + 1] - sat[b0, a1 + 1] - sat[b1 + 1, a0] + sat[b0, a0] == 0:
             continue
-        dx = abs(x1 - x0)
-        dy = -abs(y1 - y0)
-        stx = 1 if x0 < x1 else -1
-        sty = 1 if y0 < y1 else -1
-        err = dx + dy
-        x, y = x0, y0
-        while x != x1 or y != y1:
-            if 0 <= x < nx and 0 <= y < ny and tiles[y >> shift, x >> shift]:
-                v = lo[y, x] + l_free
-                lo[y, x] = l_min if v < l_min else v
-            e2 = 2 * err
-            if e2 >= dy:
-                err += dy
-                x += stx
-            if e2 <= dx:
-                err += dx
-                y += sty
+        _clear_line(lo, x0, y0, x1, y1, l_free, l_min, tiles, shift)
         if 0 <= x1 < nx and 0 <= y1 < ny and tiles[y1 >> shift, x1 >> shift]:
-            if hit[k]:
-                v = lo[y1, x1] + l_occ
-                lo[y1, x1] = l_max if v > l_max else v
-            else:
-                v = lo[y1, x1] + l_free
-                lo[y1, x1] = l_min if v < l_min else v
+            _mark_end(lo, x1, y1, hit[k], l_free, l_occ, l_min, l_max)
 
 
 def ray_boxes(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
