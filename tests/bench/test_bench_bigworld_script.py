@@ -4,21 +4,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _scripts import load, script
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_bigworld.py"
+SCRIPT = script("bench_bigworld")
 
-
-def _load():
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import bench_bigworld
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
-    return bench_bigworld
 
 
 def test_a_bad_time_exits_2_with_one_line() -> None:
@@ -28,7 +20,7 @@ def test_a_bad_time_exits_2_with_one_line() -> None:
 
 
 def test_every_stage_names_an_existing_function() -> None:
-    bb = _load()
+    bb = load("bench_bigworld")
     targets = bb.stage_targets()
     assert {stage for stage, _, _ in targets} == set(bb.STAGES)
     assert set(bb.MAP_PLAN) <= set(bb.STAGES)
@@ -41,7 +33,7 @@ def test_every_stage_names_an_existing_function() -> None:
 
 
 def test_the_scripts_office_floor_is_closed_connected_and_seeded() -> None:
-    bb = _load()
+    bb = load("bench_bigworld")
     w = bb.office_floor(seed=3)
     assert w.size == pytest.approx((54.1, 59.1))
     assert w.is_closed()
@@ -51,7 +43,7 @@ def test_the_scripts_office_floor_is_closed_connected_and_seeded() -> None:
 
 
 def test_fastest_of_keeps_the_least_cpu_time_and_refuses_differing_repeats() -> None:
-    bb = _load()
+    bb = load("bench_bigworld")
     run = {"which": "big", "steps_sha": "abc", "spent": {}}
     best = bb.fastest_of([dict(run, cpu=c) for c in (30.0, 21.5, 25.0)])
     assert best["cpu"] == 21.5 and best["cpu_max"] == 30.0 and bb._spread(best) == " (max 30.0)"
@@ -60,7 +52,7 @@ def test_fastest_of_keeps_the_least_cpu_time_and_refuses_differing_repeats() -> 
 
 
 def test_the_redraw_table_sums_the_events() -> None:
-    bb = _load()
+    bb = load("bench_bigworld")
     events = [{"nodes": 100, "redrawn": 30, "partial": 0.01, "whole": 0.03, "exact": True},
               {"nodes": 300, "redrawn": 70, "partial": 0.03, "whole": 0.09, "exact": False}]
     row = bb.redraw_rows(events)[-1]

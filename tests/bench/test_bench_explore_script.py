@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from _scripts import load, script
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_explore.py"
+SCRIPT = script("bench_explore")
 
 
 @pytest.mark.parametrize("opt", [["--repeat", "0"], ["--jobs", "0"]])
@@ -19,17 +19,9 @@ def test_bad_counts_exit_2_with_one_line(opt: list[str]) -> None:
     assert last == "bench_explore.py: error: --repeat and --jobs must be >= 1"
 
 
-def _load():
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import bench_explore
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
-    return bench_explore
-
 
 def test_best_of_keeps_the_fastest_run_and_the_slowest_time() -> None:
-    be = _load()
+    be = load("bench_explore")
     run = {"name": "house", "seed": 0, "coverage": 0.98, "ate": 0.04, "collisions": 0, "t85": "500",
            "nodes": 900, "closures": 700, "false": 1, "sim": 1200.0, "wall": 20.0, "slam": 12.0, "load": 1.0,
            "steal": 0.0}
@@ -55,7 +47,7 @@ def test_bad_settings_exit_2_with_one_line(setting: str, message: str) -> None:
 
 
 def test_one_run_passes_explorer_and_slam_settings(monkeypatch: pytest.MonkeyPatch) -> None:
-    be = _load()
+    be = load("bench_explore")
     seen = {}
 
     class Stop(Exception):

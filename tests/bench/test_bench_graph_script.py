@@ -2,23 +2,11 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_graph.py"
-
-
-def _load():
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import bench_graph
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
-    return bench_graph
+from _scripts import load
 
 
 def test_the_reading_judges_the_target_side_by_side_on_a_quiet_host_only() -> None:
-    bg = _load()
+    bg = load("bench_graph")
     last = {"n": 10_000, "qdldl": 0.040, "default": 0.020, "dense_wall": 11.0}   # 550x here, 2x QDLDL
     prof = {"numeric": 0.009, "amd": 0.006}
     quiet = bg.revisit_reading(last, prof, load=0.5)
