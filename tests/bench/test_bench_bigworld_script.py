@@ -57,3 +57,10 @@ def test_the_redraw_table_sums_the_events() -> None:
               {"nodes": 300, "redrawn": 70, "partial": 0.03, "whole": 0.09, "exact": False}]
     row = bb.redraw_rows(events)[-1]
     assert row == "| 2 | 400 | 100 (25 %) | 0.12 | 0.04 | 3.00x | 1 of 2 |"
+
+
+def test_a_bad_map_redraw_exits_2_with_one_line() -> None:
+    p = subprocess.run([sys.executable, str(SCRIPT), "--map-redraw", "tiles"], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines()[-1] == ("bench_bigworld.py: error: argument --map-redraw: invalid choice: "
+                                                 "'tiles' (choose from 'rebuild', 'partial')")

@@ -360,6 +360,14 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         lambda t: ["explore", "--max-time", "1", "--set", "sim.laser_max_range=1e300", "--out", OUT],
         r"sim\.laser_max_range must be a number in \(0, 1000\], got 1e\+300",
     ),
+    "explore --set explore.map_redraw=tiles": (
+        lambda t: ["explore", "--max-time", "1", "--set", "explore.map_redraw=tiles", "--out", OUT],
+        r"explore\.map_redraw must be one of 'rebuild', 'partial', got 'tiles'",
+    ),
+    "explore --set slam.loop_prior_gate=yes": (
+        lambda t: ["explore", "--max-time", "1", "--set", "slam.loop_prior_gate=maybe", "--out", OUT],
+        r"slam\.loop_prior_gate must be true or false, got 'maybe'",
+    ),
     "tum position 1e308": (
         lambda t: ["evaluate", "relations", _write(t, "a.tum", "0 0 0 0 0 0 0 1\n1 -1e308 0 0 0 0 0 1\n"),
                    _write(t, "r.txt", "0 1 1 0 0 0 0 0\n")],

@@ -104,3 +104,12 @@ def test_map_redraw_partial_keeps_the_grid_equal_to_a_rebuild_at_the_drawn_poses
     shift = np.hypot(d[:, 0], d[:, 1]) + keeper.rotation_arm * np.abs(np.angle(np.exp(1j * d[:, 2])))
     assert shift.max() <= 0.05 + 1e-9
     assert ExploreConfig().map_redraw == "rebuild"   # (the default)
+
+
+@pytest.mark.parametrize("value", ["tiles", "", 1, None])
+def test_map_redraw_takes_rebuild_or_partial_only(value: object) -> None:
+    from slamstop.errors import ConfigError
+    from slamstop.explore import ExploreConfig
+
+    with pytest.raises(ConfigError, match=r"explore\.map_redraw must be one of 'rebuild', 'partial'"):
+        ExploreConfig(map_redraw=value)  # type: ignore[arg-type]

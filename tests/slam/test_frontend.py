@@ -169,3 +169,11 @@ def test_the_prior_gate_keeps_a_genuine_drift_closure_and_counts_what_it_rejects
     off, _ = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_gate_confidence=0.01))
     assert strict.loop_rejections["innovation"] > 0 and strict.graph.n_loop_closures < s.graph.n_loop_closures
     assert off.loop_rejections["innovation"] == 0 and off.graph.n_loop_closures >= s.graph.n_loop_closures
+
+
+@pytest.mark.parametrize("value", ["yes", 1, None])
+def test_the_prior_gate_setting_is_a_bool(value: object) -> None:
+    from slamstop.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"slam\.loop_prior_gate must be true or false"):
+        SlamConfig(loop_prior_gate=value)  # type: ignore[arg-type]
