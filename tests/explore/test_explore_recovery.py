@@ -9,12 +9,12 @@ import pytest
 from _fakes import ScriptedRobot, SimLike, box_world
 
 from slamstop.explore import ExploreConfig
-from slamstop.explore.driver import Motion
+from slamstop.explore.driver import Motion, nearest_safe_turn
 from slamstop.explore.mapper import Mapper
 from slamstop.explore.maps import costmap
 from slamstop.explore.planner import cell_of
 from slamstop.explore.recovery import Recovery
-from slamstop.sim import Laser
+from slamstop.sim import Laser, World
 
 
 def _recovery(robot: ScriptedRobot | SimLike, cfg: ExploreConfig | None = None) -> Recovery:
@@ -87,3 +87,50 @@ def test_escape_drives_out_of_a_lethal_cell() -> None:
     assert not cm2.preferred.any()
     assert rec2.escape(view2, cm2, cell_of(view2, np.zeros(3)), np.zeros(3)) is None
     assert robot2.commands == []
+
+
+def test_escape_ends_outside_the_lethal_zone() -> None:
+    # the nearest preferred cell is within the follower's goal tolerance (0.2 m): the escape
+    # must still drive until the robot's cell is no longer lethal (else no path starts there
+    # and the next step escapes again, for ever)
+    robot = SimLike(box_world(3.0, 3.0, start=(0.32, 1.5, 0.0)), laser=Laser(fov_deg=360.0, beams=360))
+    rec = _recovery(robot)
+    view = rec.mapper.view
+    cm = costmap(view, rec.cfg)
+    pose = rec.mapper.pose_estimate()
+    out = rec.escape(view, cm, cell_of(view, pose), pose)
+    assert out is not None and out[0] == "escaped"
+    p = rec.mapper.pose_estimate()
+    assert np.isfinite(cm.cost[cell_of(view, p)])
+    assert p[0] - pose[0] > 0.0 and robot.sim.collisions == 0
+
+
+def _passage_world() -> World:
+    """A 3 x 3 m box with a 0.6 m passage (x 1.2-1.8 m, y 0.1-1.6 m) open to the north."""
+    w = box_world(3.0, 3.0)
+    occ = w.occupied.copy()
+    res = w.resolution
+    rows = slice(int(round(0.1 / res)), int(round(1.6 / res)))
+    occ[rows, int(round(1.1 / res)):int(round(1.2 / res))] = True
+    occ[rows, int(round(1.8 / res)):int(round(1.9 / res))] = True
+    return World(occ, res, (0.0, 0.0), start=(1.585, 0.8, math.pi / 2 - 0.05), name="passage")
+
+
+def test_escape_from_a_passage_turns_to_a_safe_heading_instead_of_dithering() -> None:
+    # 0.215 m from the east wall (lethal), heading 3 degrees towards it: the way north is
+    # refused by the safety stop (it leads nearer the wall); turning by the sign of the
+    # follower's w (near zero, flipping every period) left the robot dithering on the spot
+    robot = SimLike(_passage_world(), laser=Laser(fov_deg=360.0, beams=720))
+    rec = _recovery(robot)
+    view = rec.mapper.view
+    cm = costmap(view, rec.cfg)
+    pose = rec.mapper.pose_estimate()
+    start = cell_of(view, pose)
+    assert not np.isfinite(cm.cost[start])
+    assert rec.motion.unsafe(pose, 0.1, 0.0)
+    assert nearest_safe_turn(view, pose, 0.05, rec.cfg, prefer=-1.0) == 1.0   # north is safe
+    out = rec.escape(view, cm, start, pose)
+    assert out is not None and out[0] == "escaped"
+    p = rec.mapper.pose_estimate()
+    assert np.isfinite(cm.cost[cell_of(view, p)]) and robot.sim.collisions == 0
+    assert math.hypot(p[0] - pose[0], p[1] - pose[1]) > 0.05

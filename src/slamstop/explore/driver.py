@@ -35,7 +35,7 @@ from .planner import cell_of, path_xy
 from .planning import astar, dijkstra, extract_path, path_blocked, path_length
 from .robot import RobotInterface
 
-__all__ = ["Motion", "Driver", "arc_unsafe", "make_follower", "frontier_near"]
+__all__ = ["Motion", "Driver", "arc_unsafe", "nearest_safe_turn", "make_follower", "frontier_near"]
 
 
 def make_follower(path: np.ndarray, cfg: ExploreConfig) -> PurePursuit:
@@ -51,6 +51,20 @@ def arc_unsafe(view: MapView, pose: np.ndarray, v: float, w: float, cfg: Explore
     return bool(_arc_unsafe(view.occupied, view.origin[0], view.origin[1], view.resolution,
                             float(pose[0]), float(pose[1]), float(pose[2]), float(v), float(w),
                             cfg.safety_horizon, cfg.robot_radius + cfg.safety_margin))
+
+
+def nearest_safe_turn(view: MapView, pose: np.ndarray, v: float, cfg: ExploreConfig, *,
+                      prefer: float = 0.0, step: float = 0.05) -> float:
+    """Which way to turn on the spot to the nearest heading (in ``step`` rad steps, up to
+    half a turn either way) from which the straight drive at ``v`` is safe (:func:`arc_unsafe`):
+    +1 (counter-clockwise) or -1, the way of ``prefer`` on a tie; 0 if no heading is."""
+    first = 1.0 if prefer >= 0 else -1.0
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    for k in range(1, int(math.pi / step) + 1):
+        for side in (first, -first):
+            if not arc_unsafe(view, np.array([x, y, th + side * k * step]), v, 0.0, cfg):
+                return side
+    return 0.0
 
 
 def frontier_near(view: MapView, target: np.ndarray, radius: float) -> bool:
@@ -134,12 +148,24 @@ class Motion:
         """:func:`arc_unsafe` on the current map with the settings in force."""
         return arc_unsafe(self.mapper.view, pose, v, w, self.config)
 
-    def safe_command(self, pose: np.ndarray, v: float, w: float) -> tuple[float, float]:
-        """``(v, w)``, or a turn on the spot (at least 0.3 rad/s) if driving forward is unsafe."""
+    def safe_command(self, pose: np.ndarray, v: float, w: float, *, toward_safe: bool = False) -> tuple[float, float]:
+        """``(v, w)``, or a turn on the spot (at least 0.3 rad/s) if driving forward is unsafe.
+
+        The turn goes the way of ``w``. With ``toward_safe``: straight on at ``v`` if that is
+        safe, else a turn the way of the nearest heading from which it is
+        (:func:`nearest_safe_turn`; the way of ``w`` when no heading is). Turning by the sign
+        of a ``w`` near zero flips from one control period to the next when the unsafe heading
+        is the path's, and turning back to the path as soon as a safe heading is reached does
+        too: either way the robot dithers on the spot for ever (an escape from a lethal cell
+        in a 0.5 m passage, 0.21 m from one wall and heading 3 degrees towards it)."""
         if v > 0 and self.unsafe(pose, v, w):
+            if toward_safe and w != 0 and not self.unsafe(pose, v, 0.0):
+                return v, 0.0
             v = 0.0
-            if abs(w) < 0.3:
-                w = math.copysign(0.3, w if w != 0 else 1.0)
+            side = nearest_safe_turn(self.mapper.view, pose, 0.05, self.config, prefer=w) if toward_safe else 0.0
+            sign = side if side != 0.0 else (w if w != 0 else 1.0)
+            if abs(w) < 0.3 or math.copysign(1.0, w) != math.copysign(1.0, sign):
+                w = math.copysign(max(abs(w), 0.3), sign)
         return v, w
 
 

@@ -5,7 +5,8 @@
   stop), at a new collision or at the deadline.
 * :meth:`Recovery.escape`: when the robot stands in a lethal cell (no path starts there),
   follow the cheapest way to the nearest preferred cell through free cells (lethal ones at a
-  high cost) at half speed, for at most 10 s.
+  high cost) at half speed, until the robot's cell is no longer lethal, for at most 10 s;
+  where the safety stop refuses the way on, turn towards the nearest heading it allows.
 * :meth:`Recovery.turn`: nothing to go to (or two steps in a row without motion): turn on the
   spot until the laser has seen all around (``2π − fov + 0.3`` rad).
 """
@@ -13,6 +14,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -60,15 +62,20 @@ class Recovery:
         path = view.center_of(extract_path(parent, (int(rr[k]), int(cc[k]))))
         path[0] = pose[:2]
         goal = (float(path[-1, 0]), float(path[-1, 1]))
-        follower = make_follower(path, self.cfg)
+        # out once the robot's cell is no longer lethal (a path can start there), or at the
+        # cell it was heading for: the follower's goal tolerance (0.2 m) would declare the
+        # escape done before the robot moved, when the nearest preferred cell is that close
+        follower = make_follower(path, replace(self.cfg, goal_tolerance=view.resolution))
         t_end = motion.time + 10.0
         while motion.time < min(t_end, motion.deadline - 1e-9):
             p = self.mapper.pose_estimate()
-            if follower.reached(p):
+            rc = view.cell_of(p[:2])
+            if (view.inside(rc)[0] and np.isfinite(cm.cost[rc[0, 0], rc[0, 1]])) or follower.reached(p):
                 return "escaped", goal
             v, w = follower.command(p)
-            # the way out must not lead nearer to an obstacle: turn instead
-            v, w = motion.safe_command(p, 0.5 * v, w)
+            # the way out must not lead nearer to an obstacle: turn instead, towards the
+            # nearest heading from which it does not
+            v, w = motion.safe_command(p, 0.5 * v, w, toward_safe=True)
             if motion.control(v, w):
                 self.backup()
                 return "collision", None
