@@ -157,7 +157,7 @@ def test_loop_closures_the_back_end_drops_are_counted_and_not_kept(loop_drive, m
 
 
 def test_the_prior_gate_keeps_a_genuine_drift_closure_and_counts_what_it_rejects(loop_drive) -> None:
-    """``loop_prior_gate``: full-window matches are tested against the graph's own relative
+    """``loop_prior_gate`` (the default): full-window matches are tested against the graph's own relative
     pose and covariance. With the near window off, every match is a full-window one: the
     drive's real closures pass the 99 % gate; at 1 % confidence the gate rejects some, as
     ``innovation``, and without the gate nothing is."""
@@ -166,7 +166,7 @@ def test_the_prior_gate_keeps_a_genuine_drift_closure_and_counts_what_it_rejects
     s, est = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_prior_gate=True))
     assert ate_rmse(est, T) < 0.10 and s.graph.n_loop_closures >= 10
     strict, _ = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_prior_gate=True, loop_gate_confidence=0.01))
-    off, _ = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_gate_confidence=0.01))
+    off, _ = _run(T, odom, R, H, ang, dataclasses.replace(wide, loop_prior_gate=False, loop_gate_confidence=0.01))
     assert strict.loop_rejections["innovation"] > 0 and strict.graph.n_loop_closures < s.graph.n_loop_closures
     assert off.loop_rejections["innovation"] == 0 and off.graph.n_loop_closures >= s.graph.n_loop_closures
 
@@ -177,3 +177,7 @@ def test_the_prior_gate_setting_is_a_bool(value: object) -> None:
 
     with pytest.raises(ConfigError, match=r"slam\.loop_prior_gate must be true or false"):
         SlamConfig(loop_prior_gate=value)  # type: ignore[arg-type]
+
+
+def test_the_prior_gate_is_on_by_default() -> None:
+    assert SlamConfig().loop_prior_gate is True and SlamConfig().loop_search == "fixed"

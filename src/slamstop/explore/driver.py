@@ -148,24 +148,23 @@ class Motion:
         """:func:`arc_unsafe` on the current map with the settings in force."""
         return arc_unsafe(self.mapper.view, pose, v, w, self.config)
 
-    def safe_command(self, pose: np.ndarray, v: float, w: float, *, toward_safe: bool = False) -> tuple[float, float]:
-        """``(v, w)``, or a turn on the spot (at least 0.3 rad/s) if driving forward is unsafe.
+    def safe_command(self, pose: np.ndarray, v: float, w: float) -> tuple[float, float]:
+        """``(v, w)`` if its arc is safe (:meth:`unsafe`); else straight on at ``v`` if that is
+        safe; else a turn on the spot (at least 0.3 rad/s) the way of the nearest heading from
+        which driving straight on is safe (:func:`nearest_safe_turn`; the way of ``w`` when no
+        heading is).
 
-        The turn goes the way of ``w``. With ``toward_safe``: straight on at ``v`` if that is
-        safe, else a turn the way of the nearest heading from which it is
-        (:func:`nearest_safe_turn`; the way of ``w`` when no heading is). Turning by the sign
-        of a ``w`` near zero flips from one control period to the next when the unsafe heading
-        is the path's, and turning back to the path as soon as a safe heading is reached does
-        too: either way the robot dithers on the spot for ever (an escape from a lethal cell
-        in a 0.5 m passage, 0.21 m from one wall and heading 3 degrees towards it)."""
+        Turning by the sign of ``w`` alone flips from one control period to the next when the
+        unsafe heading is the path's (``w`` near zero), and so does turning back to the path as
+        soon as a safe heading is reached: either way the robot dithers on the spot, with no
+        new node to correct its odometry (found in bookstore seed 2 on an AMD host: 25 s of
+        it in a 0.5 m gap, 12 degrees of heading error, then 270 s of escapes)."""
         if v > 0 and self.unsafe(pose, v, w):
-            if toward_safe and w != 0 and not self.unsafe(pose, v, 0.0):
+            if w != 0 and not self.unsafe(pose, v, 0.0):
                 return v, 0.0
-            v = 0.0
-            side = nearest_safe_turn(self.mapper.view, pose, 0.05, self.config, prefer=w) if toward_safe else 0.0
+            side = nearest_safe_turn(self.mapper.view, pose, 0.05, self.config, prefer=w)
             sign = side if side != 0.0 else (w if w != 0 else 1.0)
-            if abs(w) < 0.3 or math.copysign(1.0, w) != math.copysign(1.0, sign):
-                w = math.copysign(max(abs(w), 0.3), sign)
+            return 0.0, math.copysign(max(abs(w), 0.3), sign)
         return v, w
 
 

@@ -75,7 +75,7 @@ class Recovery:
             v, w = follower.command(p)
             # the way out must not lead nearer to an obstacle: turn instead, towards the
             # nearest heading from which it does not
-            v, w = motion.safe_command(p, 0.5 * v, w, toward_safe=True)
+            v, w = motion.safe_command(p, 0.5 * v, w)
             if motion.control(v, w):
                 self.backup()
                 return "collision", None

@@ -113,8 +113,8 @@ class SlamConfig(Section):
     #: against the graph's relative pose of its two nodes: it is rejected (``innovation``) when
     #: its Mahalanobis distance, with the relative pose's covariance from the graph's Fisher
     #: information at the current estimates plus the match's, passes the ``loop_gate_confidence``
-    #: chi-square quantile (3 dof)
-    loop_prior_gate: bool = False
+    #: chi-square quantile (3 dof). On by default since 2026-12-21 (docs/slam.md, "Fifth round")
+    loop_prior_gate: bool = True
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

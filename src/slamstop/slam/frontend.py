@@ -13,10 +13,10 @@
   (largest search window) against the new scan.
 * Verification: response >= ``loop_min_score`` and translational standard deviation <=
   ``loop_max_sigma``; then, after the optimisation the closure triggers, a consistency check:
-  a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again. With
-  ``loop_prior_gate``, a match of the full window (where the near window had none) is first
-  tested against the graph's relative pose of its two nodes, with that pose's covariance from
-  the graph's Fisher information (:func:`~slamstop.slam.loops.relative_covariance`).
+  a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again. Before that
+  (``loop_prior_gate``, on by default), a match of the full window (where the near window had
+  none) is tested against the graph's relative pose of its two nodes, with that pose's
+  covariance from the graph's Fisher information (:func:`~slamstop.slam.loops.relative_covariance`).
 * ``loop_search="adaptive"``: the candidate region and the window come from the uncertainty
   of the relative pose (:mod:`slamstop.slam.loops`), each match is gated against the
   prediction (Mahalanobis), rejected when a second, distinct peak of its response scores
