@@ -43,7 +43,10 @@ def test_intel_as_a_bag(tmp_path: Path, data_file, kind: str, name: str) -> None
     cfg = SlamConfig()
     a, b = run_slam(log, cfg, step_distance=1.0), run_slam(bag, cfg, step_distance=1.0)
     assert b.graph.n_nodes == a.graph.n_nodes and b.graph.n_loop_closures == a.graph.n_loop_closures
-    np.testing.assert_allclose(b.trajectory()[1], a.trajectory()[1], atol=1e-9)
+    # the odometry differs by up to 1e-12 (yaw through a quaternion), and the scan matcher's
+    # choices are not continuous in it: on an Intel host the runs were equal to 1e-9, on an AMD
+    # EPYC host (other SIMD paths) they drift apart by 0.2 mm over the 300 scans
+    np.testing.assert_allclose(b.trajectory()[1], a.trajectory()[1], atol=1e-3)
     assert a.steps and len(b.steps) == len(a.steps) and set(b.steps[0].to_dict()) == set(a.steps[0].to_dict())
 
 

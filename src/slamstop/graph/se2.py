@@ -12,7 +12,8 @@ __all__ = ["wrap_angle", "compose", "between", "inverse", "adjoint", "log_map", 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray:
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+    out: np.ndarray = (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+    return out
 
 
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:

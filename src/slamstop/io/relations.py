@@ -61,7 +61,8 @@ def read_relations(path: str | Path) -> Relations:
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    out: np.ndarray = (a + np.pi) % (2.0 * np.pi) - np.pi
+    return out
 
 
 def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

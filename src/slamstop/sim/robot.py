@@ -91,7 +91,8 @@ class DiffDriveRobot:
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    out: np.ndarray = (a + np.pi) % (2.0 * np.pi) - np.pi
+    return out
 
 
 @dataclass(frozen=True)

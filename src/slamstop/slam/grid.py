@@ -433,7 +433,8 @@ class OccupancyGrid:
 
     @property
     def free(self) -> np.ndarray:
-        return self.known & (self.probabilities() < self.free_thresh)
+        out: np.ndarray = self.known & (self.probabilities() < self.free_thresh)
+        return out
 
     @property
     def known_area(self) -> float:
@@ -456,7 +457,7 @@ class OccupancyGrid:
 
     def to_occupancy(self) -> np.ndarray:
         """``int8`` grid in the ``nav_msgs/OccupancyGrid`` convention: -1 unknown, else 0..100."""
-        occ = np.rint(self.probabilities() * 100.0).astype(np.int8)
+        occ: np.ndarray = np.rint(self.probabilities() * 100.0).astype(np.int8)
         occ[~self.known] = -1
         return occ
 
