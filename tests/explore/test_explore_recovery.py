@@ -134,3 +134,27 @@ def test_escape_from_a_passage_turns_to_a_safe_heading_instead_of_dithering() ->
     p = rec.mapper.pose_estimate()
     assert np.isfinite(cm.cost[cell_of(view, p)]) and robot.sim.collisions == 0
     assert math.hypot(p[0] - pose[0], p[1] - pose[1]) > 0.05
+
+
+def test_a_refused_command_goes_straight_on_or_turns_to_the_nearest_safe_heading() -> None:
+    robot = SimLike(_passage_world(), laser=Laser(fov_deg=360.0, beams=720))
+    rec = _recovery(robot)
+    motion, view, cfg = rec.motion, rec.mapper.view, rec.cfg
+    pose = rec.mapper.pose_estimate()
+    # brute force over the same headings: which side is safe first, nearest first
+    offsets = [s * k * 0.05 for k in range(1, 63) for s in (1.0, -1.0)]
+    safe = [d for d in offsets if not motion.unsafe(pose + np.array([0.0, 0.0, d]), 0.05, 0.0)]
+    assert safe and nearest_safe_turn(view, pose, 0.05, cfg, prefer=1.0) == math.copysign(1.0, safe[0])
+    # straight on is refused here: a turn at >= 0.3 rad/s that way, whatever w's sign
+    assert motion.unsafe(pose, 0.1, 0.0)
+    for w in (-0.01, 0.01, -0.5):
+        v2, w2 = motion.safe_command(pose, 0.1, w)
+        assert v2 == 0.0 and abs(w2) == max(abs(w), 0.3)
+        assert w2 * nearest_safe_turn(view, pose, 0.05, cfg, prefer=w) > 0
+    # from the safe heading found: a refused arc becomes the straight drive, a safe one stays
+    turned = pose + np.array([0.0, 0.0, safe[0]])
+    assert not motion.unsafe(turned, 0.1, 0.0)
+    bad = next(w for w in (-0.8, 0.8) if motion.unsafe(turned, 0.1, w))
+    assert motion.safe_command(turned, 0.1, bad) == (0.1, 0.0)
+    assert motion.safe_command(turned, 0.1, 0.0) == (0.1, 0.0)
+    assert motion.safe_command(turned, 0.0, 0.7) == (0.0, 0.7)     # turning on the spot is never refused

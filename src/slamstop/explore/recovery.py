@@ -6,7 +6,8 @@
 * :meth:`Recovery.escape`: when the robot stands in a lethal cell (no path starts there),
   follow the cheapest way to the nearest preferred cell through free cells (lethal ones at a
   high cost) at half speed, until the robot's cell is no longer lethal, for at most 10 s;
-  where the safety stop refuses the way on, turn towards the nearest heading it allows.
+  where the safety stop refuses the way on, drive straight on or turn towards the nearest
+  heading it allows (:meth:`~slamstop.explore.driver.Motion.safe_command`).
 * :meth:`Recovery.turn`: nothing to go to (or two steps in a row without motion): turn on the
   spot until the laser has seen all around (``2π − fov + 0.3`` rad).
 """
