@@ -162,16 +162,16 @@ def _instrument(spent: dict[str, float]) -> None:
             setattr(owner, name, timed(stage, raw))
 
 
-def _config(redraw: str) -> Any:
-    """The explorer's settings: the defaults, or the defaults with ``map_redraw=redraw``."""
-    if redraw == "rebuild":
+def _config(redraw: str | None) -> Any:
+    """The explorer's settings: the defaults (``None``), or the defaults with ``map_redraw=redraw``."""
+    if redraw is None:
         return None  # (a baseline package may not know map_redraw)
     from slamstop.explore import ExploreConfig
 
     return ExploreConfig(map_redraw=redraw)  # type: ignore[arg-type]
 
 
-def one(which: str, max_time: float, seed: int, redraw: str = "rebuild") -> dict[str, Any]:
+def one(which: str, max_time: float, seed: int, redraw: str | None = None) -> dict[str, Any]:
     """One timed exploration (in a child process: the peak memory is the process's)."""
     spent: dict[str, float] = {}
     _instrument(spent)
@@ -197,11 +197,12 @@ def one(which: str, max_time: float, seed: int, redraw: str = "rebuild") -> dict
                                                 for r in res.records).encode()).hexdigest()[:12]}
 
 
-def redraw_events(max_time: float, seed: int) -> dict[str, Any]:
-    """The big-world run with ``map_redraw="partial"``, where every partial redraw of the grid
-    (``MapKeeper._redraw_moved``) is timed next to a whole rebuild of the same state (every node
-    at its current estimate, into a scratch grid: what a rebuild does), and checked bit for bit
-    against a rebuild at the drawn poses in the grid's own frame."""
+def redraw_events(max_time: float, seed: int, redraw: str = "partial") -> dict[str, Any]:
+    """The big-world run with ``map_redraw=redraw`` (``partial`` or ``move``), where every
+    partial redraw or move of the grid (``MapKeeper._redraw_moved``) is timed next to a whole
+    rebuild of the same state (every node at its current estimate, into a scratch grid of the
+    same kind: what a rebuild does), and checked bit for bit against a rebuild at the drawn
+    poses in the grid's own frame."""
     from slamstop.slam import OccupancyGrid
     from slamstop.slam.mapkeeper import MapKeeper
 
@@ -214,11 +215,15 @@ def redraw_events(max_time: float, seed: int) -> dict[str, Any]:
         raw(self)
         partial = time.process_time() - t
         r, h = self._scans(0, n)
+        summed = getattr(self.grid, "summed", False)
         t = time.process_time()
-        OccupancyGrid(resolution=self.grid.resolution).rebuild(self.slam.graph.poses[:n], r, self.angles, h)
+        OccupancyGrid(resolution=self.grid.resolution, summed=summed).rebuild(self.slam.graph.poses[:n], r,
+                                                                              self.angles, h)
         whole = time.process_time() - t
-        ref = OccupancyGrid(resolution=self.grid.resolution)
+        ref = OccupancyGrid(resolution=self.grid.resolution, summed=summed)
         ref.origin, ref.log_odds = self.grid.origin.copy(), np.zeros_like(self.grid.log_odds)
+        if summed:
+            ref.sums = np.zeros_like(self.grid.sums)
         ref.integrate_many(self.built, r, self.angles, h)
         events.append({"nodes": n, "redrawn": self.n_redrawn - before, "partial": partial, "whole": whole,
                        "exact": bool(np.array_equal(ref.log_odds, self.grid.log_odds))})
@@ -227,7 +232,7 @@ def redraw_events(max_time: float, seed: int) -> dict[str, Any]:
     run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)
     events.clear()
     world, _ = big_world(seed)
-    run_exploration(world, seed=seed, max_time=max_time, config=_config("partial"), truth_every_step=False)
+    run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw), truth_every_step=False)
     return {"events": events}
 
 
@@ -237,20 +242,21 @@ def redraw_rows(events: list[dict[str, Any]]) -> list[str]:
     again = sum(e["redrawn"] for e in events)
     part, whole = sum(e["partial"] for e in events), sum(e["whole"] for e in events)
     exact = sum(e["exact"] for e in events)
-    return ["| redraw events | nodes drawn by whole rebuilds | nodes drawn again (partial) | whole rebuilds, CPU (s) "
-            "| partial redraws, CPU (s) | speed-up | equal to a rebuild at the drawn poses |",
+    return ["| redraw events | nodes drawn by whole rebuilds | nodes drawn again | whole rebuilds, CPU (s) "
+            "| partial redraws or moves, CPU (s) | speed-up | equal to a rebuild at the drawn poses |",
             "|---|---|---|---|---|---|---|",
             f"| {len(events)} | {n} | {again} ({100 * again / max(n, 1):.0f} %) | {whole:.2f} | {part:.2f} | "
             f"{whole / part if part > 0 else math.nan:.2f}x | {exact} of {len(events)} |"]
 
 
 def run_child(which: str, max_time: float, seed: int, src: Path | None = None,
-              redraw: str = "rebuild") -> dict[str, Any]:
+              redraw: str | None = None) -> dict[str, Any]:
     """:func:`one` in a fresh interpreter (with ``src`` first on its path: a baseline checkout)."""
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")])
-    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed), redraw], env=env,
+    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed), redraw or "default"],
+                       env=env,
                        capture_output=True, text=True)
     if p.returncode != 0:
         raise SystemExit(f"the {which} run failed:\n{p.stderr}")
@@ -312,13 +318,14 @@ def main() -> int:
     ap.add_argument("--baseline", type=Path, metavar="SRC",
                     help="also run the same two explorations with the package in SRC (the src/ folder of "
                          "another checkout, e.g. `git worktree add /tmp/base main`): stage times before/after")
-    ap.add_argument("--map-redraw", choices=("rebuild", "partial"), default="rebuild",
-                    help="explore.map_redraw of the runs (not of the baseline's): rebuild (the default) or partial")
+    ap.add_argument("--map-redraw", choices=("rebuild", "partial", "move"),
+                    help="explore.map_redraw of the runs (not of the baseline's; default: the package's default)")
     ap.add_argument("--child", nargs=4, metavar=("WHICH", "TIME", "SEED", "REDRAW"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        which, t_child, seed_child, redraw = args.child[0], float(args.child[1]), int(args.child[2]), args.child[3]
-        print(json.dumps(redraw_events(t_child, seed_child) if which == "redraw"
+        which, t_child, seed_child = args.child[0], float(args.child[1]), int(args.child[2])
+        redraw = None if args.child[3] == "default" else args.child[3]
+        print(json.dumps(redraw_events(t_child, seed_child, redraw) if which == "redraw"
                          else one(which, t_child, seed_child, redraw)))
         return 0
     if args.quick:
@@ -338,7 +345,7 @@ def main() -> int:
     done: dict[tuple[str, Path | None], list[dict[str, Any]]] = {(w, src): [] for w, _, src in jobs}
     for _ in range(args.repeat):  # in rounds: repeats minutes apart see different states of a shared host
         for which, max_time, src in jobs:
-            redraw = args.map_redraw if src is None else "rebuild"
+            redraw = args.map_redraw if src is None else None
             done[(which, src)].append(run_child(which, max_time, args.seed, src, redraw))
     fastest = {key: fastest_of(group) for key, group in done.items()}
     runs = {"big": fastest[("big", None)], "small": fastest[("small", None)]}
@@ -346,7 +353,8 @@ def main() -> int:
     if args.baseline is not None:
         base = {"big": fastest[("big", args.baseline)], "small": fastest[("small", args.baseline)]}
     rows, total, total_node = _stage_rows(runs)
-    events = run_child("redraw", args.big_time, args.seed)["events"]
+    events = run_child("redraw", args.big_time, args.seed,
+                       redraw="move" if args.map_redraw in (None, "rebuild") else args.map_redraw)["events"]
     table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
              "grid redraws (nodes drawn again) | clearance windows / whole | peak RSS (MB) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -384,13 +392,14 @@ def main() -> int:
         f"(commit {git_commit()}, {cpu_name()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
         f"each run in its own process, one after the other, {args.repeat} round(s), the fastest of each "
         f"reported (its CPU time; the slowest in brackets); seed {args.seed}, default settings"
-        f"{'' if args.map_redraw == 'rebuild' else f', explore.map_redraw={args.map_redraw} (not the baseline)'}).",
+        f"{'' if args.map_redraw is None else f', explore.map_redraw={args.map_redraw} (not the baseline)'}).",
         "",
         "Targets (issue 15): CPU real-time factor >= 50 on a ~54 x 59 m map over 3600 s and within 1.5x of "
         "the small map's; peak memory <= 1 GB; the map/plan stages' time per step within 2x of the same "
         "stages on the AWS bookstore.", "",
         *table, "", *rows, "", *verdict, *before, "",
-        "The grid's partial redraws of the big run, each timed next to a whole rebuild of the same state "
+        f"The grid's {'partial redraws' if args.map_redraw == 'partial' else 'moves'} of the big run, each timed next "
+        "to a whole rebuild of the same state "
         "(the keeper's way before; one more run of the big world, same seed), and compared with a rebuild at "
         "the drawn poses:", "", *redraw_rows(events), "",
         "Stage times are CPU times of the stage's functions summed over the run (wrapped by the script), "

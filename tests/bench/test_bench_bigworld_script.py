@@ -63,4 +63,4 @@ def test_a_bad_map_redraw_exits_2_with_one_line() -> None:
     p = subprocess.run([sys.executable, str(SCRIPT), "--map-redraw", "tiles"], capture_output=True, text=True)
     assert p.returncode == 2
     assert p.stderr.strip().splitlines()[-1] == ("bench_bigworld.py: error: argument --map-redraw: invalid choice: "
-                                                 "'tiles' (choose from 'rebuild', 'partial')")
+                                                 "'tiles' (choose from 'rebuild', 'partial', 'move')")

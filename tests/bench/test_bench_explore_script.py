@@ -38,7 +38,7 @@ def test_best_of_keeps_the_fastest_run_and_the_slowest_time() -> None:
 @pytest.mark.parametrize("setting, message", [
     ("sim.seed=3", "--set takes slam.KEY=VALUE and explore.KEY=VALUE settings only"),
     ("explore.utility=dopt", "(the utility: --utility), not explore.utility=dopt"),
-    ("explore.map_redraw=tiles", "explore.map_redraw must be one of 'rebuild', 'partial', got 'tiles'"),
+    ("explore.map_redraw=tiles", "explore.map_redraw must be one of 'rebuild', 'partial', 'move', got 'tiles'"),
 ])
 def test_bad_settings_exit_2_with_one_line(setting: str, message: str) -> None:
     p = subprocess.run([sys.executable, str(SCRIPT), "--set", setting], capture_output=True, text=True)

@@ -362,7 +362,7 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     ),
     "explore --set explore.map_redraw=tiles": (
         lambda t: ["explore", "--max-time", "1", "--set", "explore.map_redraw=tiles", "--out", OUT],
-        r"explore\.map_redraw must be one of 'rebuild', 'partial', got 'tiles'",
+        r"explore\.map_redraw must be one of 'rebuild', 'partial', 'move', got 'tiles'",
     ),
     "explore --set slam.loop_prior_gate=yes": (
         lambda t: ["explore", "--max-time", "1", "--set", "slam.loop_prior_gate=maybe", "--out", OUT],

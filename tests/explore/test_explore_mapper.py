@@ -86,30 +86,33 @@ def test_pose_estimate_composes_the_last_node_with_the_odometry_since() -> None:
     np.testing.assert_array_equal(poses, [[x, y, th]])
 
 
-def test_map_redraw_partial_keeps_the_grid_equal_to_a_rebuild_at_the_drawn_poses() -> None:
+@pytest.mark.parametrize("redraw", ["partial", "move"])
+def test_map_redraw_partial_keeps_the_grid_equal_to_a_rebuild_at_the_drawn_poses(redraw: str) -> None:
     from slamstop.bench.run import run_exploration
     from slamstop.explore import ExploreConfig
 
-    res = run_exploration("bookstore", seed=0, max_time=240.0, config=ExploreConfig(map_redraw="partial"),
+    res = run_exploration("bookstore", seed=0, max_time=240.0, config=ExploreConfig(map_redraw=redraw),
                           truth_every_step=False)
     res.agent.mapper.refresh()            # (the drive after the last step's refresh moved nodes)
     keeper = res.agent.mapper.keeper
     assert keeper.partial and keeper.n_rebuilds > 0 and keeper.n_redrawn < keeper.n_rebuilds * keeper.n_integrated
-    ref = OccupancyGrid(resolution=keeper.grid.resolution)
+    assert keeper.grid.summed == (redraw == "move")
+    ref = OccupancyGrid(resolution=keeper.grid.resolution, summed=keeper.grid.summed)
     ref.origin, ref.log_odds = keeper.grid.origin.copy(), np.zeros_like(keeper.grid.log_odds)
+    ref.sums = np.zeros_like(keeper.grid.sums)
     r, h = keeper._scans(0, keeper.n_integrated)
     ref.integrate_many(keeper.built, r, keeper.angles, h)
     np.testing.assert_array_equal(keeper.grid.log_odds, ref.log_odds)
     d = res.agent.slam.graph.poses[: keeper.n_integrated] - keeper.built
     shift = np.hypot(d[:, 0], d[:, 1]) + keeper.rotation_arm * np.abs(np.angle(np.exp(1j * d[:, 2])))
     assert shift.max() <= 0.05 + 1e-9
-    assert ExploreConfig().map_redraw == "rebuild"   # (the default)
+    assert ExploreConfig().map_redraw == "move"      # (the default)
 
 
 @pytest.mark.parametrize("value", ["tiles", "", 1, None])
-def test_map_redraw_takes_rebuild_or_partial_only(value: object) -> None:
+def test_map_redraw_takes_rebuild_partial_or_move_only(value: object) -> None:
     from slamstop.errors import ConfigError
     from slamstop.explore import ExploreConfig
 
-    with pytest.raises(ConfigError, match=r"explore\.map_redraw must be one of 'rebuild', 'partial'"):
+    with pytest.raises(ConfigError, match=r"explore\.map_redraw must be one of 'rebuild', 'partial', 'move'"):
         ExploreConfig(map_redraw=value)  # type: ignore[arg-type]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _rays import ray_cells
 
 from slamstop.errors import SlamstopError
 from slamstop.io import read_map_yaml
@@ -106,20 +107,10 @@ def _trace_reference(lo: np.ndarray, ox: float, oy: float, res: float, sx, sy, e
     """The ray update in plain Python: Bresenham from the sensor cell, cells outside the grid
     skipped, sums in double precision stored as float32 (what the kernel does)."""
     ny, nx = lo.shape
-    for k in range(len(sx)):
-        x, y = math.floor((sx[k] - ox) / res), math.floor((sy[k] - oy) / res)
-        x1, y1 = math.floor((ex[k] - ox) / res), math.floor((ey[k] - oy) / res)
-        dx, dy = abs(x1 - x), -abs(y1 - y)
-        stx, sty = (1 if x < x1 else -1), (1 if y < y1 else -1)
-        err = dx + dy
-        while (x, y) != (x1, y1):
+    for k, (cells, x1, y1) in enumerate(ray_cells(ox, oy, res, sx, sy, ex, ey)):
+        for x, y in cells:
             if 0 <= x < nx and 0 <= y < ny:
                 lo[y, x] = max(float(lo[y, x]) + l_free, l_min)
-            e2 = 2 * err
-            if e2 >= dy:
-                err, x = err + dy, x + stx
-            if e2 <= dx:
-                err, y = err + dx, y + sty
         if 0 <= x1 < nx and 0 <= y1 < ny:
             v = float(lo[y1, x1]) + (l_occ if hit[k] else l_free)
             lo[y1, x1] = min(v, l_max) if hit[k] else max(v, l_min)

@@ -199,9 +199,10 @@ def _rebuilt_in_frame(keeper: MapKeeper) -> np.ndarray:
     """An independent reference: every node drawn at its drawn pose (``keeper.built``), in node
     order, into an empty grid with the keeper's frame (origin and shape)."""
     s, g = keeper.slam, keeper.grid
-    ref = OccupancyGrid(resolution=g.resolution)
+    ref = OccupancyGrid(resolution=g.resolution, summed=g.summed)
     ref.origin = g.origin.copy()
     ref.log_odds = np.zeros_like(g.log_odds)
+    ref.sums = np.zeros_like(g.sums)
     r = np.array(s.node_ranges)[:, :: keeper.beam_step]
     h = np.array(s.node_hits)[:, :: keeper.beam_step]
     ref.integrate_many(keeper.built, r, keeper.angles, h)
@@ -218,17 +219,19 @@ def _corridor_walk(n: int, rng: np.random.Generator) -> FakeSlam:
     return s
 
 
+@pytest.mark.parametrize("summed", [False, True], ids=["partial redraws", "moves"])
 @pytest.mark.parametrize("seed", range(4))
-def test_partial_redraw_equals_a_rebuild_at_the_drawn_poses(seed: int) -> None:
+def test_partial_redraw_equals_a_rebuild_at_the_drawn_poses(seed: int, summed: bool) -> None:
     rng = np.random.default_rng(seed)
     s = _corridor_walk(240, rng)
-    keeper = MapKeeper(s, OccupancyGrid(resolution=0.05, tight_growth=True), tolerance=1.0, rotation_arm=5.0,
-                       lazy=False, partial=True, beam_step=2)
+    keeper = MapKeeper(s, OccupancyGrid(resolution=0.05, tight_growth=True, summed=summed), tolerance=1.0,
+                       rotation_arm=5.0, lazy=False, partial=True, beam_step=2)
     full = MapKeeper(s, OccupancyGrid(resolution=0.05), tolerance=1.0, rotation_arm=5.0, lazy=False,
                      beam_step=2)
     keeper.update()
     full.update()
     tol = 1.0 * 0.05
+    moved = 0
     for _ in range(6):
         P = s.graph.poses.copy()
         # a "loop closure": one stretch of nodes moves (some far, some below the tolerance), the rest
@@ -239,14 +242,17 @@ def test_partial_redraw_equals_a_rebuild_at_the_drawn_poses(seed: int) -> None:
         P[a:b, 2] += rng.normal(0.0, 0.01, b - a)
         P[:, :2] += rng.normal(0.0, 0.004, (len(P), 2))
         s.optimise(P)
+        d = P - keeper.built
+        moved += int(np.count_nonzero(np.hypot(d[:, 0], d[:, 1]) + 5.0 * np.abs(d[:, 2]) > tol))
         keeper.update()
         full.update()
         np.testing.assert_array_equal(keeper.grid.log_odds, _rebuilt_in_frame(keeper))
         d = P - keeper.built
         assert np.all(np.hypot(d[:, 0], d[:, 1]) + 5.0 * np.abs(d[:, 2]) <= tol + 1e-12)
     assert keeper.n_rebuilds == full.n_rebuilds == 6
-    # the partial redraws drew fewer scans than the rebuilds' 6 x 240
+    # the partial redraws drew fewer scans than the rebuilds' 6 x 240; the moves, the moved ones only
     assert full.n_redrawn == 6 * 240 and keeper.n_redrawn < 0.8 * full.n_redrawn
+    assert moved > 0 and (keeper.n_redrawn == moved) == summed
 
 
 def test_partial_redraw_grows_the_grid_and_force_rebuilds() -> None:

@@ -110,7 +110,7 @@ class ActiveSlamAgent:
         self.beam_step = beam_step
         self.outcomes: list[StepOutcome] = []
         self.mapper = Mapper(robot, slam_config, grid_resolution=grid_resolution, beam_step=beam_step,
-                             occupied_above=self.cfg.occupied_above, partial=self.cfg.map_redraw == "partial")
+                             occupied_above=self.cfg.occupied_above, redraw=self.cfg.map_redraw)
         self.planner = Planner(self.mapper.slam, self.cfg, fov=self.mapper.fov, max_range=self.mapper.max_range)
         self.motion = Motion(robot, self.mapper, self.cfg)
         self.recovery = Recovery(self.motion, self.cfg)

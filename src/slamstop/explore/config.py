@@ -21,8 +21,10 @@ UTILITY_MODES: tuple[str, ...] = get_args(UtilityMode)
 
 #: how the grid follows a correction that moved nodes by more than a cell: ``"rebuild"`` = every
 #: node drawn again at its estimate; ``"partial"`` = only the moved nodes get their estimate, and
-#: only the tiles their rays met are redrawn (:class:`slamstop.slam.mapkeeper.MapKeeper`).
-MapRedraw = Literal["rebuild", "partial"]
+#: only the tiles their rays met are redrawn; ``"move"`` = the grid keeps integer sums of its updates and
+#: only the moved nodes' scans are erased and drawn again at their estimates
+#: (:class:`slamstop.slam.mapkeeper.MapKeeper`).
+MapRedraw = Literal["rebuild", "partial", "move"]
 MAP_REDRAWS: tuple[str, ...] = get_args(MapRedraw)
 
 
@@ -99,7 +101,9 @@ class ExploreConfig(Section):
     #: every this many-th beam of a scan goes into the explorer's occupancy grid (the SLAM
     #: front end matches all beams)
     map_beam_step: PositiveInt = 3
-    #: how the grid follows a correction (``MapRedraw``): ``"rebuild"`` (every node drawn again:
-    #: exact at the current estimates) or ``"partial"`` (the moved nodes' tiles only: the cost
-    #: follows the correction, not the map; every node within a cell of its estimate)
-    map_redraw: MapRedraw = "rebuild"
+    #: how the grid follows a correction (``MapRedraw``): ``"move"`` (a summed grid: only the
+    #: moved nodes' scans are erased and drawn again, exactly; the cost follows the correction,
+    #: not the map), ``"rebuild"`` (every node drawn again into a clamped grid: exact at the
+    #: current estimates) or ``"partial"`` (a clamped grid, the moved nodes' tiles only); with
+    #: ``move`` and ``partial`` every node is drawn within a cell of its estimate
+    map_redraw: MapRedraw = "move"

@@ -7,12 +7,14 @@ the pose estimate (:class:`Mapper`).
   (``node_distance`` / ``node_angle``), so every scan becomes a node. The first scan is taken
   when the mapper is made.
 * **Map upkeep.** Each new node's scan is integrated into the grid at once (every
-  ``beam_step``-th beam, no-return beams whole); when an optimisation moved a node by more
+  ``beam_step``-th beam, no-return beams whole). When an optimisation moved a node by more
   than one cell (rotations weighted by the laser range) since it was drawn,
-  :meth:`Mapper.refresh` rebuilds the grid from all node scans at their estimates, or, with
-  ``partial``, draws only the moved nodes at their new estimates, redrawing the tiles their
-  rays met (:class:`~slamstop.slam.mapkeeper.MapKeeper`): the cost then follows the
-  correction's region, not the map's size.
+  :meth:`Mapper.refresh` brings the grid up to date (:class:`~slamstop.slam.mapkeeper.MapKeeper`):
+  with ``redraw="move"`` (the default) the grid is a summed one and only the moved nodes'
+  scans are erased and drawn at their new estimates, so the cost follows the correction, not
+  the map's size; ``"rebuild"`` draws every node scan again at its estimate into a clamped
+  grid; ``"partial"`` draws only the moved nodes at their new estimates into a clamped grid,
+  redrawing the tiles their rays met.
 * **Map view.** :attr:`Mapper.view` is the grid as free / occupied / known layers
   (:class:`~slamstop.explore.maps.MapView`), made again only when the grid changed (from the
   last view and the box of the cells written since, while the grid array is the same); the
@@ -29,9 +31,11 @@ import time
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..graph.se2 import between_one, compose_one
 from ..slam import GraphSlam, OccupancyGrid, SlamConfig
 from ..slam.mapkeeper import MapKeeper
+from .config import MAP_REDRAWS, MapRedraw
 from .maps import LayerCache, MapView
 from .robot import RobotInterface
 
@@ -47,16 +51,20 @@ class Mapper:
         grid_resolution: occupancy grid cell size (m).
         beam_step: every ``beam_step``-th beam goes into the grid (matching uses all).
         occupied_above: occupancy probability above which a cell of the view is an obstacle.
-        partial: follow corrections by partial redraws instead of rebuilds (``map_redraw``).
+        redraw: how the grid follows corrections (``explore.map_redraw``): ``"move"`` (a
+            summed grid: moved scans only), ``"rebuild"`` or ``"partial"`` (partial redraws).
     """
 
     def __init__(self, robot: RobotInterface, slam_config: SlamConfig | None = None, *,
                  grid_resolution: float = 0.05, beam_step: int = 3, occupied_above: float = 0.5,
-                 partial: bool = False) -> None:
+                 redraw: MapRedraw = "move") -> None:
+        if redraw not in MAP_REDRAWS:
+            raise ConfigError(f"redraw must be one of {', '.join(MAP_REDRAWS)}, got {redraw!r}")
+        partial = redraw != "rebuild"
         angles = np.asarray(robot.angles, dtype=float)
         self.robot = robot
         self.slam = GraphSlam(angles, slam_config)
-        self.grid = OccupancyGrid(resolution=grid_resolution, tight_growth=partial)
+        self.grid = OccupancyGrid(resolution=grid_resolution, tight_growth=partial, summed=redraw == "move")
         #: laser range (m) and field of view (rad)
         self.max_range = float(robot.max_range)
         self.fov = float(angles.max() - angles.min()) if len(angles) > 1 else 0.0
@@ -115,7 +123,7 @@ class Mapper:
 
     # ------------------------------------------------------------------ map
     def refresh(self) -> MapView:
-        """Rebuild the grid (or redraw the moved nodes, with ``partial``) if a node moved more
+        """Rebuild the grid (or redraw / move the moved nodes, see ``redraw``) if a node moved more
         than a cell since it was drawn, and integrate any new node; the current view."""
         self.keeper.update()
         return self.view

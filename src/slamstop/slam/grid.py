@@ -31,8 +31,30 @@ from ..errors import SlamstopError
 MAX_GRID_BYTES = 2 * 2**30
 #: :meth:`OccupancyGrid.redraw` works on square tiles of ``2**TILE_SHIFT`` cells (32: 1.6 m at 5 cm).
 TILE_SHIFT = 5
+#: the unit of a summed grid's integer sums (log-odds): ``OccupancyGrid(summed=True)``.
+SUM_QUANTUM = 1e-3
 
-__all__ = ["OccupancyGrid", "ray_boxes"]
+__all__ = ["SUM_QUANTUM", "OccupancyGrid", "ray_boxes"]
+
+
+@nb.njit(cache=True, inline="always")
+def _line(x0: int, y0: int, x1: int, y1: int) -> tuple[int, int, int, int, int]:
+    """Bresenham's state for the line from cell (x0, y0) to (x1, y1): ``dx, dy, stx, sty, err``."""
+    dx = abs(x1 - x0)
+    dy = -abs(y1 - y0)
+    return dx, dy, 1 if x0 < x1 else -1, 1 if y0 < y1 else -1, dx + dy
+
+
+@nb.njit(cache=True, inline="always")
+def _advance(err: int, dx: int, dy: int) -> tuple[bool, bool, int]:
+    """One Bresenham step: whether x moves, whether y moves, and the new error term."""
+    e2 = 2 * err
+    mx, my = e2 >= dy, e2 <= dx
+    if mx:
+        err += dy
+    if my:
+        err += dx
+    return mx, my, err
 
 
 @nb.njit(cache=True)
@@ -42,22 +64,16 @@ def _clear_line(lo: np.ndarray, x0: int, y0: int, x1: int, y1: int, l_free: floa
     (x1, y1), its end excluded, that lie in the grid and in a tile ``(row >> shift, col >> shift)``
     set in ``tiles``."""
     ny, nx = lo.shape
-    dx = abs(x1 - x0)
-    dy = -abs(y1 - y0)
-    stx = 1 if x0 < x1 else -1
-    sty = 1 if y0 < y1 else -1
-    err = dx + dy
+    dx, dy, stx, sty, err = _line(x0, y0, x1, y1)
     x, y = x0, y0
     while x != x1 or y != y1:
         if 0 <= x < nx and 0 <= y < ny and tiles[y >> shift, x >> shift]:
             v = lo[y, x] + l_free
             lo[y, x] = l_min if v < l_min else v
-        e2 = 2 * err
-        if e2 >= dy:
-            err += dy
+        mx, my, err = _advance(err, dx, dy)
+        if mx:
             x += stx
-        if e2 <= dx:
-            err += dx
+        if my:
             y += sty
 
 
@@ -89,24 +105,18 @@ def _integrate(
         if 0 <= x0 < nx and 0 <= y0 < ny and 0 <= x1 < nx and 0 <= y1 < ny:
             # both ends inside: so is every cell of the line (in their bounding box); the
             # same cells in the same order as _clear_line, by their flat index
-            dx = abs(x1 - x0)
-            dy = -abs(y1 - y0)
-            stx = 1 if x0 < x1 else -1
-            sty = 1 if y0 < y1 else -1
-            err = dx + dy
+            dx, dy, stx, sty, err = _line(x0, y0, x1, y1)
             x, y = x0, y0
             i = y0 * nx + x0
             step_y = sty * nx
             while x != x1 or y != y1:
                 v = flat[i] + l_free
                 flat[i] = l_min if v < l_min else v
-                e2 = 2 * err
-                if e2 >= dy:
-                    err += dy
+                mx, my, err = _advance(err, dx, dy)
+                if mx:
                     x += stx
                     i += stx
-                if e2 <= dx:
-                    err += dx
+                if my:
                     y += sty
                     i += step_y
         else:
@@ -145,6 +155,46 @@ def _integrate_within(
             _mark_end(lo, x1, y1, hit[k], l_free, l_occ, l_min, l_max)
 
 
+@nb.njit(cache=True)
+def _sum(
+    lo: np.ndarray, acc: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray,
+    ex: np.ndarray, ey: np.ndarray, hit: np.ndarray, q_free: int, q_occ: int, quantum: float, l_min: float,
+    l_max: float,
+) -> None:
+    """The rays of :func:`_integrate` into a summed grid: every traversed cell's sum ``acc``
+    gains ``q_free`` and the end cell ``q_occ`` (a return) or ``q_free`` (integers, in units of
+    ``quantum``), and each changed cell's log-odds become ``clamp(acc * quantum)``. Integer sums
+    do not depend on the order of the rays, and negated increments undo a draw exactly."""
+    ny, nx = lo.shape
+    flo, fa = lo.reshape(-1), acc.reshape(-1)
+    for k in range(sx.shape[0]):
+        x0 = int(math.floor((sx[k] - ox) / res))
+        y0 = int(math.floor((sy[k] - oy) / res))
+        x1 = int(math.floor((ex[k] - ox) / res))
+        y1 = int(math.floor((ey[k] - oy) / res))
+        inside = 0 <= x0 < nx and 0 <= y0 < ny and 0 <= x1 < nx and 0 <= y1 < ny
+        dx, dy, stx, sty, err = _line(x0, y0, x1, y1)
+        x, y = x0, y0
+        while x != x1 or y != y1:  # the cells of _clear_line (bounds checked unless both ends are inside)
+            if inside or (0 <= x < nx and 0 <= y < ny):
+                i = y * nx + x
+                a = fa[i] + q_free
+                fa[i] = a
+                v = a * quantum
+                flo[i] = l_min if v < l_min else (l_max if v > l_max else v)
+            mx, my, err = _advance(err, dx, dy)
+            if mx:
+                x += stx
+            if my:
+                y += sty
+        if 0 <= x1 < nx and 0 <= y1 < ny:
+            i = y1 * nx + x1
+            a = fa[i] + (q_occ if hit[k] else q_free)
+            fa[i] = a
+            v = a * quantum
+            flo[i] = l_min if v < l_min else (l_max if v > l_max else v)
+
+
 def ray_boxes(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """``(n, 4)`` world boxes ``[x_min, y_min, x_max, y_max]`` of the rays of scan ``k`` taken at
     ``poses[k]`` (the sensor position and every end of a finite, positive range: the rays
@@ -172,6 +222,16 @@ def ray_boxes(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.n
 class OccupancyGrid:
     """A log-odds occupancy grid (see the module docstring).
 
+    With ``summed=True`` the grid keeps, per cell, the sum of its updates as an integer number of
+    :data:`SUM_QUANTUM` log-odds (``sums``, ``int32``; ``l_occ`` and ``l_free`` must be multiples
+    of it), and ``log_odds = clamp(sums * SUM_QUANTUM, l_min, l_max)``: the clamping is applied
+    when the cell is read, not after every update (like the hit/miss counts of GMapping and
+    Karto). Integer sums do not depend on the order of the rays, so :meth:`erase_many` removes
+    a scan exactly and moving a scan costs two draws of it. The default (``summed=False``)
+    clamps after every update, as the module docstring says: a later ray can override any
+    number of earlier ones, but no update can be undone. (Either way a cell whose updates sum
+    to exactly 0 reads as unknown: its probability is 0.5.)
+
     Args:
         resolution: cell size (m).
         l_occ, l_free: log-odds increments of a hit and of a traversed cell.
@@ -180,6 +240,7 @@ class OccupancyGrid:
         tight_growth: a grid that must grow adds the 2 m margin on the sides the new rays pass
             only, not around the whole grid (for a grid that is never rebuilt, e.g. kept by
             partial redraws: it would otherwise gain the margin on every side at every growth).
+        summed: keep integer sums of the updates (see above) instead of clamping after each.
     """
 
     def __init__(
@@ -193,6 +254,7 @@ class OccupancyGrid:
         free_thresh: float = 0.196,
         *,
         tight_growth: bool = False,
+        summed: bool = False,
     ) -> None:
         if not (resolution > 0 and l_occ > 0 and l_free < 0 and l_min < 0 < l_max):
             raise SlamstopError("need resolution > 0, l_occ > 0 > l_free and l_min < 0 < l_max")
@@ -202,8 +264,18 @@ class OccupancyGrid:
         self.l_occ, self.l_free, self.l_min, self.l_max = float(l_occ), float(l_free), float(l_min), float(l_max)
         self.occupied_thresh, self.free_thresh = float(occupied_thresh), float(free_thresh)
         self.tight_growth = bool(tight_growth)
+        self.summed = bool(summed)
+        if self.summed:
+            q_occ, q_free = round(self.l_occ / SUM_QUANTUM), round(self.l_free / SUM_QUANTUM)
+            if not (math.isclose(q_occ * SUM_QUANTUM, self.l_occ, abs_tol=1e-12)
+                    and math.isclose(q_free * SUM_QUANTUM, self.l_free, abs_tol=1e-12)):
+                raise SlamstopError(f"a summed grid needs l_occ and l_free in multiples of {SUM_QUANTUM:g}, got "
+                                    f"{self.l_occ:g} and {self.l_free:g}")
+            self._q = (int(q_occ), int(q_free))
         self.origin = np.zeros(2)
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        #: with ``summed``: every cell's sum of updates in units of :data:`SUM_QUANTUM` (else empty)
+        self.sums = np.zeros((0, 0), dtype=np.int32)
         #: ``[row0, row1, col0, col1]`` (half-open) bounding box of the cells written since the
         #: last :meth:`take_touched` (``None``: none), in the cells of the current ``log_odds``
         #: (a new array, after a growth or a clear, starts without; readers check identity)
@@ -217,6 +289,7 @@ class OccupancyGrid:
     # --- updates ----------------------------------------------------------------------------
     def clear(self) -> None:
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        self.sums = np.zeros((0, 0), dtype=np.int32)
         self.touched = None
 
     def _ensure(self, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -248,12 +321,15 @@ class OccupancyGrid:
                 f"limit of {MAX_GRID_BYTES / 2**30:g} GiB: the poses are too far apart or the cells too small")
         nnx = int(round(float(cells[0])))
         nny = int(round(float(cells[1])))
-        new = np.zeros((nny, nnx), dtype=np.float32)
-        if nx and ny:
-            c0 = int(round((self.origin[0] - new_lo[0]) / res))
-            r0 = int(round((self.origin[1] - new_lo[1]) / res))
-            new[r0 : r0 + ny, c0 : c0 + nx] = self.log_odds
-        self.log_odds = new
+        c0 = int(round((self.origin[0] - new_lo[0]) / res))
+        r0 = int(round((self.origin[1] - new_lo[1]) / res))
+        layers = ["log_odds", "sums"] if self.summed else ["log_odds"]
+        for name in layers:
+            old = getattr(self, name)
+            new = np.zeros((nny, nnx), dtype=old.dtype)
+            if nx and ny:
+                new[r0 : r0 + ny, c0 : c0 + nx] = old
+            setattr(self, name, new)
         self.origin = new_lo
         self.touched = None  # boxes are in the cells of one array
 
@@ -274,6 +350,25 @@ class OccupancyGrid:
         hits: Sequence[np.ndarray] | np.ndarray | None = None,
     ) -> None:
         """Add scans (one per pose); ``ranges[k]``/``hits[k]`` belong to ``poses[k]``."""
+        self._draw(poses, ranges, angles, hits, 1)
+
+    def erase_many(
+        self,
+        poses: np.ndarray,
+        ranges: Sequence[np.ndarray] | np.ndarray,
+        angles: np.ndarray,
+        hits: Sequence[np.ndarray] | np.ndarray | None = None,
+    ) -> None:
+        """Remove scans that :meth:`integrate_many` added with exactly these arguments (a
+        ``summed`` grid only): the grid then holds what it would hold had they never been
+        added, bit for bit (its extent stays). Erasing scans that were not added leaves sums
+        that no set of scans gives; the grid cannot tell."""
+        if not self.summed:
+            raise SlamstopError("only a grid with summed=True can erase scans (clamped log-odds cannot be undone)")
+        self._draw(poses, ranges, angles, hits, -1)
+
+    def _draw(self, poses: np.ndarray, ranges: Sequence[np.ndarray] | np.ndarray, angles: np.ndarray,
+              hits: Sequence[np.ndarray] | np.ndarray | None, sign: int) -> None:
         rays = self._rays(poses, ranges, angles, hits)
         if rays is None:
             return
@@ -286,8 +381,14 @@ class OccupancyGrid:
         c0, r0 = (int(v) for v in np.floor((lo - self.origin) / res))
         c1, r1 = (int(v) + 1 for v in np.floor((hi - self.origin) / res))  # every traced cell is in this box
         self._touch([max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)])
-        _integrate(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
-                   sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min, self.l_max)
+        ox, oy = float(self.origin[0]), float(self.origin[1])
+        if not self.summed:
+            _integrate(self.log_odds, ox, oy, res, sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min,
+                       self.l_max)
+            return
+        q_occ, q_free = self._q
+        _sum(self.log_odds, self.sums, ox, oy, res, sx, sy, ex, ey, hm, sign * q_free, sign * q_occ, SUM_QUANTUM,
+             self.l_min, self.l_max)
 
     def _rays(self, poses: np.ndarray, ranges: Sequence[np.ndarray] | np.ndarray, angles: np.ndarray,
               hits: Sequence[np.ndarray] | np.ndarray | None) -> tuple[np.ndarray, ...] | None:
@@ -377,6 +478,8 @@ class OccupancyGrid:
         scans would give them (in this grid's frame), provided every scan that reaches them is
         among these, in the same order. Cells outside the tiles are left alone; the grid does
         not grow (:meth:`cover` first)."""
+        if self.summed:
+            raise SlamstopError("a summed grid moves scans with erase_many and integrate_many, not redraw")
         ny, nx = self.log_odds.shape
         if tiles.shape != ((ny + (1 << TILE_SHIFT) - 1) >> TILE_SHIFT, (nx + (1 << TILE_SHIFT) - 1) >> TILE_SHIFT):
             raise SlamstopError(f"a tile mask of shape {tiles.shape} does not fit a grid of {ny} x {nx} cells")

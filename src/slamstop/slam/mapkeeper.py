@@ -20,13 +20,21 @@ There are two ways of bringing it up to date:
   nodes that moved and their neighbourhood, not the whole map. ``update(force=True)``
   still rebuilds.
 
+* **moves** (``partial=True`` on a summed grid, ``OccupancyGrid(summed=True)``): the grid
+  holds integer sums of the updates, which do not depend on their order, so each node that
+  moved by more than ``tolerance`` is erased at its drawn pose and drawn at its current
+  estimate, and nothing else is touched. Every cell then holds exactly what a rebuild of a
+  summed grid at the drawn poses gives it (in this grid's frame), and the cost is two draws
+  per moved node, whatever the size of the map or the number of nodes near the moved ones.
+
 Both users of the grid are parameterisations of the one keeper:
 
 * the explorer (:class:`slamstop.explore.mapper.Mapper`): ``beam_step`` decimation, no
   shortening of no-return beams, ``tolerance=1`` cell, ``rotation_arm=max_range``, and
   ``lazy=False`` (the movement is checked at every :meth:`MapKeeper.update`; new nodes are
   integrated with ``update(check=False)`` as soon as they are made), rebuilds or, with
-  ``explore.map_redraw: partial``, partial redraws (and a grid with ``tight_growth``);
+  ``explore.map_redraw: partial``, partial redraws (and a grid with ``tight_growth``), or with
+  ``explore.map_redraw: move``, moves (a summed grid with ``tight_growth``);
 * the log pipeline (:func:`slamstop.slam.run_slam`): every beam, no-return beams shortened to
   ``no_return_range``, ``tolerance=0.5`` cell, the rotation weighted by the longest beam
   integrated, and ``lazy=True`` (the movement is only checked when the graph's
@@ -60,8 +68,8 @@ class MapKeeper:
             (shortened) beam integrated so far.
         lazy: check the movement only when ``slam.poses_version`` changed since the last
             :meth:`update`; else at every checking update.
-        partial: redraw the moved nodes' tiles (see the module docstring) instead of
-            rebuilding the whole grid.
+        partial: redraw the moved nodes' tiles, or on a summed grid move the moved
+            nodes' scans (see the module docstring), instead of rebuilding the whole grid.
 
     Attributes:
         revision: bumped whenever the grid changes (integration or rebuild), so views of the
@@ -70,7 +78,7 @@ class MapKeeper:
         n_redrawn: node scans drawn again by them (all nodes per rebuild).
         built: ``(n_integrated, 3)`` the pose each node's scan is drawn at.
         boxes: ``(n_integrated, 4)`` world box ``[x_min, y_min, x_max, y_max]`` of each node's
-            drawn rays (kept with ``partial`` only; else empty).
+            drawn rays (kept for partial redraws only; else empty).
     """
 
     def __init__(self, slam: GraphSlam, grid: OccupancyGrid, *, beam_step: int = 1,
@@ -92,6 +100,7 @@ class MapKeeper:
         self.rotation_arm = None if rotation_arm is None else float(rotation_arm)
         self.lazy = bool(lazy)
         self.partial = bool(partial)
+        self._boxes = self.partial and not grid.summed  # the tiles of partial redraws need the rays' boxes
         self.angles = slam.angles[::beam_step]
         self.n_integrated = 0
         self.version = -1                    # slam.poses_version at the last update
@@ -128,9 +137,16 @@ class MapKeeper:
         return len(self.built) > 0 and bool(np.max(self._shifts()) > self.tolerance * self.grid.resolution)
 
     def _redraw_moved(self) -> None:
-        """The partial redraw of the module docstring."""
+        """The partial redraw (or, on a summed grid, the moves) of the module docstring."""
         nodes, poses = self.slam.nodes, self.slam.graph.poses
         moved = np.flatnonzero(self._shifts() > self.tolerance * self.grid.resolution)
+        if self.grid.summed:
+            r, h = self._scans_of([nodes[i] for i in moved])
+            self.grid.erase_many(self.built[moved], r, self.angles, h)
+            self.built[moved] = poses[moved]
+            self.grid.integrate_many(self.built[moved], r, self.angles, h)
+            self.n_redrawn += len(moved)
+            return
         old = self.boxes[moved]
         self.built[moved] = poses[moved]
         r, _ = self._scans_of([nodes[i] for i in moved])
@@ -161,7 +177,7 @@ class MapKeeper:
                 r, h = self._scans(0, n)
                 self.grid.rebuild(poses[:n], r, self.angles, h)
                 self.built = poses[:n].copy()
-                if self.partial:
+                if self._boxes:
                     self.boxes = ray_boxes(self.built, r, self.angles)
                 self.reach = float(r.max()) if r.size else 0.0
                 self.n_redrawn += n
@@ -172,7 +188,7 @@ class MapKeeper:
             r, h = self._scans(k0, n)
             self.grid.integrate_many(poses[k0:n], r, self.angles, h)
             self.built = np.vstack([self.built, poses[k0:n]])
-            if self.partial:
+            if self._boxes:
                 self.boxes = np.vstack([self.boxes, ray_boxes(poses[k0:n], r, self.angles)])
             self.reach = max(self.reach, float(r.max()) if r.size else 0.0)
             self.revision += 1
