@@ -109,8 +109,9 @@ STAGES: dict[str, list[tuple[str, str]]] = {
     "grid upkeep (integrate, rebuild)": [("slamstop.slam.mapkeeper", "MapKeeper.update")],
     "map view": [("slamstop.explore.mapper", "Mapper.view")],
     "costmap": [("slamstop.explore.planner", "costmap"), ("slamstop.explore.driver", "costmap")],
-    "Dijkstra / A*": [("slamstop.explore.planner", "dijkstra"), ("slamstop.explore.driver", "dijkstra"),
-                      ("slamstop.explore.driver", "astar"), ("slamstop.explore.recovery", "dijkstra")],
+    "Dijkstra / A*": [("slamstop.explore.planner", "dijkstra"), ("slamstop.explore.driver", "reachable"),
+                      ("slamstop.explore.driver", "astar"), ("slamstop.explore.recovery", "dijkstra"),
+                      ("slamstop.explore.driver", "dijkstra?")],  # (a baseline's: the driver's fallback before)
     "frontiers (clusters, goals, count)": [("slamstop.explore.planner", "find_frontiers"),
                                            ("slamstop.explore.emitter", "count_frontiers")],
     "frontier seen? (per node)": [("slamstop.explore.driver", "frontier_near")],
@@ -122,18 +123,23 @@ MAP_PLAN = ("grid upkeep (integrate, rebuild)", "map view", "costmap", "Dijkstra
             "frontiers (clusters, goals, count)", "frontier seen? (per node)", "path blocked? (per node)")
 
 
-def stage_targets() -> list[tuple[str, Any, str]]:
-    """``(stage, owner, name)`` of every wrapped function (an owner is a module or a class)."""
+def stage_targets(strict: bool = True) -> list[tuple[str, Any, str]]:
+    """``(stage, owner, name)`` of every wrapped function (an owner is a module or a class). A
+    name ending in ``?`` is optional (a baseline's function, gone from this package), and so is
+    every name with ``strict=False`` (a baseline package may lack this package's)."""
     import importlib
 
     out = []
     for stage, targets in STAGES.items():
         for module, attr in targets:
+            optional = attr.endswith("?") or not strict
             owner: Any = importlib.import_module(module)
-            *path, name = attr.split(".")
+            *path, name = attr.rstrip("?").split(".")
             for p in path:
                 owner = getattr(owner, p)
             if name not in owner.__dict__:
+                if optional:
+                    continue
                 raise AttributeError(f"{module}.{attr} does not exist (the stage {stage!r} is out of date)")
             out.append((stage, owner, name))
     return out
@@ -152,7 +158,7 @@ def _instrument(spent: dict[str, float]) -> None:
 
     for stage in STAGES:
         spent[stage] = 0.0
-    for stage, owner, name in stage_targets():
+    for stage, owner, name in stage_targets(strict=False):
         raw = owner.__dict__[name]
         if isinstance(raw, classmethod):
             setattr(owner, name, classmethod(timed(stage, raw.__func__)))
@@ -279,6 +285,11 @@ def _spread(r: dict[str, Any]) -> str:
     return f" (max {r['cpu_max']:.1f})" if r.get("cpu_max", r["cpu"]) > r["cpu"] else ""
 
 
+def _map_plan_per_step(run: dict[str, Any]) -> float:
+    """The map/plan stages' CPU time per step of one run (ms)."""
+    return 1000 * sum(run["spent"][st] for st in MAP_PLAN) / run["steps"]
+
+
 def _stage_rows(runs: dict[str, dict[str, Any]]) -> tuple[list[str], dict[str, float], dict[str, float]]:
     """The table by stage (ms per step and per node) and the map/plan total per step and per
     node of each run."""
@@ -353,6 +364,11 @@ def main() -> int:
     if args.baseline is not None:
         base = {"big": fastest[("big", args.baseline)], "small": fastest[("small", args.baseline)]}
     rows, total, total_node = _stage_rows(runs)
+    # the ratio of each round's pair (big and small run one after the other): the fastest-of rows
+    # above may pair runs of different rounds, and a round's host speed moves both of its runs
+    paired = sorted(_map_plan_per_step(b) / _map_plan_per_step(s)
+                    for b, s in zip(done[("big", None)], done[("small", None)], strict=True))
+    median = float(np.median(paired))
     events = run_child("redraw", args.big_time, args.seed,
                        redraw="move" if args.map_redraw in (None, "rebuild") else args.map_redraw)["events"]
     table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
@@ -374,9 +390,11 @@ def main() -> int:
         f"RTF >= 50 on the big world: {'met' if rtf_b >= 50 else 'missed'} ({rtf_b:.1f}); within 1.5x of the "
         f"small map's: {'met' if rtf_s / rtf_b <= 1.5 else 'missed'} (small / big = {rtf_s / rtf_b:.2f}); "
         f"peak memory <= 1 GB: {'met' if peak <= 1024 else 'missed'} ({peak:.0f} MB); "
-        f"map/plan stages per step within 2x: {'met' if ratio <= 2 else 'missed'} ({ratio:.2f}x; per node "
-        f"{total_node['big'] / total_node['small']:.2f}x, with {runs['big']['nodes'] / runs['big']['steps']:.1f} "
-        f"against {runs['small']['nodes'] / runs['small']['steps']:.1f} nodes per step)."]
+        f"map/plan stages per step within 2x: {'met' if median <= 2 else 'missed'} (the rounds' pairs: "
+        f"{', '.join(f'{r:.2f}x' for r in paired)}, median {median:.2f}x; the fastest runs above: {ratio:.2f}x; "
+        f"per node {total_node['big'] / total_node['small']:.2f}x, with "
+        f"{runs['big']['nodes'] / runs['big']['steps']:.1f} against "
+        f"{runs['small']['nodes'] / runs['small']['steps']:.1f} nodes per step)."]
     before: list[str] = []
     if base:
         same = all(base[k]["steps_sha"] == runs[k]["steps_sha"] for k in runs)

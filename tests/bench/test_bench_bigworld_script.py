@@ -64,3 +64,10 @@ def test_a_bad_map_redraw_exits_2_with_one_line() -> None:
     assert p.returncode == 2
     assert p.stderr.strip().splitlines()[-1] == ("bench_bigworld.py: error: argument --map-redraw: invalid choice: "
                                                  "'tiles' (choose from 'rebuild', 'partial', 'move')")
+
+
+def test_the_map_plan_time_per_step_sums_the_map_plan_stages_only() -> None:
+    bb = load("bench_bigworld")
+    spent = dict.fromkeys(bb.STAGES, 0.0)
+    spent.update({"SLAM front end": 5.0, "costmap": 0.3, "Dijkstra / A*": 0.5, "grid upkeep (integrate, rebuild)": 0.2})
+    assert bb._map_plan_per_step({"spent": spent, "steps": 10}) == pytest.approx(100.0)  # (0.3 + 0.5 + 0.2) s / 10

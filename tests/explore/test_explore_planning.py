@@ -146,6 +146,21 @@ def test_dijkstra_and_astar_equal_a_heapq_search_bit_for_bit(seed: int) -> None:
         assert math.isinf(total) and path.shape == (0, 2)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_reachable_is_where_dijkstra_is_finite(seed: int) -> None:
+    from slamstop.explore.planning import reachable
+
+    rng = np.random.default_rng(200 + seed)
+    cost = _random_cost(rng, 50, 61, 0.35)  # dense obstacles: several components, diagonal squeezes
+    free = np.argwhere(np.isfinite(cost))
+    for s in (tuple(int(v) for v in free[len(free) // 2]), tuple(int(v) for v in free[3])):
+        g, _ = dijkstra(cost, s)
+        assert np.array_equal(reachable(cost, s), np.isfinite(g))
+    blocked = tuple(int(v) for v in np.argwhere(~np.isfinite(cost))[0])
+    g, _ = dijkstra(cost, blocked)     # a start of infinite cost: every step from it costs infinity
+    assert np.array_equal(reachable(cost, blocked), np.isfinite(g)) and np.count_nonzero(np.isfinite(g)) == 1
+
+
 def test_uniform_open_grid_costs_are_octile_distances() -> None:
     cost = np.ones((9, 13))
     g, _ = dijkstra(cost, (0, 0))

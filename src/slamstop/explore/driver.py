@@ -32,7 +32,7 @@ from .frontiers import Frontier, frontier_cells
 from .mapper import Mapper
 from .maps import MapView, costmap, lethal_distance
 from .planner import cell_of, path_xy
-from .planning import astar, dijkstra, extract_path, path_blocked, path_length
+from .planning import astar, path_blocked, path_length, reachable
 from .robot import RobotInterface
 
 __all__ = ["Motion", "Driver", "arc_unsafe", "nearest_safe_turn", "make_follower", "frontier_near"]
@@ -258,20 +258,22 @@ class Driver:
         if not math.isfinite(cost):
             # the goal itself may have become untraversable (a newly seen obstacle next to
             # it): go to the reachable cell nearest to it within goal_search_radius instead
-            reach, parent = dijkstra(cm.cost, start)
+            reach = reachable(cm.cost, start)
             radius = self.cfg.goal_search_radius
             h = int(math.ceil(radius / view.resolution))
             ny, nx = view.shape
             r0, r1 = max(goal[0] - h, 0), min(goal[0] + h + 1, ny)
             c0, c1 = max(goal[1] - h, 0), min(goal[1] + h + 1, nx)
-            rr, cc = np.nonzero(np.isfinite(reach[r0:r1, c0:c1]))
+            rr, cc = np.nonzero(reach[r0:r1, c0:c1])
             if len(rr) == 0:
                 return None
             d = np.hypot(rr + r0 - goal[0], cc + c0 - goal[1]) * view.resolution
             k = int(np.argmin(d))
             if d[k] > radius:
                 return None
-            cells = extract_path(parent, (int(rr[k] + r0), int(cc[k] + c0)))
+            near = (int(rr[k] + r0), int(cc[k] + c0))
+            # the path to it: A* (goal-directed) instead of a Dijkstra over every reachable cell
+            cells = np.array([near]) if near == tuple(start) else astar(cm.cost, start, near)[0]
         return path_xy(view, cm, cells, pose, self.cfg.obstacle_cost)
 
     def look_at(self, frontier: Frontier) -> str:

@@ -23,7 +23,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["astar", "dijkstra", "extract_path", "path_length", "path_blocked", "smooth_path", "densify", "SQRT2"]
+__all__ = ["astar", "dijkstra", "reachable", "extract_path", "path_length", "path_blocked", "smooth_path", "densify",
+           "SQRT2"]
 
 SQRT2 = math.sqrt(2.0)
 _DR = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
@@ -84,6 +85,36 @@ def _search(cost: np.ndarray, start: int, goal: int, dr: np.ndarray,
     return g, parent
 
 
+@nb.njit(cache=True)
+def _flood(cost: np.ndarray, start: int, dr: np.ndarray, dc: np.ndarray) -> np.ndarray:
+    """The cells :func:`_search` reaches from ``start`` (the same moves: 8-connected, no diagonal
+    past a non-traversable cell; nothing beyond a start of infinite cost, whose every step costs
+    infinity), by a depth-first flood instead of a priority queue."""
+    ny, nx = cost.shape
+    seen = np.zeros(ny * nx, dtype=np.bool_)
+    seen[start] = True
+    stack = [start]
+    if not math.isfinite(cost[start // nx, start % nx]):
+        return seen
+    while len(stack) > 0:
+        u = stack.pop()
+        ur = u // nx
+        uc = u % nx
+        for k in range(8):
+            vr = ur + dr[k]
+            vc = uc + dc[k]
+            if vr < 0 or vr >= ny or vc < 0 or vc >= nx:
+                continue
+            v = vr * nx + vc
+            if seen[v] or not math.isfinite(cost[vr, vc]):
+                continue
+            if k >= 4 and not (math.isfinite(cost[ur, vc]) and math.isfinite(cost[vr, uc])):
+                continue
+            seen[v] = True
+            stack.append(v)
+    return seen
+
+
 def _check(cost: np.ndarray, cell: tuple[int, int], what: str) -> int:
     ny, nx = cost.shape
     r, c = int(cell[0]), int(cell[1])
@@ -103,6 +134,15 @@ def dijkstra(cost: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.n
     s = _check(cost, start, "start")
     g, parent = _search(cost, s, -1, _DR, _DC)
     return g.reshape(cost.shape), parent.reshape(cost.shape)
+
+
+def reachable(cost: np.ndarray, start: tuple[int, int]) -> np.ndarray:
+    """Boolean mask of the cells reachable from ``start``: where :func:`dijkstra`'s costs are
+    finite, found without computing them (a flood, several times cheaper per cell)."""
+    cost = np.ascontiguousarray(cost, dtype=float)
+    s = _check(cost, start, "start")
+    out: np.ndarray = _flood(cost, s, _DR, _DC).reshape(cost.shape)
+    return out
 
 
 def astar(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> tuple[np.ndarray, float]:
