@@ -113,36 +113,19 @@ def test_costmap_frontiers_of_an_exploration_equal_the_whole_map_reference() -> 
     assert len(checked) >= 5 and res.agent.mapper.layers.n_window > 0 and res.agent.mapper.view_updates > 100
 
 
-def _zone_reference(mask: np.ndarray, labels: np.ndarray, res: float, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Brute force: every cell's distance to every mask cell; the label of the nearest, the first
-    in raster order on ties, within the radius; and where the nearest is not unique."""
-    mr, mc = np.nonzero(mask)                              # raster order
-    rr, cc = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
-    d = np.hypot(rr[..., None] - mr, cc[..., None] - mc)   # (rows, cols, mask cells)
-    k = np.argmin(d, axis=2)                               # the first minimum: raster order
-    dmin = np.take_along_axis(d, k[..., None], axis=2)[..., 0]
-    tie = (d == dmin[..., None]).sum(axis=2) > 1
-    return np.where(dmin * res <= radius, labels[mr[k], mc[k]], 0), tie
-
-
 @pytest.mark.parametrize("seed", range(6))
-def test_zone_labels_equal_a_brute_force_nearest_cell_and_scipys_transform_off_ties(seed: int) -> None:
-    """Clusters on a lattice make many cells equidistant from two clusters (ties: the first mask
-    cell in raster order); elsewhere the labels are the whole grid's distance transform's."""
+def test_zone_labels_on_the_masks_box_equal_the_whole_grids(seed: int) -> None:
+    """Ties included: clusters on a lattice make many cells equidistant from two clusters."""
     rng = np.random.default_rng(seed)
-    mask = np.zeros((70, 90), bool)
-    r0, c0 = int(rng.integers(5, 25)), int(rng.integers(5, 30))
+    mask = np.zeros((90, 120), bool)
+    r0, c0 = int(rng.integers(10, 40)), int(rng.integers(10, 50))
     mask[r0:r0 + 40:6, c0:c0 + 60:5] = True  # isolated cells at even spacings: ties everywhere
     mask[rng.integers(r0, r0 + 40, 30), rng.integers(c0, c0 + 60, 30)] = True
-    mask[0, rng.integers(0, 90, 3)] = True   # cells on the border: discs clipped by the grid
     labels, _ = ndimage.label(mask, structure=np.ones((3, 3), bool))
     for radius in (0.3, 0.6, 2.0):
-        got = zone_labels(mask, labels, 0.05, radius)
-        want, tie = _zone_reference(mask, labels, 0.05, radius)
-        np.testing.assert_array_equal(got, want)
         dist, (ir, ic) = ndimage.distance_transform_edt(~mask, return_indices=True)
-        edt = np.where(dist * 0.05 <= radius, labels[ir, ic], 0)
-        assert np.array_equal(got[~tie], edt[~tie]) and tie.sum() > 50
+        ref = np.where(dist * 0.05 <= radius, labels[ir, ic], 0)
+        assert np.array_equal(zone_labels(mask, labels, 0.05, radius), ref)
     assert not zone_labels(np.zeros((5, 5), bool), np.zeros((5, 5), np.int32), 0.05, 0.6).any()
 
 

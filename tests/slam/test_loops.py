@@ -519,3 +519,10 @@ def test_relative_covariance_matches_gtsam_marginals_with_a_loop() -> None:
     np.testing.assert_allclose(relative_covariance(g, 2, 4), J @ joint @ J.T, rtol=1e-6, atol=1e-12)
     with pytest.raises(SlamstopError, match="relative_covariance needs nodes"):
         relative_covariance(g, 4, 2)
+    # one factor for every pair of the graph: the same covariances as a factorisation each
+    from slamstop.slam.loops import information_factor
+
+    factor = information_factor(g)
+    for i, k in ((0, 5), (1, 5), (2, 4), (3, 4)):
+        np.testing.assert_allclose(relative_covariance(g, i, k, factor), relative_covariance(g, i, k),
+                                   rtol=1e-12, atol=1e-15)

@@ -7,8 +7,7 @@
   ``min_cells`` cells are dropped.
 * The goal of a cluster is the reachable cell (finite planner cost from the robot) among the
   *preferred* cells (outside the inflation margin) within ``search_radius`` of the cluster
-  (cells whose nearest frontier cell is in the cluster and at most ``search_radius`` away;
-  a cell as near to several frontier cells goes with the first of them in raster order)
+  (cells whose nearest frontier cell is in the cluster and at most ``search_radius`` away)
   that is closest to the cluster's centroid (ties: the cheaper path). If none is
   preferred, any reachable cell in that zone will do. A cluster without a reachable cell has
   no goal.
@@ -21,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from scipy import ndimage
 
@@ -71,44 +69,27 @@ def frontier_cells(view: MapView) -> np.ndarray:
     return cells
 
 
-@nb.njit(cache=True)
-def _zones(rows: np.ndarray, cols: np.ndarray, labs: np.ndarray, ny: int, nx: int, h: int, resolution: float,
-           search_radius: float, out: np.ndarray) -> None:
-    """Stamp every mask cell ``(rows[k], cols[k])`` (in raster order) with label ``labs[k]`` on the
-    cells within ``search_radius`` of it that no earlier mask cell is as near to (``out``)."""
-    best = np.full((ny, nx), np.iinfo(np.int64).max, dtype=np.int64)
-    for k in range(rows.shape[0]):
-        r, c = rows[k], cols[k]
-        for dr in range(-h, h + 1):
-            rr = r + dr
-            if rr < 0 or rr >= ny:
-                continue
-            for dc in range(-h, h + 1):
-                cc = c + dc
-                if cc < 0 or cc >= nx:
-                    continue
-                d2 = dr * dr + dc * dc
-                if d2 < best[rr, cc] and math.sqrt(d2) * resolution <= search_radius:
-                    best[rr, cc] = d2
-                    out[rr, cc] = labs[k]
-
-
 def zone_labels(mask: np.ndarray, labels: np.ndarray, resolution: float, search_radius: float) -> np.ndarray:
     """The label of the nearest cell of ``mask`` for every cell within ``search_radius`` (m) of
-    one, else 0 (``labels`` labels the mask's cells). Distances are Euclidean between cell
-    centres; a cell as near to several mask cells takes the label of the first of them in
-    raster order (row, then column).
+    one, else 0 (``labels`` labels the mask's cells).
 
-    Each mask cell stamps the disc of cells within the radius around it, so the cost follows
-    the number of mask cells (the frontier cells), not the grid or their bounding box."""
+    The distance transform (with indices) runs on the bounding box of the mask grown by the
+    radius: every feature (mask cell) is inside it, so each of its lines holds the same
+    features as the whole grid's, shifted, and the transform's choices (ties included, decided
+    by coordinate differences) are those of the whole grid; cells outside are farther than
+    the radius from every mask cell."""
     out = np.zeros(mask.shape, dtype=labels.dtype)
-    rows, cols = np.nonzero(mask)
+    rows = np.flatnonzero(mask.any(axis=1))
     if len(rows) == 0:
         return out
+    cols = np.flatnonzero(mask.any(axis=0))
+    pad = int(math.ceil(search_radius / resolution)) + 1
     ny, nx = mask.shape
-    h = int(math.floor(search_radius / resolution)) + 1
-    _zones(rows.astype(np.int64), cols.astype(np.int64), labels[rows, cols], ny, nx, h, float(resolution),
-           float(search_radius), out)
+    r0, r1 = max(int(rows[0]) - pad, 0), min(int(rows[-1]) + pad + 1, ny)
+    c0, c1 = max(int(cols[0]) - pad, 0), min(int(cols[-1]) + pad + 1, nx)
+    sub = mask[r0:r1, c0:c1]
+    dist, (ir, ic) = ndimage.distance_transform_edt(~sub, return_indices=True)
+    out[r0:r1, c0:c1] = np.where(dist * resolution <= search_radius, labels[r0:r1, c0:c1][ir, ic], 0)
     return out
 
 
@@ -137,7 +118,7 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
     zone_label = None
     if reach_cost is not None:
         # every cell within search_radius of a frontier cell belongs to the zone of the cluster
-        # of its nearest frontier cell (one pass over the frontier cells for all clusters)
+        # of its nearest frontier cell (one distance transform for all clusters)
         zone_label = zone_labels(mask, labels, res, search_radius)
     out: list[tuple[int, int, Frontier]] = []
     for lab in range(1, n + 1):

@@ -48,6 +48,7 @@ from .loops import (
     EdgeCovariances,
     chi2_quantile,
     far_from_a_near_fit,
+    information_factor,
     innovation_chi2,
     max_consistent_set,
     n_independent,
@@ -353,6 +354,7 @@ class GraphSlam:
         chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
         added: list[tuple[int, np.ndarray, np.ndarray, float, int]] = []
         pose_k = self.graph.poses[k].copy()
+        factor = None  # the graph's information factor, for the prior gate (the graph is that of node k)
         for chain in chains:
             ref, nrm = self._reference(chain)
             m = self._near_match(ref, nrm, self.nodes[k].points, pose_k)
@@ -370,10 +372,13 @@ class GraphSlam:
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
             meas = between(P[i], m.pose)
             cov_m = covariance_in_body_frame(m.covariance, m.pose[2])
-            if wide and cfg.loop_prior_gate and innovation_chi2(
-                    between(P[i], P[k]), meas, relative_covariance(self.graph, i, k) + _sym(cov_m)) > self._gate:
-                self.loop_rejections["innovation"] += 1
-                continue
+            if wide and cfg.loop_prior_gate:
+                if factor is None:  # (one factorisation for every full-window match of node k)
+                    factor = information_factor(self.graph)
+                if innovation_chi2(between(P[i], P[k]), meas,
+                                   relative_covariance(self.graph, i, k, factor) + _sym(cov_m)) > self._gate:
+                    self.loop_rejections["innovation"] += 1
+                    continue
             info = _sym(np.linalg.inv(cov_m))
             fid = self.backend.add_edge(i, k, meas, info, loop=True)
             added.append((i, meas, info, m.score, fid))

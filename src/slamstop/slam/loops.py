@@ -47,7 +47,7 @@ from ..graph.sparse import Cholesky
 
 __all__ = [
     "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "share_fate",
-    "far_from_a_near_fit", "relative_covariance",
+    "far_from_a_near_fit", "relative_covariance", "information_factor",
     "chi2_quantile", "propagate", "invert_covariance_frame",
 ]
 
@@ -164,23 +164,31 @@ def far_from_a_near_fit(near_score: float, near_pose: np.ndarray, score: float, 
     return bool(near_score >= ratio * score and d.max() >= radius)
 
 
-def relative_covariance(graph: PoseGraph, i: int, k: int) -> np.ndarray:
+def relative_covariance(graph: PoseGraph, i: int, k: int, factor: Cholesky | None = None) -> np.ndarray:
     """Covariance (tangent space of k) of the relative pose ``T_i⁻¹ T_k`` of two nodes of
     ``graph``: the joint marginal of ``(x_i, x_k)`` from the inverse of the graph's anchored
     Fisher information at its current estimates (:func:`~slamstop.graph.fim.fisher_information`;
     node 0 fixed), mapped by ``δ = ξ_k − Ad(T_ik⁻¹) ξ_i`` (body perturbations). One sparse
-    factorisation; meant for the few matches that need it."""
+    factorisation, or none with ``factor`` (:func:`information_factor` of the same graph and
+    estimates: one factorisation for all the pairs of a node)."""
     if not 0 <= i < k < graph.n_nodes:
         raise SlamstopError(f"relative_covariance needs nodes 0 <= i < k < {graph.n_nodes}, got {i}, {k}")
-    info = fisher_information(graph, upper=True)
+    if factor is None:
+        factor = information_factor(graph)
     blocks = [v for v in (i, k) if v != 0]
     idx = np.concatenate([3 * (v - 1) + np.arange(3) for v in blocks])
-    joint = Cholesky(info, upper=True).inverse_block(idx)
+    joint = factor.inverse_block(idx)
     t_ik = between_one(graph.poses[i], graph.poses[k])
     J = np.hstack([-_adj(_inv(t_ik)), np.eye(3)]) if i != 0 else np.eye(3)
     out: np.ndarray = J @ joint @ J.T
     sym: np.ndarray = 0.5 * (out + out.T)
     return sym
+
+
+def information_factor(graph: PoseGraph) -> Cholesky:
+    """The Cholesky factor of ``graph``'s anchored Fisher information at its current estimates
+    (node 0 fixed), as :func:`relative_covariance` uses it."""
+    return Cholesky(fisher_information(graph, upper=True), upper=True)
 
 
 def max_consistent_set(consistent: np.ndarray) -> list[int]:
