@@ -129,6 +129,25 @@ def test_zone_labels_on_the_masks_box_equal_the_whole_grids(seed: int) -> None:
     assert not zone_labels(np.zeros((5, 5), bool), np.zeros((5, 5), np.int32), 0.05, 0.6).any()
 
 
+@pytest.mark.parametrize("seed", range(40))
+def test_zone_labels_by_groups_equal_the_whole_grids_with_far_apart_tie_lattices(seed: int) -> None:
+    """Several lattices of isolated cells (ties everywhere), some far apart (separate groups,
+    each transformed on its own box), some near each other (one group), and scattered cells."""
+    rng = np.random.default_rng(1000 + seed)
+    ny, nx = int(rng.integers(60, 220)), int(rng.integers(60, 220))
+    mask = np.zeros((ny, nx), bool)
+    for _ in range(int(rng.integers(2, 7))):
+        r0, c0 = int(rng.integers(0, ny)), int(rng.integers(0, nx))
+        sr, sc = int(rng.integers(2, 30)), int(rng.integers(2, 30))
+        mask[r0:r0 + 40:sr, c0:c0 + 60:sc] = True
+    mask[rng.integers(0, ny, 20), rng.integers(0, nx, 20)] = True
+    labels, _ = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    dist, (ir, ic) = ndimage.distance_transform_edt(~mask, return_indices=True)
+    for radius in (0.3, 0.6, float(rng.uniform(0.1, 2.0))):
+        ref = np.where(dist * 0.05 <= radius, labels[ir, ic], 0)
+        assert np.array_equal(zone_labels(mask, labels, 0.05, radius), ref)
+
+
 def test_the_grid_reports_the_box_of_the_cells_it_wrote() -> None:
     from slamstop.slam import OccupancyGrid
 

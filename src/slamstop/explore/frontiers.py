@@ -69,27 +69,64 @@ def frontier_cells(view: MapView) -> np.ndarray:
     return cells
 
 
+def _groups(boxes: np.ndarray, gap: int) -> list[np.ndarray]:
+    """Indices of ``boxes`` (``(k, 4)`` inclusive ``r0, r1, c0, c1``) grouped so that boxes of
+    different groups are more than ``gap`` cells apart along rows or columns (union-find over
+    the pairs nearer than that)."""
+    k = len(boxes)
+    r0, r1, c0, c1 = boxes.T
+    drow = np.maximum(r0[:, None] - r1[None, :], r0[None, :] - r1[:, None])
+    dcol = np.maximum(c0[:, None] - c1[None, :], c0[None, :] - c1[:, None])
+    near = (np.maximum(drow, dcol) <= gap)
+    root = np.arange(k)
+
+    def find(u: int) -> int:
+        while root[u] != u:
+            root[u] = root[root[u]]
+            u = int(root[u])
+        return u
+
+    for u, v in zip(*np.nonzero(np.triu(near, 1)), strict=True):
+        ru, rv = find(int(u)), find(int(v))
+        if ru != rv:
+            root[max(ru, rv)] = min(ru, rv)
+    tops = np.array([find(u) for u in range(k)])
+    return [np.flatnonzero(tops == t) for t in np.unique(tops)]
+
+
 def zone_labels(mask: np.ndarray, labels: np.ndarray, resolution: float, search_radius: float) -> np.ndarray:
     """The label of the nearest cell of ``mask`` for every cell within ``search_radius`` (m) of
-    one, else 0 (``labels`` labels the mask's cells).
+    one, else 0 (``labels`` labels the mask's cells with positive numbers).
 
-    The distance transform (with indices) runs on the bounding box of the mask grown by the
-    radius: every feature (mask cell) is inside it, so each of its lines holds the same
-    features as the whole grid's, shifted, and the transform's choices (ties included, decided
-    by coordinate differences) are those of the whole grid; cells outside are farther than
-    the radius from every mask cell."""
+    The labels are grouped by their boxes of cells, groups more than ``2 pad`` cells apart
+    (``pad`` = the radius in cells + 1), and the distance transform (with indices) runs on
+    each group's box grown by ``pad``, with that group's cells only: a cell within the radius
+    of a group's cell is farther than the radius from every other group's cell, so the nearest
+    cells are in its group, and a cell farther than ``pad`` from every box is farther than the
+    radius from every mask cell. The cost follows the area near the frontiers, not the box of
+    all of them (a big world's explored area). That the transform's choices among equally near
+    cells are those of one transform over the box of every mask cell (grown by ``pad``, the
+    way before) is checked bit for bit on random lattices of tied cells (tests)."""
     out = np.zeros(mask.shape, dtype=labels.dtype)
-    rows = np.flatnonzero(mask.any(axis=1))
-    if len(rows) == 0:
+    lab = np.where(mask, labels, 0)
+    objects = ndimage.find_objects(lab)
+    ids = np.array([i + 1 for i, sl in enumerate(objects) if sl is not None], dtype=np.int64)
+    if len(ids) == 0:
         return out
-    cols = np.flatnonzero(mask.any(axis=0))
+    boxes = np.array([[objects[i - 1][0].start, objects[i - 1][0].stop - 1, objects[i - 1][1].start,
+                       objects[i - 1][1].stop - 1] for i in ids], dtype=np.int64)
     pad = int(math.ceil(search_radius / resolution)) + 1
     ny, nx = mask.shape
-    r0, r1 = max(int(rows[0]) - pad, 0), min(int(rows[-1]) + pad + 1, ny)
-    c0, c1 = max(int(cols[0]) - pad, 0), min(int(cols[-1]) + pad + 1, nx)
-    sub = mask[r0:r1, c0:c1]
-    dist, (ir, ic) = ndimage.distance_transform_edt(~sub, return_indices=True)
-    out[r0:r1, c0:c1] = np.where(dist * resolution <= search_radius, labels[r0:r1, c0:c1][ir, ic], 0)
+    for group in _groups(boxes, 2 * pad + 1):
+        b = boxes[group]
+        r0, r1 = max(int(b[:, 0].min()) - pad, 0), min(int(b[:, 1].max()) + pad + 1, ny)
+        c0, c1 = max(int(b[:, 2].min()) - pad, 0), min(int(b[:, 3].max()) + pad + 1, nx)
+        sub_lab = lab[r0:r1, c0:c1]
+        sub = np.isin(sub_lab, ids[group])
+        dist, (ir, ic) = ndimage.distance_transform_edt(~sub, return_indices=True)
+        val = np.where(dist * resolution <= search_radius, sub_lab[ir, ic], 0)
+        region = out[r0:r1, c0:c1]
+        region[val != 0] = val[val != 0]
     return out
 
 
