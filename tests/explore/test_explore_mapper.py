@@ -116,3 +116,14 @@ def test_map_redraw_takes_rebuild_partial_or_move_only(value: object) -> None:
 
     with pytest.raises(ConfigError, match=r"explore\.map_redraw must be one of 'rebuild', 'partial', 'move'"):
         ExploreConfig(map_redraw=value)  # type: ignore[arg-type]
+
+
+def test_the_mappers_redraw_modes_choose_the_grid_and_a_bad_one_is_refused() -> None:
+    from slamstop.errors import ConfigError
+
+    assert Mapper(ScriptedRobot(), beam_step=1).grid.summed                      # move: the default
+    assert not Mapper(ScriptedRobot(), beam_step=1, redraw="rebuild").grid.summed
+    partial = Mapper(ScriptedRobot(), beam_step=1, redraw="partial")
+    assert not partial.grid.summed and partial.keeper.partial and partial.grid.tight_growth
+    with pytest.raises(ConfigError, match=r"redraw must be one of rebuild, partial, move, got 'tiles'"):
+        Mapper(ScriptedRobot(), beam_step=1, redraw="tiles")  # type: ignore[arg-type]

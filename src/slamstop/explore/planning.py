@@ -31,6 +31,22 @@ _DR = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
 _DC = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
 
 
+@nb.njit(cache=True, inline="always")
+def _neighbour(cost: np.ndarray, ur: int, uc: int, k: int, dr: np.ndarray, dc: np.ndarray) -> int:
+    """Flat index of neighbour ``k`` of cell (ur, uc) if a search may move there (inside the
+    grid, of finite cost, and for a diagonal both cells beside it of finite cost), else -1:
+    :func:`_search`'s moves (which tests them inline, closed cells first: 15-20 % faster)."""
+    ny, nx = cost.shape
+    vr = ur + dr[k]
+    vc = uc + dc[k]
+    if vr < 0 or vr >= ny or vc < 0 or vc >= nx or not math.isfinite(cost[vr, vc]):
+        return -1
+    if k >= 4 and not (math.isfinite(cost[ur, vc]) and math.isfinite(cost[vr, uc])):
+        return -1
+    v: int = vr * nx + vc
+    return v
+
+
 @nb.njit(cache=True)
 def _search(cost: np.ndarray, start: int, goal: int, dr: np.ndarray,
             dc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,17 +117,10 @@ def _flood(cost: np.ndarray, start: int, dr: np.ndarray, dc: np.ndarray) -> np.n
         ur = u // nx
         uc = u % nx
         for k in range(8):
-            vr = ur + dr[k]
-            vc = uc + dc[k]
-            if vr < 0 or vr >= ny or vc < 0 or vc >= nx:
-                continue
-            v = vr * nx + vc
-            if seen[v] or not math.isfinite(cost[vr, vc]):
-                continue
-            if k >= 4 and not (math.isfinite(cost[ur, vc]) and math.isfinite(cost[vr, uc])):
-                continue
-            seen[v] = True
-            stack.append(v)
+            v = _neighbour(cost, ur, uc, k, dr, dc)
+            if v >= 0 and not seen[v]:
+                seen[v] = True
+                stack.append(v)
     return seen
 
 
