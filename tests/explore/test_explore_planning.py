@@ -146,6 +146,37 @@ def test_dijkstra_and_astar_equal_a_heapq_search_bit_for_bit(seed: int) -> None:
         assert math.isinf(total) and path.shape == (0, 2)
 
 
+def _costs_of_kind(rng: np.random.Generator, kind: str, shape: tuple[int, int]) -> np.ndarray:
+    if kind == "integers":
+        return rng.integers(1, 4, shape).astype(float)
+    if kind == "real":
+        return 1.0 + 36.0 * rng.random(shape)  # the costmap's range: 1 to 1 + 4 obstacle_cost + unknown_cost
+    if kind == "uniform":
+        return np.ones(shape)
+    values = {"few": [1.0, 1.5, 5.0, 37.0], "below one": [0.1, 0.3, 0.7], "wide ratio": [1e-3, 1.0, 1e2],
+              "zero": [0.0, 1.0, 2.0]}[kind]
+    out: np.ndarray = rng.choice(values, shape)
+    return out
+
+
+@pytest.mark.parametrize("kind", ["integers", "real", "uniform", "few", "below one", "wide ratio", "zero"])
+def test_dijkstra_bucket_queue_equals_the_heap_on_many_small_grids(kind: str) -> None:
+    """The bucket queue (every cost range the costmap can give, and costs below 1) and its
+    heap fallback (a cost ratio beyond the bucket limit, zero costs) against the heap search,
+    bit for bit, ties, starts in a blocked cell and unreachable cells included."""
+    rng = np.random.default_rng(abs(hash(kind)) % 2**32)
+    for trial in range(60):
+        ny, nx = (int(v) for v in rng.integers(1, 18, 2))
+        cost = _costs_of_kind(rng, kind, (ny, nx))
+        cost[rng.random((ny, nx)) < 0.3 * rng.random()] = np.inf
+        s = (int(rng.integers(ny)), int(rng.integers(nx)))
+        if trial % 9 == 0:
+            cost[s] = np.inf
+        g, parent = dijkstra(cost, s)
+        g_ref, parent_ref = _heapq_search(cost, s, None)
+        assert np.array_equal(g, g_ref) and np.array_equal(parent, parent_ref), (kind, trial)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_reachable_is_where_dijkstra_is_finite(seed: int) -> None:
     from slamstop.explore.planning import reachable

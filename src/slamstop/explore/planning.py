@@ -7,6 +7,11 @@ are in cells (times the resolution: metres weighted by the costmap). A*'s heuris
 octile distance, admissible and consistent because every finite cost is >= 1, so A* returns
 an optimal path.
 
+:func:`dijkstra` runs a bucket queue (Dial's algorithm: every move costs at least the cheapest
+cell, so the buckets' cells are final in turn) when the costs' range allows it, else the heap
+of A*; both give the same costs and parents, bit for bit, ties included (tested). The bucket
+queue is 2-3x faster per cell on the explorer's costmaps (docs/benchmarks.md, "Big worlds").
+
 :func:`smooth_path` shortcuts a grid path greedily through cells no more expensive than a
 bound (the explorer uses the cost at the inflation margin's edge), and :func:`densify`
 resamples the result for the follower.
@@ -29,6 +34,9 @@ __all__ = ["astar", "dijkstra", "reachable", "extract_path", "path_length", "pat
 SQRT2 = math.sqrt(2.0)
 _DR = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
 _DC = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+#: :func:`dijkstra` uses the bucket queue when the dearest cell costs less than this many times
+#: the cheapest (else as many buckets as that ratio, mostly empty, would be swept): the heap
+_MAX_BUCKETS = 1e4
 
 
 @nb.njit(cache=True, inline="always")
@@ -124,6 +132,98 @@ def _flood(cost: np.ndarray, start: int, dr: np.ndarray, dc: np.ndarray) -> np.n
     return seen
 
 
+@nb.njit(cache=True)
+def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_search` without a goal, by a bucket queue (Dial's algorithm), bit for bit.
+
+    Bucket ``b`` holds the cells reached with ``floor(g / width) = b``; ``width`` is at most the
+    cheapest move, so a move from a cell of bucket ``b`` lands in a later bucket, and a bucket's
+    cells are final when it is reached, in whatever order they are taken (a cell improved again
+    is pushed again; the copy taken after it is closed is skipped). ``nb_`` buckets (more than
+    the dearest move spans) are reused cyclically. Every cost is the least ``g[u] + step`` over
+    the final costs of its neighbours, the same floating-point sums as the heap's; of the moves
+    that give it, the parent is the one the heap takes first, the least ``(g[u], u)``. The
+    search runs on a copy of ``cost`` with a border of ``inf`` (no bounds tests; row-major
+    order is kept, so the comparison of ``u`` is the same). 2-3x faster than the heap (tested
+    equal, ties included)."""
+    ny, nx = cost.shape
+    W = nx + 2
+    n = (ny + 2) * W
+    cp = np.full(n, np.inf)
+    for r in range(ny):
+        for c in range(nx):
+            cp[(r + 1) * W + c + 1] = cost[r, c]
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int32)
+    closed = np.zeros(n, dtype=np.bool_)
+    bufs = np.empty((nb_, 256), dtype=np.int32)
+    size = np.zeros(nb_, dtype=np.int64)
+    # the moves of _DR/_DC as flat offsets; a diagonal's two cells beside it at u + side_c, u + side_r
+    off = np.array([W, -W, 1, -1, W + 1, W - 1, -W + 1, -W - 1])
+    side_c = np.array([0, 0, 0, 0, 1, -1, 1, -1])
+    side_r = np.array([0, 0, 0, 0, W, W, -W, -W])
+    inv = 1.0 / width
+    sq2 = math.sqrt(2.0)
+    s = (start // nx + 1) * W + start % nx + 1
+    g[s] = 0.0
+    bufs[0, 0] = s
+    size[0] = 1
+    pending = 1
+    cur = 0
+    while pending > 0:
+        slot = cur % nb_
+        while size[slot] > 0:
+            size[slot] -= 1
+            pending -= 1
+            u = bufs[slot, size[slot]]
+            if closed[u]:
+                continue
+            closed[u] = True
+            cu = cp[u]
+            gu = g[u]
+            for k in range(8):
+                v = u + off[k]
+                if closed[v]:
+                    continue
+                cv = cp[v]
+                if not math.isfinite(cv):
+                    continue
+                if k >= 4:
+                    if not (math.isfinite(cp[u + side_c[k]]) and math.isfinite(cp[u + side_r[k]])):
+                        continue
+                    ng = gu + sq2 * 0.5 * (cu + cv)
+                else:
+                    ng = gu + 1.0 * 0.5 * (cu + cv)
+                gv = g[v]
+                if ng < gv:
+                    g[v] = ng
+                    parent[v] = u
+                    b = int(ng * inv) % nb_
+                    m = size[b]
+                    if m == bufs.shape[1]:
+                        grown = np.empty((nb_, 2 * m), dtype=np.int32)
+                        grown[:, :m] = bufs
+                        bufs = grown
+                    bufs[b, m] = v
+                    size[b] = m + 1
+                    pending += 1
+                elif ng == gv and parent[v] >= 0:  # (not an unreached cell: inf == inf)
+                    p = parent[v]
+                    if gu < g[p] or (gu == g[p] and u < p):
+                        parent[v] = u
+        cur += 1
+    g_out = np.empty(ny * nx)
+    p_out = np.full(ny * nx, -1, dtype=np.int64)
+    for r in range(ny):
+        for c in range(nx):
+            i = (r + 1) * W + c + 1
+            g_out[r * nx + c] = g[i]
+            p = parent[i]
+            if p >= 0:
+                p_out[r * nx + c] = (p // W - 1) * nx + p % W - 1
+    return g_out, p_out
+
+
 def _check(cost: np.ndarray, cell: tuple[int, int], what: str) -> int:
     ny, nx = cost.shape
     r, c = int(cell[0]), int(cell[1])
@@ -141,7 +241,16 @@ def dijkstra(cost: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.n
     """
     cost = np.ascontiguousarray(cost, dtype=float)
     s = _check(cost, start, "start")
-    g, parent = _search(cost, s, -1, _DR, _DC)
+    finite = cost[np.isfinite(cost)]
+    lo = float(finite.min()) if finite.size else 0.0
+    hi = float(finite.max()) if finite.size else 0.0
+    if lo > 0 and hi / lo < _MAX_BUCKETS:
+        # every move costs at least lo (a diagonal's step √2 > 1) and at most √2 hi; the width
+        # is a hair under lo so that rounding cannot put a move's end in its start's bucket
+        width = lo * (1.0 - 1e-9)
+        g, parent = _buckets(cost, s, width, int(SQRT2 * hi / width) + 2)
+    else:
+        g, parent = _search(cost, s, -1, _DR, _DC)
     return g.reshape(cost.shape), parent.reshape(cost.shape)
 
 
