@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from slamstop.errors import ConfigError
 from slamstop.explore import Blacklist, ExploreConfig, MapView, costmap, dijkstra, find_frontiers, frontier_cells
@@ -168,6 +169,60 @@ def test_goals_are_reachable_and_unreachable_clusters_have_none() -> None:
         assert f.goal_cost == reach[f.goal]
     for f in without:
         assert f.cells[:, 1].min() > 30 and np.isinf(f.goal_cost)
+
+
+def _reference_frontiers(view: MapView, min_cells: int, reach: np.ndarray, preferred: np.ndarray,
+                         radius: float) -> list[tuple]:
+    """The frontiers by whole-grid operations: ``ndimage.label`` of the frontier mask, one
+    distance transform (with indices) of the whole grid for every cluster's zone, and the goal
+    rule (nearest to the centroid among the reachable (preferred if any) zone cells, ties: the
+    cheaper), sorted largest first, then by first cell."""
+    mask = _brute_frontier(view)
+    labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    dist, (ir, ic) = ndimage.distance_transform_edt(~mask, return_indices=True)
+    zones = np.where(dist * view.resolution <= radius, labels[ir, ic], 0)
+    out = []
+    for k in range(1, n + 1):
+        cells = np.argwhere(labels == k)
+        if len(cells) < min_cells:
+            continue
+        cen = view.center_of(cells).mean(axis=0)
+        ok = (zones == k) & np.isfinite(reach)
+        if (ok & preferred).any():
+            ok &= preferred
+        goal, cost = None, np.inf
+        if ok.any():
+            g = np.argwhere(ok)
+            d = np.hypot(*(view.center_of(g) - cen).T)
+            best = g[np.lexsort((reach[g[:, 0], g[:, 1]], d))[0]]
+            goal, cost = (int(best[0]), int(best[1])), float(reach[tuple(best)])
+        out.append((-len(cells), int(cells[0, 0]) * view.shape[1] + int(cells[0, 1]), cells, tuple(cen), goal, cost))
+    out.sort(key=lambda t: (t[0], t[1]))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_frontiers_and_goals_equal_a_whole_grid_reference(seed: int) -> None:
+    """Random maps with many clusters, small ones (below ``min_cells``) among them: the sparse
+    clusters, the zones computed only for the groups of kept clusters, and the goals equal
+    the whole-grid reference, ties included."""
+    rng = np.random.default_rng(300 + seed)
+    ny, nx = int(rng.integers(30, 90)), int(rng.integers(30, 90))
+    smooth = ndimage.uniform_filter(rng.random((ny, nx)), size=int(rng.integers(2, 6)))
+    free = smooth < np.quantile(smooth, rng.uniform(0.4, 0.8))
+    occ = (rng.random((ny, nx)) < 0.04) & ~free
+    view = MapView(free, occ, free | occ, 0.05, (0.0, 0.0))
+    cfg = ExploreConfig()
+    cm = costmap(view, cfg)
+    start = tuple(int(v) for v in np.argwhere(np.isfinite(cm.cost))[0]) if np.isfinite(cm.cost).any() else (0, 0)
+    reach, _ = dijkstra(cm.cost, start)
+    min_cells = int(rng.integers(1, 12))
+    radius = float(rng.choice([0.3, 0.6, 1.0]))
+    got = find_frontiers(view, min_cells=min_cells, reach_cost=reach, preferred=cm.preferred, search_radius=radius)
+    ref = _reference_frontiers(view, min_cells, reach, cm.preferred, radius)
+    assert len(got) == len(ref) > 0
+    for f, (_, _, cells, cen, goal, cost) in zip(got, ref, strict=True):
+        assert np.array_equal(f.cells, cells) and f.centroid == cen and f.goal == goal and f.goal_cost == cost
 
 
 def test_blacklist() -> None:

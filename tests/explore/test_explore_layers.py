@@ -8,7 +8,7 @@ from scipy import ndimage
 
 from slamstop.bench.run import run_exploration
 from slamstop.explore import ExploreConfig
-from slamstop.explore.frontiers import frontier_cells, zone_labels
+from slamstop.explore.frontiers import frontier_cells, frontier_clusters, zone_labels
 from slamstop.explore.maps import LayerCache, MapView, costmap, dilate8, free_clearance, near_unknown
 
 
@@ -165,3 +165,40 @@ def test_the_grid_reports_the_box_of_the_cells_it_wrote() -> None:
     assert np.array_equal(arr[outside], before[outside]) and not np.array_equal(arr, before)
     g.integrate(np.array([0.0, 0.0, 0.0]), np.full(9, 9.0), angles)  # beyond the margin: the grid grows
     assert g.log_odds is not arr
+
+
+def _frontier_reference(view: MapView) -> np.ndarray:
+    """The frontier cells by whole-array operations (a 3x3 dilation and padded shifts)."""
+    surface = view.unknown & ndimage.binary_dilation(view.occupied, structure=np.ones((3, 3), bool))
+    pad = np.pad(view.unknown & ~surface, 1, constant_values=True)
+    near = pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
+    out: np.ndarray = view.free & near
+    return out
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_frontier_cells_and_clusters_equal_the_whole_array_references(seed: int) -> None:
+    """Random maps (blobs of free, occupied and unknown cells, shapes down to one row or
+    column): the one-pass frontier mask against the whole-array expression, and the sparse
+    clusters against ``ndimage.label`` (the same labels, sizes and boxes)."""
+    rng = np.random.default_rng(seed)
+    ny, nx = int(rng.integers(1, 70)), int(rng.integers(1, 70))
+    smooth = ndimage.uniform_filter(rng.random((ny, nx)), size=int(rng.integers(1, 6)))
+    a, b = np.quantile(smooth, [rng.uniform(0.1, 0.6), rng.uniform(0.6, 0.95)])
+    free, occ = smooth < a, smooth > b
+    occ |= rng.random((ny, nx)) < 0.03
+    view = _view(occ, free & ~occ)
+    mask = frontier_cells(view)
+    assert np.array_equal(mask, _frontier_reference(view))
+    for m in (mask, rng.random((ny, nx)) < rng.uniform(0.05, 0.7)):
+        labels, n = ndimage.label(m, structure=np.ones((3, 3), bool))
+        cl = frontier_clusters(m)
+        assert cl.n == n
+        got = np.zeros((ny, nx), np.int32)
+        got[cl.rows, cl.cols] = cl.labels
+        assert np.array_equal(got, labels)
+        assert np.array_equal(cl.sizes, np.bincount(labels.ravel(), minlength=n + 1) * (np.arange(n + 1) > 0))
+        for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+            assert tuple(cl.boxes[k - 1]) == (sl[0].start, sl[0].stop - 1, sl[1].start, sl[1].stop - 1)
+            assert np.array_equal(cl.cells(k), np.argwhere(labels == k))
+    assert frontier_clusters(np.zeros((4, 4), bool)).n == 0

@@ -13,25 +13,20 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from ..slam.records import step_record
 from ..stopping import Monitor, StepRecord
-from .frontiers import frontier_cells
+from .frontiers import frontier_cells, frontier_clusters
 from .mapper import Mapper
 from .maps import MapView
 
 __all__ = ["Emitter", "count_frontiers"]
 
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 def count_frontiers(view: MapView, min_cells: int) -> int:
     """Number of 8-connected clusters of frontier cells with at least ``min_cells`` cells."""
-    labels, n = ndimage.label(frontier_cells(view), structure=_EIGHT)
-    if not n:
-        return 0
-    return int(np.count_nonzero(np.bincount(labels.ravel())[1:] >= min_cells))
+    return int(np.count_nonzero(frontier_clusters(frontier_cells(view)).sizes[1:] >= min_cells))
 
 
 class Emitter:

@@ -4,7 +4,9 @@
   free nor occupied) and not an obstacle surface (unknown cells 8-adjacent to an occupied
   cell have mixed evidence that another look would not resolve).
 * Clusters are the 8-connected components of frontier cells; clusters with fewer than
-  ``min_cells`` cells are dropped.
+  ``min_cells`` cells are dropped. They are found from the frontier cells alone
+  (:func:`frontier_clusters`, union-find), so their cost follows the number of frontier
+  cells, not the size of the grid.
 * The goal of a cluster is the reachable cell (finite planner cost from the robot) among the
   *preferred* cells (outside the inflation margin) within ``search_radius`` of the cluster
   (cells whose nearest frontier cell is in the cluster and at most ``search_radius`` away)
@@ -20,15 +22,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
 from .maps import MapView, dilate8
 
-__all__ = ["Frontier", "frontier_cells", "find_frontiers", "zone_labels", "Blacklist"]
+__all__ = ["Frontier", "Clusters", "frontier_cells", "frontier_clusters", "find_frontiers", "zone_labels", "cell_zones",
+           "Blacklist"]
 
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,116 @@ def frontier_cells(view: MapView) -> np.ndarray:
     return cells
 
 
+@nb.njit(cache=True)
+def _find(root: np.ndarray, u: int) -> int:
+    while root[u] != u:
+        root[u] = root[root[u]]
+        u = root[u]
+    return u
+
+
+@nb.njit(cache=True)
+def _union(root: np.ndarray, u: int, v: int) -> None:
+    a = _find(root, u)
+    b = _find(root, v)
+    if a != b:
+        root[max(a, b)] = min(a, b)
+
+
+@nb.njit(cache=True)
+def _label_cells(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Rows, columns (raster order) and 8-connected cluster labels of the cells of ``mask``,
+    and the number of clusters: union-find over each cell's earlier neighbours (west and the
+    three above), labels 1, 2, ... in the raster order of each cluster's first cell."""
+    ny, nx = mask.shape
+    n = 0
+    for r in range(ny):
+        for c in range(nx):
+            if mask[r, c]:
+                n += 1
+    rows = np.empty(n, dtype=np.int64)
+    cols = np.empty(n, dtype=np.int64)
+    root = np.arange(n)
+    prev = np.full(nx, -1, dtype=np.int64)  # the cell index at each column of the row above
+    cur = np.full(nx, -1, dtype=np.int64)
+    k = 0
+    for r in range(ny):
+        for c in range(nx):
+            cur[c] = -1
+        for c in range(nx):
+            if not mask[r, c]:
+                continue
+            rows[k] = r
+            cols[k] = c
+            cur[c] = k
+            if c > 0 and cur[c - 1] >= 0:
+                _union(root, k, cur[c - 1])
+            for cc in range(max(c - 1, 0), min(c + 2, nx)):
+                if prev[cc] >= 0:
+                    _union(root, k, prev[cc])
+            k += 1
+        prev, cur = cur, prev
+    labels = np.empty(n, dtype=np.int32)
+    number = np.zeros(n, dtype=np.int32)
+    m = 0
+    for i in range(n):
+        t = _find(root, i)
+        if number[t] == 0:
+            m += 1
+            number[t] = m
+        labels[i] = number[t]
+    return rows, cols, labels, m
+
+
+@dataclass(frozen=True)
+class Clusters:
+    """The 8-connected clusters of a mask's cells (:func:`frontier_clusters`).
+
+    Attributes:
+        rows, cols: the cells, raster order; labels: each cell's cluster, ``1..n``.
+        n: number of clusters; sizes: cells per label (``sizes[0]`` = 0).
+        boxes: ``(n, 4)`` inclusive ``r0, r1, c0, c1`` of cluster ``k + 1``.
+        order: cell indices grouped by label (raster order within a label); cluster ``k``'s
+            are ``order[starts[k - 1]:starts[k]]``.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    labels: np.ndarray
+    n: int
+    sizes: np.ndarray
+    boxes: np.ndarray
+    order: np.ndarray
+    starts: np.ndarray
+
+    def cells(self, k: int) -> np.ndarray:
+        """``(size, 2)`` (row, col) of cluster ``k`` (1-based), raster order."""
+        idx = self.order[self.starts[k - 1]:self.starts[k]]
+        return np.column_stack([self.rows[idx], self.cols[idx]])
+
+
+def frontier_clusters(mask: np.ndarray) -> Clusters:
+    """The 8-connected clusters of ``mask``'s cells, labelled as ``ndimage.label`` labels
+    them (tested), found from the cells alone: the cost follows the number of cells, not the
+    grid (a big world's frontier cells are a few hundred of its 10⁵-10⁶ cells)."""
+    rows, cols, labels, n = _label_cells(np.ascontiguousarray(mask, dtype=bool))
+    sizes = np.bincount(labels, minlength=n + 1)
+    sizes[0] = 0
+    boxes = np.empty((n, 4), dtype=np.int64)
+    if n:
+        boxes[:, 0] = np.full(n, np.iinfo(np.int64).max)
+        boxes[:, 2] = boxes[:, 0]
+        boxes[:, 1] = -1
+        boxes[:, 3] = -1
+        li = labels.astype(np.int64) - 1
+        np.minimum.at(boxes[:, 0], li, rows)
+        np.maximum.at(boxes[:, 1], li, rows)
+        np.minimum.at(boxes[:, 2], li, cols)
+        np.maximum.at(boxes[:, 3], li, cols)
+    order = np.argsort(labels, kind="stable")
+    return Clusters(rows, cols, labels, int(n), sizes, boxes, order, np.cumsum(sizes))
+
+
 def _groups(boxes: np.ndarray, gap: int) -> list[np.ndarray]:
     """Indices of ``boxes`` (``(k, 4)`` inclusive ``r0, r1, c0, c1``) grouped so that boxes of
     different groups are more than ``gap`` cells apart along rows or columns (union-find over
@@ -96,7 +209,17 @@ def _groups(boxes: np.ndarray, gap: int) -> list[np.ndarray]:
 
 def zone_labels(mask: np.ndarray, labels: np.ndarray, resolution: float, search_radius: float) -> np.ndarray:
     """The label of the nearest cell of ``mask`` for every cell within ``search_radius`` (m) of
-    one, else 0 (``labels`` labels the mask's cells with positive numbers).
+    one, else 0 (``labels`` labels the mask's cells with positive numbers): :func:`cell_zones`
+    of the mask's cells."""
+    rows, cols = np.nonzero(mask)
+    return cell_zones(rows, cols, labels[rows, cols], mask.shape, resolution, search_radius)
+
+
+def cell_zones(rows: np.ndarray, cols: np.ndarray, labels: np.ndarray, shape: tuple[int, int], resolution: float,
+               search_radius: float, wanted: np.ndarray | None = None) -> np.ndarray:
+    """:func:`zone_labels` of the cells ``(rows, cols)`` labelled ``labels`` (positive) in a
+    grid of ``shape``; with ``wanted`` (a boolean array indexed by label), only the groups
+    (below) that hold a wanted label are computed, and the zones of the others are left 0.
 
     The labels are grouped by their boxes of cells, groups more than ``2 pad`` cells apart
     (``pad`` = the radius in cells + 1), and the distance transform (with indices) runs on
@@ -107,22 +230,37 @@ def zone_labels(mask: np.ndarray, labels: np.ndarray, resolution: float, search_
     all of them (a big world's explored area). That the transform's choices among equally near
     cells are those of one transform over the box of every mask cell (grown by ``pad``, the
     way before) is checked bit for bit on random lattices of tied cells (tests)."""
-    out = np.zeros(mask.shape, dtype=labels.dtype)
-    lab = np.where(mask, labels, 0)
-    objects = ndimage.find_objects(lab)
-    ids = np.array([i + 1 for i, sl in enumerate(objects) if sl is not None], dtype=np.int64)
-    if len(ids) == 0:
+    labels = np.asarray(labels)
+    out = np.zeros(shape, dtype=labels.dtype)
+    if len(labels) == 0:
         return out
-    boxes = np.array([[objects[i - 1][0].start, objects[i - 1][0].stop - 1, objects[i - 1][1].start,
-                       objects[i - 1][1].stop - 1] for i in ids], dtype=np.int64)
+    ids, inverse = np.unique(labels, return_inverse=True)
+    k = len(ids)
+    boxes = np.empty((k, 4), dtype=np.int64)
+    boxes[:, 0], boxes[:, 1] = np.iinfo(np.int64).max, -1
+    boxes[:, 2], boxes[:, 3] = np.iinfo(np.int64).max, -1
+    np.minimum.at(boxes[:, 0], inverse, rows)
+    np.maximum.at(boxes[:, 1], inverse, rows)
+    np.minimum.at(boxes[:, 2], inverse, cols)
+    np.maximum.at(boxes[:, 3], inverse, cols)
     pad = int(math.ceil(search_radius / resolution)) + 1
-    ny, nx = mask.shape
-    for group in _groups(boxes, 2 * pad + 1):
-        b = boxes[group]
+    ny, nx = shape
+    group_of = np.empty(k, dtype=np.int64)
+    groups = _groups(boxes, 2 * pad + 1)
+    for g, members in enumerate(groups):
+        group_of[members] = g
+    cell_group = group_of[inverse]
+    for g, members in enumerate(groups):
+        if wanted is not None and not wanted[ids[members]].any():
+            continue  # (its zones cannot be a wanted label's: the nearest cells are in the group)
+        b = boxes[members]
         r0, r1 = max(int(b[:, 0].min()) - pad, 0), min(int(b[:, 1].max()) + pad + 1, ny)
         c0, c1 = max(int(b[:, 2].min()) - pad, 0), min(int(b[:, 3].max()) + pad + 1, nx)
-        sub_lab = lab[r0:r1, c0:c1]
-        sub = np.isin(sub_lab, ids[group])
+        mine = cell_group == g
+        sub = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        sub_lab = np.zeros((r1 - r0, c1 - c0), dtype=labels.dtype)
+        sub[rows[mine] - r0, cols[mine] - c0] = True
+        sub_lab[rows[mine] - r0, cols[mine] - c0] = labels[mine]
         dist, (ir, ic) = ndimage.distance_transform_edt(~sub, return_indices=True)
         val = np.where(dist * resolution <= search_radius, sub_lab[ir, ic], 0)
         region = out[r0:r1, c0:c1]
@@ -143,30 +281,26 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
     """
     if isinstance(min_cells, bool) or not isinstance(min_cells, (int, np.integer)) or min_cells < 1:
         raise ConfigError(f"min_cells must be an integer >= 1, got {min_cells!r}")
-    mask = frontier_cells(view)
-    labels, n = ndimage.label(mask, structure=_EIGHT)
-    if n == 0:
+    cl = frontier_clusters(frontier_cells(view))
+    if cl.n == 0:
         return []
-    sizes = np.bincount(labels.ravel(), minlength=n + 1)
-    objects = ndimage.find_objects(labels)
     res = view.resolution
     pad = int(math.ceil(search_radius / res))
     ny, nx = view.shape
     zone_label = None
     if reach_cost is not None:
         # every cell within search_radius of a frontier cell belongs to the zone of the cluster
-        # of its nearest frontier cell (one distance transform for all clusters)
-        zone_label = zone_labels(mask, labels, res, search_radius)
+        # of its nearest frontier cell; only the zones of clusters that are kept are read
+        zone_label = cell_zones(cl.rows, cl.cols, cl.labels, view.shape, res, search_radius,
+                                wanted=cl.sizes >= min_cells)
     out: list[tuple[int, int, Frontier]] = []
-    for lab in range(1, n + 1):
-        if sizes[lab] < min_cells:
+    for lab in range(1, cl.n + 1):
+        if cl.sizes[lab] < min_cells:
             continue
-        sl = objects[lab - 1]
-        r0, r1 = max(sl[0].start - pad, 0), min(sl[0].stop + pad, ny)
-        c0, c1 = max(sl[1].start - pad, 0), min(sl[1].stop + pad, nx)
-        local = labels[r0:r1, c0:c1] == lab
-        rr, cc = np.nonzero(local)
-        cells = np.column_stack([rr + r0, cc + c0])
+        br0, br1, bc0, bc1 = (int(v) for v in cl.boxes[lab - 1])
+        r0, r1 = max(br0 - pad, 0), min(br1 + 1 + pad, ny)
+        c0, c1 = max(bc0 - pad, 0), min(bc1 + 1 + pad, nx)
+        cells = cl.cells(lab)
         cen = view.center_of(cells).mean(axis=0)
         goal, goal_xy, goal_cost = None, None, math.inf
         if reach_cost is not None and zone_label is not None:
@@ -188,7 +322,7 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
                 goal_xy = (float(gxy[0]), float(gxy[1]))
                 goal_cost = float(reach_cost[goal])
         first = cells[0]
-        out.append((-int(sizes[lab]), int(first[0]) * nx + int(first[1]),
+        out.append((-int(cl.sizes[lab]), int(first[0]) * nx + int(first[1]),
                     Frontier(cells, (float(cen[0]), float(cen[1])), goal, goal_xy, goal_cost)))
     out.sort(key=lambda t: (t[0], t[1]))
     return [f for _, _, f in out]
