@@ -125,6 +125,55 @@ def test_frontier_near_against_brute_force() -> None:
         assert frontier_near(view, target, 0.5) is want
 
 
+def _frontier_near_reference(view: MapView, target: np.ndarray, radius: float) -> bool:
+    """frontier_near as it was written with whole-window arrays: the window cut out as a map
+    of its own, its frontier cells (frontier_cells), the border left out, centres by the
+    window map's center_of."""
+    res = view.resolution
+    rc = view.cell_of(target)[0]
+    h = int(math.ceil(radius / res)) + 1
+    ny, nx = view.shape
+    r0, r1 = max(rc[0] - h, 0), min(rc[0] + h + 1, ny)
+    c0, c1 = max(rc[1] - h, 0), min(rc[1] + h + 1, nx)
+    if r0 >= r1 or c0 >= c1:
+        return True
+    sub = MapView(view.free[r0:r1, c0:c1], view.occupied[r0:r1, c0:c1], view.known[r0:r1, c0:c1],
+                  res, (view.origin[0] + c0 * res, view.origin[1] + r0 * res))
+    fc = frontier_cells(sub)
+    fc[[0, -1], :] = False
+    fc[:, [0, -1]] = False
+    rr, cc = np.nonzero(fc)
+    if len(rr) == 0:
+        return False
+    d = np.hypot(*(sub.center_of(np.column_stack([rr, cc])) - target).T)
+    return bool(np.any(d <= radius))
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_frontier_near_equals_the_window_map_reference(seed: int) -> None:
+    """Random maps (free, occupied and unknown blobs; obstacle surfaces; the grid's edges),
+    targets inside, at the edges and outside the grid, radii down to a cell: the one-pass
+    window check against the window map's frontier cells, answer for answer."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(700 + seed)
+    ny, nx = int(rng.integers(5, 60)), int(rng.integers(5, 60))
+    smooth = ndimage.uniform_filter(rng.random((ny, nx)), size=int(rng.integers(1, 5)))
+    free = smooth < np.quantile(smooth, rng.uniform(0.3, 0.7))
+    occ = ~free & (rng.random((ny, nx)) < rng.uniform(0.0, 0.5))
+    res = float(rng.choice([0.05, 0.1]))
+    view = MapView(free, occ, free | occ, res, (float(rng.uniform(-3, 3)), float(rng.uniform(-3, 3))))
+    answers = set()
+    for _ in range(200):
+        target = np.array([view.origin[0] + rng.uniform(-0.5, nx * res + 0.5),
+                           view.origin[1] + rng.uniform(-0.5, ny * res + 0.5)])
+        radius = float(rng.choice([res, 0.25, 0.5, 1.0]))
+        want = _frontier_near_reference(view, target, radius)
+        assert frontier_near(view, target, radius) is want
+        answers.add(want)
+    assert answers == {True, False}
+
+
 def test_look_at_turns_to_the_frontier() -> None:
     robot = SimLike(box_world(4.0, 3.0, start=(1.0, 1.5, 0.0)), laser=Laser(beams=181))
     driver, _ = _driver(robot)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .config import ExploreConfig
 from .follower import PurePursuit
-from .frontiers import Frontier, frontier_cells
+from .frontiers import Frontier
 from .mapper import Mapper
 from .maps import MapView, costmap, lethal_distance
 from .planner import cell_of, path_xy
@@ -67,9 +67,46 @@ def nearest_safe_turn(view: MapView, pose: np.ndarray, v: float, cfg: ExploreCon
     return 0.0
 
 
+@nb.njit(cache=True)
+def _window_frontiers(free: np.ndarray, occ: np.ndarray, r0: int, r1: int, c0: int,
+                      c1: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns (relative to the window, raster order) of the frontier cells that
+    :func:`~slamstop.explore.frontiers.frontier_cells` finds in the window ``[r0:r1, c0:c1]``
+    of the layers cut out as a map of its own (outside it: unknown, not occupied), its border
+    rows and columns left out (so every 4-neighbour looked at is inside)."""
+    h, w = r1 - r0, c1 - c0
+    rows = np.empty(max(h - 2, 0) * max(w - 2, 0), dtype=np.int64)
+    cols = np.empty_like(rows)
+    k = 0
+    for r in range(1, h - 1):
+        for c in range(1, w - 1):
+            if not free[r0 + r, c0 + c]:
+                continue
+            for j in range(4):
+                rr = r + 1 if j == 0 else r - 1 if j == 1 else r
+                cc = c + 1 if j == 2 else c - 1 if j == 3 else c
+                if free[r0 + rr, c0 + cc] or occ[r0 + rr, c0 + cc]:
+                    continue
+                surface = False  # an unknown cell with an occupied 8-neighbour (in the window)
+                for a in range(max(rr - 1, 0), min(rr + 2, h)):
+                    for b in range(max(cc - 1, 0), min(cc + 2, w)):
+                        surface = surface or occ[r0 + a, c0 + b]
+                if not surface:
+                    rows[k] = r
+                    cols[k] = c
+                    k += 1
+                    break
+    return rows[:k], cols[:k]
+
+
 def frontier_near(view: MapView, target: np.ndarray, radius: float) -> bool:
     """True if a frontier cell of ``view`` is within ``radius`` (m) of ``target`` (cells on the
-    border of the window examined do not count)."""
+    border of the window examined do not count).
+
+    The window is ``radius`` plus a cell around the target's cell, looked at as a map of its
+    own: the frontier cells of that map (:func:`~slamstop.explore.frontiers.frontier_cells` of
+    the window's layers, which the tests keep as the reference) found in one pass, and the
+    centres' distances computed as that map's :meth:`MapView.center_of` computes them."""
     res = view.resolution
     rc = view.cell_of(target)[0]
     h = int(math.ceil(radius / res)) + 1
@@ -78,16 +115,12 @@ def frontier_near(view: MapView, target: np.ndarray, radius: float) -> bool:
     c0, c1 = max(rc[1] - h, 0), min(rc[1] + h + 1, nx)
     if r0 >= r1 or c0 >= c1:
         return True
-    sub = MapView(view.free[r0:r1, c0:c1], view.occupied[r0:r1, c0:c1], view.known[r0:r1, c0:c1],
-                  res, (view.origin[0] + c0 * res, view.origin[1] + r0 * res))
-    fc = frontier_cells(sub)
-    # cells on the window border see outside-as-unknown: only count interior cells
-    fc[[0, -1], :] = False
-    fc[:, [0, -1]] = False
-    rr, cc = np.nonzero(fc)
+    rr, cc = _window_frontiers(view.free, view.occupied, int(r0), int(r1), int(c0), int(c1))
     if len(rr) == 0:
         return False
-    d = np.hypot(*(sub.center_of(np.column_stack([rr, cc])) - target).T)
+    ox, oy = view.origin[0] + c0 * res, view.origin[1] + r0 * res
+    centres = np.column_stack([ox + (cc.astype(float) + 0.5) * res, oy + (rr.astype(float) + 0.5) * res])
+    d = np.hypot(*(centres - target).T)
     return bool(np.any(d <= radius))
 
 
