@@ -39,22 +39,6 @@ _DC = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
 _MAX_BUCKETS = 1e4
 
 
-@nb.njit(cache=True, inline="always")
-def _neighbour(cost: np.ndarray, ur: int, uc: int, k: int, dr: np.ndarray, dc: np.ndarray) -> int:
-    """Flat index of neighbour ``k`` of cell (ur, uc) if a search may move there (inside the
-    grid, of finite cost, and for a diagonal both cells beside it of finite cost), else -1:
-    :func:`_search`'s moves (which tests them inline, closed cells first: 15-20 % faster)."""
-    ny, nx = cost.shape
-    vr = ur + dr[k]
-    vc = uc + dc[k]
-    if vr < 0 or vr >= ny or vc < 0 or vc >= nx or not math.isfinite(cost[vr, vc]):
-        return -1
-    if k >= 4 and not (math.isfinite(cost[ur, vc]) and math.isfinite(cost[vr, uc])):
-        return -1
-    v: int = vr * nx + vc
-    return v
-
-
 @nb.njit(cache=True)
 def _search(cost: np.ndarray, start: int, goal: int, dr: np.ndarray,
             dc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,26 +94,63 @@ def _search(cost: np.ndarray, start: int, goal: int, dr: np.ndarray,
 
 
 @nb.njit(cache=True)
-def _flood(cost: np.ndarray, start: int, dr: np.ndarray, dc: np.ndarray) -> np.ndarray:
+def _padded(cost: np.ndarray) -> np.ndarray:
+    """``cost`` flattened with a border of ``inf`` around it (row length ``nx + 2``): the
+    searches below move by flat offsets without bounds tests (row-major order is kept)."""
+    ny, nx = cost.shape
+    W = nx + 2
+    cp = np.full((ny + 2) * W, np.inf)
+    for r in range(ny):
+        for c in range(nx):
+            cp[(r + 1) * W + c + 1] = cost[r, c]
+    return cp
+
+
+@nb.njit(cache=True)
+def _offsets(W: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The moves of ``_DR``/``_DC`` as flat offsets in a padded grid of row length ``W``, and
+    for a diagonal move the offsets of the two cells it passes (column first, then row)."""
+    off = np.array([W, -W, 1, -1, W + 1, W - 1, -W + 1, -W - 1])
+    side_c = np.array([0, 0, 0, 0, 1, -1, 1, -1])
+    side_r = np.array([0, 0, 0, 0, W, W, -W, -W])
+    return off, side_c, side_r
+
+
+@nb.njit(cache=True)
+def _flood(cost: np.ndarray, start: int) -> np.ndarray:
     """The cells :func:`_search` reaches from ``start`` (the same moves: 8-connected, no diagonal
     past a non-traversable cell; nothing beyond a start of infinite cost, whose every step costs
     infinity), by a depth-first flood instead of a priority queue."""
     ny, nx = cost.shape
-    seen = np.zeros(ny * nx, dtype=np.bool_)
-    seen[start] = True
-    stack = [start]
+    out = np.zeros(ny * nx, dtype=np.bool_)
+    out[start] = True
     if not math.isfinite(cost[start // nx, start % nx]):
-        return seen
-    while len(stack) > 0:
-        u = stack.pop()
-        ur = u // nx
-        uc = u % nx
+        return out
+    W = nx + 2
+    cp = _padded(cost)
+    off, side_c, side_r = _offsets(W)
+    seen = np.zeros(cp.size, dtype=np.bool_)
+    s = (start // nx + 1) * W + start % nx + 1
+    seen[s] = True
+    stack = np.empty(ny * nx, dtype=np.int64)  # (a cell is pushed once: when first seen)
+    stack[0] = s
+    top = 1
+    while top > 0:
+        top -= 1
+        u = stack[top]
         for k in range(8):
-            v = _neighbour(cost, ur, uc, k, dr, dc)
-            if v >= 0 and not seen[v]:
-                seen[v] = True
-                stack.append(v)
-    return seen
+            v = u + off[k]
+            if seen[v] or not math.isfinite(cp[v]):
+                continue
+            if k >= 4 and not (math.isfinite(cp[u + side_c[k]]) and math.isfinite(cp[u + side_r[k]])):
+                continue
+            seen[v] = True
+            stack[top] = v
+            top += 1
+    for r in range(ny):
+        for c in range(nx):
+            out[r * nx + c] = seen[(r + 1) * W + c + 1]
+    return out
 
 
 @nb.njit(cache=True)
@@ -148,20 +169,14 @@ def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.n
     equal, ties included)."""
     ny, nx = cost.shape
     W = nx + 2
-    n = (ny + 2) * W
-    cp = np.full(n, np.inf)
-    for r in range(ny):
-        for c in range(nx):
-            cp[(r + 1) * W + c + 1] = cost[r, c]
+    cp = _padded(cost)
+    n = cp.size
     g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int32)
+    move = np.full(n, -1, dtype=np.int8)  # the move (index into off) that reached each cell
     closed = np.zeros(n, dtype=np.bool_)
     bufs = np.empty((nb_, 256), dtype=np.int32)
     size = np.zeros(nb_, dtype=np.int64)
-    # the moves of _DR/_DC as flat offsets; a diagonal's two cells beside it at u + side_c, u + side_r
-    off = np.array([W, -W, 1, -1, W + 1, W - 1, -W + 1, -W - 1])
-    side_c = np.array([0, 0, 0, 0, 1, -1, 1, -1])
-    side_r = np.array([0, 0, 0, 0, W, W, -W, -W])
+    off, side_c, side_r = _offsets(W)
     inv = 1.0 / width
     sq2 = math.sqrt(2.0)
     s = (start // nx + 1) * W + start % nx + 1
@@ -197,7 +212,7 @@ def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.n
                 gv = g[v]
                 if ng < gv:
                     g[v] = ng
-                    parent[v] = u
+                    move[v] = k
                     b = int(ng * inv) % nb_
                     m = size[b]
                     if m == bufs.shape[1]:
@@ -207,20 +222,20 @@ def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.n
                     bufs[b, m] = v
                     size[b] = m + 1
                     pending += 1
-                elif ng == gv and parent[v] >= 0:  # (not an unreached cell: inf == inf)
-                    p = parent[v]
+                elif ng == gv and move[v] >= 0:  # (not an unreached cell: inf == inf)
+                    p = v - off[move[v]]
                     if gu < g[p] or (gu == g[p] and u < p):
-                        parent[v] = u
+                        move[v] = k
         cur += 1
     g_out = np.empty(ny * nx)
     p_out = np.full(ny * nx, -1, dtype=np.int64)
+    flat = np.array([nx, -nx, 1, -1, nx + 1, nx - 1, -nx + 1, -nx - 1])  # off in the unpadded grid
     for r in range(ny):
         for c in range(nx):
             i = (r + 1) * W + c + 1
             g_out[r * nx + c] = g[i]
-            p = parent[i]
-            if p >= 0:
-                p_out[r * nx + c] = (p // W - 1) * nx + p % W - 1
+            if move[i] >= 0:
+                p_out[r * nx + c] = r * nx + c - flat[move[i]]
     return g_out, p_out
 
 
@@ -259,7 +274,7 @@ def reachable(cost: np.ndarray, start: tuple[int, int]) -> np.ndarray:
     finite, found without computing them (a flood, several times cheaper per cell)."""
     cost = np.ascontiguousarray(cost, dtype=float)
     s = _check(cost, start, "start")
-    out: np.ndarray = _flood(cost, s, _DR, _DC).reshape(cost.shape)
+    out: np.ndarray = _flood(cost, s).reshape(cost.shape)
     return out
 
 
