@@ -33,7 +33,6 @@ __all__ = ["Frontier", "Clusters", "frontier_cells", "frontier_clusters", "find_
            "Blacklist"]
 
 
-
 @dataclass(frozen=True)
 class Frontier:
     """One frontier cluster.
@@ -160,6 +159,19 @@ class Clusters:
         return np.column_stack([self.rows[idx], self.cols[idx]])
 
 
+def _boxes(index: np.ndarray, rows: np.ndarray, cols: np.ndarray, k: int) -> np.ndarray:
+    """``(k, 4)`` inclusive boxes ``r0, r1, c0, c1`` of the cells ``(rows, cols)`` grouped by
+    ``index`` (``0..k-1``; every group holds a cell)."""
+    boxes = np.empty((k, 4), dtype=np.int64)
+    boxes[:, 0], boxes[:, 1] = np.iinfo(np.int64).max, -1
+    boxes[:, 2], boxes[:, 3] = np.iinfo(np.int64).max, -1
+    np.minimum.at(boxes[:, 0], index, rows)
+    np.maximum.at(boxes[:, 1], index, rows)
+    np.minimum.at(boxes[:, 2], index, cols)
+    np.maximum.at(boxes[:, 3], index, cols)
+    return boxes
+
+
 def frontier_clusters(mask: np.ndarray) -> Clusters:
     """The 8-connected clusters of ``mask``'s cells, labelled as ``ndimage.label`` labels
     them (tested), found from the cells alone: the cost follows the number of cells, not the
@@ -167,17 +179,7 @@ def frontier_clusters(mask: np.ndarray) -> Clusters:
     rows, cols, labels, n = _label_cells(np.ascontiguousarray(mask, dtype=bool))
     sizes = np.bincount(labels, minlength=n + 1)
     sizes[0] = 0
-    boxes = np.empty((n, 4), dtype=np.int64)
-    if n:
-        boxes[:, 0] = np.full(n, np.iinfo(np.int64).max)
-        boxes[:, 2] = boxes[:, 0]
-        boxes[:, 1] = -1
-        boxes[:, 3] = -1
-        li = labels.astype(np.int64) - 1
-        np.minimum.at(boxes[:, 0], li, rows)
-        np.maximum.at(boxes[:, 1], li, rows)
-        np.minimum.at(boxes[:, 2], li, cols)
-        np.maximum.at(boxes[:, 3], li, cols)
+    boxes = _boxes(labels.astype(np.int64) - 1, rows, cols, n)
     order = np.argsort(labels, kind="stable")
     return Clusters(rows, cols, labels, int(n), sizes, boxes, order, np.cumsum(sizes))
 
@@ -236,13 +238,7 @@ def cell_zones(rows: np.ndarray, cols: np.ndarray, labels: np.ndarray, shape: tu
         return out
     ids, inverse = np.unique(labels, return_inverse=True)
     k = len(ids)
-    boxes = np.empty((k, 4), dtype=np.int64)
-    boxes[:, 0], boxes[:, 1] = np.iinfo(np.int64).max, -1
-    boxes[:, 2], boxes[:, 3] = np.iinfo(np.int64).max, -1
-    np.minimum.at(boxes[:, 0], inverse, rows)
-    np.maximum.at(boxes[:, 1], inverse, rows)
-    np.minimum.at(boxes[:, 2], inverse, cols)
-    np.maximum.at(boxes[:, 3], inverse, cols)
+    boxes = _boxes(inverse, rows, cols, k)
     pad = int(math.ceil(search_radius / resolution)) + 1
     ny, nx = shape
     group_of = np.empty(k, dtype=np.int64)
