@@ -9,7 +9,15 @@ import pytest
 from _fakes import ScriptedRobot, SimLike, box_world
 
 from slamstop.explore import ExploreConfig
-from slamstop.explore.driver import Driver, Motion, _arc_unsafe, arc_unsafe, frontier_near, make_follower
+from slamstop.explore.driver import (
+    Driver,
+    Motion,
+    _arc_unsafe,
+    arc_unsafe,
+    frontier_near,
+    frontier_window,
+    make_follower,
+)
 from slamstop.explore.frontiers import Frontier, frontier_cells
 from slamstop.explore.mapper import Mapper
 from slamstop.explore.maps import MapView
@@ -130,13 +138,10 @@ def _frontier_near_reference(view: MapView, target: np.ndarray, radius: float) -
     of its own, its frontier cells (frontier_cells), the border left out, centres by the
     window map's center_of."""
     res = view.resolution
-    rc = view.cell_of(target)[0]
-    h = int(math.ceil(radius / res)) + 1
-    ny, nx = view.shape
-    r0, r1 = max(rc[0] - h, 0), min(rc[0] + h + 1, ny)
-    c0, c1 = max(rc[1] - h, 0), min(rc[1] + h + 1, nx)
-    if r0 >= r1 or c0 >= c1:
+    window = frontier_window(view, target, radius)
+    if window is None:
         return True
+    r0, r1, c0, c1 = window
     sub = MapView(view.free[r0:r1, c0:c1], view.occupied[r0:r1, c0:c1], view.known[r0:r1, c0:c1],
                   res, (view.origin[0] + c0 * res, view.origin[1] + r0 * res))
     fc = frontier_cells(sub)

@@ -7,6 +7,7 @@ import pytest
 from scipy import ndimage
 
 from slamstop.bench.run import run_exploration
+from slamstop.errors import ConfigError
 from slamstop.explore import ExploreConfig
 from slamstop.explore.frontiers import frontier_cells, frontier_clusters, zone_labels
 from slamstop.explore.maps import LayerCache, MapView, costmap, dilate8, free_clearance, near_unknown
@@ -202,3 +203,5 @@ def test_frontier_cells_and_clusters_equal_the_whole_array_references(seed: int)
             assert tuple(cl.boxes[k - 1]) == (sl[0].start, sl[0].stop - 1, sl[1].start, sl[1].stop - 1)
             assert np.array_equal(cl.cells(k), np.argwhere(labels == k))
     assert frontier_clusters(np.zeros((4, 4), bool)).n == 0
+    with pytest.raises(ConfigError, match="2-D mask"):
+        frontier_clusters(np.zeros(5, bool))

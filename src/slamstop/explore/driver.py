@@ -35,7 +35,8 @@ from .planner import cell_of, path_xy
 from .planning import astar, path_blocked, path_length, reachable
 from .robot import RobotInterface
 
-__all__ = ["Motion", "Driver", "arc_unsafe", "nearest_safe_turn", "make_follower", "frontier_near"]
+__all__ = ["Motion", "Driver", "arc_unsafe", "nearest_safe_turn", "make_follower", "frontier_near",
+           "frontier_window"]
 
 
 def make_follower(path: np.ndarray, cfg: ExploreConfig) -> PurePursuit:
@@ -99,6 +100,19 @@ def _window_frontiers(free: np.ndarray, occ: np.ndarray, r0: int, r1: int, c0: i
     return rows[:k], cols[:k]
 
 
+def frontier_window(view: MapView, target: np.ndarray, radius: float) -> tuple[int, int, int, int] | None:
+    """The window ``r0, r1, c0, c1`` of :func:`frontier_near`: ``radius`` plus a cell around
+    the target's cell, cut to the grid (``None`` if nothing of it is inside)."""
+    rc = view.cell_of(target)[0]
+    h = int(math.ceil(radius / view.resolution)) + 1
+    ny, nx = view.shape
+    r0, r1 = max(int(rc[0]) - h, 0), min(int(rc[0]) + h + 1, ny)
+    c0, c1 = max(int(rc[1]) - h, 0), min(int(rc[1]) + h + 1, nx)
+    if r0 >= r1 or c0 >= c1:
+        return None
+    return r0, r1, c0, c1
+
+
 def frontier_near(view: MapView, target: np.ndarray, radius: float) -> bool:
     """True if a frontier cell of ``view`` is within ``radius`` (m) of ``target`` (cells on the
     border of the window examined do not count).
@@ -108,14 +122,11 @@ def frontier_near(view: MapView, target: np.ndarray, radius: float) -> bool:
     the window's layers, which the tests keep as the reference) found in one pass, and the
     centres' distances computed as that map's :meth:`MapView.center_of` computes them."""
     res = view.resolution
-    rc = view.cell_of(target)[0]
-    h = int(math.ceil(radius / res)) + 1
-    ny, nx = view.shape
-    r0, r1 = max(rc[0] - h, 0), min(rc[0] + h + 1, ny)
-    c0, c1 = max(rc[1] - h, 0), min(rc[1] + h + 1, nx)
-    if r0 >= r1 or c0 >= c1:
+    window = frontier_window(view, target, radius)
+    if window is None:
         return True
-    rr, cc = _window_frontiers(view.free, view.occupied, int(r0), int(r1), int(c0), int(c1))
+    r0, r1, c0, c1 = window
+    rr, cc = _window_frontiers(view.free, view.occupied, r0, r1, c0, c1)
     if len(rr) == 0:
         return False
     ox, oy = view.origin[0] + c0 * res, view.origin[1] + r0 * res

@@ -93,11 +93,7 @@ def _label_cells(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     and the number of clusters: union-find over each cell's earlier neighbours (west and the
     three above), labels 1, 2, ... in the raster order of each cluster's first cell."""
     ny, nx = mask.shape
-    n = 0
-    for r in range(ny):
-        for c in range(nx):
-            if mask[r, c]:
-                n += 1
+    n = np.count_nonzero(mask)
     rows = np.empty(n, dtype=np.int64)
     cols = np.empty(n, dtype=np.int64)
     root = np.arange(n)
@@ -176,6 +172,9 @@ def frontier_clusters(mask: np.ndarray) -> Clusters:
     """The 8-connected clusters of ``mask``'s cells, labelled as ``ndimage.label`` labels
     them (tested), found from the cells alone: the cost follows the number of cells, not the
     grid (a big world's frontier cells are a few hundred of its 10⁵-10⁶ cells)."""
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ConfigError(f"frontier_clusters needs a 2-D mask, got shape {mask.shape}")
     rows, cols, labels, n = _label_cells(np.ascontiguousarray(mask, dtype=bool))
     sizes = np.bincount(labels, minlength=n + 1)
     sizes[0] = 0
