@@ -322,6 +322,34 @@ def test_static_mount_composes_the_chain() -> None:
     assert static_mount({}, "laser", "laser") == ((0.0, 0.0, 0.0), False)
 
 
+def test_a_finished_goal_is_never_stepped_before_its_status_stamp() -> None:
+    """ROS 1 orders messages within a topic, not across topics: the status array stamped at the
+    next /clock tick can arrive while the node's clock still reads the previous one. The finished
+    goal's step is at the later of the two; a new goal is at its own stamp (no ROS needed)."""
+    from types import SimpleNamespace as NS
+
+    from slamstop.ros.common import GoalTracker
+    from slamstop.ros.ros1 import Ros1Monitor
+
+    events: list[tuple[int, bool]] = []
+    fake = NS(goals=GoalTracker.ros1(), _now=lambda: 14_800_000_000,
+              inbox=NS(goal=lambda t, reached=False: events.append((t, reached))))
+
+    def array(stamp_ns: int, goal: str, status: int, goal_stamp_ns: int = 0) -> NS:
+        def t(ns: int) -> NS:
+            return NS(secs=ns // 10**9, nsecs=ns % 10**9)
+        return NS(header=NS(stamp=t(stamp_ns)),
+                  status_list=[NS(goal_id=NS(id=goal, stamp=t(goal_stamp_ns)), status=status)])
+
+    Ros1Monitor._on_goal_status(fake, array(11_000_000_000, "g1", 1, goal_stamp_ns=10_000_000_000))
+    Ros1Monitor._on_goal_status(fake, array(14_870_000_000, "g1", 3))  # clock behind the stamp
+    Ros1Monitor._on_goal_status(fake, array(14_870_000_000, "g1", 3))  # the same status again: no event
+    Ros1Monitor._on_goal_status(fake, array(13_000_000_000, "g2", 1))  # unstamped goal: the node's time
+    Ros1Monitor._on_goal_status(fake, array(12_000_000_000, "g2", 4))  # clock ahead of the stamp
+    assert events == [(10_000_000_000, False), (14_870_000_000, True), (14_800_000_000, False),
+                      (14_800_000_000, True)]
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
 

@@ -243,12 +243,15 @@ class Ros1Monitor:
         self.inbox.goal(_ns(msg.header.stamp) or self._now())
 
     def _on_goal_status(self, msg: Any) -> None:
-        for st in msg.status_list:  # a goal accepted: a new goal (at its stamp); finished: reached (now)
+        # a goal accepted: a new goal (at its stamp); finished: reached, now or at the array's stamp
+        # if that is later (ROS 1 orders messages within a topic, not across topics: the status
+        # published at /clock's next tick can arrive before that tick does)
+        for st in msg.status_list:
             event = self.goals.update(str(st.goal_id.id), st.status)
             if event == "new":
                 self.inbox.goal(_ns(st.goal_id.stamp) or self._now())
             elif event == "done":
-                self.inbox.goal(self._now(), reached=True)
+                self.inbox.goal(max(self._now(), _ns(msg.header.stamp)), reached=True)
 
     def _now(self) -> int:
         """The ROS time (/clock under /use_sim_time) in nanoseconds."""
