@@ -27,7 +27,6 @@ from slamstop.slam.loops import (
     n_independent,
     pair_chi2,
     share_fate,
-    supported,
 )
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -175,7 +174,6 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_max_sigma_theta", 0, r"slam.loop_max_sigma_theta must be a finite number > 0, got 0"),
     ("loop_alias_window", -1, r"slam.loop_alias_window must be a finite number >= 0, got -1"),
     ("loop_wide_ratio", 1.5, r"slam.loop_wide_ratio must be a number in \[0, 1\], got 1.5"),
-    ("loop_support_factor", 0.5, r"slam.loop_support_factor must be a finite number >= 1, got 0.5"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -423,59 +421,6 @@ def test_a_true_chain_along_an_old_corridor_is_accepted(spin_drive) -> None:
     assert got[first] == [(h.i, h.k) for h in hyps[: first + 1]]
     assert all(g == [(h.i, h.k)] for g, h in zip(got[first + 1:], hyps[first + 1:], strict=True))
     assert all(h.accepted for h in hyps)
-
-
-def test_supported_by_hand() -> None:
-    # a set of 3 confident closures; support hypotheses 0-3: 1 disagrees with member 2, 3 with 0
-    bad_with_set = {(2, 1)}
-    bad_among = {(0, 3)}
-    got = supported(3, 4, lambda a, b: (a, b) not in bad_with_set, lambda a, b: (a, b) not in bad_among)
-    assert got == [0, 2]
-    # 3 would agree with the set, but not with 0, chosen before it; without 0 in the way it joins
-    assert supported(3, 4, lambda a, b: (a, b) not in bad_with_set | {(0, 0)},
-                     lambda a, b: (a, b) not in bad_among) == [2, 3]
-    # no confident set: nothing, whatever the support hypotheses agree on
-    assert supported(0, 4, lambda a, b: True, lambda a, b: True) == []
-    assert supported(2, 0, lambda a, b: True, lambda a, b: True) == []
-
-
-def test_support_matches_join_a_confident_set_and_never_make_one(spin_drive) -> None:
-    """Matches whose claimed sigma is beyond the caps (``loop_support_factor``) along the old
-    corridor: alone, or with each other however independent, never accepted (and ``ambiguous``
-    when they leave the window); the right ones join the set of two confident closures 1 m
-    apart; a wrong one (4 deg off at a claimed 0.8 deg) does not."""
-    s, NT, spin_nodes = spin_drive
-    s = _fresh(s, loop_pcm_separation=1.0, loop_support_factor=2.0)
-    first_lap = [k for k in range(s.n_nodes) if s.nodes[k].distance < 15.0]
-    sure = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
-    weak = np.diag([0.03**2, 0.03**2, math.radians(0.8) ** 2])
-
-    def hyp(k: int, c: np.ndarray, offset: np.ndarray | None = None) -> _Hypothesis:
-        i = first_lap[int(np.argmin(np.hypot(*(NT[first_lap, :2] - NT[k, :2]).T)))]
-        meas = between(NT[i], NT[k]) if offset is None else compose(between(NT[i], NT[k]), offset)
-        return _Hypothesis(i, k, meas, np.linalg.inv(c), c, 0.8, support="ambiguous" if c is weak else "")
-
-    news = list(range(spin_nodes[0] - 9, spin_nodes[0]))
-    d = np.array([s.nodes[k].distance for k in news])
-    assert d[-1] - d[0] >= 2.0
-    # support matches only, spread over more than 2 m of travel: never accepted
-    assert _feed(s, [hyp(k, weak) for k in news]) == [[]] * len(news)
-    s._consistent(news[-1] + s.config.loop_pcm_window, [], np.zeros(0, np.int64))
-    assert s.loop_rejections["ambiguous"] == len(news) and s.loop_rejections["inconsistent"] == 0
-    # two confident closures 1 m apart, support matches between them (one wrong by 4 deg)
-    s = _fresh(s, loop_pcm_separation=1.0, loop_support_factor=2.0)
-    last = int(np.flatnonzero(d - d[0] >= 1.0)[0])
-    wrong = news[1]
-    hyps = [hyp(news[0], sure)] + [hyp(k, weak, np.array([0.0, 0.0, math.radians(4.0)]) if k == wrong else None)
-                                   for k in news[1:last]] + [hyp(news[last], sure)]
-    got = _feed(s, hyps)
-    assert all(g == [] for g in got[:-1])
-    assert sorted(got[-1]) == sorted((h.i, h.k) for h in hyps if h.k != wrong)
-    # the wrong one stays out, also when the next node brings a right support match
-    later = hyp(news[last + 1], weak)
-    assert _feed(s, [later]) == [[(later.i, later.k)]]
-    s._consistent(news[-1] + s.config.loop_pcm_window, [], np.zeros(0, np.int64))
-    assert s.loop_rejections["ambiguous"] == 1
 
 
 def _posts_corridor(period: float) -> np.ndarray:

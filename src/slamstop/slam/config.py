@@ -119,12 +119,6 @@ class SlamConfig(Section):
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg
     loop_max_sigma_theta: Positive = math.radians(0.6)  # noqa: RUF009 (an immutable float)
-    #: adaptive: a match whose sigmas exceed ``loop_max_sigma`` / ``loop_max_sigma_theta`` by at
-    #: most this factor, or that is aliased (``loop_alias_ratio``), is kept as support only: it
-    #: is accepted when it is consistent with every member of a consistent set that holds
-    #: ``loop_pcm_min`` independent confident matches, never on its own or with other support
-    #: matches (1: none; such matches are rejected as ``ambiguous`` / ``aliased``)
-    loop_support_factor: Annotated[float, Range(ge=1)] = 1.0
     #: scan matcher settings (``match_point_correlation``: how many query points count as one
     #: independent measurement in the match covariance, >= 1)
     match_resolution: Positive = 0.02

@@ -55,7 +55,6 @@ from .loops import (
     pair_chi2,
     relative_covariance,
     share_fate,
-    supported,
 )
 from .scanmatch import (
     MatchResult,
@@ -103,7 +102,6 @@ class _Hypothesis:
     score: float
     alt: float = 0.0       # runner-up response of the match (MatchResult.alt_score)
     accepted: bool = False
-    support: str = ""      # why it is support only (ambiguous, aliased): accepted only with a confident set
 
 
 @dataclass
@@ -478,17 +476,13 @@ class GraphSlam:
             if m is None:
                 continue
             ev = np.linalg.eigvalsh(m.covariance[:2, :2])
-            s_xy, s_th = math.sqrt(max(ev[-1], 0.0)), math.sqrt(max(m.covariance[2, 2], 0.0))
-            f = cfg.loop_support_factor  # beyond the caps but within f of them: support only
-            support = "ambiguous" if s_xy > cfg.loop_max_sigma or s_th > cfg.loop_max_sigma_theta else ""
-            if support and (s_xy > f * cfg.loop_max_sigma or s_th > f * cfg.loop_max_sigma_theta):
+            if (math.sqrt(max(ev[-1], 0.0)) > cfg.loop_max_sigma
+                    or math.sqrt(max(m.covariance[2, 2], 0.0)) > cfg.loop_max_sigma_theta):
                 self.loop_rejections["ambiguous"] += 1
                 continue
             if cfg.loop_alias_ratio < 1.0 and alt >= cfg.loop_alias_ratio * m.score:
-                if f == 1.0:
-                    self.loop_rejections["aliased"] += 1
-                    continue
-                support = support or "aliased"
+                self.loop_rejections["aliased"] += 1
+                continue
             if wide and near is not None and far_from_a_near_fit(near.score, near.pose, m.score, m.pose,
                                                                  cfg.loop_wide_ratio, cfg.loop_alias_radius):
                 self.loop_rejections["aliased"] += 1
@@ -500,8 +494,7 @@ class GraphSlam:
             if innovation_chi2(t_pred, meas, cov_pred + cov_m) > self._gate:
                 self.loop_rejections["innovation"] += 1
                 continue
-            new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score), alt,
-                                   support=support))
+            new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score), alt))
         accepted = self._consistent(k, new, pred)
         fids = [self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True) for h in accepted]
         live = set(self.backend.update())
@@ -539,39 +532,33 @@ class GraphSlam:
     def _consistent(self, k: int, new: list[_Hypothesis], pred: np.ndarray) -> list[_Hypothesis]:
         """Pairwise consistency over the sliding window: the hypotheses of the last
         ``loop_pcm_window`` nodes (accepted or pending) and the new ones; the pending members
-        of a largest mutually consistent set of confident hypotheses holding at least
-        ``loop_pcm_min`` independent closures (:func:`~slamstop.slam.loops.n_independent`:
-        closures of overlapping scans against one place count once) are accepted (and
-        returned), with the pending support hypotheses consistent with all of them
-        (:func:`~slamstop.slam.loops.supported`); pending ones that leave the window
-        unaccepted are rejected (``inconsistent``; support ones for their own reason,
-        ``ambiguous`` or ``aliased``)."""
+        of a largest mutually consistent set holding at least ``loop_pcm_min`` independent
+        closures (:func:`~slamstop.slam.loops.n_independent`: closures of overlapping
+        scans against one place count once) are accepted (and returned); pending ones that
+        leave the window unaccepted are rejected."""
         cfg = self.config
         keep: list[_Hypothesis] = []
         for h in self._hyps:
             if k - h.k < cfg.loop_pcm_window:
                 keep.append(h)
             elif not h.accepted:
-                self.loop_rejections[h.support or "inconsistent"] += 1
+                self.loop_rejections["inconsistent"] += 1
         self._hyps = keep + new
         live = {(h.i, h.k) for h in self._hyps}
         self._pair_cache = {key: v for key, v in self._pair_cache.items() if key[0] in live and key[1] in live}
         if not new:
             return []
-        confident = [h for h in self._hyps if not h.support]
-        n = len(confident)
+        H = self._hyps
+        n = len(H)
         C = np.eye(n, dtype=bool)
         for a in range(n):
             for b in range(a + 1, n):
-                h1, h2 = confident[a], confident[b]
-                C[a, b] = C[b, a] = (h1.accepted and h2.accepted) or self._pair_consistent(h1, h2, pred)
-        clique = [confident[c] for c in max_consistent_set(C)]
-        if n_independent([self.nodes[h.k].distance for h in clique], cfg.loop_pcm_separation) < cfg.loop_pcm_min:
+                C[a, b] = C[b, a] = (H[a].accepted and H[b].accepted) or self._pair_consistent(H[a], H[b], pred)
+        clique = max_consistent_set(C)
+        d_new = [self.nodes[H[c].k].distance for c in clique]
+        if n_independent(d_new, cfg.loop_pcm_separation) < cfg.loop_pcm_min:
             return []
-        pending = [h for h in self._hyps if h.support and not h.accepted]
-        chosen = supported(len(clique), len(pending), lambda a, b: self._pair_consistent(clique[a], pending[b], pred),
-                           lambda a, b: self._pair_consistent(pending[a], pending[b], pred))
-        out = [h for h in clique if not h.accepted] + [pending[b] for b in chosen]
+        out = [H[c] for c in clique if not H[c].accepted]
         for h in out:
             h.accepted = True
         return out

@@ -32,7 +32,7 @@ in the tangent space of b (right perturbation, T_ab ⊕ Exp(ξ)), the frame of G
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -129,23 +129,6 @@ def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float)
         return 0
     near = np.abs(dn[:, None] - dn[None, :]) < separation
     return len(max_consistent_set(~near))
-
-
-def supported(n_set: int, n_support: int, with_set: Callable[[int, int], bool],
-              among: Callable[[int, int], bool]) -> list[int]:
-    """Which support hypotheses join a consistent set of ``n_set`` confident closures: in
-    order, each that is consistent with every member of the set (``with_set(a, b)``: set
-    member a and support hypothesis b) and with every support hypothesis chosen before it
-    (``among(a, b)``, a chosen before b). A support hypothesis (a match whose claimed sigma is
-    beyond the caps) never founds or enlarges a set on its own: it only agrees with one that
-    the confident matches made. Returns the chosen indices, ascending; none for an empty set."""
-    chosen: list[int] = []
-    if n_set == 0:
-        return chosen
-    for b in range(n_support):
-        if all(with_set(a, b) for a in range(n_set)) and all(among(a, b) for a in chosen):
-            chosen.append(b)
-    return chosen
 
 
 def share_fate(new_distance: Sequence[float] | np.ndarray, failed: Sequence[bool] | np.ndarray,
