@@ -251,6 +251,30 @@ def test_adaptive_search_on_the_ordinary_loop(ring_drive) -> None:
     assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
 
 
+def test_fixed_search_through_the_consistency_check(ring_drive) -> None:
+    """``loop_pcm_fixed``: the fixed search's matches wait for a consistent, independent partner
+    (the adaptive search's check). It closes the ordinary loop with closures true to 0.2 m /
+    3 deg; with a set size no window can hold, nothing is accepted and every match leaves the
+    window ``inconsistent``; without the option the fixed search is unchanged."""
+    T, odom, R, H, ang = ring_drive
+    s, est = _run(T, odom, R, H, ang, SlamConfig(loop_pcm_fixed=True))
+    assert ate_rmse(est, T) < 0.10 and s.graph.n_loop_closures >= 10
+    err = _closure_errors(s, odom, T)
+    assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
+    # every accepted closure has an independent partner: its new node's first closure came
+    # with (or after) one at least 1 m of travel away
+    ks = sorted({int(k) for k in s.graph.edge_j[s.graph.is_loop_closure]})
+    d = np.array([s.nodes[k].distance for k in ks])
+    assert d.max() - d.min() >= 1.0
+    never, _ = _run(T, odom, R, H, ang, SlamConfig(loop_pcm_fixed=True, loop_pcm_min=50))
+    assert never.graph.n_loop_closures == 0
+    assert never.loop_rejections["inconsistent"] >= 10
+    plain, _ = _run(T, odom, R, H, ang, SlamConfig())
+    assert plain.loop_rejections["inconsistent"] == 0 and plain.graph.n_loop_closures >= 10
+    assert plain.graph.n_loop_closures != s.graph.n_loop_closures or not np.array_equal(plain.graph.poses,
+                                                                                          s.graph.poses)
+
+
 def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_drive) -> None:
     """A wrong match that looks good (offset 0.6 m and 8 deg, within the window and the gate
     of a large uncertainty) arrives between right ones, as in a turn on the spot; and alone,

@@ -115,6 +115,10 @@ class SlamConfig(Section):
     #: information at the current estimates plus the match's, passes the ``loop_gate_confidence``
     #: chi-square quantile (3 dof). On by default since 2026-12-21 (docs/slam.md, "Fifth round")
     loop_prior_gate: bool = True
+    #: fixed: accept a match only through the adaptive search's pairwise consistency check
+    #: (``loop_pcm_window``, ``loop_pcm_min``, ``loop_pcm_separation``: a member of a mutually
+    #: consistent set of independent closures) instead of at once
+    loop_pcm_fixed: bool = False
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

@@ -69,11 +69,11 @@ __all__ = ["SlamConfig", "GraphSlam", "LoopClosure", "REJECTION_REASONS"]
 #: why a loop-closure match was not kept: ``ambiguous`` (translational sigma above
 #: ``loop_max_sigma``), ``aliased`` (adaptive: a second, distinct peak in the match's search
 #: window scores nearly as well), ``innovation`` (Mahalanobis test against the predicted
-#: relative pose: adaptive; fixed with ``loop_prior_gate``), ``inconsistent`` (adaptive: left
-#: the consistency window without a pairwise-consistent set of ``loop_pcm_min`` closures),
-#: ``residual`` (chi2 after the
-#: optimisation above ``loop_chi2_gate``), ``solver`` (the back end could not solve the graph
-#: with it and dropped it: :meth:`GtsamBackend.update`)
+#: relative pose: adaptive; fixed with ``loop_prior_gate``), ``inconsistent`` (adaptive, or
+#: fixed with ``loop_pcm_fixed``: left the consistency window without a pairwise-consistent
+#: set of ``loop_pcm_min`` closures), ``residual`` (chi2 after the optimisation above
+#: ``loop_chi2_gate``), ``solver`` (the back end could not solve the graph with it and dropped
+#: it: :meth:`GtsamBackend.update`)
 REJECTION_REASONS = ("ambiguous", "aliased", "innovation", "inconsistent", "residual", "solver")
 
 # coarse levels of the branch and bound for the adaptive (large) loop windows: 2^8 cells =
@@ -268,6 +268,9 @@ class GraphSlam:
         if cfg.loop_search == "adaptive":
             self._edges.add(k_prev, k, meas, _sym(info))
             self._close_loops_adaptive(k)
+        elif cfg.loop_pcm_fixed:
+            self._edges.add(k_prev, k, meas, _sym(info))
+            self._close_loops(k, consistent=True)
         else:
             self._close_loops(k)
         return True
@@ -349,10 +352,14 @@ class GraphSlam:
             return None, m
         return m, m
 
-    def _close_loops(self, k: int) -> None:
+    def _close_loops(self, k: int, consistent: bool = False) -> None:
+        """The fixed search at node k; with ``consistent`` (``loop_pcm_fixed``) its matches are
+        accepted through the adaptive search's pairwise consistency check (:meth:`_accept`)
+        instead of at once."""
         cfg = self.config
         chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
         added: list[tuple[int, np.ndarray, np.ndarray, float, int]] = []
+        new: list[_Hypothesis] = []
         pose_k = self.graph.poses[k].copy()
         factor = None  # the graph's information factor, for the prior gate (the graph is that of node k)
         for chain in chains:
@@ -380,8 +387,16 @@ class GraphSlam:
                     self.loop_rejections["innovation"] += 1
                     continue
             info = _sym(np.linalg.inv(cov_m))
+            if consistent:
+                new.append(_Hypothesis(i, k, meas, info, _sym(cov_m), float(m.score)))
+                continue
             fid = self.backend.add_edge(i, k, meas, info, loop=True)
             added.append((i, meas, info, m.score, fid))
+        if consistent:
+            # the shortest-path tree of the pairwise tests is needed only with new hypotheses
+            pred = self._edges.translation_bound(k, self.graph.poses)[1] if new else np.zeros(0, np.int64)
+            self._accept(k, new, pred)
+            return
         live = set(self.backend.update())
         self.loop_rejections["solver"] += sum(a[4] not in live for a in added)
         added = [a for a in added if a[4] in live]
@@ -495,6 +510,13 @@ class GraphSlam:
                 self.loop_rejections["innovation"] += 1
                 continue
             new.append(_Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), cov_m, float(m.score), alt))
+        self._accept(k, new, pred)
+
+    def _accept(self, k: int, new: list[_Hypothesis], pred: np.ndarray) -> None:
+        """Node k's new hypotheses through the consistency check (:meth:`_consistent`); the
+        accepted ones into the graph, then the residual gate after the optimisation (with
+        shared fate: :func:`~slamstop.slam.loops.share_fate`)."""
+        cfg = self.config
         accepted = self._consistent(k, new, pred)
         fids = [self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True) for h in accepted]
         live = set(self.backend.update())
