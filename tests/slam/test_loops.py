@@ -174,6 +174,7 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_max_sigma_theta", 0, r"slam.loop_max_sigma_theta must be a finite number > 0, got 0"),
     ("loop_alias_window", -1, r"slam.loop_alias_window must be a finite number >= 0, got -1"),
     ("loop_wide_ratio", 1.5, r"slam.loop_wide_ratio must be a number in \[0, 1\], got 1.5"),
+    ("loop_pcm_fixed", "yes", r"slam.loop_pcm_fixed must be true or false, got 'yes'"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -254,25 +255,36 @@ def test_adaptive_search_on_the_ordinary_loop(ring_drive) -> None:
 def test_fixed_search_through_the_consistency_check(ring_drive) -> None:
     """``loop_pcm_fixed``: the fixed search's matches wait for a consistent, independent partner
     (the adaptive search's check). It closes the ordinary loop with closures true to 0.2 m /
-    3 deg; with a set size no window can hold, nothing is accepted and every match leaves the
-    window ``inconsistent``; without the option the fixed search is unchanged."""
+    3 deg; the first closure is not taken alone, as the plain fixed search takes it, but later,
+    together with closures at least ``loop_pcm_separation`` of travel away; with a set size no
+    window can hold, nothing is accepted and every match leaves the window ``inconsistent``;
+    without the option no match is held back."""
     T, odom, R, H, ang = ring_drive
-    s, est = _run(T, odom, R, H, ang, SlamConfig(loop_pcm_fixed=True))
+    cfg = SlamConfig(loop_pcm_fixed=True)
+    s, est = _run(T, odom, R, H, ang, cfg)
     assert ate_rmse(est, T) < 0.10 and s.graph.n_loop_closures >= 10
     err = _closure_errors(s, odom, T)
     assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
-    # every accepted closure has an independent partner: its new node's first closure came
-    # with (or after) one at least 1 m of travel away
-    ks = sorted({int(k) for k in s.graph.edge_j[s.graph.is_loop_closure]})
-    d = np.array([s.nodes[k].distance for k in ks])
-    assert d.max() - d.min() >= 1.0
+
+    def first_closures(config: SlamConfig) -> tuple[int, float]:
+        """The scan at which the first closures entered the graph, and their new nodes' spread
+        in travel (m)."""
+        g = GraphSlam(ang, config)
+        for k in range(len(T)):
+            g.add_scan(odom[k], R[k], H[k], time=0.1 * k)
+            if g.graph.n_loop_closures:
+                d = [g.nodes[int(j)].distance for j in g.graph.edge_j[g.graph.is_loop_closure]]
+                return k, max(d) - min(d)
+        raise AssertionError("no closure")
+
+    k_plain, spread_plain = first_closures(SlamConfig())
+    k_pcm, spread_pcm = first_closures(cfg)
+    assert spread_plain == 0.0 and k_pcm > k_plain and spread_pcm >= cfg.loop_pcm_separation
     never, _ = _run(T, odom, R, H, ang, SlamConfig(loop_pcm_fixed=True, loop_pcm_min=50))
     assert never.graph.n_loop_closures == 0
     assert never.loop_rejections["inconsistent"] >= 10
     plain, _ = _run(T, odom, R, H, ang, SlamConfig())
     assert plain.loop_rejections["inconsistent"] == 0 and plain.graph.n_loop_closures >= 10
-    assert plain.graph.n_loop_closures != s.graph.n_loop_closures or not np.array_equal(plain.graph.poses,
-                                                                                          s.graph.poses)
 
 
 def test_a_plausible_wrong_match_during_a_turn_on_the_spot_is_rejected(ring_drive) -> None:

@@ -265,14 +265,12 @@ class GraphSlam:
         k = self._new_node(pose, odom, r, h, time, pts)
         self.graph.add_edge(k_prev, k, meas, _sym(info))
         self.backend.add_edge(k_prev, k, meas, _sym(info))
+        if cfg.loop_search == "adaptive" or cfg.loop_pcm_fixed:  # (the consistency check's covariances)
+            self._edges.add(k_prev, k, meas, _sym(info))
         if cfg.loop_search == "adaptive":
-            self._edges.add(k_prev, k, meas, _sym(info))
             self._close_loops_adaptive(k)
-        elif cfg.loop_pcm_fixed:
-            self._edges.add(k_prev, k, meas, _sym(info))
-            self._close_loops(k, consistent=True)
         else:
-            self._close_loops(k)
+            self._close_loops(k, consistent=cfg.loop_pcm_fixed)
         return True
 
     # ----------------------------------------------------------------------------------------
