@@ -72,10 +72,16 @@ def test_room_scan_from_the_centre_and_rebuild() -> None:
     g2 = OccupancyGrid(resolution=0.05)
     g2.rebuild(np.zeros((5, 3)), [r] * 5, ang)
     np.testing.assert_array_equal(g2.log_odds, g.log_odds)
-    # rebuilding for other poses forgets the old ones: same scans shifted by 0.5 m
+    # rebuilding for other poses forgets the old ones: same scans shifted by 0.5 m, as a fresh
+    # grid of those scans (not the first grid shifted: a wall exactly on a cell boundary at
+    # x = 2 m lies on one at 2.5 m too, and floor(x / res) rounds the two differently)
     g2.rebuild(np.tile([0.5, 0.0, 0.0], (5, 1)), [r] * 5, ang)
     assert g2.origin[0] == pytest.approx(g.origin[0] + 0.5)
-    np.testing.assert_array_equal(g2.log_odds, g.log_odds)
+    g3 = OccupancyGrid(resolution=0.05)
+    for _ in range(5):
+        g3.integrate((0.5, 0.0, 0.0), r, ang)
+    np.testing.assert_array_equal(g2.log_odds, g3.log_odds)
+    assert np.count_nonzero(g2.log_odds != g.log_odds) < 0.01 * g.log_odds.size
 
 
 def test_save_as_map_server(tmp_path: Path) -> None:
@@ -102,12 +108,12 @@ def test_errors(tmp_path: Path) -> None:
         OccupancyGrid().integrate((0, 0, 0), np.ones(3), np.zeros(2))
 
 
-def _trace_reference(lo: np.ndarray, ox: float, oy: float, res: float, sx, sy, ex, ey, hit,
+def _trace_reference(lo: np.ndarray, kx: int, ky: int, res: float, sx, sy, ex, ey, hit,
                      l_free: float, l_occ: float, l_min: float, l_max: float) -> None:
     """The ray update in plain Python: Bresenham from the sensor cell, cells outside the grid
     skipped, sums in double precision stored as float32 (what the kernel does)."""
     ny, nx = lo.shape
-    for k, (cells, x1, y1) in enumerate(ray_cells(ox, oy, res, sx, sy, ex, ey)):
+    for k, (cells, x1, y1) in enumerate(ray_cells(kx, ky, res, sx, sy, ex, ey)):
         for x, y in cells:
             if 0 <= x < nx and 0 <= y < ny:
                 lo[y, x] = max(float(lo[y, x]) + l_free, l_min)
@@ -130,7 +136,8 @@ def test_ray_kernel_equals_a_plain_bresenham_bit_for_bit() -> None:
     ex[-200:], ey[-200:], hit[-200:] = 1.525, 1.025, True  # the last rays hit one cell: the upper clamp
     got = np.zeros((40, 60), dtype=np.float32)
     want = got.copy()
-    args = (0.0, 0.0, 0.05, sx, sy, ex, ey, hit, -0.4, 0.9, -4.0, 4.0)
+    # a grid whose origin is (-0.15, 0.1) m = (-3, 2) cells: the world points are shifted by it
+    args = (-3, 2, 0.05, sx - 0.15, sy + 0.1, ex - 0.15, ey + 0.1, hit, -0.4, 0.9, -4.0, 4.0)
     _integrate(got, *args)
     _trace_reference(want, *args)
     inside = (sx >= 0) & (sx < 3.0) & (sy >= 0) & (sy < 2.0) & (ex >= 0) & (ex < 3.0) & (ey >= 0) & (ey < 2.0)

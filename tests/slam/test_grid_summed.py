@@ -34,7 +34,7 @@ def _count_reference(g: OccupancyGrid, P: np.ndarray, R: np.ndarray, H: np.ndarr
     th = P[:, 2:3] + ANGLES[None, :]
     sx, sy = np.broadcast_to(P[:, :1], R.shape)[ok], np.broadcast_to(P[:, 1:2], R.shape)[ok]
     ex, ey = (P[:, :1] + R * np.cos(th))[ok], (P[:, 1:2] + R * np.sin(th))[ok]
-    for (cells, x1, y1), hit in zip(ray_cells(float(g.origin[0]), float(g.origin[1]), g.resolution, sx, sy, ex, ey),
+    for (cells, x1, y1), hit in zip(ray_cells(*g._lattice(), g.resolution, sx, sy, ex, ey),
                                     H[ok], strict=True):
         for x, y in cells:
             if 0 <= x < nx and 0 <= y < ny:
@@ -117,3 +117,40 @@ def test_summed_grid_errors() -> None:
     with pytest.raises(SlamstopError, match="summed grid moves scans with erase_many"):
         g.redraw(g.tiles_of(np.array([[0.0, 0.0, 1.0, 1.0]])), np.zeros((1, 3)), np.ones((1, 2)),
                  np.array([0.0, 1.0]))
+
+
+def test_a_scan_drawn_before_a_growth_is_erased_after_it_exactly() -> None:
+    """The start pose (0, 0) lies on a cell boundary. Its cell must not depend on the grid's
+    origin, which a growth moves from -12.6 to -16.95 m (float values of whole cells at 5 cm).
+    Otherwise a scan drawn before the growth and erased after it leaves a residue, and the grid
+    grown in steps differs from both scans drawn at once in its final frame."""
+    angles = np.linspace(-0.3, 0.3, 61)
+    a = (np.array([[0.0, 0.0, -np.pi / 2]]), np.full((1, 61), 10.6))   # reaches y = -10.6: origin -12.6
+    b = (np.array([[0.0, -5.0, -np.pi / 2]]), np.full((1, 61), 9.95))  # reaches -14.95: origin -16.95
+    g = OccupancyGrid(resolution=0.05, summed=True, tight_growth=True)
+    g.integrate_many(a[0], a[1], angles)
+    first = g.origin.copy()
+    g.integrate_many(b[0], b[1], angles)
+    assert first[1] == pytest.approx(-12.6) and g.origin[1] == pytest.approx(-16.95)
+
+    def fresh(*scans: tuple[np.ndarray, np.ndarray]) -> OccupancyGrid:
+        ref = OccupancyGrid(resolution=0.05, summed=True)
+        ref.origin, ref.log_odds, ref.sums = g.origin.copy(), np.zeros_like(g.log_odds), np.zeros_like(g.sums)
+        for p, r in scans:
+            ref.integrate_many(p, r, angles)
+        assert ref.shape == g.shape  # (no growth: the same frame)
+        return ref
+
+    assert np.array_equal(g.sums, fresh(a, b).sums)
+    g.erase_many(a[0], a[1], angles)
+    assert np.array_equal(g.sums, fresh(b).sums) and np.array_equal(g.log_odds, fresh(b).log_odds)
+    g.erase_many(b[0], b[1], angles)
+    assert not g.sums.any()
+
+
+def test_an_origin_off_the_cell_lattice_is_refused() -> None:
+    g = OccupancyGrid(resolution=0.05, summed=True)
+    g.integrate_many(np.zeros((1, 3)), np.ones((1, 3)), np.array([-0.1, 0.0, 0.1]))
+    g.origin = g.origin + 0.01
+    with pytest.raises(SlamstopError, match=r"not on its 0\.05 m cell lattice"):
+        g.integrate_many(np.zeros((1, 3)), np.ones((1, 3)), np.array([-0.1, 0.0, 0.1]))

@@ -91,17 +91,17 @@ def _mark_end(lo: np.ndarray, x1: int, y1: int, hit: bool, l_free: float, l_occ:
 
 @nb.njit(cache=True)
 def _integrate(
-    lo: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
+    lo: np.ndarray, kx: int, ky: int, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
     hit: np.ndarray, l_free: float, l_occ: float, l_min: float, l_max: float,
 ) -> None:
     ny, nx = lo.shape
     flat = lo.reshape(-1)
     every = np.ones((1, 1), dtype=np.uint8)  # one tile holding every cell (row, col >> 62 = 0)
     for k in range(sx.shape[0]):
-        x0 = int(math.floor((sx[k] - ox) / res))
-        y0 = int(math.floor((sy[k] - oy) / res))
-        x1 = int(math.floor((ex[k] - ox) / res))
-        y1 = int(math.floor((ey[k] - oy) / res))
+        x0 = int(math.floor(sx[k] / res)) - kx  # (the world's cell lattice: see _lattice)
+        y0 = int(math.floor(sy[k] / res)) - ky
+        x1 = int(math.floor(ex[k] / res)) - kx
+        y1 = int(math.floor(ey[k] / res)) - ky
         if 0 <= x0 < nx and 0 <= y0 < ny and 0 <= x1 < nx and 0 <= y1 < ny:
             # both ends inside: so is every cell of the line (in their bounding box); the
             # same cells in the same order as _clear_line, by their flat index
@@ -127,7 +127,7 @@ def _integrate(
 
 @nb.njit(cache=True)
 def _integrate_within(
-    lo: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
+    lo: np.ndarray, kx: int, ky: int, res: float, sx: np.ndarray, sy: np.ndarray, ex: np.ndarray, ey: np.ndarray,
     hit: np.ndarray, l_free: float, l_occ: float, l_min: float, l_max: float, tiles: np.ndarray, shift: int,
 ) -> None:
     """:func:`_integrate` restricted to the cells whose tile ``(row >> shift, col >> shift)`` is
@@ -140,10 +140,10 @@ def _integrate_within(
         for j in range(tx):
             sat[i + 1, j + 1] = sat[i, j + 1] + sat[i + 1, j] - sat[i, j] + (1 if tiles[i, j] else 0)
     for k in range(sx.shape[0]):
-        x0 = int(math.floor((sx[k] - ox) / res))
-        y0 = int(math.floor((sy[k] - oy) / res))
-        x1 = int(math.floor((ex[k] - ox) / res))
-        y1 = int(math.floor((ey[k] - oy) / res))
+        x0 = int(math.floor(sx[k] / res)) - kx  # (the world's cell lattice: see _lattice)
+        y0 = int(math.floor(sy[k] / res)) - ky
+        x1 = int(math.floor(ex[k] / res)) - kx
+        y1 = int(math.floor(ey[k] / res)) - ky
         a0 = max(min(x0, x1), 0) >> shift
         a1 = min(max(x0, x1), nx - 1) >> shift
         b0 = max(min(y0, y1), 0) >> shift
@@ -157,7 +157,7 @@ def _integrate_within(
 
 @nb.njit(cache=True)
 def _sum(
-    lo: np.ndarray, acc: np.ndarray, ox: float, oy: float, res: float, sx: np.ndarray, sy: np.ndarray,
+    lo: np.ndarray, acc: np.ndarray, kx: int, ky: int, res: float, sx: np.ndarray, sy: np.ndarray,
     ex: np.ndarray, ey: np.ndarray, hit: np.ndarray, q_free: int, q_occ: int, quantum: float, l_min: float,
     l_max: float,
 ) -> None:
@@ -168,10 +168,10 @@ def _sum(
     ny, nx = lo.shape
     flo, fa = lo.reshape(-1), acc.reshape(-1)
     for k in range(sx.shape[0]):
-        x0 = int(math.floor((sx[k] - ox) / res))
-        y0 = int(math.floor((sy[k] - oy) / res))
-        x1 = int(math.floor((ex[k] - ox) / res))
-        y1 = int(math.floor((ey[k] - oy) / res))
+        x0 = int(math.floor(sx[k] / res)) - kx  # (the world's cell lattice: see _lattice)
+        y0 = int(math.floor(sy[k] / res)) - ky
+        x1 = int(math.floor(ex[k] / res)) - kx
+        y1 = int(math.floor(ey[k] / res)) - ky
         inside = 0 <= x0 < nx and 0 <= y0 < ny and 0 <= x1 < nx and 0 <= y1 < ny
         dx, dy, stx, sty, err = _line(x0, y0, x1, y1)
         x, y = x0, y0
@@ -378,17 +378,34 @@ class OccupancyGrid:
         self._ensure(lo, hi)
         ny, nx = self.log_odds.shape
         res = self.resolution
-        c0, r0 = (int(v) for v in np.floor((lo - self.origin) / res))
-        c1, r1 = (int(v) + 1 for v in np.floor((hi - self.origin) / res))  # every traced cell is in this box
+        kx, ky = self._lattice()
+        c0, r0 = int(math.floor(lo[0] / res)) - kx, int(math.floor(lo[1] / res)) - ky
+        c1, r1 = int(math.floor(hi[0] / res)) - kx + 1, int(math.floor(hi[1] / res)) - ky + 1  # every traced cell
         self._touch([max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)])
-        ox, oy = float(self.origin[0]), float(self.origin[1])
         if not self.summed:
-            _integrate(self.log_odds, ox, oy, res, sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min,
+            _integrate(self.log_odds, kx, ky, res, sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min,
                        self.l_max)
             return
         q_occ, q_free = self._q
-        _sum(self.log_odds, self.sums, ox, oy, res, sx, sy, ex, ey, hm, sign * q_free, sign * q_occ, SUM_QUANTUM,
+        _sum(self.log_odds, self.sums, kx, ky, res, sx, sy, ex, ey, hm, sign * q_free, sign * q_occ, SUM_QUANTUM,
              self.l_min, self.l_max)
+
+    def _lattice(self) -> tuple[int, int]:
+        """The origin in whole cells, ``(kx, ky)`` = ``origin / resolution``.
+
+        The ray kernels put a world point in column ``floor(x / res) - kx`` (and row alike),
+        never ``floor((x - origin_x) / res)``. The first depends on the point alone, the second
+        on the floating-point value of the origin, which changes when the grid grows. A point
+        on a cell boundary then fell in one cell before a growth and in its neighbour after it:
+        the start pose (0, 0) did, with origins -12.6 and -16.95 m at 5 cm. A scan erased after
+        a growth then left a residue where it was drawn, and a grid grown in steps differed
+        from one made at once."""
+        res = self.resolution
+        k = np.rint(np.asarray(self.origin, dtype=float) / res)
+        if not np.all(np.abs(np.asarray(self.origin) / res - k) <= 1e-6):
+            raise SlamstopError(f"the grid's origin {tuple(np.asarray(self.origin).tolist())} is not on its "
+                                f"{res:g} m cell lattice (it must be a whole number of cells)")
+        return int(k[0]), int(k[1])
 
     def _rays(self, poses: np.ndarray, ranges: Sequence[np.ndarray] | np.ndarray, angles: np.ndarray,
               hits: Sequence[np.ndarray] | np.ndarray | None) -> tuple[np.ndarray, ...] | None:
@@ -432,12 +449,13 @@ class OccupancyGrid:
         a box outside the grid or empty gets row0 > row1."""
         b = np.asarray(boxes, dtype=float).reshape(-1, 4)
         ny, nx = self.log_odds.shape
-        res, (ox, oy) = self.resolution, self.origin
-        with np.errstate(invalid="ignore"):
-            c0 = np.floor((b[:, 0] - ox) / res)
-            r0 = np.floor((b[:, 1] - oy) / res)
-            c1 = np.floor((b[:, 2] - ox) / res)
-            r1 = np.floor((b[:, 3] - oy) / res)
+        res = self.resolution
+        kx, ky = self._lattice()
+        with np.errstate(invalid="ignore"):  # (the kernels' cells of the boxes' corners)
+            c0 = np.floor(b[:, 0] / res) - kx
+            r0 = np.floor(b[:, 1] / res) - ky
+            c1 = np.floor(b[:, 2] / res) - kx
+            r1 = np.floor(b[:, 3] / res) - ky
         empty = ~((c0 <= c1) & (r0 <= r1) & (c1 >= 0) & (r1 >= 0) & (c0 < nx) & (r0 < ny))
         c0, c1 = (np.nan_to_num(np.clip(v, 0, max(nx - 1, 0))).astype(np.int64) >> TILE_SHIFT for v in (c0, c1))
         r0, r1 = (np.nan_to_num(np.clip(v, 0, max(ny - 1, 0))).astype(np.int64) >> TILE_SHIFT for v in (r0, r1))
@@ -495,7 +513,8 @@ class OccupancyGrid:
         if rays is None:
             return
         sx, sy, ex, ey, hm = rays
-        _integrate_within(self.log_odds, float(self.origin[0]), float(self.origin[1]), self.resolution,
+        kx, ky = self._lattice()
+        _integrate_within(self.log_odds, kx, ky, self.resolution,
                           sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min, self.l_max,
                           np.ascontiguousarray(tiles, dtype=np.uint8), TILE_SHIFT)
 
@@ -567,8 +586,9 @@ class OccupancyGrid:
     def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
         """(row, col) indices of world points (may be outside the grid)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        c = np.floor((xy[:, 0] - self.origin[0]) / self.resolution).astype(np.int64)
-        r = np.floor((xy[:, 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        kx, ky = self._lattice()
+        c = np.floor(xy[:, 0] / self.resolution).astype(np.int64) - kx
+        r = np.floor(xy[:, 1] / self.resolution).astype(np.int64) - ky
         return np.column_stack([r, c])
 
     def extent(self) -> tuple[float, float, float, float]:
