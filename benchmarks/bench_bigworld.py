@@ -26,6 +26,7 @@ factor is simulated time / the child's CPU time.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import math
@@ -168,16 +169,19 @@ def _instrument(spent: dict[str, float]) -> None:
             setattr(owner, name, timed(stage, raw))
 
 
-def _config(redraw: str | None) -> Any:
-    """The explorer's settings: the defaults (``None``), or the defaults with ``map_redraw=redraw``."""
-    if redraw is None:
+def _config(redraw: str | None, overrides: list[str] | None = None) -> Any:
+    """The explorer's settings: the defaults (``None``), or the defaults with ``map_redraw=redraw``
+    and the ``explore.KEY=VALUE`` ``overrides``."""
+    if redraw is None and not overrides:
         return None  # (a baseline package may not know map_redraw)
-    from slamstop.explore import ExploreConfig
+    from slamstop.config import RunConfig, apply_overrides
 
-    return ExploreConfig(map_redraw=redraw)  # type: ignore[arg-type]
+    cfg = apply_overrides(RunConfig(), list(overrides or [])).explore
+    return cfg if redraw is None else dataclasses.replace(cfg, map_redraw=redraw)
 
 
-def one(which: str, max_time: float, seed: int, redraw: str | None = None) -> dict[str, Any]:
+def one(which: str, max_time: float, seed: int, redraw: str | None = None,
+        overrides: list[str] | None = None) -> dict[str, Any]:
     """One timed exploration (in a child process: the peak memory is the process's)."""
     spent: dict[str, float] = {}
     _instrument(spent)
@@ -187,8 +191,14 @@ def one(which: str, max_time: float, seed: int, redraw: str | None = None) -> di
         world, made = big_world(seed)
     else:
         world, made = load_world(SMALL, seed), "AWS bookstore"
+    trace: list[tuple[float, float]] = []  # (time, map/plan CPU so far) after every step
+
+    def on_step(_res: Any, rec: Any) -> None:
+        trace.append((rec.time_s, sum(spent[st] for st in MAP_PLAN)))
+
     c0 = time.process_time()
-    res = run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw), truth_every_step=False)
+    res = run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw, overrides),
+                          truth_every_step=False, on_step=on_step)
     cpu = time.process_time() - c0
     truth = res.truth()
     agent = res.agent
@@ -199,11 +209,30 @@ def one(which: str, max_time: float, seed: int, redraw: str | None = None) -> di
             "redrawn": getattr(agent.mapper.keeper, "n_redrawn", None),
             "windows": None if layers is None else layers.n_window, "full": None if layers is None else layers.n_full,
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "spent": spent,
+            "thirds": _thirds(trace, max_time),
             "steps_sha": hashlib.sha256("".join(json.dumps(r.to_dict(), sort_keys=True)
                                                 for r in res.records).encode()).hexdigest()[:12]}
 
 
-def redraw_events(max_time: float, seed: int, redraw: str = "partial") -> dict[str, Any]:
+def _thirds(trace: list[tuple[float, float]], max_time: float) -> list[float | None]:
+    """The map/plan stages' ms per step of the steps that ended in each third of the run
+    (``None`` for a third without a step): a cost per step that grows with the explored area
+    rises from third to third."""
+    out: list[float | None] = []
+    prev, k = 0.0, 0
+    for i in range(3):
+        end = max_time * (i + 1) / 3
+        n, spent0 = 0, prev
+        while k < len(trace) and (trace[k][0] <= end or i == 2):
+            prev = trace[k][1]
+            k += 1
+            n += 1
+        out.append(1000 * (prev - spent0) / n if n else None)
+    return out
+
+
+def redraw_events(max_time: float, seed: int, redraw: str = "partial",
+                  overrides: list[str] | None = None) -> dict[str, Any]:
     """The big-world run with ``map_redraw=redraw`` (``partial`` or ``move``), where every
     partial redraw or move of the grid (``MapKeeper._redraw_moved``) is timed next to a whole
     rebuild of the same state (every node at its current estimate, into a scratch grid of the
@@ -238,7 +267,7 @@ def redraw_events(max_time: float, seed: int, redraw: str = "partial") -> dict[s
     run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)
     events.clear()
     world, _ = big_world(seed)
-    run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw), truth_every_step=False)
+    run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw, overrides), truth_every_step=False)
     return {"events": events}
 
 
@@ -256,12 +285,13 @@ def redraw_rows(events: list[dict[str, Any]]) -> list[str]:
 
 
 def run_child(which: str, max_time: float, seed: int, src: Path | None = None,
-              redraw: str | None = None) -> dict[str, Any]:
+              redraw: str | None = None, overrides: list[str] | None = None) -> dict[str, Any]:
     """:func:`one` in a fresh interpreter (with ``src`` first on its path: a baseline checkout)."""
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")])
-    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed), redraw or "default"],
+    p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed), redraw or "default",
+                        "--child-set", json.dumps(overrides or [])],
                        env=env,
                        capture_output=True, text=True)
     if p.returncode != 0:
@@ -279,6 +309,10 @@ def fastest_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
     best = dict(min(runs, key=lambda r: r["cpu"]))
     best["cpu_max"] = max(r["cpu"] for r in runs)
     return best
+
+
+def _thirds_text(r: dict[str, Any]) -> str:
+    return " / ".join("-" if v is None else f"{v:.1f}" for v in r.get("thirds") or [None] * 3)
 
 
 def _spread(r: dict[str, Any]) -> str:
@@ -331,14 +365,25 @@ def main() -> int:
                          "another checkout, e.g. `git worktree add /tmp/base main`): stage times before/after")
     ap.add_argument("--map-redraw", choices=("rebuild", "partial", "move"),
                     help="explore.map_redraw of the runs (not of the baseline's; default: the package's default)")
+    ap.add_argument("--set", dest="overrides", nargs="+", default=[], metavar="explore.KEY=VALUE",
+                    help="explorer settings of the runs (not of the baseline's), e.g. explore.plan_horizon=15")
     ap.add_argument("--child", nargs=4, metavar=("WHICH", "TIME", "SEED", "REDRAW"), help=argparse.SUPPRESS)
+    ap.add_argument("--child-set", default="[]", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         which, t_child, seed_child = args.child[0], float(args.child[1]), int(args.child[2])
         redraw = None if args.child[3] == "default" else args.child[3]
-        print(json.dumps(redraw_events(t_child, seed_child, redraw) if which == "redraw"
-                         else one(which, t_child, seed_child, redraw)))
+        sets = json.loads(args.child_set)
+        print(json.dumps(redraw_events(t_child, seed_child, redraw, sets) if which == "redraw"
+                         else one(which, t_child, seed_child, redraw, sets)))
         return 0
+    bad = [o for o in args.overrides if not o.startswith("explore.") or "=" not in o]
+    if bad:
+        ap.error(f"--set takes explore.KEY=VALUE settings only, got {bad}")
+    try:
+        _config(None, args.overrides)
+    except ConfigError as e:
+        ap.error(str(e))
     if args.quick:
         args.big_time, args.small_time = 600.0, 300.0
     if not (args.big_time > 0 and args.small_time > 0):
@@ -357,7 +402,8 @@ def main() -> int:
     for _ in range(args.repeat):  # in rounds: repeats minutes apart see different states of a shared host
         for which, max_time, src in jobs:
             redraw = args.map_redraw if src is None else None
-            done[(which, src)].append(run_child(which, max_time, args.seed, src, redraw))
+            done[(which, src)].append(run_child(which, max_time, args.seed, src, redraw,
+                                                None if src is not None else args.overrides))
     fastest = {key: fastest_of(group) for key, group in done.items()}
     runs = {"big": fastest[("big", None)], "small": fastest[("small", None)]}
     base: dict[str, dict[str, Any]] = {}
@@ -370,10 +416,12 @@ def main() -> int:
                     for b, s in zip(done[("big", None)], done[("small", None)], strict=True))
     median = float(np.median(paired))
     events = run_child("redraw", args.big_time, args.seed,
-                       redraw="move" if args.map_redraw in (None, "rebuild") else args.map_redraw)["events"]
+                       redraw="move" if args.map_redraw in (None, "rebuild") else args.map_redraw,
+                       overrides=args.overrides)["events"]
     table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
-             "grid redraws (nodes drawn again) | clearance windows / whole | peak RSS (MB) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "grid redraws (nodes drawn again) | clearance windows / whole | peak RSS (MB) | "
+             "map/plan ms per step, by third of the run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for label, group in (("", runs), ("baseline ", base)):
         for r in group.values():
             lay = "-" if r["windows"] is None else f"{r['windows']} / {r['full']}"
@@ -382,7 +430,7 @@ def main() -> int:
                          f"{r['sim']:.0f} | {r['cpu']:.1f}{_spread(r)} | {r['sim'] / r['cpu']:.1f} | {r['steps']} | "
                          f"{r['nodes']} | "
                          f"{100 * r['coverage']:.1f} % | {r['grid'][0]} x {r['grid'][1]} | {r['rebuilds']}{redrawn} | "
-                         f"{lay} | {r['rss_mb']:.0f} |")
+                         f"{lay} | {r['rss_mb']:.0f} | {_thirds_text(r)} |")
     rtf_b, rtf_s = runs["big"]["sim"] / runs["big"]["cpu"], runs["small"]["sim"] / runs["small"]["cpu"]
     peak = max(r["rss_mb"] for r in runs.values())
     ratio = total["big"] / total["small"]
@@ -410,7 +458,8 @@ def main() -> int:
         f"(commit {git_commit()}, {cpu_name()}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}; "
         f"each run in its own process, one after the other, {args.repeat} round(s), the fastest of each "
         f"reported (its CPU time; the slowest in brackets); seed {args.seed}, default settings"
-        f"{'' if args.map_redraw is None else f', explore.map_redraw={args.map_redraw} (not the baseline)'}).",
+        f"{'' if args.map_redraw is None else f', explore.map_redraw={args.map_redraw} (not the baseline)'}"
+        f"{''.join(f', {o}' for o in args.overrides)}{' (not the baseline)' if args.overrides and base else ''}).",
         "",
         "Targets (issue 15): CPU real-time factor >= 50 on a ~54 x 59 m map over 3600 s and within 1.5x of "
         "the small map's; peak memory <= 1 GB; the map/plan stages' time per step within 2x of the same "

@@ -71,3 +71,20 @@ def test_the_map_plan_time_per_step_sums_the_map_plan_stages_only() -> None:
     spent = dict.fromkeys(bb.STAGES, 0.0)
     spent.update({"SLAM front end": 5.0, "costmap": 0.3, "Dijkstra / A*": 0.5, "grid upkeep (integrate, rebuild)": 0.2})
     assert bb._map_plan_per_step({"spent": spent, "steps": 10}) == pytest.approx(100.0)  # (0.3 + 0.5 + 0.2) s / 10
+
+
+def test_the_thirds_split_the_map_plan_time_by_the_steps_end() -> None:
+    bb = load("bench_bigworld")
+    # (step end time, map/plan CPU so far): 2 steps in the first third, none in the second, 1 after
+    trace = [(10.0, 0.002), (30.0, 0.006), (95.0, 0.016)]
+    assert bb._thirds(trace, 90.0) == pytest.approx([3.0, None, 10.0])  # type: ignore[list-item]
+    assert bb._thirds_text({"thirds": [3.0, None, 10.0]}) == "3.0 / - / 10.0"
+
+
+@pytest.mark.parametrize("arg, match", [
+    ("slam.local_map_nodes=20", "--set takes explore.KEY=VALUE settings only"),
+    ("explore.plan_horizon=-1", "plan_horizon"),
+])
+def test_a_bad_setting_exits_2_with_one_line(arg: str, match: str) -> None:
+    p = subprocess.run([sys.executable, str(SCRIPT), "--set", arg], capture_output=True, text=True)
+    assert p.returncode == 2 and match in p.stderr.strip().splitlines()[-1]

@@ -248,3 +248,67 @@ def test_blacklist() -> None:
 def test_map_strings_errors() -> None:
     with pytest.raises(ConfigError, match="only hold"):
         MapView.from_strings(["..x"])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_windows_of_the_layers_equal_the_whole_grid_there(seed: int) -> None:
+    """``box``: the costmap, the cells near unknown space and the frontier mask of a window
+    equal the whole grid's there, bit for bit (windows at the grid's edges included); the
+    costmap is ``inf`` (and not preferred) outside; the frontiers of the whole grid as a box
+    are the frontiers."""
+    rng = np.random.default_rng(500 + seed)
+    ny, nx = int(rng.integers(30, 90)), int(rng.integers(30, 90))
+    smooth = ndimage.uniform_filter(rng.random((ny, nx)), size=int(rng.integers(2, 6)))
+    free = smooth < np.quantile(smooth, rng.uniform(0.4, 0.8))
+    occ = (rng.random((ny, nx)) < 0.04) & ~free
+    view = MapView(free, occ, free | occ, 0.05, (1.0, -2.0))
+    cfg = ExploreConfig()
+    whole = costmap(view, cfg)
+    mask = frontier_cells(view)
+    for _ in range(6):
+        r0, c0 = int(rng.integers(0, ny - 1)), int(rng.integers(0, nx - 1))
+        r1, c1 = int(rng.integers(r0 + 1, ny + 1)), int(rng.integers(c0 + 1, nx + 1))
+        box = (r0, r1, c0, c1)
+        w = (slice(r0, r1), slice(c0, c1))
+        cm = costmap(view, cfg, box)
+        assert np.array_equal(cm.cost[w], whole.cost[w]) and np.array_equal(cm.preferred[w], whole.preferred[w])
+        out = np.ones(view.shape, dtype=bool)
+        out[w] = False
+        assert np.all(np.isinf(cm.cost[out])) and not cm.preferred[out].any()
+        assert np.array_equal(view.near_unknown(0.2, box), view.near_unknown(0.2)[w])
+        assert np.array_equal(frontier_cells(view, box), mask[w])
+        sub = view.window(box)
+        assert sub.shape == (r1 - r0, c1 - c0) and np.allclose(sub.center_of(np.array([[0, 0]])),
+                                                               view.center_of(np.array([[r0, c0]])))
+    start = tuple(int(v) for v in np.argwhere(np.isfinite(whole.cost))[0]) if np.isfinite(whole.cost).any() else (0, 0)
+    reach, _ = dijkstra(whole.cost, start)
+    kw = dict(min_cells=3, reach_cost=reach, preferred=whole.preferred, search_radius=0.6)
+    a = find_frontiers(view, **kw)
+    b = find_frontiers(view, box=(0, ny, 0, nx), **kw)
+    assert len(a) == len(b) and all(np.array_equal(f.cells, g.cells) and (f.goal, f.goal_cost, f.centroid)
+                                    == (g.goal, g.goal_cost, g.centroid) for f, g in zip(a, b, strict=True))
+    with pytest.raises(ConfigError, match="window"):
+        view.window((0, 0, 0, nx))
+
+
+def test_frontiers_of_a_window_are_the_whole_grids_inside_it() -> None:
+    """Two rooms far apart with an open side each: the window around one finds its frontier
+    with the same cells, goal and cost as the whole grid, and not the other's."""
+    free = np.zeros((60, 200), dtype=bool)
+    occ = np.zeros_like(free)
+    for c0 in (10, 150):
+        occ[10:31, c0:c0 + 21] = True
+        occ[11:30, c0 + 1:c0 + 20] = False
+        free[11:30, c0 + 1:c0 + 20] = True
+        occ[15:25, c0 + 20] = False  # the open side: free cells next to unknown
+        free[15:25, c0 + 20] = True
+    view = MapView(free, occ, free | occ, 0.05, (0.0, 0.0))
+    cm = costmap(view, ExploreConfig(robot_radius=0.05, inflation_margin=0.0, safety_margin=0.0))
+    reach, _ = dijkstra(cm.cost, (20, 20))
+    kw = dict(min_cells=3, reach_cost=reach, preferred=cm.preferred, search_radius=0.3)
+    whole = find_frontiers(view, **kw)
+    mine = [f for f in whole if f.goal is not None]
+    got = find_frontiers(view, box=(0, 60, 0, 80), **kw)
+    assert len(whole) == 2 and len(mine) == 1 and len(got) == 1
+    assert np.array_equal(got[0].cells, mine[0].cells)
+    assert (got[0].goal, got[0].goal_cost, got[0].centroid) == (mine[0].goal, mine[0].goal_cost, mine[0].centroid)

@@ -152,3 +152,72 @@ def test_node_points_are_the_nodes_world_points_made_when_read() -> None:
     model = Planner(slam, ExploreConfig(), fov=mapper.fov, max_range=mapper.max_range).utility_model(mapper.view)
     np.testing.assert_array_equal(model.node_travel, [nd.distance for nd in slam.nodes])
     assert len(model.node_points) == slam.n_nodes
+
+
+def test_a_planning_horizon_plans_in_its_window_and_falls_back_to_the_whole_map() -> None:
+    """``plan_horizon``: beyond every goal, the whole map's plan; between the door (near) and
+    the corridor's end (far), the door alone, from a costmap that is ``inf`` outside the
+    window; short of the door's goal, a goal of the door's zone within it; with the door
+    blacklisted, or no zone within the horizon, the whole map's plan."""
+    view = _corridor_map(15, left_door=True)
+    start = cell_of(view, POSE)
+    cfg = ExploreConfig(min_frontier_cells=3)
+    whole = _planner(cfg).plan(view, start, POSE, step=0)
+    door, end = whole.targets
+    c_door, c_end = door.frontier.goal_cost, end.frontier.goal_cost  # type: ignore[union-attr]
+    assert c_door < c_end
+
+    def plan(horizon_cells: float, planner: Planner | None = None) -> Plan:
+        h = dataclasses.replace(cfg, plan_horizon=horizon_cells * RES)
+        return (planner or _planner(h)).plan(view, start, POSE, step=0)
+
+    far = plan(c_end + 1.0)
+    assert [(t.cell, t.frontier.goal_cost) for t in far.targets] == \
+        [(t.cell, t.frontier.goal_cost) for t in whole.targets]  # type: ignore[union-attr]
+    for t in far.targets:
+        assert np.array_equal(extract_path(far.parent, t.cell), extract_path(whole.parent, t.cell))
+    mid = plan(0.5 * (c_door + c_end))
+    assert mid.kind == "frontier" and [t.cell for t in mid.targets] == [door.cell]
+    assert mid.targets[0].frontier.goal_cost == c_door  # type: ignore[union-attr]
+    assert np.array_equal(extract_path(mid.parent, door.cell), extract_path(whole.parent, door.cell))
+    r0, r1, c0, c1 = _planner(mid.config).horizon_box(view, start, mid.config)
+    outside = np.ones(view.shape, dtype=bool)
+    outside[r0:r1, c0:c1] = False
+    if outside.any():
+        assert np.all(np.isinf(mid.costmap.cost[outside]))
+    inside = ~outside
+    assert np.array_equal(mid.costmap.cost[inside], whole.costmap.cost[inside])
+    h = dataclasses.replace(cfg, plan_horizon=0.5 * (c_door + c_end) * RES)
+    planner = _planner(h)
+    planner.blacklist.add(door.frontier.goal_xy)  # type: ignore[union-attr]
+    rest = planner.plan(view, start, POSE, step=0)
+    assert [t.cell for t in rest.targets] == [end.cell] and np.isfinite(rest.costmap.cost[end.cell])
+    near = plan(0.5 * c_door)  # the door's zone reaches into the horizon: its goal is there
+    assert [t.cell for t in near.targets] != [door.cell] and len(near.targets) == 1
+    assert near.targets[0].frontier.goal_cost <= 0.5 * c_door  # type: ignore[union-attr]
+    short = plan(1.0)  # no zone within a cell of the robot
+    assert [t.cell for t in short.targets] == [t.cell for t in whole.targets]
+    assert np.array_equal(short.costmap.cost, whole.costmap.cost)
+
+
+def test_a_planning_horizon_in_a_big_map_reads_only_its_window() -> None:
+    """A room inside a much bigger map: the plan within the horizon is the same whatever lies
+    beyond the window (here: a second, unexplored wing with frontiers of its own)."""
+    base = _corridor_map(15, left_door=True)
+    ny, nx = base.shape
+    def embed(extra: bool) -> MapView:
+        free = np.zeros((ny + 200, nx + 300), dtype=bool)
+        occ = np.zeros_like(free)
+        free[:ny, :nx], occ[:ny, :nx] = base.free, base.occupied
+        if extra:
+            free[150:190, 250:340] = True  # a free wing far away: unknown all round, frontiers
+        return MapView(free, occ, free | occ, RES, ORIGIN)
+    cfg = ExploreConfig(min_frontier_cells=3, plan_horizon=2.0)
+    plans = []
+    for extra in (False, True):
+        view = embed(extra)
+        plans.append(_planner(cfg).plan(view, cell_of(view, POSE), POSE, step=0))
+    a, b = plans
+    assert a.kind == b.kind == "frontier" and [t.cell for t in a.targets] == [t.cell for t in b.targets]
+    assert np.array_equal(a.costmap.cost, b.costmap.cost) and np.array_equal(a.parent, b.parent)
+    assert len(a.frontiers) == len(b.frontiers)

@@ -177,6 +177,55 @@ def test_dijkstra_bucket_queue_equals_the_heap_on_many_small_grids(kind: str) ->
         assert np.array_equal(g, g_ref) and np.array_equal(parent, parent_ref), (kind, trial)
 
 
+@pytest.mark.parametrize("kind", ["integers", "real", "uniform", "few", "below one", "wide ratio", "zero"])
+def test_bounded_dijkstra_is_the_whole_search_up_to_max_cost(kind: str) -> None:
+    """``max_cost``: the whole search's costs and parents, bit for bit, at every cell of cost
+    <= max_cost (ties included), ``inf`` and -1 at every other; bounds 0 and beyond the grid."""
+    rng = np.random.default_rng(7 + abs(hash(kind)) % 2**32)
+    for trial in range(60):
+        ny, nx = (int(v) for v in rng.integers(1, 30, 2))
+        cost = _costs_of_kind(rng, kind, (ny, nx))
+        cost[rng.random((ny, nx)) < 0.3 * rng.random()] = np.inf
+        s = (int(rng.integers(ny)), int(rng.integers(nx)))
+        g_all, p_all = dijkstra(cost, s)
+        finite = g_all[np.isfinite(g_all)]
+        bounds = [0.0, float(np.median(finite)), float(finite.max()), 1e9] if finite.size else [0.0, 5.0]
+        for m in bounds:
+            g, parent = dijkstra(cost, s, max_cost=m)
+            inside = g_all <= m
+            assert np.array_equal(g[inside], g_all[inside]) and np.array_equal(parent[inside], p_all[inside]), \
+                (kind, trial, m)
+            assert np.all(np.isinf(g[~inside])) and np.all(parent[~inside] == -1), (kind, trial, m)
+
+
+def test_bounded_dijkstra_never_reads_beyond_its_window() -> None:
+    """A bounded search in a big grid gives the same costs whatever the cells beyond
+    ``max_cost / c_min`` (+1) of the start hold: it works on that window only."""
+    rng = np.random.default_rng(11)
+    a = 1.0 + 3.0 * rng.random((400, 500))
+    a[rng.random(a.shape) < 0.2] = np.inf
+    s, m = (200, 250), 30.0
+    a[s] = 1.0
+    b = a.copy()
+    far = np.ones(a.shape, dtype=bool)
+    far[200 - 31:200 + 32, 250 - 31:250 + 32] = False
+    b[far] = 1.0 + 3.0 * rng.random(np.count_nonzero(far))  # everything beyond the window changed
+    b[far & (rng.random(a.shape) < 0.5)] = np.inf
+    b[0, 0] = 1.0  # (the least cost, as in a: the window's radius is max_cost over it)
+    a[0, 0] = 1.0
+    ga, pa = dijkstra(a, s, max_cost=m)
+    gb, pb = dijkstra(b, s, max_cost=m)
+    assert np.array_equal(ga, gb) and np.array_equal(pa, pb)
+    g_all, _ = dijkstra(a, s)
+    assert np.array_equal(ga[g_all <= m], g_all[g_all <= m]) and np.count_nonzero(np.isfinite(ga)) > 200
+    path = extract_path(pa, tuple(int(v) for v in np.argwhere(np.isfinite(ga))[-1]))
+    assert tuple(path[0]) == s  # parents are in the whole grid's indices
+    with pytest.raises(ConfigError, match="max_cost"):
+        dijkstra(a, s, max_cost=-1.0)
+    with pytest.raises(ConfigError, match="max_cost"):
+        dijkstra(a, s, max_cost=float("nan"))
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_reachable_is_where_dijkstra_is_finite(seed: int) -> None:
     from slamstop.explore.planning import reachable

@@ -79,6 +79,13 @@ class ExploreConfig(Section):
     utility: UtilityMode = "per_metre"
     #: at most this many candidates are scored per step (the nearest by path length)
     max_candidates: PositiveInt = 16
+    #: planning horizon (m of path cost: the costmap's cost times the resolution, so a metre of
+    #: open floor costs 1 m, a metre along a wall or next to unknown space more). With a
+    #: horizon, a step plans (costmap, Dijkstra, frontiers) in the window of the cells within
+    #: it, and scores the frontiers whose goals are there; only when none is (or all of them are
+    #: blacklisted) does it plan over the whole map. Its cost per step is then that of the
+    #: window, whatever the world's size. 0: the whole map every step (the paper's planner)
+    plan_horizon: NonNegative = 0.0
     #: predicted information of a new chain edge: known fraction of the map within this
     #: half-size (m) of the new node decides between the scan-matched and odometry-only weight
     known_window: Positive = 1.5

@@ -55,14 +55,31 @@ class Frontier:
     def size(self) -> int:
         return int(len(self.cells))
 
+    def shifted(self, dr: int, dc: int) -> Frontier:
+        """The same frontier with its cells (and goal) ``dr`` rows and ``dc`` columns on (from a
+        window's cells to the grid's)."""
+        goal = None if self.goal is None else (self.goal[0] + dr, self.goal[1] + dc)
+        return Frontier(self.cells + np.array([dr, dc]), self.centroid, goal, self.goal_xy, self.goal_cost)
 
-def frontier_cells(view: MapView) -> np.ndarray:
+
+def frontier_cells(view: MapView, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """Boolean mask of frontier cells: free cells with an *open* unknown 4-neighbour (outside
     the grid counts as open unknown).
 
     An unknown cell (neither free nor occupied) that touches an occupied cell (8-neighbours)
     is an obstacle surface whose evidence is mixed (hits and grazing rays); looking again
-    would not make it free, so it does not make a frontier."""
+    would not make it free, so it does not make a frontier.
+
+    With ``box`` = ``(r0, r1, c0, c1)``: the mask of that window only (the whole grid's mask
+    there, bit for bit), from the window and the two cells around it."""
+    if box is not None:
+        ny, nx = view.shape
+        r0, r1, c0, c1 = box
+        a0, a1, b0, b1 = max(r0 - 2, 0), min(r1 + 2, ny), max(c0 - 2, 0), min(c1 + 2, nx)
+        # (the window's own edge counts as open unknown: cells within 2 of it where it is not
+        # the grid's edge are cut off)
+        big = frontier_cells(view.window((a0, a1, b0, b1)))
+        return big[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
     unk = view.unknown
     surface = unk & dilate8(view.occupied)
     unknown = np.pad(unk & ~surface, 1, constant_values=True)
@@ -264,7 +281,8 @@ def cell_zones(rows: np.ndarray, cols: np.ndarray, labels: np.ndarray, shape: tu
 
 
 def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray | None = None,
-                   preferred: np.ndarray | None = None, search_radius: float = 0.6) -> list[Frontier]:
+                   preferred: np.ndarray | None = None, search_radius: float = 0.6,
+                   box: tuple[int, int, int, int] | None = None) -> list[Frontier]:
     """Frontier clusters of ``view``, largest first (ties: lowest first cell).
 
     Args:
@@ -273,10 +291,28 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
             without it no goals are chosen.
         preferred: cells a goal should preferably be (default: all).
         search_radius: metres around the cluster where the goal is looked for.
+        box: ``(r0, r1, c0, c1)``: the frontiers of that window of the grid only (cells, goals
+            and costs in the grid's indices). A cluster the window cuts is the part inside it
+            (its centroid and size are that part's), so the frontiers of a window equal the
+            whole grid's where no cluster or goal zone reaches the window's edge. The work is
+            the window's, whatever the grid's size.
     """
     if isinstance(min_cells, bool) or not isinstance(min_cells, (int, np.integer)) or min_cells < 1:
         raise ConfigError(f"min_cells must be an integer >= 1, got {min_cells!r}")
-    cl = frontier_clusters(frontier_cells(view))
+    if box is not None:
+        r0, r1, c0, c1 = box
+        window = (slice(r0, r1), slice(c0, c1))
+        found = _frontiers_of(view.window(box), frontier_cells(view, box), min_cells,
+                      None if reach_cost is None else reach_cost[window],
+                      None if preferred is None else preferred[window], search_radius)
+        return [f.shifted(r0, c0) for f in found]
+    return _frontiers_of(view, frontier_cells(view), min_cells, reach_cost, preferred, search_radius)
+
+
+def _frontiers_of(view: MapView, mask: np.ndarray, min_cells: int, reach_cost: np.ndarray | None,
+          preferred: np.ndarray | None, search_radius: float) -> list[Frontier]:
+    """:func:`find_frontiers` of the frontier cells ``mask`` of ``view``."""
+    cl = frontier_clusters(mask)
     if cl.n == 0:
         return []
     res = view.resolution

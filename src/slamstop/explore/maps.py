@@ -110,10 +110,31 @@ class MapView:
             return self.layers.free_clearance(self)
         return free_clearance(self)
 
-    def near_unknown(self, radius: float) -> np.ndarray:
+    def near_unknown(self, radius: float, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """Cells whose centre is within ``radius`` (m) of an unknown cell centre
-        (``unknown_distance <= radius``, bit for bit; :func:`near_unknown`)."""
-        return near_unknown(self.unknown, self.resolution, radius)
+        (``unknown_distance <= radius``, bit for bit; :func:`near_unknown`); with ``box`` =
+        ``(r0, r1, c0, c1)``, the window's cells only (the same values there), from the
+        window grown by the radius."""
+        if box is None:
+            return near_unknown(self.unknown, self.resolution, radius)
+        ny, nx = self.shape
+        r0, r1, c0, c1 = box
+        k = int(math.ceil(radius / self.resolution)) + 1
+        a0, a1, b0, b1 = max(r0 - k, 0), min(r1 + k, ny), max(c0 - k, 0), min(c1 + k, nx)
+        big = near_unknown(self.window((a0, a1, b0, b1)).unknown, self.resolution, radius)
+        out: np.ndarray = big[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
+        return out
+
+    def window(self, box: tuple[int, int, int, int]) -> MapView:
+        """The view of the cells ``[r0:r1, c0:c1]`` (``box``), with its origin (the layers are
+        views of this one's, not copies)."""
+        r0, r1, c0, c1 = (int(v) for v in box)
+        ny, nx = self.shape
+        if not (0 <= r0 < r1 <= ny and 0 <= c0 < c1 <= nx):
+            raise ConfigError(f"window {box} is not a non-empty part of the {ny} x {nx} grid")
+        w = (slice(r0, r1), slice(c0, c1))
+        o = (self.origin[0] + c0 * self.resolution, self.origin[1] + r0 * self.resolution)
+        return MapView(self.free[w], self.occupied[w], self.known[w], self.resolution, o)
 
     def __post_init__(self) -> None:
         if not (self.free.shape == self.occupied.shape == self.known.shape) or self.free.ndim != 2:
@@ -213,28 +234,35 @@ def lethal_distance(config: ExploreConfig, resolution: float) -> float:
     return config.robot_radius + config.safety_margin + resolution / math.sqrt(2.0)
 
 
-def costmap(view: MapView, config: ExploreConfig | None = None) -> Costmap:
+def costmap(view: MapView, config: ExploreConfig | None = None,
+            box: tuple[int, int, int, int] | None = None) -> Costmap:
     """The planner's costmap of ``view`` (see the module docstring); only free cells are
-    computed (every other cell costs ``inf``), their clearance is ``view.free_clearance``."""
+    computed (every other cell costs ``inf``), their clearance is ``view.free_clearance``.
+
+    With ``box`` = ``(r0, r1, c0, c1)`` only the free cells of that window are computed (the
+    same values as without it, bit for bit); every cell outside costs ``inf`` and is not
+    preferred."""
     cfg = config or ExploreConfig()
     res = view.resolution
     clearance = view.free_clearance
     lethal = lethal_distance(cfg, res)
     c0 = cfg.robot_radius + cfg.inflation_margin
-    free = view.free  # (boolean-mask indexing: the free cells in row-major order, as free_index)
-    c = clearance[free]
+    ny, nx = view.shape
+    w = (slice(0, ny), slice(0, nx)) if box is None else (slice(box[0], box[1]), slice(box[2], box[3]))
+    free = view.free[w]  # (boolean-mask indexing: the free cells in row-major order, as free_index)
+    c = clearance[w][free]
     with np.errstate(over="ignore"):
         extra = cfg.obstacle_cost * np.exp(-(c - c0) / cfg.obstacle_cost_decay)
     extra = np.minimum(extra, 4.0 * cfg.obstacle_cost)
     cost_free = 1.0 + extra
-    if cfg.unknown_cost > 0 and view.unknown.any():
-        near = view.near_unknown(cfg.robot_radius)[free]
+    if cfg.unknown_cost > 0:
+        near = view.near_unknown(cfg.robot_radius, box)[free]
         cost_free = cost_free + cfg.unknown_cost * near
     lethal_free = c < lethal
     cost = np.full(view.shape, np.inf)
-    cost[free] = np.where(lethal_free, np.inf, cost_free)
+    cost[w][free] = np.where(lethal_free, np.inf, cost_free)
     preferred = np.zeros(view.shape, dtype=bool)
-    preferred[free] = ~lethal_free & (c >= c0)
+    preferred[w][free] = ~lethal_free & (c >= c0)
     return Costmap(cost, clearance, preferred, lethal)
 
 

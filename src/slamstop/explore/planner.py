@@ -17,6 +17,7 @@ factorisation) and returns the best as a :class:`Choice`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import overload
@@ -171,8 +172,47 @@ class Planner:
 
     def plan_with(self, view: MapView, start: tuple[int, int], pose: np.ndarray, step: int,
                   cfg: ExploreConfig) -> Plan:
-        """The plan under the settings ``cfg`` (no relaxing)."""
-        cm = costmap(view, cfg)
+        """The plan under the settings ``cfg`` (no relaxing): within the planning horizon when
+        ``cfg.plan_horizon`` is set and a frontier goal that is not blacklisted lies within it,
+        else over the whole map."""
+        cm = None
+        if cfg.plan_horizon > 0 and not self.exploit:
+            near, cm = self._plan_window(view, start, cfg)
+            if near is not None:
+                return near
+        return self._plan_whole(view, start, pose, step, cfg, cm)
+
+    def horizon_box(self, view: MapView, start: tuple[int, int], cfg: ExploreConfig) -> tuple[int, int, int, int]:
+        """The window ``(r0, r1, c0, c1)`` of the cells within ``cfg.plan_horizon`` of path cost
+        of ``start``, with a margin for the goal search around frontiers (every move costs at
+        least one cell, so those cells are within horizon / resolution cells of the start)."""
+        ny, nx = view.shape
+        k = int(math.ceil(cfg.plan_horizon / view.resolution)) + 2
+        k += int(math.ceil(cfg.goal_search_radius / view.resolution)) + 1
+        r, c = start
+        return max(r - k, 0), min(r + k + 1, ny), max(c - k, 0), min(c + k + 1, nx)
+
+    def _plan_window(self, view: MapView, start: tuple[int, int],
+                     cfg: ExploreConfig) -> tuple[Plan | None, Costmap | None]:
+        """The plan within the horizon, or ``None`` if no frontier goal there is usable; and its
+        costmap when the window is the whole grid (the whole map's plan can use it)."""
+        box = self.horizon_box(view, start, cfg)
+        cm = costmap(view, cfg, box)
+        whole = cm if box == (0, view.shape[0], 0, view.shape[1]) else None
+        reach, parent = dijkstra(cm.cost, start, max_cost=cfg.plan_horizon / view.resolution)
+        frontiers = find_frontiers(view, min_cells=cfg.min_frontier_cells, reach_cost=reach,
+                                   preferred=cm.preferred, search_radius=cfg.goal_search_radius, box=box)
+        goals = [f for f in frontiers if f.goal is not None and f.goal_xy not in self.blacklist]
+        if not goals:
+            return None, whole
+        goals.sort(key=lambda f: f.goal_cost)
+        targets = tuple(Target(f.goal, f) for f in goals[: cfg.max_candidates] if f.goal is not None)
+        return Plan(cm, parent, tuple(frontiers), "frontier", targets, cfg), whole
+
+    def _plan_whole(self, view: MapView, start: tuple[int, int], pose: np.ndarray, step: int,
+                    cfg: ExploreConfig, cm: Costmap | None = None) -> Plan:
+        """The plan over the whole map (``cm``: its costmap, if already made)."""
+        cm = costmap(view, cfg) if cm is None else cm
         reach, parent = dijkstra(cm.cost, start)
         frontiers = find_frontiers(view, min_cells=cfg.min_frontier_cells, reach_cost=reach,
                                    preferred=cm.preferred, search_radius=cfg.goal_search_radius)

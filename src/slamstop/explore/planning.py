@@ -154,7 +154,8 @@ def _flood(cost: np.ndarray, start: int) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.ndarray, np.ndarray]:
+def _buckets(cost: np.ndarray, start: int, width: float, nb_: int,
+             limit: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_search` without a goal, by a bucket queue (Dial's algorithm), bit for bit.
 
     Bucket ``b`` holds the cells reached with ``floor(g / width) = b``; ``width`` is at most the
@@ -166,7 +167,8 @@ def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.n
     that give it, the parent is the one the heap takes first, the least ``(g[u], u)``. The
     search runs on a copy of ``cost`` with a border of ``inf`` (no bounds tests; row-major
     order is kept, so the comparison of ``u`` is the same). 2-3x faster than the heap (tested
-    equal, ties included)."""
+    equal, ties included). With a finite ``limit`` the search ends after the bucket that holds
+    ``limit``: every cell of cost <= ``limit`` is final by then."""
     ny, nx = cost.shape
     W = nx + 2
     cp = _padded(cost)
@@ -185,7 +187,7 @@ def _buckets(cost: np.ndarray, start: int, width: float, nb_: int) -> tuple[np.n
     size[0] = 1
     pending = 1
     cur = 0
-    while pending > 0:
+    while pending > 0 and cur * width <= limit:
         slot = cur % nb_
         while size[slot] > 0:
             size[slot] -= 1
@@ -247,26 +249,86 @@ def _check(cost: np.ndarray, cell: tuple[int, int], what: str) -> int:
     return int(r * nx + c)
 
 
-def dijkstra(cost: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+@nb.njit(cache=True)
+def _finite_range(cost: np.ndarray) -> tuple[float, float]:
+    """The least and the greatest finite value of ``cost`` (0, 0 if none), in one pass."""
+    lo, hi = np.inf, -np.inf
+    ny, nx = cost.shape
+    for r in range(ny):
+        for c in range(nx):
+            v = cost[r, c]
+            if v < np.inf:  # (false for inf and nan)
+                if v < lo:
+                    lo = v
+                if v > hi:
+                    hi = v
+    return (lo, hi) if hi >= lo else (0.0, 0.0)
+
+
+def _window(shape: tuple[int, int], s: int, radius: float) -> tuple[int, int, int, int]:
+    """``[r0, r1, c0, c1]``: the cells within Chebyshev distance ``radius`` (+1) of flat cell
+    ``s``, clipped to ``shape`` (the whole grid for an infinite radius)."""
+    ny, nx = shape
+    if not math.isfinite(radius) or radius >= max(ny, nx):
+        return 0, ny, 0, nx
+    r, c, k = s // nx, s % nx, int(radius) + 1
+    return max(r - k, 0), min(r + k + 1, ny), max(c - k, 0), min(c + k + 1, nx)
+
+
+def dijkstra(cost: np.ndarray, start: tuple[int, int],
+             max_cost: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
     """Costs from ``start`` to every cell (``inf``: unreachable) and the parent of each cell
     (flat index, -1 for the start and unreachable cells), both of the costmap's shape.
 
     The start cell itself may be non-traversable (the robot may stand in a lethal cell after a
     map update): it is left through its traversable neighbours.
+
+    With a finite ``max_cost`` the search is bounded: the costs and parents of the cells of cost
+    <= ``max_cost`` are those of the whole search, bit for bit, and every other cell is ``inf``
+    (parent -1). Its work is that of the cells within ``max_cost / c_min`` cells of the start
+    (every move costs at least the cheapest cell ``c_min``), whatever the grid's size.
     """
     cost = np.ascontiguousarray(cost, dtype=float)
     s = _check(cost, start, "start")
-    finite = cost[np.isfinite(cost)]
-    lo = float(finite.min()) if finite.size else 0.0
-    hi = float(finite.max()) if finite.size else 0.0
+    if not (isinstance(max_cost, (int, float)) and max_cost >= 0):  # (nan fails too)
+        raise ConfigError(f"max_cost must be a number >= 0, got {max_cost!r}")
+    lo, hi = _finite_range(cost)
+    bounded = math.isfinite(max_cost) and lo > 0
+    # a path of cost <= max_cost stays within max_cost / lo cells of the start: search a copy
+    # of that window (and one cell more, a margin for rounding), in the same row-major order
+    r0, r1, c0, c1 = _window(cost.shape, s, max_cost / lo) if bounded else (0, cost.shape[0], 0, cost.shape[1])
+    sub = np.ascontiguousarray(cost[r0:r1, c0:c1])
+    ws = (s // cost.shape[1] - r0) * (c1 - c0) + s % cost.shape[1] - c0
+    limit = float(max_cost) if bounded else math.inf
     if lo > 0 and hi / lo < _MAX_BUCKETS:
         # every move costs at least lo (a diagonal's step √2 > 1) and at most √2 hi; the width
         # is a hair under lo so that rounding cannot put a move's end in its start's bucket
         width = lo * (1.0 - 1e-9)
-        g, parent = _buckets(cost, s, width, int(SQRT2 * hi / width) + 2)
+        g, parent = _buckets(sub, ws, width, int(SQRT2 * hi / width) + 2, limit)
     else:
-        g, parent = _search(cost, s, -1, _DR, _DC)
-    return g.reshape(cost.shape), parent.reshape(cost.shape)
+        g, parent = _search(sub, ws, -1, _DR, _DC)
+    if (r0, r1, c0, c1) == (0, cost.shape[0], 0, cost.shape[1]) and not math.isfinite(max_cost):
+        return g.reshape(cost.shape), parent.reshape(cost.shape)
+    g_out = np.full(cost.shape, np.inf)
+    p_out = np.full(cost.shape, -1, dtype=np.int64)
+    _embed(g, parent, g_out, p_out, r0, c0, c1 - c0, float(max_cost))
+    return g_out, p_out
+
+
+@nb.njit(cache=True)
+def _embed(g: np.ndarray, parent: np.ndarray, g_out: np.ndarray, p_out: np.ndarray, r0: int, c0: int, w: int,
+           limit: float) -> None:
+    """A window's costs and parents (flat, row length ``w``, corner ``(r0, c0)``) into the
+    whole grid's ``g_out`` / ``p_out`` (flat indices of the whole grid), where the cost is at
+    most ``limit`` (the other cells keep ``g_out``'s ``inf`` and ``p_out``'s -1)."""
+    nx = g_out.shape[1]
+    for i in range(g.size):
+        if g[i] <= limit:
+            r, c = i // w + r0, i % w + c0
+            g_out[r, c] = g[i]
+            p = parent[i]
+            if p >= 0:
+                p_out[r, c] = (p // w + r0) * nx + p % w + c0
 
 
 def reachable(cost: np.ndarray, start: tuple[int, int]) -> np.ndarray:
