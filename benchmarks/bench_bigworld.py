@@ -3,6 +3,7 @@ section of docs/benchmarks.md:
 
     .venv/bin/python benchmarks/bench_bigworld.py --write docs/benchmarks.md
     .venv/bin/python benchmarks/bench_bigworld.py --quick          # 600 s / 300 s, a smoke test
+    .venv/bin/python benchmarks/bench_bigworld.py --set explore.plan_horizon=15 --big-world MAP.yaml
 
 One exploration of a 54 x 59 m office floor (``--big-time``, default 3600 s simulated) and one
 of the AWS bookstore (``--small-time``, default 1200 s; its whole exploration), side by side in
@@ -13,7 +14,8 @@ caches; one core, SLAM included; peak memory = the child's maximum resident set)
 identical. With ``--repeat N`` every run is made N times, in rounds, and the fastest (least CPU
 time) is reported: on a shared machine the host's load only adds time (in one round on this
 2-CPU machine with a load of 9, the same SLAM code took 1.4x the CPU time of another round).
-The office floor is ``office:size=54x59,seed=0`` when the world
+``--big-world`` takes any world (a generator spec or a map_server YAML), ``--set`` the explorer's
+settings of the runs (not of the baseline's). The office floor is ``office:size=54x59,seed=0`` when the world
 generator knows that spec, else the floor this script draws (rooms of 3.5-6 m on both sides
 of four 2 m corridors and a spine, 0.9 m doors, boxes as clutter; nothing is written to disk).
 
@@ -95,8 +97,11 @@ def office_floor(width: float = 54.0, height: float = 59.0, seed: int = 0, res: 
     return World(np.pad(occ, 1, constant_values=True), res, (-res, -res), (27.0, 30.0, 0.0), name="office")
 
 
-def big_world(seed: int = 0) -> tuple[World, str]:
-    """The big world and how it was made."""
+def big_world(seed: int = 0, spec: str | None = None) -> tuple[World, str]:
+    """The big world and how it was made: ``spec`` (a world name, generator spec or map YAML),
+    or the 54 x 59 m office floor."""
+    if spec:
+        return load_world(spec, seed), f"`{spec}`"
     spec = f"office:size=54x59,seed={seed}"
     try:
         return load_world(spec, seed), f"`{spec}` (the world generator)"
@@ -181,14 +186,14 @@ def _config(redraw: str | None, overrides: list[str] | None = None) -> Any:
 
 
 def one(which: str, max_time: float, seed: int, redraw: str | None = None,
-        overrides: list[str] | None = None) -> dict[str, Any]:
+        overrides: list[str] | None = None, world_spec: str | None = None) -> dict[str, Any]:
     """One timed exploration (in a child process: the peak memory is the process's)."""
     spent: dict[str, float] = {}
     _instrument(spent)
     run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)  # numba: compile / load caches
     spent.update(dict.fromkeys(spent, 0.0))
     if which == "big":
-        world, made = big_world(seed)
+        world, made = big_world(seed, world_spec)
     else:
         world, made = load_world(SMALL, seed), "AWS bookstore"
     trace: list[tuple[float, float]] = []  # (time, map/plan CPU so far) after every step
@@ -232,7 +237,7 @@ def _thirds(trace: list[tuple[float, float]], max_time: float) -> list[float | N
 
 
 def redraw_events(max_time: float, seed: int, redraw: str = "partial",
-                  overrides: list[str] | None = None) -> dict[str, Any]:
+                  overrides: list[str] | None = None, world_spec: str | None = None) -> dict[str, Any]:
     """The big-world run with ``map_redraw=redraw`` (``partial`` or ``move``), where every
     partial redraw or move of the grid (``MapKeeper._redraw_moved``) is timed next to a whole
     rebuild of the same state (every node at its current estimate, into a scratch grid of the
@@ -266,7 +271,7 @@ def redraw_events(max_time: float, seed: int, redraw: str = "partial",
     MapKeeper._redraw_moved = timed  # type: ignore[method-assign]
     run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)
     events.clear()
-    world, _ = big_world(seed)
+    world, _ = big_world(seed, world_spec)
     run_exploration(world, seed=seed, max_time=max_time, config=_config(redraw, overrides), truth_every_step=False)
     return {"events": events}
 
@@ -285,13 +290,14 @@ def redraw_rows(events: list[dict[str, Any]]) -> list[str]:
 
 
 def run_child(which: str, max_time: float, seed: int, src: Path | None = None,
-              redraw: str | None = None, overrides: list[str] | None = None) -> dict[str, Any]:
+              redraw: str | None = None, overrides: list[str] | None = None,
+              world_spec: str | None = None) -> dict[str, Any]:
     """:func:`one` in a fresh interpreter (with ``src`` first on its path: a baseline checkout)."""
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")])
     p = subprocess.run([sys.executable, __file__, "--child", which, str(max_time), str(seed), redraw or "default",
-                        "--child-set", json.dumps(overrides or [])],
+                        "--child-set", json.dumps(overrides or []), "--child-world", world_spec or ""],
                        env=env,
                        capture_output=True, text=True)
     if p.returncode != 0:
@@ -368,15 +374,23 @@ def main() -> int:
     ap.add_argument("--set", dest="overrides", nargs="+", default=[], metavar="explore.KEY=VALUE",
                     help="explorer settings of the runs (not of the baseline's), e.g. explore.plan_horizon=15")
     ap.add_argument("--child", nargs=4, metavar=("WHICH", "TIME", "SEED", "REDRAW"), help=argparse.SUPPRESS)
+    ap.add_argument("--big-world", metavar="SPEC_OR_YAML",
+                    help="the big world: a generator spec or a map_server YAML (default: office:size=54x59,seed=SEED)")
     ap.add_argument("--child-set", default="[]", help=argparse.SUPPRESS)
+    ap.add_argument("--child-world", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         which, t_child, seed_child = args.child[0], float(args.child[1]), int(args.child[2])
         redraw = None if args.child[3] == "default" else args.child[3]
-        sets = json.loads(args.child_set)
-        print(json.dumps(redraw_events(t_child, seed_child, redraw, sets) if which == "redraw"
-                         else one(which, t_child, seed_child, redraw, sets)))
+        sets, spec = json.loads(args.child_set), args.child_world or None
+        print(json.dumps(redraw_events(t_child, seed_child, redraw, sets, spec) if which == "redraw"
+                         else one(which, t_child, seed_child, redraw, sets, spec)))
         return 0
+    if args.big_world:
+        try:
+            big_world(args.seed, args.big_world)
+        except ConfigError as e:
+            ap.error(f"--big-world: {e}")
     bad = [o for o in args.overrides if not o.startswith("explore.") or "=" not in o]
     if bad:
         ap.error(f"--set takes explore.KEY=VALUE settings only, got {bad}")
@@ -403,7 +417,7 @@ def main() -> int:
         for which, max_time, src in jobs:
             redraw = args.map_redraw if src is None else None
             done[(which, src)].append(run_child(which, max_time, args.seed, src, redraw,
-                                                None if src is not None else args.overrides))
+                                                None if src is not None else args.overrides, args.big_world))
     fastest = {key: fastest_of(group) for key, group in done.items()}
     runs = {"big": fastest[("big", None)], "small": fastest[("small", None)]}
     base: dict[str, dict[str, Any]] = {}
@@ -417,7 +431,7 @@ def main() -> int:
     median = float(np.median(paired))
     events = run_child("redraw", args.big_time, args.seed,
                        redraw="move" if args.map_redraw in (None, "rebuild") else args.map_redraw,
-                       overrides=args.overrides)["events"]
+                       overrides=args.overrides, world_spec=args.big_world)["events"]
     table = ["| run | world | simulated (s) | CPU (s) | CPU RTF | steps | nodes | coverage | grid cells | "
              "grid redraws (nodes drawn again) | clearance windows / whole | peak RSS (MB) | "
              "map/plan ms per step, by third of the run |",

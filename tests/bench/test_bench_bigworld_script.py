@@ -88,3 +88,15 @@ def test_the_thirds_split_the_map_plan_time_by_the_steps_end() -> None:
 def test_a_bad_setting_exits_2_with_one_line(arg: str, match: str) -> None:
     p = subprocess.run([sys.executable, str(SCRIPT), "--set", arg], capture_output=True, text=True)
     assert p.returncode == 2 and match in p.stderr.strip().splitlines()[-1]
+
+
+def test_a_bad_big_world_exits_2_with_one_line() -> None:
+    p = subprocess.run([sys.executable, str(SCRIPT), "--big-world", "nosuch:world"], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines()[-1].startswith("bench_bigworld.py: error: --big-world: bad world spec")
+
+
+def test_the_big_world_is_the_spec_given() -> None:
+    bb = load("bench_bigworld")
+    w, made = bb.big_world(0, "office:size=20x15,seed=2")
+    assert made == "`office:size=20x15,seed=2`" and w.size == pytest.approx((20.1, 15.1), abs=0.2)
