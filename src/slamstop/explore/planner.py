@@ -8,7 +8,10 @@ frontier goal left, or once :attr:`Planner.exploit` is set, it plans revisits of
 instead (exploitation). If no frontier is
 reachable keeping the safety margin but one is without it (a door narrower than the margin
 allows), the plan is made on the map's exact geometry (``safety_margin = 0``; the
-:class:`Plan` records the settings it was made with).
+:class:`Plan` records the settings it was made with). With a planning horizon
+(``explore.plan_horizon``) the plan is first made in the window of the cells within that path
+cost of the robot (costmap, bounded Dijkstra, frontiers of the window), and over the whole map
+only when no usable frontier goal is there (docs/explore.md, "Planning horizon").
 
 :meth:`Planner.choose` turns the plan's targets into paths, scores them with the D-optimality
 of the hypothetical graphs (:class:`~slamstop.explore.utility.UtilityModel`, one
