@@ -107,6 +107,40 @@ def test_room_exploration_is_reproducible_and_covers_the_room() -> None:
     assert [r.to_dict() for r in c.records] != ra[: len(c.records)]
 
 
+def test_an_exploration_with_a_planning_horizon_plans_in_windows_and_covers_a_floor() -> None:
+    """A 16 x 12 m generated office with a 4 m horizon: most steps are planned in the window
+    (their costmap is ``inf`` far from the robot), some over the whole map when the window
+    holds no frontier, and the floor is explored all the same (the runs are deterministic)."""
+    from slamstop.bench.run import run_exploration
+    from slamstop.explore import planner as planner_mod
+
+    kinds: list[str] = []
+    raw = planner_mod.Planner._plan_window
+
+    def spy(self, view, start, cfg):  # type: ignore[no-untyped-def]
+        plan, whole = raw(self, view, start, cfg)
+        kinds.append("window" if plan is not None else "whole")
+        if plan is not None:
+            r0, r1, c0, c1 = self.horizon_box(view, start, cfg)
+            outside = np.ones(view.shape, dtype=bool)
+            outside[r0:r1, c0:c1] = False
+            assert not np.isfinite(plan.costmap.cost[outside]).any()
+            assert all(t.frontier.goal_cost * view.resolution <= cfg.plan_horizon for t in plan.targets)
+        return plan, whole
+
+    cfg = ExploreConfig(plan_horizon=4.0)
+    planner_mod.Planner._plan_window = spy  # type: ignore[method-assign]
+    try:
+        a = run_exploration("office:size=16x12,seed=1", seed=0, max_time=600.0, config=cfg, truth_every_step=False)
+    finally:
+        planner_mod.Planner._plan_window = raw  # type: ignore[method-assign]
+    assert kinds.count("window") > 10 and "whole" in kinds
+    assert a.sim.collisions == 0 and a.truth()["coverage"] >= 0.9  # (97.2 %; 98.6 % without the horizon)
+    b = run_exploration("office:size=16x12,seed=1", seed=0, max_time=60.0, config=cfg, truth_every_step=False)
+    n = len(b.records) - 1  # (b's last step is cut by its time limit)
+    assert n > 5 and [r.to_dict() for r in b.records[:n]] == [r.to_dict() for r in a.records[:n]]
+
+
 def _wall_grid():
     res = 0.05
     occ = np.zeros((60, 60), dtype=bool)
