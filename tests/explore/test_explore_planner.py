@@ -180,11 +180,13 @@ def test_a_planning_horizon_plans_in_its_window_and_falls_back_to_the_whole_map(
     assert mid.kind == "frontier" and [t.cell for t in mid.targets] == [door.cell]
     assert mid.targets[0].frontier.goal_cost == c_door  # type: ignore[union-attr]
     assert np.array_equal(extract_path(mid.parent, door.cell), extract_path(whole.parent, door.cell))
-    r0, r1, c0, c1 = _planner(mid.config).horizon_box(view, start, mid.config)
+    p = _planner(mid.config)
+    box = p.horizon_box(view, start, mid.config)
+    r0, r1, c0, c1 = p.horizon_cells_box(view, start, mid.config, box)
+    assert box[0] <= r0 < r1 <= box[1] and box[2] <= c0 < c1 <= box[3]
     outside = np.ones(view.shape, dtype=bool)
     outside[r0:r1, c0:c1] = False
-    if outside.any():
-        assert np.all(np.isinf(mid.costmap.cost[outside]))
+    assert outside.any() and np.all(np.isinf(mid.costmap.cost[outside]))
     inside = ~outside
     assert np.array_equal(mid.costmap.cost[inside], whole.costmap.cost[inside])
     h = dataclasses.replace(cfg, plan_horizon=0.5 * (c_door + c_end) * RES)

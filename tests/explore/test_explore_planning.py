@@ -226,6 +226,53 @@ def test_bounded_dijkstra_never_reads_beyond_its_window() -> None:
         dijkstra(a, s, max_cost=float("nan"))
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_the_moves_box_holds_every_cell_a_bounded_search_reaches(seed: int) -> None:
+    """``moves_box``: the box (grown by one cell) of a brute-force breadth-first flood with the
+    searches' moves, depth-limited; every cell of cost <= depth from the start lies in it
+    (costs >= 1), so a bounded search on a costmap cut to it gives the same costs."""
+    from slamstop.explore.planning import moves_box
+
+    rng = np.random.default_rng(900 + seed)
+    cost = _random_cost(rng, 60, 80, 0.3)
+    free = np.argwhere(np.isfinite(cost))
+    s = tuple(int(v) for v in free[len(free) // 2])
+    trav = np.isfinite(cost)
+    for depth in (0, 1, 5, 12, 200):
+        seen = {s}
+        layer = [s]
+        for _ in range(depth):
+            nxt = []
+            for r, c in layer:
+                for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+                    v = (r + dr, c + dc)
+                    if not (0 <= v[0] < 60 and 0 <= v[1] < 80) or v in seen or not trav[v]:
+                        continue
+                    if dr and dc and not (trav[r, c + dc] and trav[r + dr, c]):
+                        continue
+                    seen.add(v)
+                    nxt.append(v)
+            layer = nxt
+        rows, cols = zip(*seen, strict=True)
+        want = (max(min(rows) - 1, 0), min(max(rows) + 2, 60), max(min(cols) - 1, 0), min(max(cols) + 2, 80))
+        box = moves_box(trav, s, depth)
+        assert box == want, (seed, depth)
+        g, _ = dijkstra(cost, s, max_cost=float(depth))
+        r0, r1, c0, c1 = box
+        inside = np.zeros(cost.shape, dtype=bool)
+        inside[r0:r1, c0:c1] = True
+        assert not np.isfinite(g[~inside]).any()
+        cut = np.full(cost.shape, np.inf)
+        cut[inside] = cost[inside]
+        gc, pc = dijkstra(cut, s, max_cost=float(depth))
+        assert np.array_equal(gc, g)
+    blocked = tuple(int(v) for v in np.argwhere(~trav)[0])
+    assert moves_box(trav, blocked, 5) == (max(blocked[0] - 1, 0), min(blocked[0] + 2, 60),
+                                           max(blocked[1] - 1, 0), min(blocked[1] + 2, 80))
+    with pytest.raises(ConfigError, match="outside"):
+        moves_box(trav, (60, 0), 3)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_reachable_is_where_dijkstra_is_finite(seed: int) -> None:
     from slamstop.explore.planning import reachable

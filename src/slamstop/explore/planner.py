@@ -30,8 +30,8 @@ import numpy as np
 from ..slam import GraphSlam
 from .config import ExploreConfig
 from .frontiers import Blacklist, Frontier, find_frontiers
-from .maps import Costmap, MapView, costmap
-from .planning import densify, dijkstra, extract_path, smooth_path
+from .maps import Costmap, MapView, costmap, lethal_distance
+from .planning import densify, dijkstra, extract_path, moves_box, smooth_path
 from .utility import UtilityModel, odometry_information, rank
 
 __all__ = ["Plan", "Target", "Choice", "Planner", "NodePoints", "path_xy", "cell_of"]
@@ -195,13 +195,27 @@ class Planner:
         r, c = start
         return max(r - k, 0), min(r + k + 1, ny), max(c - k, 0), min(c + k + 1, nx)
 
+    def horizon_cells_box(self, view: MapView, start: tuple[int, int], cfg: ExploreConfig,
+                          box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        """The part of ``box`` (:meth:`horizon_box`) whose costmap the bounded search needs: the
+        box of the traversable cells at most horizon / resolution moves from ``start`` (every
+        move costs at least one cell), from a flood (the costmap is computed there only)."""
+        r0, r1, c0, c1 = box
+        w = (slice(r0, r1), slice(c0, c1))
+        with np.errstate(invalid="ignore"):
+            trav = view.free[w] & (view.free_clearance[w] >= lethal_distance(cfg, view.resolution))
+        depth = int(math.floor(cfg.plan_horizon / view.resolution)) + 1  # (+1: a margin for rounding)
+        a0, a1, b0, b1 = moves_box(trav, (start[0] - r0, start[1] - c0), depth)
+        return a0 + r0, a1 + r0, b0 + c0, b1 + c0
+
     def _plan_window(self, view: MapView, start: tuple[int, int],
                      cfg: ExploreConfig) -> tuple[Plan | None, Costmap | None]:
         """The plan within the horizon, or ``None`` if no frontier goal there is usable; and its
         costmap when the window is the whole grid (the whole map's plan can use it)."""
         box = self.horizon_box(view, start, cfg)
-        cm = costmap(view, cfg, box)
-        whole = cm if box == (0, view.shape[0], 0, view.shape[1]) else None
+        near = self.horizon_cells_box(view, start, cfg, box)
+        cm = costmap(view, cfg, near)
+        whole = cm if near == (0, view.shape[0], 0, view.shape[1]) else None
         reach, parent = dijkstra(cm.cost, start, max_cost=cfg.plan_horizon / view.resolution)
         frontiers = find_frontiers(view, min_cells=cfg.min_frontier_cells, reach_cost=reach,
                                    preferred=cm.preferred, search_radius=cfg.goal_search_radius, box=box)

@@ -28,8 +28,8 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["astar", "dijkstra", "reachable", "extract_path", "path_length", "path_blocked", "smooth_path", "densify",
-           "SQRT2"]
+__all__ = ["astar", "dijkstra", "reachable", "moves_box", "extract_path", "path_length", "path_blocked",
+           "smooth_path", "densify", "SQRT2"]
 
 SQRT2 = math.sqrt(2.0)
 _DR = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
@@ -151,6 +151,55 @@ def _flood(cost: np.ndarray, start: int) -> np.ndarray:
         for c in range(nx):
             out[r * nx + c] = seen[(r + 1) * W + c + 1]
     return out
+
+
+@nb.njit(cache=True)
+def _moves_box(trav: np.ndarray, sr: int, sc: int, depth: int) -> tuple[int, int, int, int]:
+    """The inclusive box ``(r0, r1, c0, c1)`` of the cells of ``trav`` (traversable) that are at
+    most ``depth`` of the searches' moves from ``(sr, sc)`` (8-connected, no diagonal past a
+    non-traversable cell), by a breadth-first flood; only the start if it is not traversable."""
+    ny, nx = trav.shape
+    r0, r1, c0, c1 = sr, sr, sc, sc
+    if not trav[sr, sc]:
+        return r0, r1, c0, c1
+    seen = np.zeros((ny, nx), dtype=np.bool_)
+    seen[sr, sc] = True
+    cur = np.empty(ny * nx, dtype=np.int64)
+    nxt = np.empty(ny * nx, dtype=np.int64)
+    cur[0] = sr * nx + sc
+    n_cur = 1
+    for _ in range(depth):
+        n_nxt = 0
+        for i in range(n_cur):
+            ur, uc = cur[i] // nx, cur[i] % nx
+            for k in range(8):
+                vr, vc = ur + _DR[k], uc + _DC[k]
+                if vr < 0 or vr >= ny or vc < 0 or vc >= nx or seen[vr, vc] or not trav[vr, vc]:
+                    continue
+                if k >= 4 and not (trav[ur, vc] and trav[vr, uc]):
+                    continue
+                seen[vr, vc] = True
+                nxt[n_nxt] = vr * nx + vc
+                n_nxt += 1
+                r0, r1, c0, c1 = min(r0, vr), max(r1, vr), min(c0, vc), max(c1, vc)
+        if n_nxt == 0:
+            break
+        cur, nxt, n_cur = nxt, cur, n_nxt
+    return r0, r1, c0, c1
+
+
+def moves_box(traversable: np.ndarray, start: tuple[int, int], depth: int) -> tuple[int, int, int, int]:
+    """``(r0, r1, c0, c1)`` (half-open) of the cells at most ``depth`` moves from ``start``
+    through ``traversable`` cells, grown by one cell and clipped to the grid. Every move of the
+    searches costs at least the cheapest cell, so with costs >= 1 every cell of cost <= ``depth``
+    from ``start`` lies in it (what a bounded :func:`dijkstra` reaches)."""
+    trav = np.ascontiguousarray(traversable, dtype=bool)
+    ny, nx = trav.shape
+    r, c = (int(v) for v in start)
+    if not (0 <= r < ny and 0 <= c < nx):
+        raise ConfigError(f"start {start} is outside the {ny} x {nx} grid")
+    r0, r1, c0, c1 = _moves_box(trav, r, c, max(int(depth), 0))
+    return max(r0 - 1, 0), min(r1 + 2, ny), max(c0 - 1, 0), min(c1 + 2, nx)
 
 
 @nb.njit(cache=True)
