@@ -257,7 +257,7 @@ def test_the_moves_box_holds_every_cell_a_bounded_search_reaches(seed: int) -> N
         want = (max(min(rows) - 1, 0), min(max(rows) + 2, 60), max(min(cols) - 1, 0), min(max(cols) + 2, 80))
         box = moves_box(trav, s, depth)
         assert box == want, (seed, depth)
-        g, _ = dijkstra(cost, s, max_cost=float(depth))
+        g, parent = dijkstra(cost, s, max_cost=float(depth))
         r0, r1, c0, c1 = box
         inside = np.zeros(cost.shape, dtype=bool)
         inside[r0:r1, c0:c1] = True
@@ -265,7 +265,7 @@ def test_the_moves_box_holds_every_cell_a_bounded_search_reaches(seed: int) -> N
         cut = np.full(cost.shape, np.inf)
         cut[inside] = cost[inside]
         gc, pc = dijkstra(cut, s, max_cost=float(depth))
-        assert np.array_equal(gc, g)
+        assert np.array_equal(gc, g) and np.array_equal(pc, parent)
     blocked = tuple(int(v) for v in np.argwhere(~trav)[0])
     assert moves_box(trav, blocked, 5) == (max(blocked[0] - 1, 0), min(blocked[0] + 2, 60),
                                            max(blocked[1] - 1, 0), min(blocked[1] + 2, 80))
