@@ -81,6 +81,7 @@ def test_robot_must_implement_the_protocol() -> None:
 @pytest.mark.parametrize("name, value, match", [
     ("robot_radius", 0.0, "robot_radius"), ("min_frontier_cells", 0, "min_frontier_cells"),
     ("min_overlap", 1.5, "min_overlap"), ("inflation_margin", -1.0, "inflation_margin"),
+    ("plan_horizon", -1.0, "plan_horizon"), ("plan_horizon", float("nan"), "plan_horizon"),
 ])
 def test_config_errors(name: str, value: float, match: str) -> None:
     with pytest.raises(ConfigError, match=match):

@@ -27,7 +27,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
-from .maps import MapView, dilate8
+from .maps import MapView, dilate8, grown
 
 __all__ = ["Frontier", "Clusters", "frontier_cells", "frontier_clusters", "find_frontiers", "zone_labels", "cell_zones",
            "Blacklist"]
@@ -73,9 +73,8 @@ def frontier_cells(view: MapView, box: tuple[int, int, int, int] | None = None) 
     With ``box`` = ``(r0, r1, c0, c1)``: the mask of that window only (the whole grid's mask
     there, bit for bit), from the window and the two cells around it."""
     if box is not None:
-        ny, nx = view.shape
         r0, r1, c0, c1 = box
-        a0, a1, b0, b1 = max(r0 - 2, 0), min(r1 + 2, ny), max(c0 - 2, 0), min(c1 + 2, nx)
+        a0, a1, b0, b1 = grown(box, 2, view.shape)
         # (the window's own edge counts as open unknown: cells within 2 of it where it is not
         # the grid's edge are cut off)
         big = frontier_cells(view.window((a0, a1, b0, b1)))
@@ -303,14 +302,14 @@ def find_frontiers(view: MapView, *, min_cells: int = 8, reach_cost: np.ndarray 
         r0, r1, c0, c1 = box
         window = (slice(r0, r1), slice(c0, c1))
         found = _frontiers_of(view.window(box), frontier_cells(view, box), min_cells,
-                      None if reach_cost is None else reach_cost[window],
-                      None if preferred is None else preferred[window], search_radius)
+                              None if reach_cost is None else reach_cost[window],
+                              None if preferred is None else preferred[window], search_radius)
         return [f.shifted(r0, c0) for f in found]
     return _frontiers_of(view, frontier_cells(view), min_cells, reach_cost, preferred, search_radius)
 
 
 def _frontiers_of(view: MapView, mask: np.ndarray, min_cells: int, reach_cost: np.ndarray | None,
-          preferred: np.ndarray | None, search_radius: float) -> list[Frontier]:
+                  preferred: np.ndarray | None, search_radius: float) -> list[Frontier]:
     """:func:`find_frontiers` of the frontier cells ``mask`` of ``view``."""
     cl = frontier_clusters(mask)
     if cl.n == 0:

@@ -117,10 +117,8 @@ class MapView:
         window grown by the radius."""
         if box is None:
             return near_unknown(self.unknown, self.resolution, radius)
-        ny, nx = self.shape
         r0, r1, c0, c1 = box
-        k = int(math.ceil(radius / self.resolution)) + 1
-        a0, a1, b0, b1 = max(r0 - k, 0), min(r1 + k, ny), max(c0 - k, 0), min(c1 + k, nx)
+        a0, a1, b0, b1 = grown(box, int(math.ceil(radius / self.resolution)) + 1, self.shape)
         big = near_unknown(self.window((a0, a1, b0, b1)).unknown, self.resolution, radius)
         out: np.ndarray = big[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
         return out
@@ -232,6 +230,14 @@ class Costmap:
 def lethal_distance(config: ExploreConfig, resolution: float) -> float:
     """Cell centres closer than this (m) to an occupied cell centre are not traversable."""
     return config.robot_radius + config.safety_margin + resolution / math.sqrt(2.0)
+
+
+def grown(box: tuple[int, int, int, int], k: int, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The half-open box ``(r0, r1, c0, c1)`` grown by ``k`` cells on every side and clipped to
+    a grid of ``shape``."""
+    r0, r1, c0, c1 = box
+    ny, nx = shape
+    return max(r0 - k, 0), min(r1 + k, ny), max(c0 - k, 0), min(c1 + k, nx)
 
 
 def costmap(view: MapView, config: ExploreConfig | None = None,

@@ -30,7 +30,7 @@ import numpy as np
 from ..slam import GraphSlam
 from .config import ExploreConfig
 from .frontiers import Blacklist, Frontier, find_frontiers
-from .maps import Costmap, MapView, costmap, lethal_distance
+from .maps import Costmap, MapView, costmap, grown, lethal_distance
 from .planning import densify, dijkstra, extract_path, moves_box, smooth_path
 from .utility import UtilityModel, odometry_information, rank
 
@@ -189,11 +189,10 @@ class Planner:
         """The window ``(r0, r1, c0, c1)`` of the cells within ``cfg.plan_horizon`` of path cost
         of ``start``, with a margin for the goal search around frontiers (every move costs at
         least one cell, so those cells are within horizon / resolution cells of the start)."""
-        ny, nx = view.shape
         k = int(math.ceil(cfg.plan_horizon / view.resolution)) + 2
         k += int(math.ceil(cfg.goal_search_radius / view.resolution)) + 1
         r, c = start
-        return max(r - k, 0), min(r + k + 1, ny), max(c - k, 0), min(c + k + 1, nx)
+        return grown((r, r + 1, c, c + 1), k, view.shape)
 
     def horizon_cells_box(self, view: MapView, start: tuple[int, int], cfg: ExploreConfig,
                           box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:

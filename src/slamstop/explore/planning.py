@@ -27,6 +27,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import ConfigError
+from .maps import grown
 
 __all__ = ["astar", "dijkstra", "reachable", "moves_box", "extract_path", "path_length", "path_blocked",
            "smooth_path", "densify", "SQRT2"]
@@ -199,7 +200,7 @@ def moves_box(traversable: np.ndarray, start: tuple[int, int], depth: int) -> tu
     if not (0 <= r < ny and 0 <= c < nx):
         raise ConfigError(f"start {start} is outside the {ny} x {nx} grid")
     r0, r1, c0, c1 = _moves_box(trav, r, c, max(int(depth), 0))
-    return max(r0 - 1, 0), min(r1 + 2, ny), max(c0 - 1, 0), min(c1 + 2, nx)
+    return grown((r0, r1 + 1, c0, c1 + 1), 1, trav.shape)
 
 
 @nb.njit(cache=True)
@@ -320,8 +321,8 @@ def _window(shape: tuple[int, int], s: int, radius: float) -> tuple[int, int, in
     ny, nx = shape
     if not math.isfinite(radius) or radius >= max(ny, nx):
         return 0, ny, 0, nx
-    r, c, k = s // nx, s % nx, int(radius) + 1
-    return max(r - k, 0), min(r + k + 1, ny), max(c - k, 0), min(c + k + 1, nx)
+    r, c = s // nx, s % nx
+    return grown((r, r + 1, c, c + 1), int(radius) + 1, shape)
 
 
 def dijkstra(cost: np.ndarray, start: tuple[int, int],

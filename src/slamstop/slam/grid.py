@@ -379,9 +379,9 @@ class OccupancyGrid:
         ny, nx = self.log_odds.shape
         res = self.resolution
         kx, ky = self._lattice()
-        c0, r0 = int(math.floor(lo[0] / res)) - kx, int(math.floor(lo[1] / res)) - ky
-        c1, r1 = int(math.floor(hi[0] / res)) - kx + 1, int(math.floor(hi[1] / res)) - ky + 1  # every traced cell
-        self._touch([max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)])
+        (r0, c0), (r1, c1) = self.world_to_cell(np.array([lo, hi])).tolist()
+        r1, c1 = r1 + 1, c1 + 1
+        self._touch([max(r0, 0), min(r1, ny), max(c0, 0), min(c1, nx)])  # (every traced cell is in this box)
         if not self.summed:
             _integrate(self.log_odds, kx, ky, res, sx, sy, ex, ey, hm, self.l_free, self.l_occ, self.l_min,
                        self.l_max)
