@@ -160,7 +160,7 @@ def _run_slam(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .config import dump_config
-    from .io.atomic import has_steps, mark_run_json, staged_dir
+    from .io.atomic import has_steps, mark_run_json, preload_plotting, staged_dir
     from .io.bags import is_bag, read_bag
     from .io.carmen import read_carmen
     from .slam.pipeline import slam_to_dir
@@ -178,6 +178,7 @@ def _run_slam(args: argparse.Namespace) -> int:
         if given:
             raise SlamstopError(f"{', '.join(given)}: for bags only ({args.log} is read as a CARMEN log)")
         log = read_carmen(args.log, max_range=cfg.slam.max_range)
+    preload_plotting()
     # the run folder is whole or absent (docs/reliability.md): staged, renamed into place at the end
     with (staged_dir(args.out, overwrite=args.overwrite, keep_partial=has_steps) as stage,
           tqdm(total=log.n_scans, unit="scan", desc="slam", disable=not sys.stderr.isatty()) as bar):

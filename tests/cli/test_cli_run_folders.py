@@ -199,3 +199,36 @@ def test_empty_out_folder_is_taken(tmp_path: Path) -> None:
     os.chmod(out, 0o755)
     assert main([*ARGS[:-1], "5", "--out", str(out)]) == 0
     assert files(out) == FINAL
+
+
+def test_the_plotting_modules_are_loaded_before_the_folder_is_staged(tmp_path: Path) -> None:
+    """A signal that lands while one of matplotlib's pybind11 modules initialises comes out as
+    ``ImportError: initialization failed`` (a traceback instead of a partial folder; seen once
+    in `test_killed_runs_leave_whole_or_partial_folders`). So they are imported before the run
+    folder is staged, by `explore` and by `slam`: checked in fresh interpreters, where nothing
+    else has imported them."""
+    code = (
+        "import sys\n"
+        "import slamstop.io.atomic as atomic\n"
+        "raw = atomic.staged_dir\n"
+        "def staged(*a, **k):\n"
+        "    assert 'matplotlib._image' in sys.modules and 'matplotlib.backends._backend_agg' in sys.modules\n"
+        "    print('loaded before staging')\n"
+        "    return raw(*a, **k)\n"
+        "atomic.staged_dir = staged\n"
+        "from slamstop.bench.run import explore_to_dir\n"
+        f"explore_to_dir('room', {str(tmp_path / 'run')!r}, seed=0, max_time=2.0)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "loaded before staging" in p.stdout and (tmp_path / "run" / "run.json").exists()
+    # `slamstop slam` stages its folder in the CLI: the same there (a two-scan CARMEN log)
+    beams = " ".join(["2.0"] * 181)
+    log = tmp_path / "two.clf"
+    log.write_text("".join(f"FLASER 181 {beams} {x} 0 0 {x} 0 0 {t} host {t}\n" for x, t in ((0.0, 1.0), (0.5, 2.0))))
+    argv = ["slamstop", "slam", str(log), "--out", str(tmp_path / "slam")]
+    head = code.split("from slamstop.bench.run")[0]
+    code_slam = head + f"import slamstop.cli as cli\nsys.argv = {argv!r}\ncli.run()\n"
+    p = subprocess.run([sys.executable, "-c", code_slam], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "loaded before staging" in p.stdout and (tmp_path / "slam" / "run.json").exists()

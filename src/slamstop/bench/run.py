@@ -496,12 +496,13 @@ def explore_to_dir(world: WorldArg, out_dir: str | os.PathLike[str], *, seed: in
     when the run is."""
     from contextlib import ExitStack
 
-    from ..io.atomic import has_steps, staged_dir
+    from ..io.atomic import has_steps, preload_plotting, staged_dir
 
     run, world_obj = as_run_config(world, seed=seed, max_time=max_time, config=config, slam_config=slam_config,
                                    criteria=criteria, stop=stop, stop_when_done=stop_when_done)
     w, monitor = _prepare(run, world_obj)
     writer = _bag_writer(bag)
+    preload_plotting()
     with ExitStack() as stack:
         try:
             folder = stack.enter_context(staged_dir(out_dir, overwrite=overwrite, keep_partial=has_steps))

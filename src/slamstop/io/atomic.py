@@ -129,6 +129,17 @@ def save_figure(fig: Any, path: str | os.PathLike[str], *, formats: Sequence[str
     return targets
 
 
+def preload_plotting() -> None:
+    """Import what the figures need; commands call it before they stage a run folder.
+
+    matplotlib's compiled modules are pybind11 extensions. A Ctrl-C or SIGTERM that lands while
+    one initialises comes out as ``ImportError: initialization failed`` (a traceback), not as
+    the KeyboardInterrupt that marks the run partial. Imported before the run, such a signal
+    stops the command before anything is written."""
+    import matplotlib.figure  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401  (what Figure.savefig draws with)
+
+
 def output_dir(path: str | os.PathLike[str]) -> Path:
     """Create the output folder ``path`` (and its parents) if needed and return it.
 
