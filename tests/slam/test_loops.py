@@ -21,10 +21,12 @@ from slamstop.slam.frontend import REJECTION_REASONS, _Hypothesis
 from slamstop.slam.loops import (
     EdgeCovariances,
     chi2_quantile,
+    corrects,
     far_from_a_near_fit,
     innovation_chi2,
     max_consistent_set,
     n_independent,
+    pair_agrees,
     pair_chi2,
     share_fate,
 )
@@ -175,6 +177,9 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_alias_window", -1, r"slam.loop_alias_window must be a finite number >= 0, got -1"),
     ("loop_wide_ratio", 1.5, r"slam.loop_wide_ratio must be a number in \[0, 1\], got 1.5"),
     ("loop_pcm_fixed", "yes", r"slam.loop_pcm_fixed must be true or false, got 'yes'"),
+    ("loop_confirm", "yes", r"slam.loop_confirm must be true or false, got 'yes'"),
+    ("loop_confirm_xy", 0, r"slam.loop_confirm_xy must be a finite number > 0, got 0"),
+    ("loop_confirm_theta", -0.1, r"slam.loop_confirm_theta must be a finite number > 0, got -0.1"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -277,13 +282,13 @@ def test_fixed_search_through_the_consistency_check(ring_drive) -> None:
                 return k, max(d) - min(d)
         raise AssertionError("no closure")
 
-    k_plain, spread_plain = first_closures(SlamConfig())
+    k_plain, spread_plain = first_closures(SlamConfig(loop_confirm=False))
     k_pcm, spread_pcm = first_closures(cfg)
     assert spread_plain == 0.0 and k_pcm > k_plain and spread_pcm >= cfg.loop_pcm_separation
     never, _ = _run(T, odom, R, H, ang, SlamConfig(loop_pcm_fixed=True, loop_pcm_min=50))
     assert never.graph.n_loop_closures == 0
     assert never.loop_rejections["inconsistent"] >= 10
-    plain, _ = _run(T, odom, R, H, ang, SlamConfig())
+    plain, _ = _run(T, odom, R, H, ang, SlamConfig(loop_confirm=False))
     assert plain.loop_rejections["inconsistent"] == 0 and plain.graph.n_loop_closures >= 10
 
 
@@ -355,6 +360,106 @@ def test_share_fate_by_hand() -> None:
     assert share_fate([], [], 1.0).tolist() == []
     with pytest.raises(ValueError, match="2 distances, 1 flags"):
         share_fate([1.0, 2.0], [True], 1.0)
+
+
+def test_corrects_by_hand() -> None:
+    """A closure corrects the estimate when its relative pose differs from the estimate's by
+    more than the limits: the difference is taken in the frame of the prediction (i's end)."""
+    pred = np.array([2.0, 1.0, math.pi / 2])
+    lim = (0.05, math.radians(1.0))
+    assert not corrects(pred, pred, *lim)
+    # 4 cm along the prediction's own x axis (the world's y here) and 0.9 deg: agrees
+    assert not corrects(pred, compose(pred, np.array([0.04, 0.0, math.radians(0.9)])), *lim)
+    # 6 cm (3.6 + 4.8): corrects; 1.1 deg: corrects
+    assert corrects(pred, compose(pred, np.array([0.036, 0.048, 0.0])), *lim)
+    assert corrects(pred, compose(pred, np.array([0.0, 0.0, math.radians(-1.1)])), *lim)
+    # headings either side of +-pi are 0.4 deg apart, not 359.6
+    a = np.array([1.0, 0.0, math.pi - math.radians(0.2)])
+    b = np.array([1.0, 0.0, -math.pi + math.radians(0.2)])
+    assert not corrects(a, b, *lim) and corrects(a, b, 0.05, math.radians(0.3))
+    # the translation is compared in the prediction's frame: a pose 5 m away whose heading
+    # differs by 1 deg differs in position only by what the rotation of the relative pose moves
+    far = np.array([5.0, 0.0, 0.0])
+    assert corrects(far, np.array([5.0, 0.0, math.radians(1.5)]), *lim)
+    assert not corrects(far, np.array([5.0, 0.03, 0.0]), *lim)
+
+
+def test_pair_agreement_by_hand() -> None:
+    """Two closures confirm each other when the pose of k2 in the frame of i1, through closure 1
+    and the estimate k1 -> k2, and through the estimate i1 -> i2 and closure 2, agrees to the
+    limits; by hand on a drive along an old corridor, 1.2 m on, the old pass at a heading of 90 deg."""
+    lim = (0.05, math.radians(1.0))
+    t_new = np.array([1.2, 0.0, 0.0])             # k1 -> k2: 1.2 m straight on
+    t_old = np.array([0.0, 1.2, 0.0])             # i1 -> i2: the old pass drove along +y of i1
+    z1 = np.array([0.5, 0.2, math.pi / 2])         # k1 seen from i1 (rotated by 90 deg)
+    # the true z2 follows: k2 in i1 is z1 ⊕ t_new = (0.5, 1.4, 90 deg), in i2 that is (0.5, 0.2, 90 deg)
+    z2 = between(t_old, compose(z1, t_new))
+    assert np.allclose(z2, [0.5, 0.2, math.pi / 2])
+    assert pair_agrees(z1, z2, t_new, t_old, *lim)
+    # closure 2 one shelf (0.3 m) further along the old corridor: they disagree
+    assert not pair_agrees(z1, compose(np.array([0.0, 0.3, 0.0]), z2), t_new, t_old, *lim)
+    # 4 cm or 0.8 deg apart: within the limits; 1.5 deg: not
+    assert pair_agrees(z1, compose(np.array([0.04, 0.0, 0.0]), z2), t_new, t_old, *lim)
+    assert pair_agrees(z1, compose(z2, np.array([0.0, 0.0, math.radians(0.8)])), t_new, t_old, *lim)
+    assert not pair_agrees(z1, compose(z2, np.array([0.0, 0.0, math.radians(1.5)])), t_new, t_old, *lim)
+    # the chi-square test of the adaptive search with loose chains (0.2 m per axis) lets the
+    # shelf-off pair agree: why the fixed search's confirmation uses the fixed limits
+    loose, tight = np.diag([0.04, 0.04, 1e-4]), np.diag([1e-4, 1e-4, 1e-6])
+    shelf = compose(np.array([0.0, 0.3, 0.0]), z2)
+    assert pair_chi2(z1, tight, shelf, tight, t_new, loose, t_old, loose) <= chi2_quantile(0.99, 3)
+
+
+def _shifted_loop_matches(s: GraphSlam, nodes: set[int], offset: np.ndarray) -> None:
+    """Make the loop matches of ``nodes`` wrong: the matcher's pose for them is moved by
+    ``offset`` (world x, y, heading), its response and covariance kept (a plausible match)."""
+    match = s.matcher.match
+
+    def wrong(*args, **kwargs):
+        m = match(*args, **kwargs)
+        if m is not None and not kwargs.get("penalize") and s.n_nodes - 1 in nodes:
+            m = dataclasses.replace(m, pose=m.pose + offset)
+        return m
+
+    s.matcher.match = wrong
+
+
+def test_a_correcting_match_waits_for_confirmation(ring_drive) -> None:
+    """``loop_confirm`` (the fixed search's default): a match that agrees with the estimate is
+    added at once, one that would move it by more than 5 cm / 1 deg only with an independent
+    partner (1 m of travel away) that implies the same correction (:func:`pair_agrees`). On
+    the ordinary loop the closures are the same kind (true to 0.2 m / 3 deg, ATE < 0.10 m). A
+    wrong match that moves the estimate by 0.25 m along the corridor at two nodes 0.3 m apart
+    (overlapping scans: one piece of evidence), during the revisit while the true matches
+    correct the drift too, is accepted without the rule and never with it (with the
+    chi-square pair test of ``loop_pcm_fixed`` instead of the fixed limits it was: the chain
+    covariances along the corridor let the wrong and the true corrections agree)."""
+    T, odom, R, H, ang = ring_drive
+    s, est = _run(T, odom, R, H, ang, SlamConfig())
+    assert ate_rmse(est, T) < 0.10 and s.graph.n_loop_closures >= 10 and s.n_confirmation_waits > 0
+    err = _closure_errors(s, odom, T)
+    assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
+    plain, _ = _run(T, odom, R, H, ang, SlamConfig(loop_confirm=False))
+    assert plain.n_confirmation_waits == 0 and plain.loop_rejections["inconsistent"] == 0
+    # the nodes whose closures confirm the estimate: pick two consecutive ones well into the revisit
+    closers = sorted({int(j) for j in plain.graph.edge_j[plain.graph.is_loop_closure]})
+    k1 = next(k for k in closers[5:] if k + 1 in closers)
+    offset = np.array([0.25, 0.0, 0.0])
+    results = {}
+    for confirm in (False, True):
+        g = GraphSlam(ang, SlamConfig(loop_confirm=confirm))
+        _shifted_loop_matches(g, {k1, k1 + 1}, offset)
+        for k in range(len(T)):
+            g.add_scan(odom[k], R[k], H[k], time=0.1 * k)
+        NT = _node_truth(g, odom, T)
+        bad = []
+        for e in np.flatnonzero(g.graph.is_loop_closure):
+            d = between(between(NT[g.graph.edge_i[e]], NT[g.graph.edge_j[e]]), g.graph.measurements[e])
+            if math.hypot(d[0], d[1]) > 0.2:
+                bad.append(int(g.graph.edge_j[e]))
+        results[confirm] = (bad, g)
+    assert results[False][0]                     # without the rule a wrong closure gets in
+    bad, g = results[True]
+    assert bad == [] and g.loop_rejections["inconsistent"] >= 1
 
 
 def test_a_far_optimum_where_the_prediction_fits_nearly_as_well_is_aliased() -> None:

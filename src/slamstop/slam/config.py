@@ -119,6 +119,15 @@ class SlamConfig(Section):
     #: (``loop_pcm_window``, ``loop_pcm_min``, ``loop_pcm_separation``: a member of a mutually
     #: consistent set of independent closures) instead of at once
     loop_pcm_fixed: bool = False
+    #: fixed: a match that would correct the estimate (its relative pose against the estimate's
+    #: differs by more than ``loop_confirm_xy`` m or ``loop_confirm_theta`` rad) is not added at
+    #: once but must be confirmed: accepted only as a member of a pairwise-consistent set of
+    #: independent closures (the consistency check of ``loop_pcm_fixed``, with its
+    #: ``loop_pcm_*`` settings); one that agrees with the estimate is added at once. On by
+    #: default since 2026-12-24 (docs/slam.md, "Tenth round")
+    loop_confirm: bool = True
+    loop_confirm_xy: Positive = 0.05
+    loop_confirm_theta: Positive = math.radians(1.0)  # noqa: RUF009 (an immutable float)
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

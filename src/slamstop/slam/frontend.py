@@ -47,11 +47,13 @@ from .config import SlamConfig
 from .loops import (
     EdgeCovariances,
     chi2_quantile,
+    corrects,
     far_from_a_near_fit,
     information_factor,
     innovation_chi2,
     max_consistent_set,
     n_independent,
+    pair_agrees,
     pair_chi2,
     relative_covariance,
     share_fate,
@@ -142,6 +144,11 @@ class GraphSlam:
         #: adaptive search: matches tried in a window larger than the near one
         self.n_wide_searches = 0
         self._edges = EdgeCovariances(self.config.loop_drift_xy, self.config.loop_drift_theta)
+        c = self.config  # the edges' covariances are kept where a consistency check may need them
+        self._keep_edges = c.loop_search == "adaptive" or c.loop_pcm_fixed or c.loop_confirm
+        #: fixed search (``loop_confirm``): matches that would correct the estimate by more than
+        #: ``loop_confirm_xy`` / ``loop_confirm_theta`` and so waited for confirmation
+        self.n_confirmation_waits = 0
         self._hyps: list[_Hypothesis] = []
         self._pair_cache: dict[tuple[tuple[int, int], tuple[int, int]], bool] = {}
         self._wide_matcher = self.config.matcher(levels=_WIDE_LEVELS)
@@ -265,7 +272,7 @@ class GraphSlam:
         k = self._new_node(pose, odom, r, h, time, pts)
         self.graph.add_edge(k_prev, k, meas, _sym(info))
         self.backend.add_edge(k_prev, k, meas, _sym(info))
-        if cfg.loop_search == "adaptive" or cfg.loop_pcm_fixed:  # (the consistency check's covariances)
+        if self._keep_edges:  # (the consistency check's covariances)
             self._edges.add(k_prev, k, meas, _sym(info))
         if cfg.loop_search == "adaptive":
             self._close_loops_adaptive(k)
@@ -351,12 +358,15 @@ class GraphSlam:
         return m, m
 
     def _close_loops(self, k: int, consistent: bool = False) -> None:
-        """The fixed search at node k; with ``consistent`` (``loop_pcm_fixed``) its matches are
-        accepted through the adaptive search's pairwise consistency check (:meth:`_accept`)
-        instead of at once."""
+        """The fixed search at node k. A match that agrees with the estimate (within
+        ``loop_confirm_xy`` / ``loop_confirm_theta``, or ``loop_confirm`` off) is added at once;
+        one that would correct it by more waits for confirmation (:meth:`_consistent`: a set of
+        independent corrections that pairwise imply the same one,
+        :func:`~slamstop.slam.loops.pair_agrees`). With ``consistent`` (``loop_pcm_fixed``)
+        every match waits, and the pairs are tested by the adaptive search's chi-square."""
         cfg = self.config
         chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
-        added: list[tuple[int, np.ndarray, np.ndarray, float, int]] = []
+        now: list[_Hypothesis] = []
         new: list[_Hypothesis] = []
         pose_k = self.graph.poses[k].copy()
         factor = None  # the graph's information factor, for the prior gate (the graph is that of node k)
@@ -377,48 +387,24 @@ class GraphSlam:
             i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
             meas = between(P[i], m.pose)
             cov_m = covariance_in_body_frame(m.covariance, m.pose[2])
+            predicted = between(P[i], P[k])
             if wide and cfg.loop_prior_gate:
                 if factor is None:  # (one factorisation for every full-window match of node k)
                     factor = information_factor(self.graph)
-                if innovation_chi2(between(P[i], P[k]), meas,
+                if innovation_chi2(predicted, meas,
                                    relative_covariance(self.graph, i, k, factor) + _sym(cov_m)) > self._gate:
                     self.loop_rejections["innovation"] += 1
                     continue
-            info = _sym(np.linalg.inv(cov_m))
-            if consistent:
-                new.append(_Hypothesis(i, k, meas, info, _sym(cov_m), float(m.score)))
-                continue
-            fid = self.backend.add_edge(i, k, meas, info, loop=True)
-            added.append((i, meas, info, m.score, fid))
-        if consistent:
+            h = _Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), _sym(cov_m), float(m.score))
+            waits = cfg.loop_confirm and corrects(predicted, meas, cfg.loop_confirm_xy, cfg.loop_confirm_theta)
+            self.n_confirmation_waits += waits
+            (new if consistent or waits else now).append(h)
+        confirmed: list[_Hypothesis] = []
+        if new or self._hyps:
             # the shortest-path tree of the pairwise tests is needed only with new hypotheses
             pred = self._edges.translation_bound(k, self.graph.poses)[1] if new else np.zeros(0, np.int64)
-            self._accept(k, new, pred)
-            return
-        live = set(self.backend.update())
-        self.loop_rejections["solver"] += sum(a[4] not in live for a in added)
-        added = [a for a in added if a[4] in live]
-        if not added:
-            if self.backend.n_rebuilds:
-                self._sync_poses()
-            return
-        poses = self.backend.poses()
-        bad = []
-        keep = []
-        for i, meas, info, score, fid in added:
-            if edge_chi2(poses[i], poses[k], meas, info) > cfg.loop_chi2_gate:
-                bad.append(fid)
-            else:
-                keep.append((i, meas, info, score))
-        if bad:
-            self.backend.remove_factors(bad)
-            self.loop_rejections["residual"] += len(bad)
-            poses = self.backend.poses()
-        for i, meas, info, score in keep:
-            self.graph.add_edge(i, k, meas, info)
-            self.loop_closures.append(LoopClosure(i, k, float(score)))
-        self.graph.set_poses(poses)
-        self.poses_version += 1
+            confirmed = self._consistent(k, new, pred)
+        self._commit(k, now, confirmed)
 
     # ----------------------------------------------------------------------------------------
     # adaptive loop search (loop_search="adaptive"; docs/slam.md, "Adaptive loop search")
@@ -511,36 +497,49 @@ class GraphSlam:
         self._accept(k, new, pred)
 
     def _accept(self, k: int, new: list[_Hypothesis], pred: np.ndarray) -> None:
-        """Node k's new hypotheses through the consistency check (:meth:`_consistent`); the
-        accepted ones into the graph, then the residual gate after the optimisation (with
-        shared fate: :func:`~slamstop.slam.loops.share_fate`)."""
+        """Node k's new hypotheses through the consistency check (:meth:`_consistent`), then
+        :meth:`_commit`."""
+        self._commit(k, [], self._consistent(k, new, pred))
+
+    def _commit(self, k: int, now: list[_Hypothesis], confirmed: list[_Hypothesis]) -> None:
+        """Node k's closures into the graph (``now``: accepted on their own; ``confirmed``: the
+        consistency check's, members of ``self._hyps``), one optimisation, then the residual
+        gate: a closure whose chi2 exceeds ``loop_chi2_gate`` is removed again; one of a
+        confirmed set takes the closures of its overlapping scans (one piece of evidence) with
+        it (:func:`~slamstop.slam.loops.share_fate`)."""
         cfg = self.config
-        accepted = self._consistent(k, new, pred)
-        fids = [self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True) for h in accepted]
+        hyps = now + confirmed
+        fids = [self.backend.add_edge(h.i, h.k, h.meas, h.info, loop=True) for h in hyps]
         live = set(self.backend.update())
-        for h, fid in zip(accepted, fids, strict=True):
-            if fid not in live:
-                self.loop_rejections["solver"] += 1
+        pairs: list[tuple[_Hypothesis, int]] = []
+        for h, fid in zip(hyps, fids, strict=True):
+            if fid in live:
+                pairs.append((h, fid))
+                continue
+            self.loop_rejections["solver"] += 1
+            if h.accepted:
                 self._hyps.remove(h)
-        pairs = [(h, fid) for h, fid in zip(accepted, fids, strict=True) if fid in live]
         if not pairs:
             if self.backend.n_rebuilds:
                 self._sync_poses()
             return
         poses = self.backend.poses()
-        # a closure failing the residual gate takes the closures of its overlapping scans
-        # (one piece of evidence) with it
-        drop = share_fate([self.nodes[h.k].distance for h, _ in pairs],
-                          [edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate for h, _ in pairs],
-                          cfg.loop_pcm_separation)
+        failed = [edge_chi2(poses[h.i], poses[h.k], h.meas, h.info) > cfg.loop_chi2_gate for h, _ in pairs]
+        sets = [j for j, (h, _) in enumerate(pairs) if h.accepted]
+        shared = share_fate([self.nodes[pairs[j][0].k].distance for j in sets], [failed[j] for j in sets],
+                            cfg.loop_pcm_separation)
+        for j, out in zip(sets, shared, strict=True):
+            failed[j] = bool(out)
         bad: list[int] = []
-        for (h, fid), out in zip(pairs, drop, strict=True):
+        for (h, fid), out in zip(pairs, failed, strict=True):
             if out:
                 bad.append(fid)
-                self._hyps.remove(h)
+                if h.accepted:
+                    self._hyps.remove(h)
             else:
                 self.graph.add_edge(h.i, h.k, h.meas, h.info)
-                self._edges.add(h.i, h.k, h.meas, h.info)
+                if self._keep_edges:
+                    self._edges.add(h.i, h.k, h.meas, h.info)
                 self.loop_closures.append(LoopClosure(h.i, h.k, h.score))
         if bad:
             self.backend.remove_factors(bad)
@@ -593,9 +592,13 @@ class GraphSlam:
         if key in cache:
             return cache[key]
         P = self.graph.poses
+        cfg = self.config
         t_new, c_new = self._relative_between(h1.k, h2.k, P, pred)
         t_old, c_old = self._relative_between(h1.i, h2.i, P, pred)
-        ok = pair_chi2(h1.meas, h1.cov, h2.meas, h2.cov, t_new, c_new, t_old, c_old) <= self._gate
+        if cfg.loop_search == "fixed" and not cfg.loop_pcm_fixed:  # (loop_confirm: the same correction)
+            ok = pair_agrees(h1.meas, h2.meas, t_new, t_old, cfg.loop_confirm_xy, cfg.loop_confirm_theta)
+        else:
+            ok = pair_chi2(h1.meas, h1.cov, h2.meas, h2.cov, t_new, c_new, t_old, c_old) <= self._gate
         cache[key] = ok
         return ok
 

@@ -42,12 +42,12 @@ from scipy.stats import chi2 as _chi2
 from ..errors import SlamstopError
 from ..graph import PoseGraph
 from ..graph.fim import fisher_information
-from ..graph.se2 import adjoint, between, between_one, compose_one, log_map
+from ..graph.se2 import adjoint, between, between_one, compose_one, log_map, wrap_angle
 from ..graph.sparse import Cholesky
 
 __all__ = [
     "EdgeCovariances", "innovation_chi2", "pair_chi2", "max_consistent_set", "n_independent", "share_fate",
-    "far_from_a_near_fit", "relative_covariance", "information_factor",
+    "far_from_a_near_fit", "corrects", "pair_agrees", "relative_covariance", "information_factor",
     "chi2_quantile", "propagate", "invert_covariance_frame",
 ]
 
@@ -114,6 +114,20 @@ def pair_chi2(
     return innovation_chi2(A, B, SA + SB)
 
 
+def pair_agrees(meas1: np.ndarray, meas2: np.ndarray, t_new: np.ndarray, t_old: np.ndarray,
+                max_xy: float, max_theta: float) -> bool:
+    """The fixed search's confirmation of two loop closures i1 -> k1 and i2 -> k2 (arguments as
+    in :func:`pair_chi2`): the pose of k2 in the frame of i1, A = meas1 ⊕ t_new and B = t_old ⊕
+    meas2, must agree to ``max_xy`` (m) and ``max_theta`` (rad) (:func:`corrects`), i.e. the
+    two closures imply the same correction of the estimate. A fixed tolerance, not a
+    chi-square: the graph's covariances between nearby nodes come from a loose odometry model
+    (along a corridor the scan match leaves the travel to it), and a test at their size lets
+    closures 0.5 m apart agree."""
+    A = compose_one(np.asarray(meas1, float), np.asarray(t_new, float))
+    B = compose_one(np.asarray(t_old, float), np.asarray(meas2, float))
+    return not corrects(A, B, max_xy, max_theta)
+
+
 def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float) -> int:
     """How many independent pieces of evidence a set of closures i -> k holds.
 
@@ -147,6 +161,17 @@ def share_fate(new_distance: Sequence[float] | np.ndarray, failed: Sequence[bool
     if bad.any():
         out |= np.any(np.abs(dn[:, None] - dn[None, bad]) < separation, axis=1)
     return out
+
+
+def corrects(predicted: np.ndarray, measured: np.ndarray, max_xy: float, max_theta: float) -> bool:
+    """Whether a loop closure would correct the estimate by more than ``max_xy`` (m) or
+    ``max_theta`` (rad): its measured relative pose T_ik against the estimate's, ``predicted``
+    (both in the frame of i), differ by ``between_one(predicted, measured)`` = (dx, dy, dθ), and it
+    corrects when |(dx, dy)| > max_xy or |dθ| > max_theta. A closure that agrees with the
+    estimate can move the map by little whether it is right or wrong; one that corrects it
+    needs confirmation (the fixed search's ``loop_confirm``)."""
+    d = between_one(np.asarray(predicted, float), np.asarray(measured, float))
+    return bool(math.hypot(float(d[0]), float(d[1])) > max_xy or abs(wrap_angle(float(d[2]))) > max_theta)
 
 
 def far_from_a_near_fit(near_score: float, near_pose: np.ndarray, score: float, pose: np.ndarray,

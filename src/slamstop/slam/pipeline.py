@@ -83,6 +83,7 @@ class SlamRun:
             distance_m=round(self.slam.distance, 3), known_area_m2=round(self.grid.known_area, 3),
             elapsed_s=round(self.elapsed_s, 3), max_range_m=self.max_range, beams=int(len(self.slam.angles)),
             loop_rejections=dict(self.slam.loop_rejections), wide_loop_searches=self.slam.n_wide_searches,
+            confirmation_waits=self.slam.n_confirmation_waits,
         )
 
 
@@ -107,6 +108,9 @@ class SlamSummary:
     loop_rejections: dict[str, int] = field(default_factory=dict)
     #: adaptive loop search: matches tried in a window larger than the near one
     wide_loop_searches: int = 0
+    #: fixed loop search (``loop_confirm``): matches that would have corrected the estimate and
+    #: so waited for confirmation (the unconfirmed ones are counted ``inconsistent``)
+    confirmation_waits: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
