@@ -344,6 +344,14 @@ def test_independent_evidence_by_hand() -> None:
     # separation 0: every closure counts
     assert n_independent([5.0, 5.0, 5.0], 0.0) == 3
     assert n_independent([], 1.0) == 0
+    # with the old ends: a drive matched against one old node is one piece (an aisle seen from
+    # its end), against successive old nodes 1 m apart two; a turn against two old passes one
+    drive = [5.0, 5.3, 5.6, 5.9, 6.2]
+    assert n_independent(drive, 1.0, [2.0] * 5) == 1
+    assert n_independent(drive, 1.0, [2.0, 2.3, 2.6, 2.9, 3.2]) == 2
+    assert n_independent([5.0, 5.0, 5.01], 1.0, [2.0, 40.0, 80.0]) == 1
+    with pytest.raises(ValueError, match="3 new distances, 2 old"):
+        n_independent([1.0, 2.0, 3.0], 1.0, [1.0, 2.0])
 
 
 def test_share_fate_by_hand() -> None:
@@ -360,6 +368,38 @@ def test_share_fate_by_hand() -> None:
     assert share_fate([], [], 1.0).tolist() == []
     with pytest.raises(ValueError, match="2 distances, 1 flags"):
         share_fate([1.0, 2.0], [True], 1.0)
+
+
+def test_a_confirmed_correction_needs_two_old_views(ring_drive) -> None:
+    """The fixed search's confirmation counts a set's evidence at the new ends, and, for a
+    correction as large as an alias (``loop_alias_radius``, a distinct peak), at the old ends
+    too: a drive of closures 1.2 m long that all match one old node (one view of the old place,
+    as an aisle seen from its end, which can be one shelf off at every node alike) is not
+    confirmed; the same drive against successive old nodes is, at the node 1 m on; and a small
+    correction against one old node (a short old view, the start) is confirmed 1 m on."""
+    T, odom, R, H, ang = ring_drive
+    s, _ = _run(T, odom, R, H, ang, SlamConfig(), stop_at=300)
+    NT = _node_truth(s, odom, T)
+    k0 = s.n_nodes - 1
+    c_m = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
+    drive = [k for k in range(k0 - 8, k0 + 1) if s.nodes[k0].distance - s.nodes[k].distance <= 1.25]
+    assert s.nodes[drive[-1]].distance - s.nodes[drive[0]].distance >= 1.0
+    shelf, small = 0.59, 0.07
+    assert small < s.config.loop_alias_radius <= shelf
+
+    def hyp(i: int, k: int, shift: float) -> _Hypothesis:
+        return _Hypothesis(i, k, between(NT[i], NT[k]), np.linalg.inv(c_m), c_m, 0.8, shift=shift)
+
+    def confirmed(olds: list[int], shift: float) -> list[list[_Hypothesis]]:
+        s._hyps = []
+        return [s._consistent(k, [hyp(i, k, shift)], np.zeros(0, np.int64)) for i, k in zip(olds, drive, strict=True)]
+
+    assert all(got == [] for got in confirmed([20] * len(drive), shelf))
+    for olds, shift in (([20 + 2 * n for n in range(len(drive))], shelf), ([20] * len(drive), small)):
+        got = confirmed(olds, shift)
+        first = next(n for n, g in enumerate(got) if g)
+        assert s.nodes[drive[first]].distance - s.nodes[drive[0]].distance >= 1.0
+        assert sorted(h.k for h in got[first]) == drive[: first + 1]
 
 
 def test_corrects_by_hand() -> None:

@@ -97,7 +97,8 @@ class SlamConfig(Section):
     loop_pcm_separation: NonNegative = 1.0
     #: adaptive: ambiguity test of a match: it is ``aliased`` (rejected) when the best pose of
     #: the window at least ``loop_alias_radius`` (m) away from the optimum along x or y scores
-    #: at least ``loop_alias_ratio`` times the optimum (a second, distinct peak; ratio 1: no test)
+    #: at least ``loop_alias_ratio`` times the optimum (a second, distinct peak; ratio 1: no test).
+    #: fixed (``loop_confirm``): a correction this large needs two views of the old place
     loop_alias_radius: Positive = 0.2
     loop_alias_ratio: Fraction = 0.9
     #: adaptive: the ambiguity test looks for the second peak within at least this half size
@@ -121,9 +122,10 @@ class SlamConfig(Section):
     loop_pcm_fixed: bool = False
     #: fixed: a match that would correct the estimate (its relative pose against the estimate's
     #: differs by more than ``loop_confirm_xy`` m or ``loop_confirm_theta`` rad) is not added at
-    #: once but must be confirmed: accepted only as a member of a pairwise-consistent set of
-    #: independent closures (the consistency check of ``loop_pcm_fixed``, with its
-    #: ``loop_pcm_*`` settings); one that agrees with the estimate is added at once. On by
+    #: once but must be confirmed: accepted only as a member of a set of independent closures
+    #: (``loop_pcm_*``: new nodes ``loop_pcm_separation`` apart, and old nodes too where a member
+    #: would move the node by ``loop_alias_radius`` or more) that pairwise imply the same
+    #: correction to these limits; one that agrees with the estimate is added at once. On by
     #: default since 2026-12-24 (docs/slam.md, "Tenth round")
     loop_confirm: bool = True
     loop_confirm_xy: Positive = 0.05

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import SlamstopError
 from ..graph import PoseGraph
-from ..graph.se2 import between, compose, wrap_angle
+from ..graph.se2 import between, between_one, compose, wrap_angle
 from .backend import GtsamBackend, edge_chi2
 from .config import SlamConfig
 from .loops import (
@@ -104,6 +104,7 @@ class _Hypothesis:
     score: float
     alt: float = 0.0       # runner-up response of the match (MatchResult.alt_score)
     accepted: bool = False
+    shift: float = 0.0     # fixed search: how far (m) it would move k against the estimate
 
 
 @dataclass
@@ -395,7 +396,8 @@ class GraphSlam:
                                    relative_covariance(self.graph, i, k, factor) + _sym(cov_m)) > self._gate:
                     self.loop_rejections["innovation"] += 1
                     continue
-            h = _Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), _sym(cov_m), float(m.score))
+            h = _Hypothesis(i, k, meas, _sym(np.linalg.inv(cov_m)), _sym(cov_m), float(m.score),
+                            shift=float(np.hypot(*between_one(predicted, meas)[:2])))
             waits = cfg.loop_confirm and corrects(predicted, meas, cfg.loop_confirm_xy, cfg.loop_confirm_theta)
             self.n_confirmation_waits += waits
             (new if consistent or waits else now).append(h)
@@ -575,7 +577,13 @@ class GraphSlam:
                 C[a, b] = C[b, a] = (H[a].accepted and H[b].accepted) or self._pair_consistent(H[a], H[b], pred)
         clique = max_consistent_set(C)
         d_new = [self.nodes[H[c].k].distance for c in clique]
-        if n_independent(d_new, cfg.loop_pcm_separation) < cfg.loop_pcm_min:
+        d_old = None
+        if cfg.loop_search == "fixed" and not cfg.loop_pcm_fixed and any(H[c].shift >= cfg.loop_alias_radius
+                                                                          for c in clique):
+            # (loop_confirm) a correction as large as an alias (a distinct peak) needs two views of
+            # the old place too
+            d_old = [self.nodes[H[c].i].distance for c in clique]
+        if n_independent(d_new, cfg.loop_pcm_separation, d_old) < cfg.loop_pcm_min:
             return []
         out = [H[c] for c in clique if not H[c].accepted]
         for h in out:

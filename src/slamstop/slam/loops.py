@@ -128,7 +128,8 @@ def pair_agrees(meas1: np.ndarray, meas2: np.ndarray, t_new: np.ndarray, t_old: 
     return not corrects(A, B, max_xy, max_theta)
 
 
-def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float) -> int:
+def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float,
+                  old_distance: Sequence[float] | np.ndarray | None = None) -> int:
     """How many independent pieces of evidence a set of closures i -> k holds.
 
     Two closures whose new nodes are less than ``separation`` of travel apart
@@ -137,11 +138,20 @@ def n_independent(new_distance: Sequence[float] | np.ndarray, separation: float)
     matched against (two old passes of an aliased place agree with each other and are aliased
     alike), so they are not independent. Returns the size of the largest subset whose members
     are pairwise at least ``separation`` apart (exact: a maximum clique; ``separation`` 0:
-    every closure counts)."""
+    every closure counts). With ``old_distance`` (the path length at each closure's old node)
+    two closures are also one piece when their old nodes are less than ``separation`` apart: a
+    drive matched against one old node (an aisle seen from its end) is one view of the old
+    place, however far the robot drove (the fixed search's confirmation of corrections as
+    large as an alias)."""
     dn = np.asarray(new_distance, float).reshape(-1)
     if len(dn) == 0:
         return 0
     near = np.abs(dn[:, None] - dn[None, :]) < separation
+    if old_distance is not None:
+        do = np.asarray(old_distance, float).reshape(-1)
+        if len(do) != len(dn):
+            raise ValueError(f"{len(dn)} new distances, {len(do)} old")
+        near |= np.abs(do[:, None] - do[None, :]) < separation
     return len(max_consistent_set(~near))
 
 
