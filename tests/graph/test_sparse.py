@@ -94,6 +94,20 @@ def test_singular_and_non_finite_matrices_are_graph_errors(backend):
         Cholesky(sp.csc_matrix(np.array([[1.0, 2.0], [0.0, 1.0]])), backend=backend)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_pivot_within_its_rounding_error_is_singular_and_a_small_clear_one_is_not(backend):
+    # SPD in exact arithmetic, but the last pivot, a22 - 1/3, is one ulp (5.6e-17), below the
+    # bound of its rounding error (2 eps a22 = 1.5e-16): singular to working precision
+    a22 = np.nextafter(1.0 / 3.0, 1.0)
+    with pytest.raises(GraphError, match="not positive definite"):
+        Cholesky(sp.csc_matrix(np.array([[3.0, 1.0], [1.0, a22]])), upper=False, backend=backend)
+    # a pivot 1e-17 of the largest diagonal entry but its own diagonal entry exactly: resolved
+    wide = np.diag([1e5, 1e-12, 3.0])
+    wide[0, 2] = wide[2, 0] = 1.0
+    f = Cholesky(sp.csc_matrix(wide), upper=False, backend=backend)
+    assert f.logdet == pytest.approx(np.linalg.slogdet(wide)[1], rel=1e-12)
+
+
 def test_ordering_errors():
     upper, _ = _laplacian(1, n=20)
     with pytest.raises(GraphError, match="needs the cholmod backend, not 'qdldl'"):

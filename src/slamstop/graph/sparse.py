@@ -193,6 +193,31 @@ def check_connected(n: int, edge_i: np.ndarray, edge_j: np.ndarray) -> None:
 _CONDITION_LIMIT = 1.0 / np.finfo(float).eps
 
 
+def _pivots_resolved(pivots: np.ndarray, diagonal: np.ndarray, pivot_diagonal: Callable[[], np.ndarray]) -> bool:
+    """Whether every pivot of a factorisation is positive and above the bound of its rounding
+    error, ``n eps A_kk``, where ``A_kk`` is the diagonal entry of the matrix in the pivot order
+    (``pivot_diagonal()``, asked for only when a pivot is that small against the largest entry
+    of ``diagonal``). A pivot at or below the bound is not known to be positive: the matrix is
+    singular to working precision (a Laplacian without its anchor node factorises with a last
+    pivot of about 1e-15 of either sign, as the rounding falls)."""
+    if pivots.size == 0:
+        return True
+    if not np.all(np.isfinite(pivots)) or np.any(pivots <= 0):
+        return False
+    tol = pivots.size * np.finfo(float).eps
+    if pivots.min() > tol * float(np.max(np.abs(diagonal))):
+        return True
+    return bool(np.all(pivots > tol * np.abs(pivot_diagonal())))
+
+
+def _splu_pivot_diagonal(full: sp.csc_matrix, lu: Any) -> np.ndarray:
+    """The diagonal of ``Pr A Pc``, the matrix SuperLU factorised (``Pr A Pc = L U``)."""
+    n = full.shape[0]
+    pr = sp.csc_matrix((np.ones(n), (lu.perm_r, np.arange(n))), shape=(n, n))
+    pc = sp.csc_matrix((np.ones(n), (np.arange(n), lu.perm_c)), shape=(n, n))
+    return np.asarray((pr @ full @ pc).diagonal())
+
+
 def _not_positive_definite(A: sp.spmatrix) -> GraphError:
     """The error for a factorisation that failed, saying why it most likely did."""
     data = sp.csc_matrix(A).data
@@ -245,8 +270,9 @@ class Cholesky:
                 self._solver = _qdldl.Solver(A, upper=upper)
             except RuntimeError:  # "not quasi-definite": a zero or negative pivot
                 raise _not_positive_definite(A) from None
-            d = self._solver.factors()[1]
-            if np.any(d <= 0) or not np.all(np.isfinite(d)):
+            _, d, p = self._solver.factors()
+            diag = A.diagonal()
+            if not _pivots_resolved(d, diag, lambda: diag[np.asarray(p)]):
                 raise _not_positive_definite(A)
             self.logdet = float(np.log(d).sum())
         else:
@@ -258,7 +284,7 @@ class Cholesky:
             except RuntimeError:  # "Factor is exactly singular"
                 raise _not_positive_definite(A) from None
             u = self._lu.U.diagonal()
-            if np.any(u <= 0) or not np.all(np.isfinite(u)):
+            if not _pivots_resolved(u, full.diagonal(), lambda: _splu_pivot_diagonal(full, self._lu)):
                 raise _not_positive_definite(A)
             self.logdet = float(np.log(u).sum())
 
@@ -300,9 +326,18 @@ class Cholesky:
             chm.options.clear()
             chm.options.update(saved)
         d = np.array(chm.diag(self._F)).ravel()
-        if np.any(d <= 0) or not np.all(np.isfinite(d)):
+        diag = np.array(cvx.matrix(mat[:: self.n + 1])).ravel()  # A's diagonal (column-major: every (n+1)-th)
+        if not _pivots_resolved(d * d, diag, lambda: diag[self._cholmod_order()]):
             raise _not_positive_definite(_scipy_upper(mat))
         self.logdet = 2.0 * float(np.log(d).sum())
+
+    def _cholmod_order(self) -> np.ndarray:
+        """The CHOLMOD factor's elimination order: row ``order[k]`` of A is the k-th pivot."""
+        cvx, chm, _ = _cvx()
+        x = cvx.matrix(np.arange(self.n, dtype=float))
+        chm.solve(self._F, x, sys=7)  # x = P b with b = 0..n-1: x[k] = order[k]
+        order: np.ndarray = np.rint(np.asarray(x).ravel()).astype(np.int64)
+        return order
 
     @property
     def can_whiten(self) -> bool:
