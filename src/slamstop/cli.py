@@ -372,7 +372,9 @@ def _add_bench(sub: Subparsers) -> None:
                        "(default paper) or --config FILE, then the flags, then --set.")
     p.add_argument("--world", action="extend", nargs="+", metavar="WORLD_OR_YAML", default=None,
                    help="worlds (bench.worlds; repeatable)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per world, seeds 0..N-1 (bench.seeds)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per world, seeds F..F+N-1 (bench.seeds)")
+    p.add_argument("--first-seed", type=int, default=None, metavar="F",
+                   help="the first seed (bench.first_seed; default 0)")
     p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
                    help="criteria (stopping.criteria; repeatable)")
     p.add_argument("--max-time", type=float, default=None, metavar="S", help="hard limit per run (sim.max_time)")
@@ -395,7 +397,8 @@ def _run_bench(args: argparse.Namespace) -> int:
     from .bench.sweep import run_bench
     from .bench.table import aggregate, format_markdown
 
-    cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "stopping.criteria": args.criteria,
+    cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "bench.first_seed": args.first_seed,
+                         "stopping.criteria": args.criteria,
                          "sim.max_time": args.max_time, "bench.jobs": args.jobs, "explore.utility": args.utility,
                          **_executor_flags(args)}, preset="paper")
     summaries: list[RunSummary] = []
@@ -470,7 +473,9 @@ def _add_study(sub: Subparsers) -> None:
                        "--config FILE, then the flags, then --set.")
     p.add_argument("--world", action="extend", nargs="+", metavar="WORLD_OR_YAML", default=None,
                    help="worlds (bench.worlds; repeatable)")
-    p.add_argument("--seeds", type=int, default=None, help="seeds per world, seeds 0..N-1 (bench.seeds)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per world, seeds F..F+N-1 (bench.seeds)")
+    p.add_argument("--first-seed", type=int, default=None, metavar="F",
+                   help="the first seed (bench.first_seed; default 0)")
     p.add_argument("--max-time", type=float, default=None, metavar="S", help="simulated time per run (sim.max_time)")
     p.add_argument("--criteria", action="extend", nargs="+", metavar="SPEC", default=None,
                    help="criteria to judge (stopping.criteria; repeatable)")
@@ -487,7 +492,8 @@ def _run_study(args: argparse.Namespace) -> int:
 
     from .bench.study import format_study_markdown, run_study
 
-    cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "sim.max_time": args.max_time,
+    cfg = _config(args, {"bench.worlds": args.world, "bench.seeds": args.seeds, "bench.first_seed": args.first_seed,
+                         "sim.max_time": args.max_time,
                          "stopping.criteria": args.criteria, "bench.jobs": args.jobs, **_executor_flags(args)},
                   preset="study")
     with _RunsBar(cfg, "study") as bar:

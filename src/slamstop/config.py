@@ -94,7 +94,7 @@ class SimConfig(Section):
     world: WorldSpec = "bookstore"
     #: seeds the preset's layout (a generated world's start pose) and the one random generator
     #: of the simulation (odometry and range noise): the same seed gives the same run bit for
-    #: bit (``bench``: seeds 0..N-1)
+    #: bit (``bench``: seeds ``first_seed``.. ``first_seed`` + N - 1)
     seed: NonNegativeInt = 0
     #: simulated seconds to explore (a run may also end earlier by ``stopping``); at most
     #: 10^7 s (116 days: beyond any run that could finish)
@@ -155,8 +155,11 @@ class BenchConfig(Section):
 
     #: world presets or map_server ``.yaml`` files
     worlds: Annotated[tuple[WorldSpec, ...], Check(_not_empty_list)] = ("bookstore", "house")
-    #: seeds per world (seeds 0..seeds-1), at most 10^5
+    #: seeds per world (seeds first_seed..first_seed+seeds-1), at most 10^5
     seeds: Annotated[int, Range(ge=1, le=MAX_SEEDS)] = 5
+    #: the first seed (e.g. 20 with ``seeds: 20`` for seeds 20-39: runs not seen when a
+    #: threshold was chosen on seeds 0-19)
+    first_seed: NonNegativeInt = 0
     #: parallel processes (``executor: ray`` without ``address``: the CPUs of the local Ray);
     #: at most 1024 (each is a process with its own interpreter and world: ~0.3-0.5 GB)
     jobs: Annotated[int, Range(ge=1, le=MAX_JOBS)] = 2

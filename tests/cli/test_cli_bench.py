@@ -27,11 +27,13 @@ def test_explore_bad_stop_spec_is_one_line_exit_2(tmp_path, capsys):
 
 def test_bench_cli_small(tmp_path, capsys):
     out = tmp_path / "bench"
-    assert main(["bench", "--preset", "smoke", "--seeds", "1", "--jobs", "1", "--max-time", "30",
-                 "--criteria", "temporal:limit_s=15", "coverage:fraction=0.9999", "--out", str(out)]) == 0
+    assert main(["bench", "--preset", "smoke", "--seeds", "1", "--first-seed", "3", "--jobs", "1", "--max-time",
+                 "30", "--criteria", "temporal:limit_s=15", "coverage:fraction=0.9999", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| room | `coverage:fraction=0.9999` | 0/1 | ∞ |" in printed
     assert (out / "results.csv").exists() and (out / "table.tex").exists()
+    assert [p.name for p in (out / "room").iterdir() if p.is_dir()] == ["seed_3"]
+    assert json.loads((out / "room" / "seed_3" / "run.json").read_text())["summary"]["seed"] == 3
 
 
 def test_bench_cli_errors(tmp_path, capsys):
@@ -39,6 +41,8 @@ def test_bench_cli_errors(tmp_path, capsys):
     assert "unknown preset 'nope'" in capsys.readouterr().err
     assert main(["bench", "--preset", "smoke", "--seeds", "0", "--out", str(tmp_path)]) == 2
     assert "bench.seeds must be an integer in [1, 100000], got 0" in capsys.readouterr().err
+    assert main(["bench", "--preset", "smoke", "--first-seed", "-1", "--out", str(tmp_path)]) == 2
+    assert "bench.first_seed" in capsys.readouterr().err
 
 
 def test_config_dump(capsys):

@@ -27,6 +27,9 @@ def test_bench_folders_are_named_by_the_canonical_spec(tmp_path):
     folders = [s.out_dir for s in bench_runs(cfg, tmp_path)]
     assert folders[:2] == [str(tmp_path / "office_size=20x15_seed=1" / f"seed_{k}") for k in (0, 1)]
     assert world_label("office:size=20x15,seed=1") == "office_size=20x15_seed=1"
+    later = bench_runs(cfg.with_values({"bench.first_seed": 20}), tmp_path)
+    assert [s.config.sim.seed for s in later] == [20, 21, 20, 21]
+    assert later[1].out_dir == str(tmp_path / "office_size=20x15_seed=1" / "seed_21")
 
 
 @pytest.mark.slow

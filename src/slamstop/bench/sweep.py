@@ -88,14 +88,15 @@ class RunSpec:
 
 
 def bench_runs(config: RunConfig, out_dir: str | os.PathLike[str]) -> list[RunSpec]:
-    """The runs of an experiment: every ``bench.worlds`` entry with seeds 0..``bench.seeds``-1,
-    each a RunConfig with ``sim.world`` and ``sim.seed`` set, in ``OUT/<world>/seed_<k>``.
+    """The runs of an experiment: every ``bench.worlds`` entry with ``bench.seeds`` seeds from
+    ``bench.first_seed`` on, each a RunConfig with ``sim.world`` and ``sim.seed`` set, in ``OUT/<world>/seed_<k>``.
     How the runs are executed (``bench.jobs``, ``executor``, ``address``) is not part of a
     run's configuration: it is at the defaults there (:meth:`BenchConfig.execution_free`)."""
     out = Path(out_dir)
     base = config.replace(bench=config.bench.execution_free())
     return [RunSpec(base.with_values({"sim.world": w, "sim.seed": seed}), str(out / world_label(w) / f"seed_{seed}"))
-            for w in config.bench.worlds for seed in range(config.bench.seeds)]
+            for w in config.bench.worlds
+            for seed in range(config.bench.first_seed, config.bench.first_seed + config.bench.seeds)]
 
 
 Snapshot = tuple[Any, Any, StepRecord]
