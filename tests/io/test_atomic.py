@@ -205,6 +205,10 @@ def test_a_ctrl_c_just_after_the_temporary_file_is_made_leaves_nothing(tmp_path,
         return out
 
     monkeypatch.setattr(tempfile, "mkstemp", mkstemp_then_ctrl_c)
-    with pytest.raises(KeyboardInterrupt):
-        write_text_atomic(tmp_path / "config.yaml", "a: 1\n")
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as if interactive: a shell's
+    try:  # background job (``make test &``) starts with SIGINT ignored
+        with pytest.raises(KeyboardInterrupt):
+            write_text_atomic(tmp_path / "config.yaml", "a: 1\n")
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert list(tmp_path.iterdir()) == []

@@ -248,6 +248,13 @@ def mark_run_json(folder: str | os.PathLike[str], complete: bool, reason: str | 
 _BEFORE_REDELIVERY: list[Callable[[], None]] = []
 
 
+def _redelivery_signal() -> int:
+    """SIGINT, or SIGTERM when only SIGTERM has a Python handler (one that can raise)."""
+    if not callable(signal.getsignal(signal.SIGINT)) and callable(signal.getsignal(signal.SIGTERM)):
+        return signal.SIGTERM
+    return signal.SIGINT
+
+
 def redeliver_lost_interrupts(before: Callable[[], None] | None = None) -> None:
     """Make a Ctrl-C that Python would lose arrive after all.
 
@@ -256,8 +263,10 @@ def redeliver_lost_interrupts(before: Callable[[], None] | None = None) -> None:
     lost: Python prints "Exception ignored in ... KeyboardInterrupt" with a traceback and the
     program goes on, so a run meant to stop keeps going. The ``sys.unraisablehook`` installed
     here swallows such an interrupt and sends SIGINT to this process again 10 ms later (from a
-    helper thread), where its handler can raise. ``before`` (e.g. re-arming a one-shot handler)
-    is called in that thread just before. Other unraisable exceptions go to the hook that was
+    helper thread), where its handler can raise; SIGTERM instead when SIGINT has no Python
+    handler and SIGTERM has (a process started in the background by a shell ignores SIGINT, and
+    is stopped by ``kill``). ``before`` (e.g. re-arming a one-shot handler) is called in that
+    thread just before. Other unraisable exceptions go to the hook that was
     there before. The hook is installed once; each call adds its ``before``."""
     if before is not None:
         _BEFORE_REDELIVERY.append(before)
@@ -268,7 +277,7 @@ def redeliver_lost_interrupts(before: Callable[[], None] | None = None) -> None:
     def again() -> None:
         for f in _BEFORE_REDELIVERY:
             f()
-        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), _redelivery_signal())
 
     def hook(unraisable: Any) -> None:
         if isinstance(unraisable.exc_value, KeyboardInterrupt):
