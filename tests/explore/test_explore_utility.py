@@ -181,3 +181,51 @@ def test_odometry_information_is_the_front_ends_model() -> None:
     assert info @ cov == pytest.approx(np.eye(3))
     # more travel, less information
     assert d_optimality(odometry_information(slam, 0.6)) < d_optimality(info)
+
+
+def test_local_weights_come_from_the_place() -> None:
+    """With ``local_weights`` a new node's chain weight is the mean weight of the scan-matched
+    edges at its old neighbours, and a closure with an old node that has closures takes their
+    mean weight (brute force over the edges); where no old node is near, the medians."""
+    g, pts, travel = _line_graph()
+    weak = np.diag([100.0, 100.0, 300.0])
+    g2 = PoseGraph()
+    for k in range(g.n_nodes):
+        g2.add_node(g.poses[k])
+        if k:
+            g2.add_edge(k - 1, k, (0.3, 0.0, 0.0), weak if k <= 15 else np.diag([400.0, 400.0, 900.0]))
+    g2.add_edge(2, 12, (3.0, 0.0, 0.0), np.diag([50.0, 50.0, 90.0]))  # node 2's and 12's closure
+    g2.add_edge(2, 14, (3.6, 0.0, 0.0), np.diag([70.0, 70.0, 110.0]))
+    cfg = ExploreConfig(min_overlap=0.3, closure_radius=1.0, local_weights=True)
+    m = UtilityModel(g2, pts, travel, float(travel[-1]), _view(), node_spacing=0.3, loop_exclude_distance=6.0,
+                     odometry_info=ODO, fov=math.pi, max_range=5.0, config=cfg)
+    plain = UtilityModel(g2, pts, travel, float(travel[-1]), _view(), node_spacing=0.3, loop_exclude_distance=6.0,
+                         odometry_info=ODO, fov=math.pi, max_range=5.0, config=replace(cfg, local_weights=False))
+    w, lc, ei, ej = g2.weights, g2.is_loop_closure, g2.edge_i, g2.edge_j
+
+    def node_mean(i: int, closures: bool) -> float:
+        at = [w[e] for e in range(len(w)) if lc[e] == closures and i in (ei[e], ej[e])]
+        return float(np.mean(at)) if at else math.nan
+
+    back = _straight((9.05, 0.1), (0.35, 0.1))  # back along the whole chain (no ties among neighbours)
+    away = _straight((9.05, 0.1), (9.05, 6.0))  # leaves the chain: no old node within 1 m at the end
+    s_back, s_away = m.score([back, away])
+    for path, s in ((back, s_back), (away, s_away)):
+        p, _ = resample_path(path, 0.3)
+        for (x, y), wk in zip(p, s.candidate.weights, strict=True):
+            d = np.hypot(g2.poses[:, 0] - x, g2.poses[:, 1] - y)
+            near = [i for i in np.argsort(d, kind="stable")[:4] if d[i] <= 1.0]
+            want = float(np.mean([node_mean(i, False) for i in near])) if near else m.gamma_match
+            assert wk == pytest.approx(want, rel=1e-9)  # all known: f = 1
+    assert s_back.candidate.weights[-1] < 0.5 * plain.gamma_match  # the weak half predicts weak edges
+    assert s_away.candidate.weights[-1] == pytest.approx(m.gamma_match)
+    p_back, h_back = resample_path(back, 0.3)
+    closed = {i for _, i, _ in s_back.candidate.loop_closures}
+    assert closed & {2, 12, 14} and closed - {2, 12, 14}  # nodes with closures and nodes without
+    for j, i, wk in s_back.candidate.loop_closures:
+        full = node_mean(i, True) if math.isfinite(node_mean(i, True)) else m.gamma_loop
+        assert wk == pytest.approx(m.overlap(i, p_back[j], float(h_back[j])) * full, rel=1e-12)
+    # with the option off, the same model as before: the medians everywhere
+    s_plain = plain.score([back])[0]
+    assert np.allclose(s_plain.candidate.weights, plain.gamma_match)
+    assert all(wk <= plain.gamma_loop * (1 + 1e-12) for _, _, wk in s_plain.candidate.loop_closures)

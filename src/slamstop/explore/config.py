@@ -89,6 +89,12 @@ class ExploreConfig(Section):
     #: predicted information of a new chain edge: known fraction of the map within this
     #: half-size (m) of the new node decides between the scan-matched and odometry-only weight
     known_window: Positive = 1.5
+    #: predicted weights from the place: a new node's chain edge gets the mean weight of the
+    #: scan-matched edges at the old nodes within ``closure_radius`` (the ``closure_neighbours``
+    #: nearest) instead of the graph's median, and an expected closure with an old node that has
+    #: closures their mean weight instead of the median closure's (a corridor constrains scan
+    #: matching less than a cluttered room); the medians where the place has no such edge
+    local_weights: bool = False
     #: expected loop closures: old nodes within this distance (m) of a new node, with free line
     #: of sight and at least ``min_overlap`` of their scan points in view, are closed
     closure_radius: Positive = 2.5

@@ -19,6 +19,11 @@ graph plus (:meth:`UtilityModel.candidate`):
   view around the path's heading) is closed, with weight ``overlap · γ_loop`` (``γ_loop`` =
   median weight of the graph's loop closures, or ``γ_match`` while there are none).
 
+With ``local_weights`` the two medians are the place's own: a new node's ``γ_match`` is the mean
+weight of the scan-matched edges at its old neighbours (the ``closure_neighbours`` nearest
+within ``closure_radius``), and a closure with an old node that has closures gets the mean
+weight of those; the medians where the place has none (unknown space, a node never closed).
+
 All candidates of a step are scored by one call of :func:`slamstop.graph.evaluate_candidates`
 (one factorisation). Ranking: ``"dopt"`` takes argmax U; ``"per_metre"`` ranks by
 ``Δ = log U − log U_now`` divided by the path length when positive and multiplied by it when
@@ -118,6 +123,18 @@ def _in_view(pts: np.ndarray, x: float, y: float, heading: float, max_range: flo
     return n
 
 
+def _mean_by_node(n: int, edge_i: np.ndarray, edge_j: np.ndarray, w: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Mean weight of the kept edges at each of ``n`` nodes (an edge counts at both ends); NaN
+    at nodes with none."""
+    ends = np.concatenate([edge_i[keep], edge_j[keep]])
+    ww = np.concatenate([w[keep], w[keep]])
+    total = np.bincount(ends, weights=ww, minlength=n)
+    count = np.bincount(ends, minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean: np.ndarray = total / count
+    return mean
+
+
 @dataclass(frozen=True)
 class ScoredCandidate:
     """A candidate with its path, hypothetical-graph utility and ranking score."""
@@ -174,6 +191,9 @@ class UtilityModel:
         seq = w[~lc]
         self.gamma_match = float(np.median(seq)) if len(seq) else self.gamma_odo
         self.gamma_loop = float(np.median(w[lc])) if lc.any() else self.gamma_match
+        if self.cfg.local_weights:  # mean weight of each node's scan-matched edges and closures (NaN: none)
+            self._node_match = _mean_by_node(graph.n_nodes, graph.edge_i, graph.edge_j, w, ~lc)
+            self._node_loop = _mean_by_node(graph.n_nodes, graph.edge_i, graph.edge_j, w, lc)
         known = view.known.astype(np.int64)
         self._sat = np.pad(known.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
         self._tree = cKDTree(graph.poses[:, :2])
@@ -218,13 +238,39 @@ class UtilityModel:
         return bool(_line_clear(v.occupied, int(math.floor((a[1] - oy) / res)), int(math.floor((a[0] - ox) / res)),
                                 int(math.floor((b[1] - oy) / res)), int(math.floor((b[0] - ox) / res))))
 
-    def expected_closures(self, pts: np.ndarray, heads: np.ndarray) -> list[tuple[int, int, float]]:
-        """``(chain_index, old_node, weight)`` of the expected loop closures of a chain."""
-        n = self.graph.n_nodes
-        k = min(self.cfg.closure_neighbours, n)
+    def neighbours(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances and indices (one row per point, nearest first) of the ``closure_neighbours``
+        nearest old nodes within ``closure_radius`` of each point (``inf`` / ``n_nodes``: none)."""
+        k = min(self.cfg.closure_neighbours, self.graph.n_nodes)
         dist, idx = self._tree.query(pts, k=k, distance_upper_bound=self.cfg.closure_radius)
-        dist = np.asarray(dist).reshape(len(pts), k)
-        idx = np.asarray(idx).reshape(len(pts), k)
+        return np.asarray(dist).reshape(len(pts), k), np.asarray(idx).reshape(len(pts), k)
+
+    def match_weights(self, idx: np.ndarray) -> np.ndarray:
+        """The predicted scan-matched weight at each point: ``gamma_match``, or with
+        ``local_weights`` the mean weight of the scan-matched edges of its old neighbours
+        (``idx`` from :meth:`neighbours`), ``gamma_match`` where it has none."""
+        out = np.full(len(idx), self.gamma_match)
+        if not self.cfg.local_weights:
+            return out
+        n = self.graph.n_nodes
+        vals = np.where(idx < n, self._node_match[np.minimum(idx, n - 1)], np.nan)
+        has = np.isfinite(vals).any(axis=1)
+        out[has] = np.nanmean(vals[has], axis=1)
+        return out
+
+    def loop_weight(self, node: int) -> float:
+        """The predicted weight of a full-overlap closure with ``node``: ``gamma_loop``, or with
+        ``local_weights`` the mean weight of the node's closures when it has any."""
+        if self.cfg.local_weights and math.isfinite(w := float(self._node_loop[node])):
+            return w
+        return self.gamma_loop
+
+    def expected_closures(self, pts: np.ndarray, heads: np.ndarray,
+                          near: tuple[np.ndarray, np.ndarray] | None = None) -> list[tuple[int, int, float]]:
+        """``(chain_index, old_node, weight)`` of the expected loop closures of a chain
+        (``near``: :meth:`neighbours` of ``pts`` when already known)."""
+        n = self.graph.n_nodes
+        dist, idx = near if near is not None else self.neighbours(pts)
         out: list[tuple[int, int, float]] = []
         poses = self.graph.poses
         for j in range(len(pts)):
@@ -239,7 +285,7 @@ class UtilityModel:
                     continue
                 ov = self.overlap(i, pts[j], float(heads[j]))
                 if ov >= self.cfg.min_overlap:
-                    out.append((j, i, ov * self.gamma_loop))
+                    out.append((j, i, ov * self.loop_weight(i)))
                     break
         return out
 
@@ -247,10 +293,11 @@ class UtilityModel:
         """The hypothetical chain and loop closures of following ``path_xy``."""
         pts, heads = resample_path(path_xy, self.spacing)
         f = self.known_fraction(pts)
-        weights = self.gamma_odo + f * (self.gamma_match - self.gamma_odo)
+        near = self.neighbours(pts)
+        weights = self.gamma_odo + f * (self.match_weights(near[1]) - self.gamma_odo)
         weights = np.maximum(weights, 1e-12)
         return Candidate(self.graph.n_nodes - 1, tuple(float(w) for w in weights),
-                         tuple(self.expected_closures(pts, heads)))
+                         tuple(self.expected_closures(pts, heads, near)))
 
     # -------------------------------------------------------------------------- scoring
     def score(self, paths: Sequence[np.ndarray], kinds: Sequence[str] | None = None,
