@@ -13,7 +13,9 @@ fairer measure of speed, and "CPU RTF" = simulated time / CPU time. With ``--rep
 run is made N times, in rounds, and the fastest is reported (the runs are deterministic and
 must agree bit for bit): on a shared virtual machine the host's load only ever adds time.
 ``--jobs N`` runs in parallel, for quality sweeps over many seeds (the times are then not the
-code's alone).
+code's alone). Every process makes a 30 s warm-up run in the ``room`` world before its first
+timed run, so that the numba kernels' compilation (once per checkout: the cache is on disk)
+is not timed.
 """
 
 from __future__ import annotations
@@ -56,9 +58,21 @@ def _steal_s() -> float:
         return 0.0
 
 
+_WARM: list[bool] = []  # this process has made its warm-up run
+
+
+def warm_up() -> None:
+    """A 30 s exploration of the ``room`` world, once per process: compiles (or loads from the
+    on-disk cache) every numba kernel outside the timed runs."""
+    if not _WARM:
+        run_exploration("room", seed=0, max_time=30.0, truth_every_step=False)
+        _WARM.append(True)
+
+
 def one(name: str, seed: int, utility: str, max_time: float, overrides: tuple[str, ...] = ()) -> dict:
     """One timed exploration; the table row's numbers (``overrides``: ``slam.KEY=VALUE`` and
     ``explore.KEY=VALUE`` settings)."""
+    warm_up()
     world = load_world(WORLDS[name], seed)
     world.observable_mask(5.0, 0.2)  # truth cache outside the timed run
     t85: list[float] = []

@@ -58,7 +58,18 @@ def test_one_run_passes_explorer_and_slam_settings(monkeypatch: pytest.MonkeyPat
         raise Stop
 
     monkeypatch.setattr(be, "run_exploration", fake)
+    monkeypatch.setattr(be, "_WARM", [True])  # warmed up: the first call is the timed run
     with pytest.raises(Stop):
         be.one("bookstore", 0, "dopt", 60.0, ("explore.map_redraw=partial", "slam.local_map_nodes=9"))
     assert seen["config"].map_redraw == "partial" and seen["config"].utility == "dopt"
     assert seen["slam_config"].local_map_nodes == 9
+
+
+def test_the_warm_up_runs_once_per_process(monkeypatch) -> None:
+    be = load("bench_explore")
+    calls = []
+    monkeypatch.setattr(be, "run_exploration", lambda *a, **k: calls.append((a, k)))
+    monkeypatch.setattr(be, "_WARM", [])
+    be.warm_up()
+    be.warm_up()
+    assert len(calls) == 1 and calls[0][0] == ("room",) and calls[0][1]["max_time"] == 30.0
