@@ -707,3 +707,25 @@ def test_relative_covariance_matches_gtsam_marginals_with_a_loop() -> None:
     for i, k in ((0, 5), (1, 5), (2, 4), (3, 4)):
         np.testing.assert_allclose(relative_covariance(g, i, k, factor), relative_covariance(g, i, k),
                                    rtol=1e-12, atol=1e-15)
+
+
+def test_the_anchor_by_position_and_by_heading_by_hand() -> None:
+    """A chain that turns on the spot at (2, 0): the nearest node to a match there is whichever
+    of the turn's nodes is a few mm closer; with ``loop_anchor_heading`` the turn's node that
+    looked the matched way (within ``loop_alias_radius`` of the nearest distance)."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 5)
+    poses = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (2.0, 0.0, 0.0), (2.005, 0.0, 1.0), (2.01, 0.0, 2.0),
+             (2.0, 0.003, 3.0), (2.0, 1.0, 1.0)]
+    chain = np.arange(len(poses))
+    for flag in (False, True):
+        s = GraphSlam(ang, SlamConfig(loop_anchor_heading=flag))
+        for p in poses:
+            s.graph.add_node(p)
+        match = np.array([2.002, 0.001, 2.1])
+        want = 4 if flag else 2  # the heading 2.0 node; else the node 2.2 mm away (node 5: 3.6 mm)
+        assert s._anchor(chain, match) == want
+        # the heading wraps: -3.1 is 0.18 from node 5's 3.0 (and 5.1 without the wrap)
+        assert s._anchor(chain, np.array([2.002, 0.001, -3.1])) == (5 if flag else 2)
+        # a far node never wins on heading: node 6 (1 m away) has the matched heading 1.3 - 0.3
+        assert s._anchor(chain, np.array([2.002, 0.001, 1.3])) == (3 if flag else 2)
+        assert s._anchor(chain, np.array([2.0, 0.99, 1.3])) == 6  # at node 6: node 6 either way

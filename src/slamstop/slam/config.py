@@ -130,6 +130,10 @@ class SlamConfig(Section):
     loop_confirm: bool = True
     loop_confirm_xy: Positive = 0.05
     loop_confirm_theta: Positive = math.radians(1.0)  # noqa: RUF009 (an immutable float)
+    #: fixed: measure a chain match from the chain node nearest to the matched pose whose
+    #: heading is closest to the matched one (among those within ``loop_alias_radius`` of the
+    #: nearest distance), not from the nearest node whatever its heading
+    loop_anchor_heading: bool = False
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

@@ -358,6 +358,19 @@ class GraphSlam:
             return None, m
         return m, m
 
+    def _anchor(self, chain: np.ndarray, pose: np.ndarray) -> int:
+        """The old node a chain match is measured from: the chain's node nearest to the matched
+        pose; with ``loop_anchor_heading``, among the nodes within ``loop_alias_radius`` of the
+        nearest one's distance, the one whose heading is closest to the matched heading (where
+        the robot turned on the spot, the node that looked the same way)."""
+        P = self.graph.poses
+        d = np.hypot(P[chain, 0] - pose[0], P[chain, 1] - pose[1])
+        if not self.config.loop_anchor_heading:
+            return int(chain[np.argmin(d)])
+        near = np.flatnonzero(d <= d.min() + self.config.loop_alias_radius)
+        turn = np.abs(wrap_angle(P[chain[near], 2] - pose[2]))
+        return int(chain[near[np.argmin(turn)]])
+
     def _close_loops(self, k: int, consistent: bool = False) -> None:
         """The fixed search at node k. A match that agrees with the estimate (within
         ``loop_confirm_xy`` / ``loop_confirm_theta``, or ``loop_confirm`` off) is added at once;
@@ -385,7 +398,7 @@ class GraphSlam:
                 self.loop_rejections["ambiguous"] += 1
                 continue
             P = self.graph.poses
-            i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
+            i = self._anchor(chain, m.pose)
             meas = between(P[i], m.pose)
             cov_m = covariance_in_body_frame(m.covariance, m.pose[2])
             predicted = between(P[i], P[k])
