@@ -729,3 +729,38 @@ def test_the_anchor_by_position_and_by_heading_by_hand() -> None:
         # a far node never wins on heading: node 6 (1 m away) has the matched heading 1.3 - 0.3
         assert s._anchor(chain, np.array([2.002, 0.001, 1.3])) == (3 if flag else 2)
         assert s._anchor(chain, np.array([2.0, 0.99, 1.3])) == 6  # at node 6: node 6 either way
+
+
+def test_refinement_measures_from_the_anchors_own_scans(ring_drive) -> None:
+    """A chain whose estimate is bent at the anchor (every node but the anchor and its
+    neighbours turned by 4 deg about it, as a turn's heading step does): the chain
+    match follows the bulk of the chain and errs in heading from the anchor; matched again
+    against the anchor and its neighbours only (``_refine``), it does not."""
+    T, odom, R, H, ang = ring_drive
+    s, _ = _run(T, odom, R, H, ang, SlamConfig(loop_refine_nodes=1))
+    NT = _node_truth(s, odom, T)
+    k = next(k for k in range(s.n_nodes - 1, 0, -1) if s._candidate_chains(k))
+    chain = s._candidate_chains(k)[0]
+    P = s.graph.poses.copy()
+    i = s._anchor(chain, P[k])
+    j = int(np.searchsorted(chain, i))
+    bent = P.copy()
+    for part, turn in ((chain[j + 2:], math.radians(4.0)), (chain[: max(j - 1, 0)], math.radians(4.0))):
+        c, s_ = math.cos(turn), math.sin(turn)
+        d = bent[part, :2] - P[i, :2]
+        bent[part, :2] = P[i, :2] + d @ np.array([[c, s_], [-s_, c]])
+        bent[part, 2] += turn
+    s.graph.set_poses(bent)
+    cfg = s.config
+    ref, nrm = s._reference(chain)
+    m = s.matcher.match(ref, s.nodes[k].points, bent[k], cfg.loop_window_xy, cfg.loop_window_theta,
+                        min_score=cfg.loop_min_score, reference_normals=nrm)
+    assert m is not None
+    refined = s._refine(chain, i, k, m.pose)
+    assert refined is not None
+    truth = between(NT[i], NT[k])
+
+    def heading_error(pose: np.ndarray) -> float:
+        return abs(math.degrees(between(between(bent[i], pose), truth)[2]))
+
+    assert heading_error(refined.pose) < 1.0 < heading_error(m.pose)

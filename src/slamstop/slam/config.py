@@ -134,6 +134,10 @@ class SlamConfig(Section):
     #: heading is closest to the matched one (among those within ``loop_alias_radius`` of the
     #: nearest distance), not from the nearest node whatever its heading
     loop_anchor_heading: bool = False
+    #: fixed: a chain match is matched again, in the near window (``loop_near_window_*``),
+    #: against the scans of its anchor and this many chain nodes either side only, and measured
+    #: from that (no match there: ``ambiguous``); 0: the chain match as it is
+    loop_refine_nodes: NonNegativeInt = 0
     #: adaptive: a match whose rotational standard deviation exceeds this (rad) is
     #: ``ambiguous`` too: close to walls (a 5 m laser in a room) the heading is weakly seen,
     #: and such matches err by 3-4 deg at a claimed 0.7-1 deg

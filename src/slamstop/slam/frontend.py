@@ -371,6 +371,18 @@ class GraphSlam:
         turn = np.abs(wrap_angle(P[chain[near], 2] - pose[2]))
         return int(chain[near[np.argmin(turn)]])
 
+    def _refine(self, chain: np.ndarray, i: int, k: int, pose: np.ndarray) -> MatchResult | None:
+        """Node k's chain match at ``pose`` matched again, in the near window, against the
+        anchor ``i``'s neighbourhood only (``loop_refine_nodes`` chain nodes either side): a
+        measurement from ``i`` that the rest of the chain (its estimate's own errors, such as a
+        turn's heading step) does not bend. None when it does not hold there."""
+        cfg = self.config
+        j = int(np.searchsorted(chain, i))
+        n = cfg.loop_refine_nodes
+        ref, nrm = self._reference(chain[max(j - n, 0): j + n + 1])
+        return self.matcher.match(ref, self.nodes[k].points, pose, cfg.loop_near_window_xy,
+                                  cfg.loop_near_window_theta, min_score=cfg.loop_min_score, reference_normals=nrm)
+
     def _close_loops(self, k: int, consistent: bool = False) -> None:
         """The fixed search at node k. A match that agrees with the estimate (within
         ``loop_confirm_xy`` / ``loop_confirm_theta``, or ``loop_confirm`` off) is added at once;
@@ -399,6 +411,11 @@ class GraphSlam:
                 continue
             P = self.graph.poses
             i = self._anchor(chain, m.pose)
+            if cfg.loop_refine_nodes:
+                m = self._refine(chain, i, k, m.pose)
+                if m is None:
+                    self.loop_rejections["ambiguous"] += 1
+                    continue
             meas = between(P[i], m.pose)
             cov_m = covariance_in_body_frame(m.covariance, m.pose[2])
             predicted = between(P[i], P[k])
