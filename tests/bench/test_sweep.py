@@ -67,6 +67,8 @@ def test_trigger_snapshots_saved(small_bench):
 def test_bad_bench_configs():
     with pytest.raises(ConfigError, match=r"bench.seeds must be an integer in \[1, 100000\], got 0"):
         BenchConfig(seeds=0)
+    with pytest.raises(ConfigError, match=r"bench.first_seed must be an integer >= 0, got -1"):
+        BenchConfig(first_seed=-1)
     with pytest.raises(ConfigError, match=r"bench\.worlds must list at least one entry"):
         BenchConfig(worlds=())
     with pytest.raises(ConfigError, match="unknown preset 'nope'"):

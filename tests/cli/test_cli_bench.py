@@ -42,7 +42,8 @@ def test_bench_cli_errors(tmp_path, capsys):
     assert main(["bench", "--preset", "smoke", "--seeds", "0", "--out", str(tmp_path)]) == 2
     assert "bench.seeds must be an integer in [1, 100000], got 0" in capsys.readouterr().err
     assert main(["bench", "--preset", "smoke", "--first-seed", "-1", "--out", str(tmp_path)]) == 2
-    assert "bench.first_seed" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bench.first_seed must be an integer >= 0, got -1" in err
 
 
 def test_config_dump(capsys):

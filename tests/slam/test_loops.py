@@ -180,6 +180,8 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_confirm", "yes", r"slam.loop_confirm must be true or false, got 'yes'"),
     ("loop_confirm_xy", 0, r"slam.loop_confirm_xy must be a finite number > 0, got 0"),
     ("loop_confirm_theta", -0.1, r"slam.loop_confirm_theta must be a finite number > 0, got -0.1"),
+    ("loop_anchor_heading", "yes", r"slam.loop_anchor_heading must be true or false, got 'yes'"),
+    ("loop_refine_nodes", -1, r"slam.loop_refine_nodes must be an integer >= 0, got -1"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -723,12 +725,12 @@ def test_the_anchor_by_position_and_by_heading_by_hand() -> None:
             s.graph.add_node(p)
         match = np.array([2.002, 0.001, 2.1])
         want = 4 if flag else 2  # the heading 2.0 node; else the node 2.2 mm away (node 5: 3.6 mm)
-        assert s._anchor(chain, match) == want
+        assert s._anchor(chain, match, flag) == want
         # the heading wraps: -3.1 is 0.18 from node 5's 3.0 (and 5.1 without the wrap)
-        assert s._anchor(chain, np.array([2.002, 0.001, -3.1])) == (5 if flag else 2)
+        assert s._anchor(chain, np.array([2.002, 0.001, -3.1]), flag) == (5 if flag else 2)
         # a far node never wins on heading: node 6 (1 m away) has the matched heading 1.3 - 0.3
-        assert s._anchor(chain, np.array([2.002, 0.001, 1.3])) == (3 if flag else 2)
-        assert s._anchor(chain, np.array([2.0, 0.99, 1.3])) == 6  # at node 6: node 6 either way
+        assert s._anchor(chain, np.array([2.002, 0.001, 1.3]), flag) == (3 if flag else 2)
+        assert s._anchor(chain, np.array([2.0, 0.99, 1.3]), flag) == 6  # at node 6: node 6 either way
 
 
 def test_refinement_measures_from_the_anchors_own_scans(ring_drive) -> None:
@@ -742,7 +744,7 @@ def test_refinement_measures_from_the_anchors_own_scans(ring_drive) -> None:
     k = next(k for k in range(s.n_nodes - 1, 0, -1) if s._candidate_chains(k))
     chain = s._candidate_chains(k)[0]
     P = s.graph.poses.copy()
-    i = s._anchor(chain, P[k])
+    i = s._anchor(chain, P[k], True)
     j = int(np.searchsorted(chain, i))
     bent = P.copy()
     for part, turn in ((chain[j + 2:], math.radians(4.0)), (chain[: max(j - 1, 0)], math.radians(4.0))):

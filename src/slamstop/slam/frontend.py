@@ -358,14 +358,14 @@ class GraphSlam:
             return None, m
         return m, m
 
-    def _anchor(self, chain: np.ndarray, pose: np.ndarray) -> int:
+    def _anchor(self, chain: np.ndarray, pose: np.ndarray, by_heading: bool = False) -> int:
         """The old node a chain match is measured from: the chain's node nearest to the matched
-        pose; with ``loop_anchor_heading``, among the nodes within ``loop_alias_radius`` of the
-        nearest one's distance, the one whose heading is closest to the matched heading (where
-        the robot turned on the spot, the node that looked the same way)."""
+        pose; ``by_heading``, among the nodes within ``loop_alias_radius`` of the nearest one's
+        distance, the one whose heading is closest to the matched heading (where the robot
+        turned on the spot, the node that looked the same way)."""
         P = self.graph.poses
         d = np.hypot(P[chain, 0] - pose[0], P[chain, 1] - pose[1])
-        if not self.config.loop_anchor_heading:
+        if not by_heading:
             return int(chain[np.argmin(d)])
         near = np.flatnonzero(d <= d.min() + self.config.loop_alias_radius)
         turn = np.abs(wrap_angle(P[chain[near], 2] - pose[2]))
@@ -410,7 +410,7 @@ class GraphSlam:
                 self.loop_rejections["ambiguous"] += 1
                 continue
             P = self.graph.poses
-            i = self._anchor(chain, m.pose)
+            i = self._anchor(chain, m.pose, cfg.loop_anchor_heading)
             if cfg.loop_refine_nodes:
                 m = self._refine(chain, i, k, m.pose)
                 if m is None:
@@ -518,7 +518,7 @@ class GraphSlam:
                                                                  cfg.loop_wide_ratio, cfg.loop_alias_radius):
                 self.loop_rejections["aliased"] += 1
                 continue
-            i = int(chain[np.argmin(np.hypot(P[chain, 0] - m.pose[0], P[chain, 1] - m.pose[1]))])
+            i = self._anchor(chain, m.pose)
             meas = between(P[i], m.pose)
             cov_m = _sym(covariance_in_body_frame(m.covariance, m.pose[2]))
             t_pred, cov_pred = self._edges.relative(i, k, P, pred)
