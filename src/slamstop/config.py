@@ -267,8 +267,10 @@ def _study() -> RunConfig:
 def _logs() -> RunConfig:
     # real robot logs and bags (`slamstop slam`): drift is real and unknown, so the loop search
     # is sized by the graph's uncertainty and verified (docs/slam.md, "Adaptive loop search"),
-    # and the local map reaches back past a turn on the spot (fr079's junction)
-    return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20))
+    # the local map reaches back past a turn on the spot (fr079's junction), and the matcher
+    # uses returns up to 40 m (a SICK's long corridors: their far walls hold the heading;
+    # docs/slam.md, "Eleventh round")
+    return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20, match_max_range=40.0))
 
 
 #: Named presets: name -> factory (factories, so map paths are looked up when asked for).
