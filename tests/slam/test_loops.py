@@ -5,6 +5,7 @@ only the uncertainty-sized search closes."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import sys
@@ -182,6 +183,7 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_confirm_theta", -0.1, r"slam.loop_confirm_theta must be a finite number > 0, got -0.1"),
     ("loop_anchor_heading", "yes", r"slam.loop_anchor_heading must be true or false, got 'yes'"),
     ("loop_refine_nodes", -1, r"slam.loop_refine_nodes must be an integer >= 0, got -1"),
+    ("loop_confirm_view", 3.5, r"slam.loop_confirm_view must be a number in \[0, 3.141592653589793\], got 3.5"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -378,9 +380,11 @@ def test_a_confirmed_correction_needs_two_old_views(ring_drive) -> None:
     too: a drive of closures 1.2 m long that all match one old node (one view of the old place,
     as an aisle seen from its end, which can be one shelf off at every node alike) is not
     confirmed; the same drive against successive old nodes is, at the node 1 m on; and a small
-    correction against one old node (a short old view, the start) is confirmed 1 m on."""
+    correction against one old node (a short old view, the start) is confirmed 1 m on. (The
+    old nodes look the other way: the direct-view condition, ``loop_confirm_view``, is off
+    here; it has its own test below.)"""
     T, odom, R, H, ang = ring_drive
-    s, _ = _run(T, odom, R, H, ang, SlamConfig(), stop_at=300)
+    s, _ = _run(T, odom, R, H, ang, SlamConfig(loop_confirm_view=math.pi), stop_at=300)
     NT = _node_truth(s, odom, T)
     k0 = s.n_nodes - 1
     c_m = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
@@ -402,6 +406,42 @@ def test_a_confirmed_correction_needs_two_old_views(ring_drive) -> None:
         first = next(n for n, g in enumerate(got) if g)
         assert s.nodes[drive[first]].distance - s.nodes[drive[0]].distance >= 1.0
         assert sorted(h.k for h in got[first]) == drive[: first + 1]
+
+
+def test_a_confirmed_correction_needs_a_direct_view(ring_drive) -> None:
+    """``loop_confirm_view``: a confirmed set needs a member whose old node looked within the
+    limit of the new scan's heading (``|meas[2]|``, the relative heading of the closure). The
+    drive of the test above (8 nodes, 2.6 m, heading pi) with true closures against the old
+    corner's nodes (headings 0 to pi/2, so 180 deg down to 90 deg from the drive's): at pi (no
+    condition) the set is confirmed 1 m on; with the limit below every member's
+    difference it never is; with a limit that only the last member meets, when that member
+    comes."""
+    T, odom, R, H, ang = ring_drive
+    base, _ = _run(T, odom, R, H, ang, SlamConfig(), stop_at=300)
+    NT = _node_truth(base, odom, T)
+    k0 = base.n_nodes - 1
+    c_m = np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
+    drive = list(range(k0 - 7, k0 + 1))  # 8 nodes, 2.6 m (the consistency window holds 10)
+    olds = list(range(27, 35))
+    turn = [abs(between(NT[i], NT[k])[2]) for i, k in zip(olds, drive, strict=True)]
+    assert turn[0] > 3.0 and turn[-1] < 1.7 and np.all(np.diff(turn) < 1e-9) and turn[-2] > turn[-1] + 1e-3
+
+    def first_confirmed(view: float) -> tuple[int | None, list[int]]:
+        s = copy.copy(base)
+        s.config = dataclasses.replace(base.config, loop_confirm_view=view)
+        s._hyps, s._pair_cache = [], {}
+        for n, (i, k) in enumerate(zip(olds, drive, strict=True)):
+            got = s._consistent(k, [_Hypothesis(i, k, between(NT[i], NT[k]), np.linalg.inv(c_m), c_m, 0.8,
+                                                shift=0.07)], np.zeros(0, np.int64))
+            if got:
+                return n, sorted(h.k for h in got)
+        return None, []
+
+    off, members = first_confirmed(math.pi)
+    assert off is not None and off < len(drive) - 1 and members == drive[: off + 1]
+    assert base.nodes[drive[off]].distance - base.nodes[drive[0]].distance >= 1.0
+    assert first_confirmed(0.999 * turn[-1]) == (None, [])
+    assert first_confirmed(turn[-1] + 1e-9) == (len(drive) - 1, drive)
 
 
 def test_corrects_by_hand() -> None:

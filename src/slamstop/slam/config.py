@@ -130,6 +130,13 @@ class SlamConfig(Section):
     loop_confirm: bool = True
     loop_confirm_xy: Positive = 0.05
     loop_confirm_theta: Positive = math.radians(1.0)  # noqa: RUF009 (an immutable float)
+    #: fixed (``loop_confirm``): a confirmed correction needs at least one member measured from
+    #: an old node that looked within this angle (rad) of the new scan's heading (a direct
+    #: view of the place: scans that look apart by more overlap only through the old chain's
+    #: estimate between them, and a set of such closures shares that estimate's error); pi:
+    #: no condition. pi/2 (half the simulator's 180 deg laser) by default since 2026-12-24
+    #: (docs/slam.md, "Eleventh round")
+    loop_confirm_view: Annotated[float, Range(ge=0, le=math.pi)] = math.pi / 2  # noqa: RUF009 (an immutable float)
     #: fixed: measure a chain match from the chain node nearest to the matched pose whose
     #: heading is closest to the matched one (among those within ``loop_alias_radius`` of the
     #: nearest distance), not from the nearest node whatever its heading

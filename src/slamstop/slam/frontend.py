@@ -615,6 +615,9 @@ class GraphSlam:
             d_old = [self.nodes[H[c].i].distance for c in clique]
         if n_independent(d_new, cfg.loop_pcm_separation, d_old) < cfg.loop_pcm_min:
             return []
+        if (cfg.loop_search == "fixed" and not cfg.loop_pcm_fixed and cfg.loop_confirm_view < math.pi
+                and not any(abs(H[c].meas[2]) <= cfg.loop_confirm_view for c in clique)):
+            return []  # (loop_confirm_view) no member saw the place directly
         out = [H[c] for c in clique if not H[c].accepted]
         for h in out:
             h.accepted = True
