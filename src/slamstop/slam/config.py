@@ -136,7 +136,7 @@ class SlamConfig(Section):
     #: estimate between them, and a set of such closures shares that estimate's error); pi:
     #: no condition. pi/2 (half the simulator's 180 deg laser) by default since 2026-12-24
     #: (docs/slam.md, "Eleventh round")
-    loop_confirm_view: Annotated[float, Range(ge=0, le=math.pi)] = math.pi / 2  # noqa: RUF009 (an immutable float)
+    loop_confirm_view: Annotated[float, Range(ge=0, le=math.pi)] = math.pi / 2
     #: fixed: measure a chain match from the chain node nearest to the matched pose whose
     #: heading is closest to the matched one (among those within ``loop_alias_radius`` of the
     #: nearest distance), not from the nearest node whatever its heading
