@@ -579,3 +579,69 @@ def test_cli_checks_the_flags_before_loading_rclpy(capsys) -> None:
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("slamstop ros2: error: slamstop ros2 needs rclpy") \
             and "make ros2" in err[0]
+
+
+class _FakeRclpy:
+    """Just enough of rclpy for ``slamstop.ros.ros2.run``: ``spin`` shuts the context down the
+    way Ctrl-C's handler does and then raises what the executor raises (``error``)."""
+
+    def __init__(self, error: BaseException, shut_down: bool) -> None:
+        self.error, self.shut_down, self.up, self.calls = error, shut_down, False, []
+        self.executors = type(sys)("rclpy.executors")
+        self.executors.ExternalShutdownException = type("ExternalShutdownException", (Exception,), {})
+
+    def init(self, args: list[str]) -> None:
+        self.up = True
+        self.calls.append("init")
+
+    def ok(self) -> bool:
+        return self.up
+
+    def spin(self, node: Any) -> None:
+        self.calls.append("spin")
+        if self.shut_down:
+            self.up = False
+        raise self.error
+
+    def try_shutdown(self) -> None:
+        self.up = False
+        self.calls.append("try_shutdown")
+
+
+class _FakeNode:
+    def __init__(self) -> None:
+        self.closed = self.destroyed = False
+        self.inbox = self
+
+    def close(self, drain: bool, timeout: float) -> None:
+        self.closed = True
+
+    def destroy_node(self) -> None:
+        self.destroyed = True
+
+
+@pytest.mark.parametrize("shut_down, exits", [(True, True), (False, False)])
+def test_ros2_run_takes_rclpys_shutdown_race_for_the_shutdown(monkeypatch, shut_down: bool, exits: bool) -> None:
+    """rclpy's Ctrl-C race (ros2/rclpy#398): the handler shuts the context down while the
+    executor builds its next wait set, which raises RCLError (a RuntimeError) "the given
+    context is not valid". With the context down that is the shutdown: ``run`` returns 0,
+    the node closed and destroyed; the same error with the context still up is a real one
+    and propagates (the node cleaned up all the same)."""
+    from slamstop.ros import ros2
+
+    error = RuntimeError("failed to initialize wait set: the given context is not valid, either rcl_init() "
+                         "was not called or rcl_shutdown() was called.")
+    fake = _FakeRclpy(error, shut_down)
+    node = _FakeNode()
+    monkeypatch.setitem(sys.modules, "rclpy", fake)
+    monkeypatch.setitem(sys.modules, "rclpy.executors", fake.executors)
+    monkeypatch.setattr(ros2, "_make_node", lambda args: node)
+    p = argparse.ArgumentParser()
+    add_monitor_arguments(p)
+    args = p.parse_args([])
+    if exits:
+        assert ros2.run(args) == 0
+    else:
+        with pytest.raises(RuntimeError, match="context is not valid"):
+            ros2.run(args)
+    assert fake.calls == ["init", "spin", "try_shutdown"] and node.closed and node.destroyed

@@ -61,6 +61,13 @@ def run(args: argparse.Namespace) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # rclpy's shutdown race (ros2/rclpy#398, ros2/ros2cli#854): Ctrl-C's handler shuts the
+        # context down while the executor builds its next wait set, which then raises
+        # RCLError "the given context is not valid" instead of ExternalShutdownException. That
+        # is the same shutdown; any other error (the context still up) is a real one.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.inbox.close(drain=False, timeout=5.0)
