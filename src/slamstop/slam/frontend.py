@@ -608,16 +608,14 @@ class GraphSlam:
         clique = max_consistent_set(C)
         d_new = [self.nodes[H[c].k].distance for c in clique]
         d_old = None
-        if cfg.loop_search == "fixed" and not cfg.loop_pcm_fixed and any(H[c].shift >= cfg.loop_alias_radius
-                                                                          for c in clique):
-            # (loop_confirm) a correction as large as an alias (a distinct peak) needs two views of
-            # the old place too
+        confirming = cfg.loop_search == "fixed" and not cfg.loop_pcm_fixed  # (loop_confirm)
+        if confirming and any(H[c].shift >= cfg.loop_alias_radius for c in clique):
+            # a correction as large as an alias (a distinct peak) needs two views of the old place too
             d_old = [self.nodes[H[c].i].distance for c in clique]
         if n_independent(d_new, cfg.loop_pcm_separation, d_old) < cfg.loop_pcm_min:
             return []
-        if (cfg.loop_search == "fixed" and not cfg.loop_pcm_fixed and cfg.loop_confirm_view < math.pi
-                and not any(abs(H[c].meas[2]) <= cfg.loop_confirm_view for c in clique)):
-            return []  # (loop_confirm_view) no member saw the place directly
+        if confirming and not any(abs(H[c].meas[2]) <= cfg.loop_confirm_view for c in clique):
+            return []  # (loop_confirm_view) no member saw the place directly; at pi every one does
         out = [H[c] for c in clique if not H[c].accepted]
         for h in out:
             h.accepted = True
