@@ -40,6 +40,25 @@ def test_one_beam_clears_its_cells_and_marks_its_end() -> None:
     assert g.entropy() == pytest.approx(expected, rel=1e-6)
 
 
+def test_entropy_is_the_sum_of_binary_entropies_of_every_cell() -> None:
+    """The one-pass kernel against the dense sum of -p log2 p - (1-p) log2 (1-p) over every
+    cell: unknown cells, clamp values (repeated), arbitrary values of both signs, a huge one."""
+    rng = np.random.default_rng(5)
+    g = OccupancyGrid(resolution=0.1)
+    lo = rng.uniform(-6.0, 6.0, (37, 53)).astype(np.float32)
+    lo[rng.random(lo.shape) < 0.4] = 0.0
+    lo[rng.random(lo.shape) < 0.2] = -4.0
+    lo[rng.random(lo.shape) < 0.1] = 4.0
+    lo[3, 4], lo[5, 6] = 30.0, -1e-6
+    g.log_odds = lo
+    expected = 0.0
+    for v in lo.ravel().astype(float):
+        p = 1.0 / (1.0 + math.exp(-v))
+        expected += 0.0 if p in (0.0, 1.0) else -(p * math.log2(p) + (1 - p) * math.log2(1 - p))
+    assert g.entropy() == pytest.approx(expected, rel=1e-12)
+    assert OccupancyGrid(resolution=0.1).entropy() == 0.0   # empty: no cells
+
+
 def test_max_range_beams_only_clear_and_log_odds_clamp() -> None:
     g = OccupancyGrid(resolution=0.1, l_min=-1.0, l_max=1.0)
     pose = (0.05, 0.05, math.pi / 2)

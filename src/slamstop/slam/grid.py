@@ -195,6 +195,32 @@ def _sum(
             flo[i] = l_min if v < l_min else (l_max if v > l_max else v)
 
 
+@nb.njit(cache=True)
+def _entropy_nats(lo: np.ndarray) -> tuple[float, int]:
+    """The binary entropies (nats) of the known cells' occupancy, summed from their log-odds,
+    and the number of unknown cells (log-odds 0; 1 bit each, left out of the sum). With
+    ``a = |l|`` and ``q = exp(-a)``: ``H = log(1 + q) + a q / (1 + q)``, exact for every ``l``
+    (no clipping of p). Most known cells hold a clamp value, so the last cell's value and
+    entropy are reused for an equal one."""
+    ny, nx = lo.shape
+    total = 0.0
+    unknown = 0
+    last, h_last = 0.0, 0.0
+    for r in range(ny):
+        for c in range(nx):
+            v = lo[r, c]
+            if v == 0.0:
+                unknown += 1
+                continue
+            if v != last:
+                a = abs(np.float64(v))  # (float64 arithmetic for float32 grids)
+                q = math.exp(-a)
+                h_last = math.log1p(q) + a * q / (1.0 + q)
+                last = v
+            total += h_last
+    return total, unknown
+
+
 def ray_boxes(poses: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """``(n, 4)`` world boxes ``[x_min, y_min, x_max, y_max]`` of the rays of scan ``k`` taken at
     ``poses[k]`` (the sensor position and every end of a finite, positive range: the rays
@@ -573,9 +599,10 @@ class OccupancyGrid:
 
     def entropy(self) -> float:
         """Shannon entropy (bits) of the grid's cells (unknown cells count 1 bit each)."""
-        p = np.clip(self.probabilities(), 1e-12, 1 - 1e-12)
-        h = -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
-        return float(h.sum())
+        if self.log_odds.size == 0:
+            return 0.0
+        nats, unknown = _entropy_nats(self.log_odds)
+        return float(unknown) + nats / math.log(2.0)
 
     def to_occupancy(self) -> np.ndarray:
         """``int8`` grid in the ``nav_msgs/OccupancyGrid`` convention: -1 unknown, else 0..100."""
