@@ -314,3 +314,19 @@ def test_stamp_grid_is_the_max_of_the_kernels_placed_at_the_points() -> None:
         np.maximum(win, kernels[k], out=win)
     got = _stamp_grid(cx, cy, sub, nx, ny, kernels)
     assert got.dtype == np.float32 and np.array_equal(got, want[8:-8, 8:-8])
+
+
+@pytest.mark.parametrize("shape", [(37, 23), (1, 9), (16, 16), (5, 1)])
+def test_the_branch_and_bounds_levels_are_block_maxima(shape: tuple[int, int]) -> None:
+    """Level h of the pyramid holds the max over the 2^h x 2^h block starting at each cell,
+    cut at the grid's edge: against the brute-force max of every block."""
+    from slamstop.slam.scanmatch import _pyramid
+
+    g = np.random.default_rng(3).random(shape).astype(np.float32)
+    n_levels = 6
+    pyr = _pyramid(g, n_levels)
+    assert pyr.shape == (n_levels + 1, *shape) and pyr.dtype == np.float32
+    for h in range(n_levels + 1):
+        b = 1 << h
+        want = np.array([[g[i:i + b, j:j + b].max() for j in range(shape[1])] for i in range(shape[0])])
+        np.testing.assert_array_equal(pyr[h], want)

@@ -167,31 +167,32 @@ def _stamp_grid(
 @nb.njit(cache=True)
 def _pyramid(grid: np.ndarray, n_levels: int) -> np.ndarray:
     """(n_levels + 1, nx, ny): level h holds the max over the 2^h x 2^h block starting at a cell
-    (computed separably: a max along x, then along y, per level)."""
+    (cut at the grid's edge). Level h is the max of four cells of level h - 1, 2^(h-1) apart,
+    in one pass over the level (the pyramid of a wide loop search's grid is memory bound)."""
     nx, ny = grid.shape
-    out = np.zeros((n_levels + 1, nx, ny), dtype=np.float32)
+    out = np.empty((n_levels + 1, nx, ny), dtype=np.float32)
     out[0] = grid
-    tmp = np.empty((nx, ny), dtype=np.float32)
     for h in range(1, n_levels + 1):
-        step = 1 << (h - 1)
+        s = 1 << (h - 1)
         prev = out[h - 1]
         cur = out[h]
+        j_tail = max(ny - s, 0)
         for i in range(nx):
-            if i + step < nx:
-                for j in range(ny):
-                    a = prev[i, j]
-                    b = prev[i + step, j]
-                    tmp[i, j] = a if a > b else b
+            r0 = prev[i]
+            c = cur[i]
+            if i + s < nx:
+                r1 = prev[i + s]
+                for j in range(j_tail):
+                    a = max(r0[j], r1[j])
+                    b = max(r0[j + s], r1[j + s])
+                    c[j] = max(a, b)
+                for j in range(j_tail, ny):
+                    c[j] = max(r0[j], r1[j])
             else:
-                for j in range(ny):
-                    tmp[i, j] = prev[i, j]
-        for i in range(nx):
-            for j in range(ny - step):
-                a = tmp[i, j]
-                b = tmp[i, j + step]
-                cur[i, j] = a if a > b else b
-            for j in range(max(ny - step, 0), ny):
-                cur[i, j] = tmp[i, j]
+                for j in range(j_tail):
+                    c[j] = max(r0[j], r0[j + s])
+                for j in range(j_tail, ny):
+                    c[j] = r0[j]
     return out
 
 
