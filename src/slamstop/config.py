@@ -269,8 +269,10 @@ def _logs() -> RunConfig:
     # is sized by the graph's uncertainty and verified (docs/slam.md, "Adaptive loop search"),
     # the local map reaches back past a turn on the spot (fr079's junction), and the matcher
     # uses returns up to 40 m (a SICK's long corridors: their far walls hold the heading;
-    # docs/slam.md, "Eleventh round")
-    return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20, match_max_range=40.0))
+    # docs/slam.md, "Eleventh round"), and the odometry's rotation is fused where the data show
+    # it the more precise (fr-clinic's; docs/slam.md, "Twelfth round")
+    return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20, match_max_range=40.0,
+                                     odom_rotation_auto=True))
 
 
 #: Named presets: name -> factory (factories, so map paths are looked up when asked for).

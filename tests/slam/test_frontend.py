@@ -181,3 +181,79 @@ def test_the_prior_gate_setting_is_a_bool(value: object) -> None:
 
 def test_the_prior_gate_is_on_by_default() -> None:
     assert SlamConfig().loop_prior_gate is True and SlamConfig().loop_search == "fixed"
+
+
+def _odometry_drive(noise):
+    from slamstop.sim import Laser
+
+    laser = Laser(fov_deg=180.0, beams=91, max_range=5.0, noise_std=0.03)  # matches of a few degrees' sigma
+    return drive(ring_world(), loop_path(1.6), np.random.default_rng(4), noise=noise, laser=laser)
+
+
+def _sequential_heading_errors(s: GraphSlam, T: np.ndarray, nodes: list[int]) -> np.ndarray:
+    from slamstop.graph.se2 import between
+
+    g, Tn = s.graph, T[nodes]
+    ei, ej = np.asarray(g.edge_i), np.asarray(g.edge_j)
+    return np.array([math.remainder(g.measurements[e][2] - between(Tn[ei[e]], Tn[ej[e]])[2], 2 * math.pi)
+                     for e in np.flatnonzero(ej == ei + 1)])
+
+
+def _no_loops(T, odom, R, H, ang, auto: bool) -> tuple[GraphSlam, list[int]]:
+    s = GraphSlam(ang, SlamConfig(odom_rotation_auto=auto, loop_chain_min=10**6))
+    nodes = [k for k in range(len(T)) if s.add_scan(odom[k], R[k], H[k], time=0.1 * k)]
+    return s, nodes
+
+
+def test_the_odometrys_rotation_is_fused_where_the_data_show_it_the_more_precise() -> None:
+    """``odom_rotation_auto``: with odometry whose rotation is nearly exact the sequential
+    edges take it once the statistics are in (from the 50th match), and their heading error
+    drops by an order of magnitude; with the usual noisy odometry it is never fused and the
+    graph is bit for bit the one without the option. (No loop closures: the sequential
+    edges alone.)"""
+    from slamstop.sim.robot import OdometryNoise
+
+    T, odom, R, H, ang = _odometry_drive(OdometryNoise(alpha1=1e-5, alpha2=1e-6, alpha3=0.01, alpha4=0.001))
+    off, nodes = _no_loops(T, odom, R, H, ang, auto=False)
+    on, nodes_on = _no_loops(T, odom, R, H, ang, auto=True)
+    assert nodes == nodes_on and off.n_odometry_rotation_fusions == 0
+    assert on.n_odometry_rotation_fusions == on.n_nodes - 1 - 49    # every match from the 50th on
+    e_off = _sequential_heading_errors(off, T, nodes)[50:]
+    e_on = _sequential_heading_errors(on, T, nodes)[50:]
+    assert np.sqrt(np.mean(e_on**2)) < 0.2 * np.sqrt(np.mean(e_off**2))
+
+    T, odom, R, H, ang = _odometry_drive(None)   # the drives' default noise: rotation errors of degrees
+    off, _ = _no_loops(T, odom, R, H, ang, auto=False)
+    on, _ = _no_loops(T, odom, R, H, ang, auto=True)
+    assert on.n_odometry_rotation_fusions == 0
+    np.testing.assert_array_equal(on.graph.poses, off.graph.poses)
+    np.testing.assert_array_equal(np.asarray(on.graph.information), np.asarray(off.graph.information))
+
+
+def test_the_fused_rotation_variance_is_the_squared_robust_deviation_of_the_disagreement() -> None:
+    """The rule of ``odom_rotation_auto`` by hand: s = 1.4826 median |match - odometry| over the
+    last 200 matches, fused (variance s^2) while s is below the matches' median claimed sigma,
+    from the 50th match on."""
+    from slamstop.slam.scanmatch import MatchResult
+
+    s = GraphSlam(np.linspace(-1.5, 1.5, 31), SlamConfig(odom_rotation_auto=True))
+    rng = np.random.default_rng(1)
+    n = 400
+    d = rng.normal(0.0, 0.002, n)                 # disagreement (rad)
+    sig = np.full(n, 0.004)                       # claimed sigma of each match (rad)
+    sig[200:] = 0.0005                            # the matches claim more than the odometry shows
+    guess = np.array([1.0, 2.0, 3.1])
+    got = []
+    for k in range(n):
+        cov = np.diag([1e-4, 1e-4, sig[k] ** 2])
+        m = MatchResult(pose=np.array([1.0, 2.0, math.remainder(3.1 + d[k], 2 * math.pi)]), score=0.9,
+                        covariance=cov, n_points=50)
+        got.append(s._odometry_rotation_variance(m, guess))
+    for k in range(n):
+        lo = max(0, k - 199)
+        rob = 1.4826 * np.median(np.abs(d[lo:k + 1]))
+        fused = k >= 49 and rob < np.median(sig[lo:k + 1])
+        assert got[k] == (pytest.approx(rob**2, rel=1e-9) if fused else 1e6), k
+    assert s.n_odometry_rotation_fusions == sum(v < 1e6 for v in got) and 200 < s.n_odometry_rotation_fusions < 300
+    assert got[48] == 1e6 and got[49] < 1e6 and got[-50:] == [1e6] * 50
+    assert GraphSlam(np.linspace(-1.5, 1.5, 31))._odometry_rotation_variance(m, guess) == 1e6   # off by default

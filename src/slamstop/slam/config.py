@@ -47,6 +47,16 @@ class SlamConfig(Section):
     #: also fuse the odometry's rotation with the match (off: wheel odometry headings are
     #: biased, e.g. on the Intel log, and a rotation is always well observed by a 180 deg scan)
     odom_prior_rotation: bool = False
+    #: estimate the odometry's rotational precision from the data and fuse its rotation where
+    #: it is the more precise (ignored with ``odom_prior_rotation``): over the last 200
+    #: sequential matches, ``s = 1.4826 median |d|`` with ``d`` the match's rotation minus the
+    #: odometry's (a robust standard deviation); while ``s`` is below the median rotational
+    #: standard deviation the matches claim, the odometry's rotation is fused with variance
+    #: ``s^2``, an upper bound of its error variance (``Var d = var_odometry + var_match`` for
+    #: independent errors). Wheel odometry that disagrees with the matches by more than they
+    #: claim (Intel: median |d| 1.2 deg on straight edges, the matches claim 0.36) is never
+    #: fused; docs/slam.md, "Twelfth round"
+    odom_rotation_auto: bool = False
     #: loop-closure search radius (m) around the new node
     loop_radius: Positive = 4.0
     #: minimum chain size (consecutive nodes within the radius)

@@ -33,6 +33,7 @@ are the latest estimate.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -81,6 +82,12 @@ REJECTION_REASONS = ("ambiguous", "aliased", "innovation", "inconsistent", "resi
 # coarse levels of the branch and bound for the adaptive (large) loop windows: 2^8 cells =
 # 5 m blocks at 2 cm, so a 15 m window has few roots; the matcher picks fewer when cheaper
 _WIDE_LEVELS = 8
+
+# odom_rotation_auto: the statistics cover the last _ROT_WINDOW sequential matches and decide
+# from _ROT_MIN_MATCHES on; the fused standard deviation is at least _ROT_MIN_SIGMA (rad)
+_ROT_WINDOW = 200
+_ROT_MIN_MATCHES = 50
+_ROT_MIN_SIGMA = 1e-4
 
 
 @dataclass(frozen=True)
@@ -142,6 +149,10 @@ class GraphSlam:
         #: loop-closure matches not kept, by reason (see ``REJECTION_REASONS``)
         self.loop_rejections: dict[str, int] = dict.fromkeys(REJECTION_REASONS, 0)
         self.n_sequential_fallbacks = 0
+        #: ``odom_rotation_auto``: sequential edges that fused the odometry's rotation
+        self.n_odometry_rotation_fusions = 0
+        self._rot_disagreement: deque[float] = deque(maxlen=_ROT_WINDOW)
+        self._rot_sigma: deque[float] = deque(maxlen=_ROT_WINDOW)
         #: adaptive search: matches tried in a window larger than the near one
         self.n_wide_searches = 0
         self._edges = EdgeCovariances(self.config.loop_drift_xy, self.config.loop_drift_theta)
@@ -264,7 +275,7 @@ class GraphSlam:
             prior = _world_cov(odo_cov, prev_pose, guess)
             if not cfg.odom_prior_rotation:
                 prior[2, :] = prior[:, 2] = 0.0
-                prior[2, 2] = 1e6
+                prior[2, 2] = self._odometry_rotation_variance(m, guess)
             pose, cov_world = _fuse(m.pose, m.covariance, guess, prior)
             meas = between(prev_pose, pose)
             info = np.linalg.inv(covariance_in_body_frame(cov_world, pose[2]))
@@ -280,6 +291,22 @@ class GraphSlam:
         else:
             self._close_loops(k, consistent=cfg.loop_pcm_fixed)
         return True
+
+    def _odometry_rotation_variance(self, m: MatchResult, guess: np.ndarray) -> float:
+        """The variance (rad^2) the odometry's rotation is fused with in a sequential edge: 1e6
+        (not fused) unless ``odom_rotation_auto`` finds the odometry the more precise (see
+        :class:`SlamConfig`); the statistics take every match as matched (before the fusion)."""
+        if not self.config.odom_rotation_auto:
+            return 1e6
+        self._rot_disagreement.append(abs(math.remainder(float(m.pose[2] - guess[2]), 2 * math.pi)))
+        self._rot_sigma.append(math.sqrt(max(float(m.covariance[2, 2]), 0.0)))
+        if len(self._rot_disagreement) < _ROT_MIN_MATCHES:
+            return 1e6
+        s = 1.4826 * float(np.median(self._rot_disagreement))
+        if s >= float(np.median(self._rot_sigma)):
+            return 1e6
+        self.n_odometry_rotation_fusions += 1
+        return max(s, _ROT_MIN_SIGMA) ** 2
 
     # ----------------------------------------------------------------------------------------
     def _points(self, r: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -84,6 +84,7 @@ class SlamRun:
             elapsed_s=round(self.elapsed_s, 3), max_range_m=self.max_range, beams=int(len(self.slam.angles)),
             loop_rejections=dict(self.slam.loop_rejections), wide_loop_searches=self.slam.n_wide_searches,
             confirmation_waits=self.slam.n_confirmation_waits,
+            odometry_rotation_fusions=self.slam.n_odometry_rotation_fusions,
         )
 
 
@@ -111,6 +112,9 @@ class SlamSummary:
     #: fixed loop search (``loop_confirm``): matches that would have corrected the estimate and
     #: so waited for confirmation (the unconfirmed ones are counted ``inconsistent``)
     confirmation_waits: int = 0
+    #: ``odom_rotation_auto``: sequential edges that fused the odometry's rotation (it was
+    #: found the more precise)
+    odometry_rotation_fusions: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
