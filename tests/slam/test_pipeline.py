@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _drive import ate_rmse, drive, loop_path, ring_world
 
 INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "intel.clf.bz2"
+FR_CLINIC = INTEL.with_name("fr-clinic_robotlaser.clf.bz2")
 
 
 @pytest.fixture(scope="module")
@@ -179,6 +180,20 @@ def test_intel_prefix(tmp_path: Path) -> None:
     # the loop around the building closes: the first loop closure to the start region
     far = [k for k in lc if run.slam.nodes[g.edge_j[k]].distance - run.slam.nodes[g.edge_i[k]].distance > 50]
     assert far, "the big loop was not closed"
+
+
+@pytest.mark.skipif(not (INTEL.is_file() and FR_CLINIC.is_file()), reason=f"real data not present: {INTEL.parent}")
+def test_the_logs_preset_fuses_the_odometrys_rotation_where_the_log_shows_it_the_more_precise() -> None:
+    """``odom_rotation_auto`` decides from each log's own data: fr-clinic's odometry disagrees
+    with the matches by less than they claim (its rotation fused from the 50th match on),
+    Intel's by far more (never fused; docs/slam.md, "Twelfth round")."""
+    from slamstop.config import get_preset
+
+    cfg = get_preset("logs").slam
+    clinic = run_slam(read_carmen(FR_CLINIC, max_range=40.0).head(500), cfg).slam
+    assert clinic.n_odometry_rotation_fusions == clinic.n_nodes - 1 - 49 - clinic.n_sequential_fallbacks
+    intel = run_slam(read_carmen(INTEL).head(1500), cfg).slam
+    assert intel.n_nodes > 150 and intel.n_odometry_rotation_fusions == 0
 
 
 def test_record_times_never_go_back(tmp_path: Path) -> None:
