@@ -171,12 +171,13 @@ def test_the_prior_gate_keeps_a_genuine_drift_closure_and_counts_what_it_rejects
     assert off.loop_rejections["innovation"] == 0 and off.graph.n_loop_closures >= s.graph.n_loop_closures
 
 
+@pytest.mark.parametrize("field", ["loop_prior_gate", "odom_rotation_auto"])
 @pytest.mark.parametrize("value", ["yes", 1, None])
-def test_the_prior_gate_setting_is_a_bool(value: object) -> None:
+def test_the_prior_gate_and_odometry_rotation_settings_are_bools(field: str, value: object) -> None:
     from slamstop.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=r"slam\.loop_prior_gate must be true or false"):
-        SlamConfig(loop_prior_gate=value)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=rf"slam\.{field} must be true or false"):
+        SlamConfig(**{field: value})
 
 
 def test_the_prior_gate_is_on_by_default() -> None:

@@ -160,6 +160,12 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["slam", str(tmp_path / "missing.clf"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("slamstop slam: error: ") and "no such file" in err and err.count("\n") == 1
+    # a bad value of a setting: one line, exit 2, nothing written
+    bad = tmp_path / "bad"
+    assert main(["slam", str(path), "--out", str(bad), "--set", "slam.odom_rotation_auto=maybe"]) == 2
+    assert capsys.readouterr().err == \
+        "slamstop slam: error: slam.odom_rotation_auto must be true or false, got 'maybe'\n"
+    assert not bad.exists()
 
 
 @pytest.mark.skipif(not INTEL.is_file(), reason=f"real data not present: {INTEL}")
