@@ -88,6 +88,7 @@ _WIDE_LEVELS = 8
 _ROT_WINDOW = 200
 _ROT_MIN_MATCHES = 50
 _ROT_MIN_SIGMA = 1e-4
+_NOT_FUSED = 1e6  # the rotation variance (rad^2) of a prior that leaves the match's rotation as it is
 
 
 @dataclass(frozen=True)
@@ -293,18 +294,18 @@ class GraphSlam:
         return True
 
     def _odometry_rotation_variance(self, m: MatchResult, guess: np.ndarray) -> float:
-        """The variance (rad^2) the odometry's rotation is fused with in a sequential edge: 1e6
-        (not fused) unless ``odom_rotation_auto`` finds the odometry the more precise (see
+        """The variance (rad^2) the odometry's rotation is fused with in a sequential edge:
+        ``_NOT_FUSED`` unless ``odom_rotation_auto`` finds the odometry the more precise (see
         :class:`SlamConfig`); the statistics take every match as matched (before the fusion)."""
         if not self.config.odom_rotation_auto:
-            return 1e6
+            return _NOT_FUSED
         self._rot_disagreement.append(abs(math.remainder(float(m.pose[2] - guess[2]), 2 * math.pi)))
         self._rot_sigma.append(math.sqrt(max(float(m.covariance[2, 2]), 0.0)))
         if len(self._rot_disagreement) < _ROT_MIN_MATCHES:
-            return 1e6
+            return _NOT_FUSED
         s = 1.4826 * float(np.median(self._rot_disagreement))
         if s >= float(np.median(self._rot_sigma)):
-            return 1e6
+            return _NOT_FUSED
         self.n_odometry_rotation_fusions += 1
         return max(s, _ROT_MIN_SIGMA) ** 2
 
