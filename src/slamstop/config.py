@@ -270,9 +270,11 @@ def _logs() -> RunConfig:
     # the local map reaches back past a turn on the spot (fr079's junction), and the matcher
     # uses returns up to 40 m (a SICK's long corridors: their far walls hold the heading;
     # docs/slam.md, "Eleventh round"), and the odometry's rotation is fused where the data show
-    # it the more precise (fr-clinic's; docs/slam.md, "Twelfth round")
+    # it the more precise (fr-clinic's; docs/slam.md, "Twelfth round"); the informative try
+    # stays off: on the four logs it changed little, and mit-csail's east corridor lost
+    # closures (docs/slam.md, "Informative closures")
     return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20, match_max_range=40.0,
-                                     odom_rotation_auto=True))
+                                     odom_rotation_auto=True, loop_informative_ratio=0.0))
 
 
 #: Named presets: name -> factory (factories, so map paths are looked up when asked for).

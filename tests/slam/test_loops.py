@@ -806,3 +806,78 @@ def test_refinement_measures_from_the_anchors_own_scans(ring_drive) -> None:
         return abs(math.degrees(between(between(bent[i], pose), truth)[2]))
 
     assert heading_error(refined.pose) < 1.0 < heading_error(m.pose)
+
+
+def _passes_graph(cfg: SlamConfig) -> tuple[GraphSlam, int]:
+    """A hand-made graph for the informative try: node k = 90 at the origin; old nodes 0-29
+    (pass A) walk along y = 0.5 from x = -3 to 3 (0.2 m apart), nodes 30-59 are 20 m away,
+    nodes 60-79 (pass B) walk along y = 0.1, and nodes 80-89 are the recent chain (within
+    ``loop_exclude_distance`` of travel). Node distances are 0.3 m per node."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 5)
+    s = GraphSlam(ang, cfg)
+    P = np.zeros((91, 3))
+    P[:30, 0] = np.linspace(-3.0, 2.8, 30)
+    P[:30, 1] = 0.5
+    P[30:60, 0] = 20.0
+    P[60:80, 0] = np.linspace(-2.0, 1.8, 20)
+    P[60:80, 1] = 0.1
+    P[80:90, 0] = np.linspace(-4.0, -0.4, 10)
+    for p in P:
+        s.graph.add_node(p)
+    s._distances = 0.3 * np.arange(91, dtype=float)
+    return s, 90
+
+
+def test_the_informative_chain_by_hand() -> None:
+    """``_informative_chain``: the old node within ``loop_informative_radius`` whose bound is
+    largest (here pass A's node 15 at (0, 0.5)) is chosen when its sigma is at least
+    ``loop_informative_sigma`` and ``loop_informative_ratio`` times the nearest old node's
+    (pass B's node 70 at (0, 0.1)), and the chain is its run of near old nodes cut to
+    ``loop_chain_min`` either side."""
+    cfg = SlamConfig()
+    s, k = _passes_graph(cfg)
+    var = np.full(91, 0.02**2)
+    var[:30] = np.linspace(0.05, 0.25, 30) ** 2   # pass A: weakly tied; larger towards its end
+    var[15] = 0.3**2                              # ... the largest within 2 m: node 15
+    var[30:60] = 1.0                              # far away: never a candidate
+    P = s.graph.poses
+    d = np.hypot(P[:, 0], P[:, 1])
+    inner = np.flatnonzero(d[:80] <= cfg.loop_informative_radius)
+    assert 15 in inner and int(inner[np.argmax(var[inner])]) == 15
+    nearest = int(np.argmin(d[:80]))
+    assert nearest == 70 and math.sqrt(var[15]) >= cfg.loop_informative_ratio * math.sqrt(var[nearest])
+    # the run of old nodes within loop_radius (4 m) around node 15 is 0-29 (all of pass A is
+    # within 4 m of the origin: x up to 3, y = 0.5), cut to 15 either side: 0-29 (15 - 15 = 0,
+    # 15 + 15 = 30 is beyond the run's end 29)
+    got = s._informative_chain(k, var, [np.arange(60, 80)])
+    np.testing.assert_array_equal(got, np.arange(0, 30))
+    assert s.n_informative_tries == 1
+    # cut by loop_chain_min: 5 either side
+    s5, _ = _passes_graph(dataclasses.replace(cfg, loop_chain_min=5))
+    np.testing.assert_array_equal(s5._informative_chain(k, var, []), np.arange(10, 21))
+    # the ratio: sigmas 0.3 / 0.02 = 15, so a ratio of 14.9 qualifies, 15.1 does not
+    for ratio, want in ((14.9, True), (15.1, False)):
+        sr, _ = _passes_graph(dataclasses.replace(cfg, loop_informative_ratio=ratio))
+        assert (sr._informative_chain(k, var, []) is not None) is want
+    # the floor: the chosen sigma 0.3 m qualifies at loop_informative_sigma 0.29, not at 0.31
+    for floor, want in ((0.29, True), (0.31, False)):
+        sf, _ = _passes_graph(dataclasses.replace(cfg, loop_informative_sigma=floor))
+        assert (sf._informative_chain(k, var, []) is not None) is want
+    # a chain already tried is not tried again
+    assert s._informative_chain(k, var, [np.arange(0, 30)]) is None
+    # no old node within the radius: nothing (node 70 is 0.1 m away; a radius of 0.05 m)
+    sn, _ = _passes_graph(dataclasses.replace(cfg, loop_informative_radius=0.05))
+    assert sn._informative_chain(k, var, []) is None
+    # the largest bound at the nearest node itself (pass B the weak one): the chosen node is
+    # within the radius but not more uncertain than the nearest, so nothing
+    flat = np.full(91, 0.02**2)
+    flat[70] = 0.3**2
+    assert s._informative_chain(k, flat, []) is None
+    # a run shorter than loop_chain_min: pass A broken into pieces of 10 by far nodes
+    sb, _ = _passes_graph(cfg)
+    Pb = sb.graph.poses.copy()
+    Pb[[9, 19], 0] = 50.0
+    sb.graph.set_poses(Pb)
+    assert sb._informative_chain(k, var, []) is None
+    # off (ratio 0): GraphSlam never asks
+    assert SlamConfig(loop_informative_ratio=0.0).loop_informative_ratio == 0.0

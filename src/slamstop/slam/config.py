@@ -77,6 +77,17 @@ class SlamConfig(Section):
     #: at most this many closures per new node (the nearest chains first); the next node
     #: tries again, so one is enough to close a loop, and it halves the search cost
     loop_max_per_node: NonNegativeInt = 1
+    #: besides the nearest chains, node k is matched against the pass around the old node
+    #: within ``loop_informative_radius`` (m) whose pose relative to k the graph knows least
+    #: (the largest bound of ``EdgeCovariances.translation_bound``), when that bound's sigma is
+    #: at least ``loop_informative_sigma`` (m) and ``loop_informative_ratio`` times the nearest
+    #: old node's (ratio 0: off): a place tied to the rest only through weak edges (a turn
+    #: seen through few features) gets its own closure, where the nearest chain (a later pass
+    #: that already agrees with the estimate) would take it all (docs/slam.md, "Informative
+    #: closures")
+    loop_informative_ratio: NonNegative = 3.0
+    loop_informative_sigma: NonNegative = 0.2
+    loop_informative_radius: Positive = 2.0
     #: loop-closure search: ``"fixed"`` (the windows above around the estimate, candidates
     #: within ``loop_radius``) or ``"adaptive"`` (candidate region and window sized by the
     #: uncertainty of the relative pose, each match gated against the prediction and accepted

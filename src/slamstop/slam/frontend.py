@@ -158,7 +158,11 @@ class GraphSlam:
         self.n_wide_searches = 0
         self._edges = EdgeCovariances(self.config.loop_drift_xy, self.config.loop_drift_theta)
         c = self.config  # the edges' covariances are kept where a consistency check may need them
-        self._keep_edges = c.loop_search == "adaptive" or c.loop_pcm_fixed or c.loop_confirm
+        self._keep_edges = (c.loop_search == "adaptive" or c.loop_pcm_fixed or c.loop_confirm
+                            or c.loop_informative_ratio > 0)
+        #: matches tried against the least certain old pass near the new node
+        #: (``loop_informative_ratio``)
+        self.n_informative_tries = 0
         #: fixed search (``loop_confirm``): matches that would correct the estimate by more than
         #: ``loop_confirm_xy`` / ``loop_confirm_theta`` and so waited for confirmation
         self.n_confirmation_waits = 0
@@ -420,6 +424,12 @@ class GraphSlam:
         every match waits, and the pairs are tested by the adaptive search's chi-square."""
         cfg = self.config
         chains = self._candidate_chains(k)[: cfg.loop_max_per_node]
+        pred = None
+        if chains and cfg.loop_informative_ratio > 0:
+            var, pred = self._edges.translation_bound(k, self.graph.poses)
+            extra = self._informative_chain(k, var, chains)
+            if extra is not None:
+                chains.append(extra)
         now: list[_Hypothesis] = []
         new: list[_Hypothesis] = []
         pose_k = self.graph.poses[k].copy()
@@ -462,33 +472,74 @@ class GraphSlam:
         confirmed: list[_Hypothesis] = []
         if new or self._hyps:
             # the shortest-path tree of the pairwise tests is needed only with new hypotheses
-            pred = self._edges.translation_bound(k, self.graph.poses)[1] if new else np.zeros(0, np.int64)
+            if pred is None:
+                pred = self._edges.translation_bound(k, self.graph.poses)[1] if new else np.zeros(0, np.int64)
             confirmed = self._consistent(k, new, pred)
         self._commit(k, now, confirmed)
 
+    def _informative_chain(self, k: int, var: np.ndarray, tried: list[np.ndarray]) -> np.ndarray | None:
+        """The least certain old pass near node k (``loop_informative_ratio``), or None.
+
+        Among the old nodes (outside the recent chain) within ``loop_informative_radius`` of
+        node k's estimate, i* has the largest bound ``var`` of k's translational variance
+        relative to it (:meth:`EdgeCovariances.translation_bound` from k). When
+        ``sqrt(var[i*])`` is at least ``loop_informative_sigma`` and ``loop_informative_ratio``
+        times that of the nearest old node, the chain returned is the run of consecutive old nodes within ``loop_radius``
+        that holds i*, cut to ``loop_chain_min`` nodes either side of i*: that pass alone, so a
+        match against it measures from its own scans, not from a later pass's that dominate a
+        long chain. None when no node qualifies, the run is shorter than ``loop_chain_min``,
+        or it equals a chain in ``tried``."""
+        cfg = self.config
+        old = np.flatnonzero(self._distances[:k] < self._distances[k] - cfg.loop_exclude_distance)
+        if len(old) < cfg.loop_chain_min:
+            return None
+        P = self.graph.poses
+        d = np.hypot(P[old, 0] - P[k, 0], P[old, 1] - P[k, 1])
+        inner = np.flatnonzero(d <= cfg.loop_informative_radius)
+        if len(inner) == 0:
+            return None
+        v = var[old]
+        j = int(inner[np.argmax(v[inner])])
+        nearest = int(np.argmin(d))
+        if (not math.isfinite(v[j]) or v[j] < cfg.loop_informative_sigma**2
+                or v[j] < cfg.loop_informative_ratio**2 * v[nearest]):
+            return None
+        near = d <= cfg.loop_radius                 # the run of consecutive near old nodes around j
+        lo = j
+        while lo > 0 and near[lo - 1] and old[lo - 1] == old[lo] - 1 and j - lo < cfg.loop_chain_min:
+            lo -= 1
+        hi = j
+        while hi + 1 < len(old) and near[hi + 1] and old[hi + 1] == old[hi] + 1 and hi - j < cfg.loop_chain_min:
+            hi += 1
+        chain = old[lo: hi + 1]
+        if len(chain) < cfg.loop_chain_min or any(np.array_equal(chain, c) for c in tried):
+            return None
+        self.n_informative_tries += 1
+        return chain
+
     # ----------------------------------------------------------------------------------------
     # adaptive loop search (loop_search="adaptive"; docs/slam.md, "Adaptive loop search")
-    def _adaptive_chains(self, k: int) -> tuple[list[np.ndarray], np.ndarray]:
-        """Candidate chains of node k (nearest first) and the path tree of the uncertainty
-        bound from k: a node is a candidate when its distance to k is at most ``loop_radius``
+    def _adaptive_chains(self, k: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """Candidate chains of node k (nearest first), the path tree of the uncertainty bound
+        from k and the bound itself: a node is a candidate when its distance to k is at most ``loop_radius``
         plus ``loop_sigma_k`` bounds on the translational sigma of k relative to it (the margin
         capped at ``loop_max_window_xy``)."""
         cfg = self.config
         dist = self._distances[:k]
         old = np.flatnonzero(dist < self._distances[k] - cfg.loop_exclude_distance)
         if len(old) < cfg.loop_chain_min:
-            return [], np.zeros(0, np.int64)
+            return [], np.zeros(0, np.int64), np.zeros(0)
         P = self.graph.poses
         var, pred = self._edges.translation_bound(k, P)
         margin = np.minimum(cfg.loop_sigma_k * np.sqrt(var[old]), cfg.loop_max_window_xy)
         d = np.hypot(P[old, 0] - P[k, 0], P[old, 1] - P[k, 1])
         near = old[d <= cfg.loop_radius + margin]
         if len(near) < cfg.loop_chain_min:
-            return [], pred
+            return [], pred, var
         splits = np.flatnonzero(np.diff(near) != 1) + 1
         chains = [c for c in np.split(near, splits) if len(c) >= cfg.loop_chain_min]
         chains.sort(key=lambda c: float(np.min(np.hypot(P[c, 0] - P[k, 0], P[c, 1] - P[k, 1]))))
-        return chains, pred
+        return chains, pred, var
 
     def _adaptive_window(self, cov: np.ndarray, theta: float) -> tuple[float, float, float]:
         """Half sizes (x, y along the world axes, theta) of the window: ``loop_sigma_k``
@@ -508,11 +559,16 @@ class GraphSlam:
 
     def _close_loops_adaptive(self, k: int) -> None:
         cfg = self.config
-        chains, pred = self._adaptive_chains(k)
+        chains, pred, var = self._adaptive_chains(k)
+        chains = chains[: cfg.loop_max_per_node]
+        if chains and cfg.loop_informative_ratio > 0:
+            extra = self._informative_chain(k, var, chains)
+            if extra is not None:
+                chains.append(extra)
         pose_k = self.graph.poses[k].copy()
         pts = self.nodes[k].points
         new: list[_Hypothesis] = []
-        for chain in chains[: cfg.loop_max_per_node]:
+        for chain in chains:
             P = self.graph.poses
             ref, nrm = self._reference(chain)
             wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
