@@ -487,8 +487,8 @@ class GraphSlam:
         times that of the nearest old node, the chain returned is the run of consecutive old
         nodes within ``loop_radius`` that holds i*, cut to ``loop_chain_min`` nodes either side
         of i*: that pass alone, so a match against it measures from its own scans, not from a
-        later pass's that dominate a long chain. None when no node qualifies, the run is shorter than ``loop_chain_min``,
-        or it equals a chain in ``tried``."""
+        later pass's that dominate a long chain. None when no node qualifies, the run is
+        shorter than ``loop_chain_min``, or it equals a chain in ``tried``."""
         cfg = self.config
         old = np.flatnonzero(self._distances[:k] < self._distances[k] - cfg.loop_exclude_distance)
         if len(old) < cfg.loop_chain_min:
