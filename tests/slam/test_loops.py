@@ -881,3 +881,19 @@ def test_the_informative_chain_by_hand() -> None:
     assert sb._informative_chain(k, var, []) is None
     # off (ratio 0): GraphSlam never asks
     assert SlamConfig(loop_informative_ratio=0.0).loop_informative_ratio == 0.0
+
+
+def test_the_informative_try_on_the_ordinary_loop(ring_drive) -> None:
+    """On the ring's 1.4 laps the informative try fires (measured: twice, at 49 m of travel,
+    against the first lap's nodes 22-43 where the nearest chain was 18-43 or 19-43, bound
+    sigma 0.25 m), and what it adds is true: every accepted closure within 0.2 m / 3 deg of
+    the truth, more closures than without it, and the ATE no worse; with
+    ``loop_informative_ratio`` 0 it never fires."""
+    T, odom, R, H, ang = ring_drive
+    on, est_on = _run(T, odom, R, H, ang, SlamConfig())
+    off, est_off = _run(T, odom, R, H, ang, SlamConfig(loop_informative_ratio=0.0))
+    assert on.n_informative_tries >= 1 and off.n_informative_tries == 0
+    assert on.graph.n_loop_closures > off.graph.n_loop_closures
+    err = _closure_errors(on, odom, T)
+    assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
+    assert ate_rmse(est_on, T) <= ate_rmse(est_off, T) + 1e-3 and ate_rmse(est_on, T) < 0.10

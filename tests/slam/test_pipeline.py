@@ -129,6 +129,8 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert summary["max_range_m"] == 5.0 and summary["loop_closures"] > 0
     # the fixed search's confirmation waits are counted; the logs preset's adaptive search has none
     assert summary["confirmation_waits"] == 0 and summary["wide_loop_searches"] >= 0
+    # the logs preset leaves the informative try off
+    assert summary["informative_tries"] == 0
     for name in ("map.yaml", "map.pgm", "graph.g2o", "trajectory.tum", "steps.jsonl", "map.png", "config.yaml"):
         assert (out / name).is_file(), name
     import dataclasses

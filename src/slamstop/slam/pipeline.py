@@ -85,6 +85,7 @@ class SlamRun:
             loop_rejections=dict(self.slam.loop_rejections), wide_loop_searches=self.slam.n_wide_searches,
             confirmation_waits=self.slam.n_confirmation_waits,
             odometry_rotation_fusions=self.slam.n_odometry_rotation_fusions,
+            informative_tries=self.slam.n_informative_tries,
         )
 
 
@@ -115,6 +116,8 @@ class SlamSummary:
     #: ``odom_rotation_auto``: sequential edges that fused the odometry's rotation (it was
     #: found the more precise)
     odometry_rotation_fusions: int = 0
+    #: ``loop_informative_ratio``: matches tried against the least certain old pass near a node
+    informative_tries: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
