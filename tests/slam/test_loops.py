@@ -184,6 +184,9 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_anchor_heading", "yes", r"slam.loop_anchor_heading must be true or false, got 'yes'"),
     ("loop_refine_nodes", -1, r"slam.loop_refine_nodes must be an integer >= 0, got -1"),
     ("loop_confirm_view", 3.5, r"slam.loop_confirm_view must be a number in \[0, 3.141592653589793\], got 3.5"),
+    ("loop_informative_ratio", -1, r"slam.loop_informative_ratio must be a finite number >= 0, got -1"),
+    ("loop_informative_sigma", float("nan"), r"slam.loop_informative_sigma must be a finite number >= 0, got nan"),
+    ("loop_informative_radius", 0, r"slam.loop_informative_radius must be a finite number > 0, got 0"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
