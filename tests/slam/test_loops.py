@@ -21,6 +21,7 @@ from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory
 from slamstop.slam.frontend import REJECTION_REASONS, _Hypothesis
 from slamstop.slam.loops import (
     EdgeCovariances,
+    _dijkstra,
     chi2_quantile,
     corrects,
     far_from_a_near_fit,
@@ -900,3 +901,34 @@ def test_the_informative_try_on_the_ordinary_loop(ring_drive) -> None:
     err = _closure_errors(on, odom, T)
     assert np.all(err[:, 0] <= 0.2) and np.all(err[:, 1] <= 3.0)
     assert ate_rmse(est_on, T) <= ate_rmse(est_off, T) + 1e-3 and ate_rmse(est_on, T) < 0.10
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_compiled_dijkstra_equals_scipys(seed: int) -> None:
+    """``_dijkstra`` (the bound's shortest paths) against scipy's csgraph on random graphs: a
+    chain with gaps plus random chords over the first 380 of 400 nodes (the last 20 are
+    unreachable), edges in random order and direction. Distances equal exactly; predecessors
+    too (continuous weights: no ties), -9999 at the source and where unreachable."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(seed)
+    n = 400
+    pairs = {(v - 1, v) for v in range(1, n - 20) if rng.random() < 0.97}
+    for _ in range(300):
+        x, y = (int(t) for t in rng.integers(0, n - 20, 2))
+        if x != y:
+            pairs.add((min(x, y), max(x, y)))
+    ab = np.array(sorted(pairs), np.int64)
+    rng.shuffle(ab)
+    flip = rng.random(len(ab)) < 0.5
+    ab[flip] = ab[flip][:, ::-1]
+    w = rng.random(len(ab)) + 1e-15
+    src = int(rng.integers(0, n - 20))
+    G = csr_matrix((w, (ab[:, 0], ab[:, 1])), shape=(n, n))
+    d0, p0 = dijkstra(G, directed=False, indices=np.array([src]), return_predecessors=True)
+    d1, p1 = _dijkstra(n, ab[:, 0], ab[:, 1], w, src)
+    np.testing.assert_array_equal(d1, d0[0])
+    np.testing.assert_array_equal(p1, p0[0])
+    assert p1[src] == -9999 and d1[src] == 0.0
+    assert np.all(np.isinf(d1[-20:])) and np.all(p1[np.isinf(d1)] == -9999)

@@ -34,9 +34,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numba as nb
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 from scipy.stats import chi2 as _chi2
 
 from ..errors import SlamstopError
@@ -253,6 +252,83 @@ def max_consistent_set(consistent: np.ndarray) -> list[int]:
     return best
 
 
+@nb.njit(cache=True)
+def _dijkstra(n: int, a: np.ndarray, b: np.ndarray, w: np.ndarray, source: int) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest paths from ``source`` over the undirected graph of edges ``a[e] - b[e]`` with
+    weights ``w[e] > 0`` (one edge per pair): ``(dist, pred)`` as
+    ``scipy.sparse.csgraph.dijkstra(..., directed=False, return_predecessors=True)`` gives
+    them (inf and -9999 where unreachable, -9999 at the source; a node's distance is
+    replaced only by a strictly shorter one). A binary heap with lazy deletion over an
+    adjacency built by counting sort: O(E log E), without scipy's sparse-matrix set-up."""
+    m = len(a)
+    ptr = np.zeros(n + 1, np.int64)
+    for e in range(m):
+        ptr[a[e] + 1] += 1
+        ptr[b[e] + 1] += 1
+    for i in range(n):
+        ptr[i + 1] += ptr[i]
+    fill = ptr[:n].copy()
+    nbr = np.empty(2 * m, np.int64)
+    wt = np.empty(2 * m)
+    for e in range(m):
+        u, v = a[e], b[e]
+        nbr[fill[u]] = v
+        wt[fill[u]] = w[e]
+        fill[u] += 1
+        nbr[fill[v]] = u
+        wt[fill[v]] = w[e]
+        fill[v] += 1
+    dist = np.full(n, np.inf)
+    pred = np.full(n, -9999, np.int64)
+    done = np.zeros(n, np.bool_)
+    hd = np.empty(2 * m + 1)
+    hn = np.empty(2 * m + 1, np.int64)
+    size = 1
+    hd[0] = 0.0
+    hn[0] = source
+    dist[source] = 0.0
+    while size > 0:
+        du, u = hd[0], hn[0]
+        size -= 1
+        if size > 0:            # the last entry to the root, sifted down
+            xd, xn = hd[size], hn[size]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= size:
+                    break
+                if c + 1 < size and hd[c + 1] < hd[c]:
+                    c += 1
+                if hd[c] < xd:
+                    hd[i], hn[i] = hd[c], hn[c]
+                    i = c
+                else:
+                    break
+            hd[i], hn[i] = xd, xn
+        if done[u]:
+            continue
+        done[u] = True
+        for t in range(ptr[u], ptr[u + 1]):
+            v = nbr[t]
+            if done[v]:
+                continue
+            nd = du + wt[t]
+            if nd < dist[v]:
+                dist[v] = nd
+                pred[v] = u
+                i = size            # pushed, sifted up
+                size += 1
+                while i > 0:
+                    p = (i - 1) // 2
+                    if hd[p] > nd:
+                        hd[i], hn[i] = hd[p], hn[p]
+                        i = p
+                    else:
+                        break
+                hd[i], hn[i] = nd, v
+    return dist, pred
+
+
 class EdgeCovariances:
     """Covariances of the graph's edges, for relative-pose uncertainty between nodes.
 
@@ -324,10 +400,8 @@ class EdgeCovariances:
         a, b = self._ab[: self._n, 0], self._ab[: self._n, 1]
         lam, vth, cross = self._scal[: self._n].T
         d = np.hypot(P[b, 0] - P[source, 0], P[b, 1] - P[source, 1])
-        w = lam + 2.0 * d * cross + d * d * vth + 1e-15   # > 0: csgraph drops explicit zeros
-        G = csr_matrix((w, (a, b)), shape=(n, n))
-        dist, pred = dijkstra(G, directed=False, indices=np.array([source], np.int64), return_predecessors=True)
-        return np.asarray(dist[0], float), np.asarray(pred[0], np.int64)
+        w = lam + 2.0 * d * cross + d * d * vth + 1e-15   # > 0 (as with scipy's csgraph, which drops zeros)
+        return _dijkstra(n, a, b, w, source)
 
     def path_covariance(self, path: Sequence[int] | np.ndarray, poses: np.ndarray) -> np.ndarray:
         """3x3 covariance of T_{path[0] path[-1]} composed along ``path`` (consecutive nodes
