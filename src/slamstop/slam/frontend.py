@@ -10,7 +10,9 @@
 * Loop-closure candidates: older nodes within ``loop_radius`` of the new node's estimate and
   more than ``loop_exclude_distance`` of travel away (outside the recent chain), grouped into
   chains of consecutive nodes; chains of at least ``loop_chain_min`` nodes are matched
-  (largest search window) against the new scan.
+  (largest search window) against the new scan. Besides the nearest chain, the informative
+  try (``loop_informative_ratio``): the pass around the old node near k whose relative pose
+  the graph knows least, when that is far less certain than the nearest one's.
 * Verification: response >= ``loop_min_score`` and translational standard deviation <=
   ``loop_max_sigma``; then, after the optimisation the closure triggers, a consistency check:
   a closure whose residual chi2 exceeds ``loop_chi2_gate`` is removed again. Before that
@@ -521,9 +523,9 @@ class GraphSlam:
     # adaptive loop search (loop_search="adaptive"; docs/slam.md, "Adaptive loop search")
     def _adaptive_chains(self, k: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
         """Candidate chains of node k (nearest first), the path tree of the uncertainty bound
-        from k and the bound itself: a node is a candidate when its distance to k is at most ``loop_radius``
-        plus ``loop_sigma_k`` bounds on the translational sigma of k relative to it (the margin
-        capped at ``loop_max_window_xy``)."""
+        from k and the bound itself: a node is a candidate when its distance to k is at most
+        ``loop_radius`` plus ``loop_sigma_k`` bounds on the translational sigma of k relative to
+        it (the margin capped at ``loop_max_window_xy``)."""
         cfg = self.config
         dist = self._distances[:k]
         old = np.flatnonzero(dist < self._distances[k] - cfg.loop_exclude_distance)
