@@ -883,8 +883,6 @@ def test_the_informative_chain_by_hand() -> None:
     Pb[[9, 19], 0] = 50.0
     sb.graph.set_poses(Pb)
     assert sb._informative_chain(k, var, []) is None
-    # off (ratio 0): GraphSlam never asks
-    assert SlamConfig(loop_informative_ratio=0.0).loop_informative_ratio == 0.0
 
 
 def test_the_informative_try_on_the_ordinary_loop(ring_drive) -> None:

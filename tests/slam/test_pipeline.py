@@ -168,6 +168,10 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert capsys.readouterr().err == \
         "slamstop slam: error: slam.odom_rotation_auto must be true or false, got 'maybe'\n"
     assert not bad.exists()
+    assert main(["slam", str(path), "--out", str(bad), "--set", "slam.loop_informative_ratio=-1"]) == 2
+    assert capsys.readouterr().err == \
+        "slamstop slam: error: slam.loop_informative_ratio must be a finite number >= 0, got -1\n"
+    assert not bad.exists()
 
 
 @pytest.mark.skipif(not INTEL.is_file(), reason=f"real data not present: {INTEL}")
