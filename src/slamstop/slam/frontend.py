@@ -506,12 +506,13 @@ class GraphSlam:
         if (not math.isfinite(v[j]) or v[j] < cfg.loop_informative_sigma**2
                 or v[j] < cfg.loop_informative_ratio**2 * v[nearest]):
             return None
-        near = d <= cfg.loop_radius                 # the run of consecutive near old nodes around j
+        # the run of near old nodes around j (old is 0..len(old)-1: node distances never decrease)
+        near = d <= cfg.loop_radius
         lo = j
-        while lo > 0 and near[lo - 1] and old[lo - 1] == old[lo] - 1 and j - lo < cfg.loop_chain_min:
+        while lo > 0 and near[lo - 1] and j - lo < cfg.loop_chain_min:
             lo -= 1
         hi = j
-        while hi + 1 < len(old) and near[hi + 1] and old[hi + 1] == old[hi] + 1 and hi - j < cfg.loop_chain_min:
+        while hi + 1 < len(old) and near[hi + 1] and hi - j < cfg.loop_chain_min:
             hi += 1
         chain = old[lo: hi + 1]
         if len(chain) < cfg.loop_chain_min or any(np.array_equal(chain, c) for c in tried):
