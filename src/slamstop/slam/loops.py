@@ -258,7 +258,8 @@ def _dijkstra(n: int, a: np.ndarray, b: np.ndarray, w: np.ndarray, source: int) 
     weights ``w[e] > 0`` (one edge per pair): ``(dist, pred)`` as
     ``scipy.sparse.csgraph.dijkstra(..., directed=False, return_predecessors=True)`` gives
     them (inf and -9999 where unreachable, -9999 at the source; a node's distance is
-    replaced only by a strictly shorter one). A binary heap with lazy deletion over an
+    replaced only by a strictly shorter one). The distances are the same bit for bit; at an
+    exact tie of two shortest paths the predecessor may be the other one. A binary heap with lazy deletion over an
     adjacency built by counting sort: O(E log E), without scipy's sparse-matrix set-up."""
     m = len(a)
     ptr = np.zeros(n + 1, np.int64)
