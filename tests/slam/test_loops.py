@@ -32,6 +32,7 @@ from slamstop.slam.loops import (
     pair_chi2,
     share_fate,
 )
+from slamstop.slam.scanmatch import thin_indices
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _drive import ate_rmse, dark_hall_world, drive, loop_path, ring_world
@@ -188,6 +189,7 @@ def test_pairwise_consistency_by_hand() -> None:
     ("loop_informative_ratio", -1, r"slam.loop_informative_ratio must be a finite number >= 0, got -1"),
     ("loop_informative_sigma", float("nan"), r"slam.loop_informative_sigma must be a finite number >= 0, got nan"),
     ("loop_informative_radius", 0, r"slam.loop_informative_radius must be a finite number > 0, got 0"),
+    ("loop_reference_max_points", -1, r"slam.loop_reference_max_points must be an integer >= 0, got -1"),
 ])
 def test_adaptive_settings_are_validated(key, value, message) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -930,3 +932,61 @@ def test_the_compiled_dijkstra_equals_scipys(seed: int) -> None:
     np.testing.assert_array_equal(p1, p0[0])
     assert p1[src] == -9999 and d1[src] == 0.0
     assert np.all(np.isinf(d1[-20:])) and np.all(p1[np.isinf(d1)] == -9999)
+
+
+def _first_per_cell_by_dict(pts: np.ndarray, cell: float) -> list[int]:
+    first: dict[tuple[int, int], int] = {}
+    for k, p in enumerate(pts):
+        first.setdefault((math.floor(p[0] / cell), math.floor(p[1] / cell)), k)
+    return sorted(first.values())
+
+
+def test_thin_indices_against_a_dictionary() -> None:
+    """``thin_indices``: the first point of each cell (exact cell keys), in ascending order;
+    dense clusters (many points a cell: the hash table's probing), far coordinates and
+    negative ones, an empty set and a cell of 0 (nothing thinned)."""
+    rng = np.random.default_rng(3)
+    pts = np.vstack([rng.uniform(-2.0, 2.0, (3000, 2)),
+                     np.repeat(rng.uniform(-1.0, 1.0, (40, 2)), 25, axis=0) + rng.normal(0, 1e-3, (1000, 2)),
+                     rng.uniform(-1e5, 1e5, (200, 2))])
+    pts = pts[rng.permutation(len(pts))]
+    for cell in (0.02, 0.1, 0.7):
+        got = thin_indices(pts, cell)
+        assert got.tolist() == _first_per_cell_by_dict(pts, cell)
+    assert len(thin_indices(pts, 0.02)) < len(pts)
+    assert thin_indices(np.empty((0, 2)), 0.02).tolist() == []
+    assert thin_indices(pts[:5], 0.0).tolist() == [0, 1, 2, 3, 4]
+
+
+def test_a_big_chain_reference_is_thinned() -> None:
+    """``_chain_reference``: a chain whose scans hold more points than
+    ``loop_reference_max_points`` is matched against the first point (and its normal) of each
+    matcher cell; one at or below the limit, or with the limit 0, as it is."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 5)
+    rng = np.random.default_rng(5)
+    wall = np.column_stack([np.linspace(0.0, 3.0, 300), np.full(300, 1.0)])
+
+    def slam(limit: int) -> GraphSlam:
+        s = GraphSlam(ang, SlamConfig(loop_reference_max_points=limit))
+        for k in range(10):  # ten visits of the same wall, 3000 points in all
+            pts = wall + rng.normal(0.0, 0.003, wall.shape)
+            s._new_node(np.array([0.01 * k, 0.0, 0.0]), np.zeros(3), np.ones(5), np.ones(5, dtype=bool), 0.0,
+                        pts)
+        return s
+
+    chain = np.arange(10)
+    s = slam(1000)
+    full, full_n = s._reference(chain)
+    assert len(full) == 3000
+    ref, nrm = s._chain_reference(chain)
+    keep = _first_per_cell_by_dict(full, s.matcher.resolution)
+    np.testing.assert_array_equal(ref, full[keep])
+    np.testing.assert_array_equal(nrm, full_n[keep])
+    assert len(ref) < len(full) / 3 and s.n_thinned_references == 1
+    for limit in (3000, 0):
+        s = slam(limit)
+        ref, nrm = s._chain_reference(chain)
+        full, full_n = s._reference(chain)
+        np.testing.assert_array_equal(ref, full)
+        np.testing.assert_array_equal(nrm, full_n)
+        assert s.n_thinned_references == 0

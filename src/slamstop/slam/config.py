@@ -61,6 +61,11 @@ class SlamConfig(Section):
     loop_radius: Positive = 4.0
     #: minimum chain size (consecutive nodes within the radius)
     loop_chain_min: PositiveInt = 15
+    #: a chain's reference with more points than this (a place passed or turned in many
+    #: times) is thinned to its first point in each cell of the matcher's grid before it is
+    #: matched, which bounds a match's cost by the place's size instead of the number of
+    #: visits; smaller references are matched as they are; 0: never thinned
+    loop_reference_max_points: NonNegativeInt = 20000
     #: nodes less than this path distance (m) behind the new node are the recent chain
     loop_exclude_distance: NonNegative = 6.0
     #: loop-closure search window: half sizes (m, rad)

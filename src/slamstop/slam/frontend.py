@@ -67,6 +67,7 @@ from .scanmatch import (
     decimate_points,
     point_normals,
     scan_to_points,
+    thin_indices,
 )
 
 __all__ = ["SlamConfig", "GraphSlam", "LoopClosure", "REJECTION_REASONS"]
@@ -154,6 +155,8 @@ class GraphSlam:
         self.n_sequential_fallbacks = 0
         #: ``odom_rotation_auto``: sequential edges that fused the odometry's rotation
         self.n_odometry_rotation_fusions = 0
+        #: loop chains whose reference was thinned (``loop_reference_max_points``)
+        self.n_thinned_references = 0
         self._rot_disagreement: deque[float] = deque(maxlen=_ROT_WINDOW)
         self._rot_sigma: deque[float] = deque(maxlen=_ROT_WINDOW)
         #: adaptive search: matches tried in a window larger than the near one
@@ -238,6 +241,17 @@ class GraphSlam:
     def _reference(self, nodes: Iterable[int]) -> tuple[np.ndarray, np.ndarray]:
         parts = [self._world(int(k)) for k in nodes]
         return np.vstack([p[0] for p in parts]), np.vstack([p[1] for p in parts])
+
+    def _chain_reference(self, chain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A loop chain's reference points and normals, thinned to the first point per grid
+        cell when they are more than ``loop_reference_max_points``."""
+        ref, nrm = self._reference(chain)
+        limit = self.config.loop_reference_max_points
+        if limit and len(ref) > limit:
+            keep = thin_indices(ref, self.matcher.resolution)
+            self.n_thinned_references += 1
+            ref, nrm = ref[keep], nrm[keep]
+        return ref, nrm
 
     # ----------------------------------------------------------------------------------------
     def add_scan(
@@ -437,7 +451,7 @@ class GraphSlam:
         pose_k = self.graph.poses[k].copy()
         factor = None  # the graph's information factor, for the prior gate (the graph is that of node k)
         for chain in chains:
-            ref, nrm = self._reference(chain)
+            ref, nrm = self._chain_reference(chain)
             m = self._near_match(ref, nrm, self.nodes[k].points, pose_k)
             wide = m is None
             if m is None:
@@ -573,7 +587,7 @@ class GraphSlam:
         new: list[_Hypothesis] = []
         for chain in chains:
             P = self.graph.poses
-            ref, nrm = self._reference(chain)
+            ref, nrm = self._chain_reference(chain)
             wxy, wth = cfg.loop_near_window_xy, cfg.loop_near_window_theta
             m, near = self._near_search(ref, nrm, pts, pose_k, alias=cfg.loop_alias_ratio < 1.0,
                                              floor=cfg.loop_wide_ratio * cfg.loop_min_score)

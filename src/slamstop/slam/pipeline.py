@@ -86,6 +86,7 @@ class SlamRun:
             confirmation_waits=self.slam.n_confirmation_waits,
             odometry_rotation_fusions=self.slam.n_odometry_rotation_fusions,
             informative_tries=self.slam.n_informative_tries,
+            thinned_references=self.slam.n_thinned_references,
         )
 
 
@@ -118,6 +119,8 @@ class SlamSummary:
     odometry_rotation_fusions: int = 0
     #: ``loop_informative_ratio``: matches tried against the least certain old pass near a node
     informative_tries: int = 0
+    #: ``loop_reference_max_points``: loop chains matched against a thinned reference
+    thinned_references: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

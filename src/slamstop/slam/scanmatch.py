@@ -41,7 +41,7 @@ _Bounds = tuple[np.ndarray, np.ndarray]  # (min, max) per axis of a point set
 _Lattice = tuple[float, float, np.ndarray, np.ndarray, np.ndarray]  # ox, oy, hi, ixs, iys
 
 __all__ = [
-    "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points",
+    "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points", "thin_indices",
     "covariance_in_body_frame", "transform_points", "point_normals",
 ]
 
@@ -426,6 +426,42 @@ def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
     _, first = np.unique(keys[:, 0] * 73856093 ^ keys[:, 1] * 19349663, return_index=True)
     kept: np.ndarray = pts[np.sort(first)]
     return kept
+
+
+@nb.njit(cache=True)
+def _first_per_cell(kx: np.ndarray, ky: np.ndarray) -> np.ndarray:
+    """Indices (ascending) of the first of the points with integer cell keys ``(kx, ky)`` in
+    each cell: an open-addressing hash table of twice the points' size, O(n)."""
+    n = kx.shape[0]
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    tx = np.empty(size, dtype=np.int64)
+    ty = np.empty(size, dtype=np.int64)
+    used = np.zeros(size, dtype=np.bool_)
+    out = np.empty(n, dtype=np.int64)
+    m = 0
+    for k in range(n):
+        h = ((kx[k] * 73856093) ^ (ky[k] * 19349663)) & (size - 1)
+        while used[h] and (tx[h] != kx[k] or ty[h] != ky[k]):
+            h = (h + 1) & (size - 1)
+        if not used[h]:
+            used[h] = True
+            tx[h] = kx[k]
+            ty[h] = ky[k]
+            out[m] = k
+            m += 1
+    return out[:m]
+
+
+def thin_indices(points: np.ndarray, cell: float) -> np.ndarray:
+    """Indices (ascending) of the first point in each ``cell`` x ``cell`` square, with exact
+    cell keys (unlike :func:`decimate_points`, whose hashed keys may merge two cells)."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) == 0 or cell <= 0:
+        return np.arange(len(pts))
+    keys = np.floor(pts / cell).astype(np.int64)
+    return _first_per_cell(np.ascontiguousarray(keys[:, 0]), np.ascontiguousarray(keys[:, 1]))
 
 
 def point_normals(points: np.ndarray, tree: cKDTree | None = None, k: int = 7) -> np.ndarray:
