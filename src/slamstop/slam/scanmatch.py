@@ -429,10 +429,11 @@ def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _first_per_cell(kx: np.ndarray, ky: np.ndarray) -> np.ndarray:
-    """Indices (ascending) of the first of the points with integer cell keys ``(kx, ky)`` in
-    each cell: an open-addressing hash table of twice the points' size, O(n)."""
-    n = kx.shape[0]
+def _first_per_cell(pts: np.ndarray, cell: float) -> np.ndarray:
+    """Indices (ascending) of the first of the points ``pts`` (n, 2) in each ``cell`` x
+    ``cell`` square (keys ``floor(p / cell)``): an open-addressing hash table of twice the
+    points' size, O(n)."""
+    n = pts.shape[0]
     size = 1
     while size < 2 * n:
         size *= 2
@@ -442,13 +443,15 @@ def _first_per_cell(kx: np.ndarray, ky: np.ndarray) -> np.ndarray:
     out = np.empty(n, dtype=np.int64)
     m = 0
     for k in range(n):
-        h = ((kx[k] * 73856093) ^ (ky[k] * 19349663)) & (size - 1)
-        while used[h] and (tx[h] != kx[k] or ty[h] != ky[k]):
+        kx = np.int64(math.floor(pts[k, 0] / cell))
+        ky = np.int64(math.floor(pts[k, 1] / cell))
+        h = ((kx * 73856093) ^ (ky * 19349663)) & (size - 1)
+        while used[h] and (tx[h] != kx or ty[h] != ky):
             h = (h + 1) & (size - 1)
         if not used[h]:
             used[h] = True
-            tx[h] = kx[k]
-            ty[h] = ky[k]
+            tx[h] = kx
+            ty[h] = ky
             out[m] = k
             m += 1
     return out[:m]
@@ -457,11 +460,10 @@ def _first_per_cell(kx: np.ndarray, ky: np.ndarray) -> np.ndarray:
 def thin_indices(points: np.ndarray, cell: float) -> np.ndarray:
     """Indices (ascending) of the first point in each ``cell`` x ``cell`` square, with exact
     cell keys (unlike :func:`decimate_points`, whose hashed keys may merge two cells)."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
     if len(pts) == 0 or cell <= 0:
         return np.arange(len(pts))
-    keys = np.floor(pts / cell).astype(np.int64)
-    return _first_per_cell(np.ascontiguousarray(keys[:, 0]), np.ascontiguousarray(keys[:, 1]))
+    return _first_per_cell(pts, float(cell))
 
 
 def point_normals(points: np.ndarray, tree: cKDTree | None = None, k: int = 7) -> np.ndarray:
