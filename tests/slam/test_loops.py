@@ -17,7 +17,7 @@ import pytest
 
 from slamstop.errors import ConfigError, SlamstopError
 from slamstop.graph.se2 import adjoint, between, compose, inverse
-from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory
+from slamstop.slam import GraphSlam, SlamConfig, interpolate_trajectory, thin_indices
 from slamstop.slam.frontend import REJECTION_REASONS, _Hypothesis
 from slamstop.slam.loops import (
     EdgeCovariances,
@@ -32,7 +32,6 @@ from slamstop.slam.loops import (
     pair_chi2,
     share_fate,
 )
-from slamstop.slam.scanmatch import thin_indices
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _drive import ate_rmse, dark_hall_world, drive, loop_path, ring_world

@@ -7,10 +7,18 @@ from .frontend import GraphSlam, LoopClosure
 from .grid import OccupancyGrid
 from .pipeline import SlamRun, interpolate_trajectory, run_slam, write_outputs
 from .plot import plot_graph_map, save_graph_map
-from .scanmatch import CorrelativeScanMatcher, MatchResult, covariance_in_body_frame, decimate_points, scan_to_points
+from .scanmatch import (
+    CorrelativeScanMatcher,
+    MatchResult,
+    covariance_in_body_frame,
+    decimate_points,
+    scan_to_points,
+    thin_indices,
+)
 
 __all__ = [
-    "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points", "covariance_in_body_frame",
+    "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points", "thin_indices",
+    "covariance_in_body_frame",
     "OccupancyGrid", "GtsamBackend", "GraphSlam", "SlamConfig", "LoopClosure",
     "SlamRun", "run_slam", "write_outputs", "plot_graph_map", "save_graph_map", "interpolate_trajectory",
 ]
