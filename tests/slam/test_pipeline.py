@@ -172,6 +172,10 @@ def test_cli_slam(sim_log, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert capsys.readouterr().err == \
         "slamstop slam: error: slam.loop_informative_ratio must be a finite number >= 0, got -1\n"
     assert not bad.exists()
+    assert main(["slam", str(path), "--out", str(bad), "--set", "slam.loop_reference_max_points=2.5"]) == 2
+    assert capsys.readouterr().err == \
+        "slamstop slam: error: slam.loop_reference_max_points must be an integer, got 2.5\n"
+    assert not bad.exists()
 
 
 @pytest.mark.skipif(not INTEL.is_file(), reason=f"real data not present: {INTEL}")
