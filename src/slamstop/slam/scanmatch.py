@@ -421,7 +421,7 @@ def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
     """Keep one point (the first) per ``cell`` x ``cell`` square: a voxel filter.
 
     Its cell keys are hashed, and two cells can share a hash: about 1 % of the scans of the
-    Intel, fr079 and mit-csail logs lose a point to that at 5 cm (:func:`thin_indices`, with
+    Intel, fr079 and mit-csail logs lose a point to that, with 5 or 2 cm cells (:func:`thin_indices`, with
     exact keys, keeps them). The front end's node scans still use this filter, so that runs
     stay as they were; moving them to :func:`thin_indices` changes trajectories (a re-run
     of the experiments)."""
