@@ -13,6 +13,7 @@ from slamstop.explore.driver import (
     Driver,
     Motion,
     _arc_unsafe,
+    _arc_unsafe_points,
     arc_unsafe,
     frontier_near,
     frontier_window,
@@ -47,6 +48,99 @@ def test_arc_unsafe_is_the_kernel_with_the_body_plus_margin() -> None:
         assert arc_unsafe(view, pose, v, w, cfg) is want
         seen.add(want)
     assert seen == {True, False}
+
+
+def _arc_unsafe_reference(pts_map: np.ndarray, pose: np.ndarray, v: float, w: float, horizon: float,
+                          radius: float) -> bool:
+    """The safety stop's rule against points, by its definition in the map frame: the arc of
+    ``(v, w)`` as a complex exponential, sampled every 5 cm; a sample is unsafe if it is within
+    ``radius`` of a point and nearer than the start is (1 mm tolerance)."""
+    z = pts_map[:, 0] + 1j * pts_map[:, 1]
+    z0, th = complex(pose[0], pose[1]), float(pose[2])
+    d0 = float(np.min(np.abs(z - z0), initial=np.inf))
+    limit = min(radius, d0 - 1e-3)
+    sign = 1.0 if v >= 0 else -1.0
+    for k in range(1, int(math.ceil(horizon / 0.05)) + 1):
+        s = sign * 0.05 * k
+        if abs(w) < 1e-6 or abs(v) < 1e-9:
+            p = z0 + s * np.exp(1j * th)
+        else:
+            kappa = w / v
+            p = z0 + np.exp(1j * th) * (np.exp(1j * kappa * s) - 1.0) / (1j * kappa)
+        if float(np.min(np.abs(z - p), initial=np.inf)) < limit:
+            return True
+    return False
+
+
+def test_the_scan_check_is_the_rule_against_the_scan_points_in_the_map() -> None:
+    # a wall and clutter in a scan frame at a random map pose; arcs from random poses near them
+    rng = np.random.default_rng(5)
+    cfg = ExploreConfig()
+    radius = cfg.robot_radius + cfg.safety_margin
+    seen = set()
+    for _ in range(300):
+        frame = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi)])
+        wall = np.column_stack([np.full(40, 0.6), np.linspace(-1.0, 1.0, 40)])
+        pts = np.vstack([wall, rng.uniform(-1.0, 1.0, (15, 2))])
+        c, s = math.cos(frame[2]), math.sin(frame[2])
+        pts_map = frame[:2] + pts @ np.array([[c, s], [-s, c]])
+        start = pts[rng.integers(len(pts))] + rng.normal(0.0, 0.25, 2)
+        pose = np.array([*(frame[:2] + np.array([[c, -s], [s, c]]) @ start), rng.uniform(-math.pi, math.pi)])
+        v, w = rng.choice([-0.05, 0.1, 0.2]), rng.choice([0.0, rng.uniform(-0.8, 0.8)])
+        want = _arc_unsafe_reference(pts_map, pose, v, w, cfg.safety_horizon, radius)
+        got = _arc_unsafe_points(pts, *frame, *pose, v, w, cfg.safety_horizon, radius)
+        assert bool(got) is want
+        # the frame is only where the points are given: the same points in the map frame agree
+        assert bool(_arc_unsafe_points(pts_map, 0.0, 0.0, 0.0, *pose, v, w, cfg.safety_horizon, radius)) is want
+        seen.add(want)
+    assert seen == {True, False}
+    assert not _arc_unsafe_points(np.empty((0, 2)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.25, 0.22)
+
+
+class _MapperWithAWallOnlyInTheScan:
+    """What the safety stop sees of a mapper whose map misses a wall 0.3 m ahead of the robot
+    (an empty view) that its latest scan holds (taken at a node 0.1 m behind the robot)."""
+
+    def __init__(self) -> None:
+        free = np.ones((60, 80), dtype=bool)
+        self.view = MapView(free, np.zeros_like(free), free, 0.05, (-2.0, -1.5))
+        ys = np.linspace(-1.0, 1.0, 81)
+        self.last_scan = (np.column_stack([np.full_like(ys, 0.4), ys]), np.array([-0.1, 0.0, 0.0]))
+
+
+def test_the_safety_stop_sees_a_wall_that_only_the_scan_holds() -> None:
+    mapper = _MapperWithAWallOnlyInTheScan()
+    pose = np.zeros(3)
+    on = Motion(ScriptedRobot(), mapper, ExploreConfig())                     # type: ignore[arg-type]
+    off = Motion(ScriptedRobot(), mapper, ExploreConfig(safety_scan=False))   # type: ignore[arg-type]
+    assert not arc_unsafe(mapper.view, pose, 0.2, 0.0, on.config)            # the map alone: safe
+    assert off.safe_command(pose, 0.2, 0.0) == (0.2, 0.0)
+    assert on.unsafe(pose, 0.2, 0.0) and not off.unsafe(pose, 0.2, 0.0)
+    assert on.safe_command(pose, 0.2, 0.1) == (0.0, 0.3)                      # turns, the way of w
+    # along the wall (heading north), 0.2 m from it: driving on is allowed, towards it is not
+    along = np.array([0.1, 0.0, math.pi / 2])
+    assert not on.unsafe(along, 0.2, 0.0) and on.unsafe(along, 0.2, -0.8)
+    assert on.safe_command(along, 0.2, -0.8) == (0.2, 0.0)
+    assert not on.unsafe(pose, -0.05, 0.0)                                   # backing away from it
+
+
+def test_last_scan_is_the_last_nodes_returns_in_its_frame() -> None:
+    ranges = np.full(181, 1.5)
+    ranges[:30] = 5.0                                                        # no return
+    robot = ScriptedRobot(ranges, odometry=(0.1, 0.0, 0.0))
+    mapper = Mapper(robot, beam_step=1)
+    pts, frame = mapper.last_scan
+    assert pts.shape == (151, 2)
+    np.testing.assert_allclose(np.hypot(pts[:, 0], pts[:, 1]), 1.5)
+    np.testing.assert_allclose(np.arctan2(pts[:, 1], pts[:, 0]), robot.angles[30:], atol=1e-12)
+    np.testing.assert_allclose(frame, mapper.slam.graph.poses[0])
+    assert mapper.last_scan[0] is pts                                        # kept until a new node
+    for _ in range(3):
+        mapper.advance(robot.step(0.0, 0.0)[0])
+    assert mapper.slam.n_nodes == 2
+    pts2, frame2 = mapper.last_scan
+    assert pts2 is not pts
+    np.testing.assert_allclose(frame2, mapper.slam.graph.poses[1])
 
 
 def _motion(robot: ScriptedRobot | SimLike, cfg: ExploreConfig | None = None) -> Motion:

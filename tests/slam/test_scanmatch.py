@@ -255,6 +255,13 @@ def test_decimation_keeps_one_point_per_cell() -> None:
     np.testing.assert_allclose(out, [[0.01, 0.01], [0.06, 0.01], [-0.01, 0.0]])
 
 
+def test_decimation_keeps_cells_whose_hashed_keys_collided() -> None:
+    # cells (-1, -1) and (1, 1): -73856093 ^ -19349663 == 73856093 ^ 19349663, so the hashed
+    # keys used before session 19 kept only the first of these two points
+    pts = np.array([[-0.03, -0.03], [0.06, 0.06], [0.07, 0.08]])
+    np.testing.assert_allclose(decimate_points(pts, 0.05), pts[:2])
+
+
 def test_covariance_is_conservative_against_the_empirical_spread() -> None:
     # 25 noisy scans from random offsets of a known pose in the simulated house: the spread
     # of the matched poses must not exceed the predicted standard deviations (the matcher may

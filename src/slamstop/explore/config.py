@@ -109,6 +109,11 @@ class ExploreConfig(Section):
     #: ``safety_horizon`` (m), or nearer to it when it already stands that close
     safety_margin: NonNegative = 0.02
     safety_horizon: Positive = 0.25
+    #: the safety stop also checks the arc against the latest scan's returns (the last node's
+    #: scan, placed by the odometry since), as a local costmap's obstacle layer does, so that
+    #: a wall the map holds a few decimetres off (a pass not yet closed to this one) or has not
+    #: yet marked still stops the robot; False: the map only
+    safety_scan: bool = True
     #: recovery: after a collision or when the planner finds no path, back up this far (m)
     recovery_backup: NonNegative = 0.15
     #: every this many-th beam of a scan goes into the explorer's occupancy grid (the SLAM

@@ -4,8 +4,11 @@ planned path to its goal (:class:`Driver`).
 * **Safety stop** (:func:`arc_unsafe`): a command ``(v, w)`` is unsafe if its arc (backwards
   when ``v < 0``), sampled every 5 cm for ``safety_horizon`` metres, brings the body within
   ``safety_margin`` of a mapped obstacle cell's square, or, when the robot already stands that
-  close, any nearer (it may move away or along, never nearer). An unsafe forward command
-  becomes a turn on the spot.
+  close, any nearer (it may move away or along, never nearer). With ``safety_scan`` the same
+  holds for the returns of the latest scan (the last node's, placed by the odometry since),
+  as a local costmap's obstacle layer does: a map that holds a wall off by a few decimetres
+  (a pass not yet closed to this one), or has not yet marked it, does not hide it. An unsafe
+  forward command becomes a turn on the spot.
 * **Following** (:meth:`Driver.follow`): pure pursuit (:class:`~slamstop.explore.follower.
   PurePursuit`) until the goal is reached (``reached``), the frontier it explores is seen
   (``explored``: no frontier cell left within ``frontier_done_radius`` of its target), the
@@ -35,7 +38,7 @@ from .planner import cell_of, path_xy
 from .planning import astar, path_blocked, path_length, reachable
 from .robot import RobotInterface
 
-__all__ = ["Motion", "Driver", "arc_unsafe", "nearest_safe_turn", "make_follower", "frontier_near",
+__all__ = ["Motion", "Driver", "ScanObstacles", "arc_unsafe", "nearest_safe_turn", "make_follower", "frontier_near",
            "frontier_window"]
 
 
@@ -45,25 +48,40 @@ def make_follower(path: np.ndarray, cfg: ExploreConfig) -> PurePursuit:
                        goal_tolerance=cfg.goal_tolerance, turn_in_place=cfg.turn_in_place)
 
 
-def arc_unsafe(view: MapView, pose: np.ndarray, v: float, w: float, cfg: ExploreConfig) -> bool:
+#: the returns of a scan, ``(k, 2)`` in its laser frame, and that frame's pose in the map
+ScanObstacles = tuple[np.ndarray, np.ndarray]
+
+
+def arc_unsafe(view: MapView, pose: np.ndarray, v: float, w: float, cfg: ExploreConfig,
+               scan: ScanObstacles | None = None) -> bool:
     """The safety stop: True if the arc of ``(v, w)`` (backwards when ``v < 0``) brings the body
     within ``safety_margin`` of a mapped obstacle of ``view`` in the next ``safety_horizon``
-    metres (checked every 5 cm), or, when the robot already stands that close, any nearer."""
-    return bool(_arc_unsafe(view.occupied, view.origin[0], view.origin[1], view.resolution,
-                            float(pose[0]), float(pose[1]), float(pose[2]), float(v), float(w),
-                            cfg.safety_horizon, cfg.robot_radius + cfg.safety_margin))
+    metres (checked every 5 cm), or, when the robot already stands that close, any nearer;
+    with ``scan`` (its points and their frame's pose, see :attr:`Mapper.last_scan
+    <slamstop.explore.mapper.Mapper.last_scan>`), the same against its points as well."""
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    radius = cfg.robot_radius + cfg.safety_margin
+    if _arc_unsafe(view.occupied, view.origin[0], view.origin[1], view.resolution, x, y, th,
+                   float(v), float(w), cfg.safety_horizon, radius):
+        return True
+    if scan is None:
+        return False
+    pts, frame = scan
+    return bool(_arc_unsafe_points(pts, float(frame[0]), float(frame[1]), float(frame[2]), x, y, th,
+                                   float(v), float(w), cfg.safety_horizon, radius))
 
 
 def nearest_safe_turn(view: MapView, pose: np.ndarray, v: float, cfg: ExploreConfig, *,
-                      prefer: float = 0.0, step: float = 0.05) -> float:
+                      prefer: float = 0.0, step: float = 0.05, scan: ScanObstacles | None = None) -> float:
     """Which way to turn on the spot to the nearest heading (in ``step`` rad steps, up to
-    half a turn either way) from which the straight drive at ``v`` is safe (:func:`arc_unsafe`):
-    +1 (counter-clockwise) or -1, the way of ``prefer`` on a tie; 0 if no heading is."""
+    half a turn either way) from which the straight drive at ``v`` is safe (:func:`arc_unsafe`,
+    with ``scan``): +1 (counter-clockwise) or -1, the way of ``prefer`` on a tie; 0 if no
+    heading is."""
     first = 1.0 if prefer >= 0 else -1.0
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     for k in range(1, int(math.pi / step) + 1):
         for side in (first, -first):
-            if not arc_unsafe(view, np.array([x, y, th + side * k * step]), v, 0.0, cfg):
+            if not arc_unsafe(view, np.array([x, y, th + side * k * step]), v, 0.0, cfg, scan):
                 return side
     return 0.0
 
@@ -188,9 +206,14 @@ class Motion:
             self.collisions += 1
         return collided
 
+    def scan(self) -> ScanObstacles | None:
+        """The latest scan's returns for the safety stop (``None`` without ``safety_scan``)."""
+        return self.mapper.last_scan if self.config.safety_scan else None
+
     def unsafe(self, pose: np.ndarray, v: float, w: float) -> bool:
-        """:func:`arc_unsafe` on the current map with the settings in force."""
-        return arc_unsafe(self.mapper.view, pose, v, w, self.config)
+        """:func:`arc_unsafe` on the current map (and the latest scan, with ``safety_scan``)
+        with the settings in force."""
+        return arc_unsafe(self.mapper.view, pose, v, w, self.config, self.scan())
 
     def safe_command(self, pose: np.ndarray, v: float, w: float) -> tuple[float, float]:
         """``(v, w)`` if its arc is safe (:meth:`unsafe`); else straight on at ``v`` if that is
@@ -206,7 +229,7 @@ class Motion:
         if v > 0 and self.unsafe(pose, v, w):
             if w != 0 and not self.unsafe(pose, v, 0.0):
                 return v, 0.0
-            side = nearest_safe_turn(self.mapper.view, pose, 0.05, self.config, prefer=w)
+            side = nearest_safe_turn(self.mapper.view, pose, 0.05, self.config, prefer=w, scan=self.scan())
             sign = side if side != 0.0 else (w if w != 0 else 1.0)
             return 0.0, math.copysign(max(abs(w), 0.3), sign)
         return v, w
@@ -365,6 +388,17 @@ def _clearance(occ: np.ndarray, ox: float, oy: float, res: float, x: float, y: f
 
 
 @nb.njit(cache=True)
+def _arc_point(x: float, y: float, th: float, v: float, w: float, s: float) -> tuple[float, float]:
+    """The point ``s`` metres along the arc of ``(v, w)`` from ``(x, y, th)`` (a straight line
+    when ``w`` or ``v`` is zero; ``s < 0`` goes backwards)."""
+    if abs(w) < 1e-6 or abs(v) < 1e-9:
+        return x + s * math.cos(th), y + s * math.sin(th)
+    rad = v / w
+    t = th + s / rad
+    return x + rad * (math.sin(t) - math.sin(th)), y - rad * (math.cos(t) - math.cos(th))
+
+
+@nb.njit(cache=True)
 def _arc_unsafe(occ: np.ndarray, ox: float, oy: float, res: float, x: float, y: float, th: float,
                 v: float, w: float, horizon: float, radius: float) -> bool:
     """True if a point of the arc of ``(v, w)`` (forward or backward with the sign of ``v``),
@@ -377,15 +411,47 @@ def _arc_unsafe(occ: np.ndarray, ox: float, oy: float, res: float, x: float, y: 
     n = int(math.ceil(horizon / 0.05))
     sign = 1.0 if v >= 0 else -1.0
     for k in range(1, n + 1):
-        s = sign * 0.05 * k
-        if abs(w) < 1e-6 or abs(v) < 1e-9:
-            px = x + s * math.cos(th)
-            py = y + s * math.sin(th)
-        else:
-            rad = v / w
-            t = th + s / rad
-            px = x + rad * (math.sin(t) - math.sin(th))
-            py = y - rad * (math.cos(t) - math.cos(th))
+        px, py = _arc_point(x, y, th, v, w, sign * 0.05 * k)
         if _clearance(occ, ox, oy, res, px, py, cap) < limit:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _point_clearance(pts: np.ndarray, x: float, y: float, cap: float) -> float:
+    """Distance (m) from ``(x, y)`` to the nearest of ``pts`` (k, 2), or ``cap`` if none is closer."""
+    best2 = cap * cap
+    for i in range(pts.shape[0]):
+        dx = pts[i, 0] - x
+        dy = pts[i, 1] - y
+        d2 = dx * dx + dy * dy
+        if d2 < best2:
+            best2 = d2
+    return math.sqrt(best2)
+
+
+@nb.njit(cache=True)
+def _arc_unsafe_points(pts: np.ndarray, fx: float, fy: float, fth: float, x: float, y: float,
+                       th: float, v: float, w: float, horizon: float, radius: float) -> bool:
+    """:func:`_arc_unsafe` against points: ``pts`` (k, 2) in the frame whose map pose is
+    ``(fx, fy, fth)``, the arc from the map pose ``(x, y, th)``. The arc is looked at in the
+    points' frame, among the points within its reach (``horizon + radius``)."""
+    c, s = math.cos(fth), math.sin(fth)
+    dx, dy = x - fx, y - fy
+    xr, yr, thr = c * dx + s * dy, -s * dx + c * dy, th - fth
+    reach2 = (horizon + radius + 0.05) ** 2
+    keep = np.empty(pts.shape[0], dtype=np.bool_)
+    for i in range(pts.shape[0]):
+        keep[i] = (pts[i, 0] - xr) ** 2 + (pts[i, 1] - yr) ** 2 < reach2
+    near = pts[keep]
+    if near.shape[0] == 0:
+        return False
+    cap = radius + 0.01
+    limit = min(radius, _point_clearance(near, xr, yr, cap) - 1e-3)
+    n = int(math.ceil(horizon / 0.05))
+    sign = 1.0 if v >= 0 else -1.0
+    for k in range(1, n + 1):
+        px, py = _arc_point(xr, yr, thr, v, w, sign * 0.05 * k)
+        if _point_clearance(near, px, py, cap) < limit:
             return True
     return False

@@ -20,6 +20,8 @@ the pose estimate (:class:`Mapper`).
   last view and the box of the cells written since, while the grid array is the same); the
   views share one :class:`~slamstop.explore.maps.LayerCache`, so each costmap's clearance is derived
   from the previous one around what changed.
+* **Latest scan.** :attr:`Mapper.last_scan`: the last node's returns in its laser frame and
+  that node's estimate, for the safety stop (``explore.safety_scan``).
 * **Pose.** :meth:`Mapper.pose_estimate`: the last node's estimate composed with the odometry
   since that node.
 """
@@ -33,7 +35,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..graph.se2 import between_one, compose_one
-from ..slam import GraphSlam, OccupancyGrid, SlamConfig
+from ..slam import GraphSlam, OccupancyGrid, SlamConfig, scan_to_points
 from ..slam.mapkeeper import MapKeeper
 from .config import MAP_REDRAWS, MapRedraw
 from .maps import LayerCache, MapView
@@ -86,6 +88,8 @@ class Mapper:
         self._view_array: np.ndarray | None = None  # the grid array the view was made of
         #: views made from the previous one and the box of the cells written since (not the whole grid)
         self.view_updates = 0
+        self._scan_node: object = None
+        self._scan_points = np.empty((0, 2))
         self.sense(force=True)
 
     @property
@@ -142,6 +146,18 @@ class Mapper:
             self._view_array = self.grid.log_odds
             self._view_revision = self.keeper.revision
         return self._view
+
+    @property
+    def last_scan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The returns of the last node's scan, ``(k, 2)`` in its laser frame (every beam that
+        hit something), and that node's current estimate: where the latest scan puts the
+        obstacles around the robot, relative to :meth:`pose_estimate` by the odometry since
+        the node (the safety stop's ``safety_scan``)."""
+        node = self.slam.nodes[-1]
+        if self._scan_node is not node:
+            self._scan_points = np.ascontiguousarray(scan_to_points(node.ranges, self.slam.angles, node.hits))
+            self._scan_node = node
+        return self._scan_points, self.slam.graph.poses[self.slam.n_nodes - 1]
 
     # ------------------------------------------------------------------ pose
     def pose_estimate(self) -> np.ndarray:

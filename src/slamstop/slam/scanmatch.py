@@ -418,19 +418,13 @@ def scan_to_points(
 
 
 def decimate_points(points: np.ndarray, cell: float) -> np.ndarray:
-    """Keep one point (the first) per ``cell`` x ``cell`` square: a voxel filter.
+    """Keep one point (the first) per ``cell`` x ``cell`` square: a voxel filter, with exact
+    cell keys (:func:`thin_indices`).
 
-    Its cell keys are hashed, and two cells can share a hash: about 1 % of the scans of the
-    Intel, fr079 and mit-csail logs lose a point to that, with 5 or 2 cm cells (:func:`thin_indices`, with
-    exact keys, keeps them). The front end's node scans still use this filter, so that runs
-    stay as they were; moving them to :func:`thin_indices` changes trajectories (a re-run
-    of the experiments)."""
+    Until session 19 its keys were hashed into one integer, and two cells could share a hash:
+    about 1 % of the scans of the Intel, fr079 and mit-csail logs lost a point to that."""
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    if len(pts) == 0 or cell <= 0:
-        return pts
-    keys = np.floor(pts / cell).astype(np.int64)
-    _, first = np.unique(keys[:, 0] * 73856093 ^ keys[:, 1] * 19349663, return_index=True)
-    kept: np.ndarray = pts[np.sort(first)]
+    kept: np.ndarray = pts[thin_indices(pts, cell)]
     return kept
 
 
@@ -465,7 +459,7 @@ def _first_per_cell(pts: np.ndarray, cell: float) -> np.ndarray:
 
 def thin_indices(points: np.ndarray, cell: float) -> np.ndarray:
     """Indices (ascending) of the first point in each ``cell`` x ``cell`` square, with exact
-    cell keys (unlike :func:`decimate_points`, whose hashed keys may merge two cells)."""
+    cell keys (``floor(p / cell)``); every index when ``cell <= 0``."""
     pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
     if len(pts) == 0 or cell <= 0:
         return np.arange(len(pts))
