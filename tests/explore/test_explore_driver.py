@@ -13,14 +13,13 @@ from slamstop.explore.driver import (
     Driver,
     Motion,
     _arc_unsafe,
-    _arc_unsafe_points,
     arc_unsafe,
     frontier_near,
     frontier_window,
     make_follower,
 )
 from slamstop.explore.frontiers import Frontier, frontier_cells
-from slamstop.explore.mapper import Mapper
+from slamstop.explore.mapper import Mapper, ScanObstacles
 from slamstop.explore.maps import MapView
 from slamstop.explore.planning import densify
 from slamstop.sim import Laser
@@ -77,6 +76,8 @@ def test_the_scan_check_is_the_rule_against_the_scan_points_in_the_map() -> None
     rng = np.random.default_rng(5)
     cfg = ExploreConfig()
     radius = cfg.robot_radius + cfg.safety_margin
+    free = np.ones((4, 4), dtype=bool)
+    empty = MapView(free, np.zeros_like(free), free, 0.05, (-10.0, -10.0))   # no obstacle mapped
     seen = set()
     for _ in range(300):
         frame = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi)])
@@ -88,13 +89,20 @@ def test_the_scan_check_is_the_rule_against_the_scan_points_in_the_map() -> None
         pose = np.array([*(frame[:2] + np.array([[c, -s], [s, c]]) @ start), rng.uniform(-math.pi, math.pi)])
         v, w = rng.choice([-0.05, 0.1, 0.2]), rng.choice([0.0, rng.uniform(-0.8, 0.8)])
         want = _arc_unsafe_reference(pts_map, pose, v, w, cfg.safety_horizon, radius)
-        got = _arc_unsafe_points(pts, *frame, *pose, v, w, cfg.safety_horizon, radius)
-        assert bool(got) is want
+        assert arc_unsafe(empty, pose, v, w, cfg, ScanObstacles.of(pts, frame)) is want
         # the frame is only where the points are given: the same points in the map frame agree
-        assert bool(_arc_unsafe_points(pts_map, 0.0, 0.0, 0.0, *pose, v, w, cfg.safety_horizon, radius)) is want
+        assert arc_unsafe(empty, pose, v, w, cfg, ScanObstacles.of(pts_map, np.zeros(3))) is want
         seen.add(want)
     assert seen == {True, False}
-    assert not _arc_unsafe_points(np.empty((0, 2)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.25, 0.22)
+    assert not arc_unsafe(empty, np.zeros(3), 0.2, 0.0, cfg, ScanObstacles.of(np.empty((0, 2)), np.zeros(3)))
+
+
+def test_scan_obstacles_are_sorted_by_range() -> None:
+    pts = np.array([[3.0, 0.0], [0.0, 1.0], [-2.0, 0.0], [0.6, 0.8]])
+    scan = ScanObstacles.of(pts, np.array([1.0, 2.0, 0.5]))
+    np.testing.assert_allclose(scan.ranges, [1.0, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(scan.points, pts[[1, 3, 2, 0]])      # stable on ties
+    np.testing.assert_allclose(scan.frame, [1.0, 2.0, 0.5])
 
 
 class _MapperWithAWallOnlyInTheScan:
@@ -105,7 +113,7 @@ class _MapperWithAWallOnlyInTheScan:
         free = np.ones((60, 80), dtype=bool)
         self.view = MapView(free, np.zeros_like(free), free, 0.05, (-2.0, -1.5))
         ys = np.linspace(-1.0, 1.0, 81)
-        self.last_scan = (np.column_stack([np.full_like(ys, 0.4), ys]), np.array([-0.1, 0.0, 0.0]))
+        self.last_scan = ScanObstacles.of(np.column_stack([np.full_like(ys, 0.4), ys]), np.array([-0.1, 0.0, 0.0]))
 
 
 def test_the_safety_stop_sees_a_wall_that_only_the_scan_holds() -> None:
@@ -127,20 +135,23 @@ def test_the_safety_stop_sees_a_wall_that_only_the_scan_holds() -> None:
 def test_last_scan_is_the_last_nodes_returns_in_its_frame() -> None:
     ranges = np.full(181, 1.5)
     ranges[:30] = 5.0                                                        # no return
+    ranges[100] = 0.7
     robot = ScriptedRobot(ranges, odometry=(0.1, 0.0, 0.0))
     mapper = Mapper(robot, beam_step=1)
-    pts, frame = mapper.last_scan
-    assert pts.shape == (151, 2)
-    np.testing.assert_allclose(np.hypot(pts[:, 0], pts[:, 1]), 1.5)
-    np.testing.assert_allclose(np.arctan2(pts[:, 1], pts[:, 0]), robot.angles[30:], atol=1e-12)
-    np.testing.assert_allclose(frame, mapper.slam.graph.poses[0])
-    assert mapper.last_scan[0] is pts                                        # kept until a new node
+    scan = mapper.last_scan
+    assert scan.points.shape == (151, 2)
+    np.testing.assert_allclose(scan.ranges, np.sort(ranges[30:]))
+    np.testing.assert_allclose(np.hypot(scan.points[:, 0], scan.points[:, 1]), scan.ranges)
+    np.testing.assert_allclose(np.arctan2(scan.points[0, 1], scan.points[0, 0]), robot.angles[100], atol=1e-12)
+    np.testing.assert_allclose(np.sort(np.arctan2(scan.points[:, 1], scan.points[:, 0])), robot.angles[30:], atol=1e-12)
+    np.testing.assert_allclose(scan.frame, mapper.slam.graph.poses[0])
+    assert mapper.last_scan.points is scan.points                            # kept until a new node
     for _ in range(3):
         mapper.advance(robot.step(0.0, 0.0)[0])
     assert mapper.slam.n_nodes == 2
-    pts2, frame2 = mapper.last_scan
-    assert pts2 is not pts
-    np.testing.assert_allclose(frame2, mapper.slam.graph.poses[1])
+    scan2 = mapper.last_scan
+    assert scan2.points is not scan.points
+    np.testing.assert_allclose(scan2.frame, mapper.slam.graph.poses[1])
 
 
 def _motion(robot: ScriptedRobot | SimLike, cfg: ExploreConfig | None = None) -> Motion:

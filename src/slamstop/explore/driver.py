@@ -32,7 +32,7 @@ import numpy as np
 from .config import ExploreConfig
 from .follower import PurePursuit
 from .frontiers import Frontier
-from .mapper import Mapper
+from .mapper import Mapper, ScanObstacles
 from .maps import MapView, costmap, lethal_distance
 from .planner import cell_of, path_xy
 from .planning import astar, path_blocked, path_length, reachable
@@ -48,16 +48,12 @@ def make_follower(path: np.ndarray, cfg: ExploreConfig) -> PurePursuit:
                        goal_tolerance=cfg.goal_tolerance, turn_in_place=cfg.turn_in_place)
 
 
-#: the returns of a scan, ``(k, 2)`` in its laser frame, and that frame's pose in the map
-ScanObstacles = tuple[np.ndarray, np.ndarray]
-
-
 def arc_unsafe(view: MapView, pose: np.ndarray, v: float, w: float, cfg: ExploreConfig,
                scan: ScanObstacles | None = None) -> bool:
     """The safety stop: True if the arc of ``(v, w)`` (backwards when ``v < 0``) brings the body
     within ``safety_margin`` of a mapped obstacle of ``view`` in the next ``safety_horizon``
     metres (checked every 5 cm), or, when the robot already stands that close, any nearer;
-    with ``scan`` (its points and their frame's pose, see :attr:`Mapper.last_scan
+    with ``scan`` (a scan's returns, see :attr:`Mapper.last_scan
     <slamstop.explore.mapper.Mapper.last_scan>`), the same against its points as well."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     radius = cfg.robot_radius + cfg.safety_margin
@@ -66,8 +62,8 @@ def arc_unsafe(view: MapView, pose: np.ndarray, v: float, w: float, cfg: Explore
         return True
     if scan is None:
         return False
-    pts, frame = scan
-    return bool(_arc_unsafe_points(pts, float(frame[0]), float(frame[1]), float(frame[2]), x, y, th,
+    f = scan.frame
+    return bool(_arc_unsafe_points(scan.points, scan.ranges, float(f[0]), float(f[1]), float(f[2]), x, y, th,
                                    float(v), float(w), cfg.safety_horizon, radius))
 
 
@@ -431,19 +427,26 @@ def _point_clearance(pts: np.ndarray, x: float, y: float, cap: float) -> float:
 
 
 @nb.njit(cache=True)
-def _arc_unsafe_points(pts: np.ndarray, fx: float, fy: float, fth: float, x: float, y: float,
-                       th: float, v: float, w: float, horizon: float, radius: float) -> bool:
+def _arc_unsafe_points(pts: np.ndarray, ranges: np.ndarray, fx: float, fy: float, fth: float, x: float,
+                       y: float, th: float, v: float, w: float, horizon: float, radius: float) -> bool:
     """:func:`_arc_unsafe` against points: ``pts`` (k, 2) in the frame whose map pose is
-    ``(fx, fy, fth)``, the arc from the map pose ``(x, y, th)``. The arc is looked at in the
-    points' frame, among the points within its reach (``horizon + radius``)."""
+    ``(fx, fy, fth)``, sorted by their distance ``ranges`` from its origin; the arc from the map
+    pose ``(x, y, th)``. The arc is looked at in the points' frame, among the points within its
+    reach (``horizon + radius`` + 5 cm), which lie in the band of ranges around the start's
+    distance from the origin that the reach spans (the triangle inequality; 1 µm of slack)."""
     c, s = math.cos(fth), math.sin(fth)
     dx, dy = x - fx, y - fy
     xr, yr, thr = c * dx + s * dy, -s * dx + c * dy, th - fth
-    reach2 = (horizon + radius + 0.05) ** 2
-    keep = np.empty(pts.shape[0], dtype=np.bool_)
-    for i in range(pts.shape[0]):
-        keep[i] = (pts[i, 0] - xr) ** 2 + (pts[i, 1] - yr) ** 2 < reach2
-    near = pts[keep]
+    reach = horizon + radius + 0.05
+    q = math.hypot(xr, yr)
+    lo = np.searchsorted(ranges, q - reach - 1e-6)
+    hi = np.searchsorted(ranges, q + reach + 1e-6, side="right")
+    band = pts[lo:hi]
+    reach2 = reach ** 2
+    keep = np.empty(band.shape[0], dtype=np.bool_)
+    for i in range(band.shape[0]):
+        keep[i] = (band[i, 0] - xr) ** 2 + (band[i, 1] - yr) ** 2 < reach2
+    near = band[keep]
     if near.shape[0] == 0:
         return False
     cap = radius + 0.01

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,7 +42,28 @@ from .config import MAP_REDRAWS, MapRedraw
 from .maps import LayerCache, MapView
 from .robot import RobotInterface
 
-__all__ = ["Mapper"]
+__all__ = ["Mapper", "ScanObstacles"]
+
+
+@dataclass(frozen=True)
+class ScanObstacles:
+    """The returns of a scan for the safety stop: ``points`` (k, 2) in the scan's laser frame,
+    sorted by their distance from its origin (``ranges``, ascending), and ``frame``, that
+    frame's pose in the map. Sorted, a check near the robot looks only at the returns whose
+    range can be within its reach (:func:`~slamstop.explore.driver.arc_unsafe`)."""
+
+    points: np.ndarray
+    ranges: np.ndarray
+    frame: np.ndarray
+
+    @classmethod
+    def of(cls, points: np.ndarray, frame: np.ndarray) -> ScanObstacles:
+        """The returns ``points`` (any order) of a scan taken at ``frame``."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        r = np.hypot(pts[:, 0], pts[:, 1])
+        order = np.argsort(r, kind="stable")
+        return cls(np.ascontiguousarray(pts[order]), np.ascontiguousarray(r[order]),
+                   np.asarray(frame, dtype=float))
 
 
 class Mapper:
@@ -89,7 +111,7 @@ class Mapper:
         #: views made from the previous one and the box of the cells written since (not the whole grid)
         self.view_updates = 0
         self._scan_node: object = None
-        self._scan_points = np.empty((0, 2))
+        self._scan = ScanObstacles.of(np.empty((0, 2)), np.zeros(3))
         self.sense(force=True)
 
     @property
@@ -148,16 +170,16 @@ class Mapper:
         return self._view
 
     @property
-    def last_scan(self) -> tuple[np.ndarray, np.ndarray]:
-        """The returns of the last node's scan, ``(k, 2)`` in its laser frame (every beam that
-        hit something), and that node's current estimate: where the latest scan puts the
-        obstacles around the robot, relative to :meth:`pose_estimate` by the odometry since
-        the node (the safety stop's ``safety_scan``)."""
+    def last_scan(self) -> ScanObstacles:
+        """The returns of the last node's scan (every beam that hit something) in its laser
+        frame, and that node's current estimate: where the latest scan puts the obstacles
+        around the robot, relative to :meth:`pose_estimate` by the odometry since the node
+        (the safety stop's ``safety_scan``). Sorted once per node."""
         node = self.slam.nodes[-1]
         if self._scan_node is not node:
-            self._scan_points = np.ascontiguousarray(scan_to_points(node.ranges, self.slam.angles, node.hits))
+            self._scan = ScanObstacles.of(scan_to_points(node.ranges, self.slam.angles, node.hits), np.zeros(3))
             self._scan_node = node
-        return self._scan_points, self.slam.graph.poses[self.slam.n_nodes - 1]
+        return ScanObstacles(self._scan.points, self._scan.ranges, self.slam.graph.poses[self.slam.n_nodes - 1])
 
     # ------------------------------------------------------------------ pose
     def pose_estimate(self) -> np.ndarray:
