@@ -209,7 +209,7 @@ def _floats(text: str, n: int, what: str) -> list[float]:
 
 
 def _add_evaluate(sub: Subparsers) -> None:
-    p = sub.add_parser("evaluate", help="evaluate a trajectory")
+    p = sub.add_parser("evaluate", help="evaluate a trajectory or a map")
     what = p.add_subparsers(dest="metric", required=True)
     r = what.add_parser("relations", help="relation error of Kuemmerle et al. 2009 (mean/std, m and deg)")
     r.add_argument("trajectory", help="TUM trajectory (t x y z qx qy qz qw)")
@@ -217,6 +217,16 @@ def _add_evaluate(sub: Subparsers) -> None:
     r.add_argument("--tolerance", type=float, default=0.01, help="timestamp matching tolerance in s")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=_run_evaluate_relations)
+    w = what.add_parser("walls", help="dominant wall direction (mod 90 deg) of each part of a map: is it rectilinear?")
+    w.add_argument("map", help="map_server YAML (e.g. DIR/map.yaml of slamstop slam)")
+    w.add_argument("--split-x", type=float, nargs="+", default=[], metavar="X",
+                   help="cut the map at these x (m, map frame) into parts")
+    w.add_argument("--split-y", type=float, nargs="+", default=[], metavar="Y",
+                   help="cut the map at these y (m, map frame) into parts")
+    w.add_argument("--max-gap", type=float, default=None, metavar="DEG",
+                   help="exit 1 if two parts' directions differ by more than this (deg)")
+    w.add_argument("--json", action="store_true", help="print one JSON object")
+    w.set_defaults(func=_run_evaluate_walls)
 
 
 def _run_evaluate_relations(args: argparse.Namespace) -> int:
@@ -231,6 +241,35 @@ def _run_evaluate_relations(args: argparse.Namespace) -> int:
         print(f"relations: {res.n_relations} (skipped {res.n_skipped})")
         print(f"translational error: {res.trans_mean:.4f} +/- {res.trans_std:.4f} m")
         print(f"rotational error:    {res.rot_mean_deg:.4f} +/- {res.rot_std_deg:.4f} deg")
+    return 0
+
+
+def _run_evaluate_walls(args: argparse.Namespace) -> int:
+    import json
+    import math
+
+    from .io.mapserver import read_map_yaml
+    from .slam.walls import largest_gap, wall_directions
+
+    if args.max_gap is not None and not (math.isfinite(args.max_gap) and args.max_gap >= 0):
+        raise SlamstopError(f"--max-gap must be a number >= 0, got {args.max_gap}")
+    m = read_map_yaml(args.map)
+    parts = wall_directions(m.occupied, m.resolution, m.origin, x_cuts=args.split_x, y_cuts=args.split_y)
+    gap = largest_gap(parts)
+    if args.json:
+        print(json.dumps({"parts": [p.as_dict() for p in parts], "largest_gap_deg": gap}))
+    else:
+        for p in parts:
+            box = f"x [{p.x_min:g}, {p.x_max:g}) y [{p.y_min:g}, {p.y_max:g})"
+            if p.direction_deg is None:
+                print(f"{box}: {p.cells} occupied cells, {p.lines} on walls: too few for a direction")
+            else:
+                print(f"{box}: {p.cells} occupied cells, {p.lines} on walls, direction "
+                      f"{p.direction_deg:.2f} deg mod 90 (spread {p.spread_deg:.2f})")
+        print("largest difference between parts: " + ("-" if gap is None else f"{gap:.2f} deg"))
+    if args.max_gap is not None and gap is not None and gap > args.max_gap:
+        print(f"error: the parts' wall directions differ by {gap:.2f} deg > {args.max_gap:g}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -15,10 +15,12 @@ from .scanmatch import (
     scan_to_points,
     thin_indices,
 )
+from .walls import WallDirection, direction_gap, largest_gap, wall_directions
 
 __all__ = [
     "CorrelativeScanMatcher", "MatchResult", "scan_to_points", "decimate_points", "thin_indices",
     "covariance_in_body_frame",
     "OccupancyGrid", "GtsamBackend", "GraphSlam", "SlamConfig", "LoopClosure",
     "SlamRun", "run_slam", "write_outputs", "plot_graph_map", "save_graph_map", "interpolate_trajectory",
+    "WallDirection", "wall_directions", "direction_gap", "largest_gap",
 ]
