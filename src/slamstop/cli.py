@@ -440,6 +440,7 @@ def _run_bench(args: argparse.Namespace) -> int:
                          "stopping.criteria": args.criteria,
                          "sim.max_time": args.max_time, "bench.jobs": args.jobs, "explore.utility": args.utility,
                          **_executor_flags(args)}, preset="paper")
+    _note_look_alikes(args)
     summaries: list[RunSummary] = []
     with _RunsBar(cfg, "bench", summaries) as bar:
         rows = run_bench(cfg, args.out, progress=bar.progress, skipped=bar.skipped, overwrite=args.overwrite)
@@ -527,6 +528,17 @@ def _add_study(sub: Subparsers) -> None:
     p.set_defaults(func=_run_study)
 
 
+def _note_look_alikes(args: argparse.Namespace) -> None:
+    """A note on stderr when a preset's worlds (no ``--world``, no ``--config``) fall back to
+    the look-alike presets because the AWS maps are not beside the checkout."""
+    from .config import SHARED_MAPS, paper_worlds
+
+    if args.world is None and args.config is None and paper_worlds() == ("bookstore", "house"):
+        print(f"note: the AWS maps are not in {SHARED_MAPS}: the preset runs the look-alike worlds "
+              "bookstore and house (give --world .../aws_bookstore/map.yaml .../aws_small_house/map.yaml "
+              "for the paper's)", file=sys.stderr)
+
+
 def _run_study(args: argparse.Namespace) -> int:
 
     from .bench.study import format_study_markdown, run_study
@@ -535,6 +547,7 @@ def _run_study(args: argparse.Namespace) -> int:
                          "sim.max_time": args.max_time,
                          "stopping.criteria": args.criteria, "bench.jobs": args.jobs, **_executor_flags(args)},
                   preset="study")
+    _note_look_alikes(args)
     with _RunsBar(cfg, "study") as bar:
         aggs = run_study(cfg, args.out, progress=bar.progress, skipped=bar.skipped, overwrite=args.overwrite)
     print(format_study_markdown(aggs), end="")

@@ -45,7 +45,8 @@ from .slam.config import SlamConfig
 
 __all__ = [
     "RunConfig", "SimConfig", "StoppingConfig", "BenchConfig", "ExploreConfig", "SlamConfig",
-    "PRESETS", "PAPER_CRITERIA", "STUDY_CRITERIA", "get_preset", "paper_worlds", "load_config", "dump_config",
+    "PRESETS", "PAPER_CRITERIA", "STUDY_CRITERIA", "SHARED_MAPS", "get_preset", "paper_worlds", "load_config",
+    "dump_config",
     "parse_config", "apply_overrides", "resolve_config", "yaml_load", "MAX_SIM_TIME", "MAX_SEEDS", "MAX_JOBS",
 ]
 
@@ -215,13 +216,14 @@ PAPER_CRITERIA: tuple[str, ...] = (
     "gamma:threshold=2,window=3",
 )
 
-_SHARED_MAPS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "maps"  # beside the checkout
+#: where the paper's AWS maps are looked for: ``../shared/data/maps`` beside the checkout
+SHARED_MAPS = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "maps"
 
 
 def paper_worlds(maps_dir: Path | None = None) -> tuple[str, ...]:
     """The paper's two worlds: the AWS bookstore and small house maps when they are available
     (``../shared/data/maps`` beside the checkout, or ``maps_dir``), else the look-alike presets."""
-    base = maps_dir or _SHARED_MAPS
+    base = maps_dir or SHARED_MAPS
     aws = (base / "aws_bookstore" / "map.yaml", base / "aws_small_house" / "map.yaml")
     if all(p.exists() for p in aws):
         return tuple(str(p) for p in aws)

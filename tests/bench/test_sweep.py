@@ -91,3 +91,23 @@ def test_presets_and_dump(tmp_path):
     assert paper_worlds(tmp_path) == ("bookstore", "house")  # no AWS maps there: the look-alike presets
     assert "gamma:threshold=2,window=3" in dump_config("paper")
     assert world_label("/x/aws_bookstore/map.yaml") == "aws_bookstore" and world_label("house") == "house"
+
+
+def test_a_note_when_the_preset_falls_back_to_the_look_alikes(tmp_path, monkeypatch, capsys):
+    import argparse
+
+    import slamstop.config
+    from slamstop.cli import _note_look_alikes
+
+    monkeypatch.setattr(slamstop.config, "SHARED_MAPS", tmp_path)      # no AWS maps there
+    _note_look_alikes(argparse.Namespace(world=None, config=None))
+    err = capsys.readouterr().err
+    assert err.startswith(f"note: the AWS maps are not in {tmp_path}: ")
+    assert "look-alike worlds bookstore and house" in err
+    _note_look_alikes(argparse.Namespace(world=["house"], config=None))   # worlds given: no note
+    _note_look_alikes(argparse.Namespace(world=None, config="run.yaml"))  # a config file: its worlds
+    for name in ("aws_bookstore", "aws_small_house"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "map.yaml").write_text("image: map.pgm\n")
+    _note_look_alikes(argparse.Namespace(world=None, config=None))      # the maps are there
+    assert capsys.readouterr().err == ""
