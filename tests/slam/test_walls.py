@@ -86,6 +86,8 @@ def test_parts_without_walls_and_the_gaps() -> None:
     ({"origin": (0.0,)}, "origin must be"),
     ({"origin": (0.0, math.inf)}, "origin must be"),
     ({"neighbours": 3}, "neighbours must be"),
+    ({"x_cuts": [1.0, math.nan]}, "cuts must be finite"),
+    ({"y_cuts": [math.inf]}, "cuts must be finite"),
 ])
 def test_bad_settings_are_refused(kwargs: dict[str, object], match: str) -> None:
     args: dict[str, object] = {"occupied": np.zeros((5, 5), dtype=bool), "resolution": RES, "origin": (0.0, 0.0)}
@@ -113,5 +115,8 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert len(doc["parts"]) == 2 and 11.3 < doc["largest_gap_deg"] < 12.7
     assert main(["evaluate", "walls", str(path), "--max-gap", "-1"]) == 2
     assert "--max-gap must be" in capsys.readouterr().err
+    assert main(["evaluate", "walls", str(path), "--split-x", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "cuts must be finite" in err and len(err.strip().splitlines()) == 1
     assert main(["evaluate", "walls", str(tmp_path / "none.yaml")]) == 2
     assert "error: " in capsys.readouterr().err

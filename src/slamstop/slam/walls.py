@@ -124,7 +124,7 @@ def wall_directions(occupied: np.ndarray, resolution: float, origin: Sequence[fl
         min_lines: a part with fewer cells on lines has no direction.
 
     Raises:
-        SlamstopError: a bad resolution, origin or setting.
+        SlamstopError: a bad mask, resolution, origin, cut or setting.
     """
     occ = np.asarray(occupied, dtype=bool)
     if occ.ndim != 2:
@@ -133,6 +133,9 @@ def wall_directions(occupied: np.ndarray, resolution: float, origin: Sequence[fl
         raise SlamstopError(f"resolution must be a positive number, got {resolution!r}")
     if len(origin) not in (2, 3) or not all(math.isfinite(float(v)) for v in origin):
         raise SlamstopError(f"origin must be (x, y) or (x, y, yaw) numbers, got {tuple(origin)!r}")
+    cuts = [float(v) for v in (*x_cuts, *y_cuts)]
+    if not all(math.isfinite(v) for v in cuts):
+        raise SlamstopError(f"the cuts must be finite numbers (m), got {cuts}")
     if neighbours < 6 or radius <= 0 or linearity < 1 or min_lines < 1:
         raise SlamstopError("neighbours must be >= 6, radius > 0, linearity >= 1 and min_lines >= 1")
     yaw = float(origin[2]) if len(origin) == 3 else 0.0
