@@ -475,12 +475,21 @@ def point_normals(points: np.ndarray, tree: cKDTree | None = None, k: int = 7) -
         return np.tile([0.0, 1.0], (len(pts), 1))
     tree = cKDTree(pts) if tree is None else tree
     _, nb = tree.query(pts, k=min(k, len(pts)))
-    d = pts[nb] - pts[nb].mean(axis=1, keepdims=True)
+    phi, _, _ = local_lines(pts[nb] - pts[nb].mean(axis=1, keepdims=True))
+    return np.column_stack([-np.sin(phi), np.cos(phi)])
+
+
+def local_lines(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """PCA of neighbourhoods: ``d`` (n, k, 2), each neighbourhood's points less their mean
+    (rows of zeros leave the fit unchanged) -> the direction (rad) of each one's line (its
+    major axis), and the major and minor eigenvalues of its scatter matrix."""
     sxx = np.einsum("nk,nk->n", d[:, :, 0], d[:, :, 0])
     syy = np.einsum("nk,nk->n", d[:, :, 1], d[:, :, 1])
     sxy = np.einsum("nk,nk->n", d[:, :, 0], d[:, :, 1])
-    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the local line
-    return np.column_stack([-np.sin(phi), np.cos(phi)])
+    phi: np.ndarray = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    half_trace = 0.5 * (sxx + syy)
+    root = np.sqrt(np.maximum(0.25 * (sxx - syy) ** 2 + sxy**2, 0.0))
+    return phi, half_trace + root, half_trace - root
 
 
 def covariance_in_body_frame(cov_world: np.ndarray, theta: float) -> np.ndarray:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SlamstopError
+from .scanmatch import local_lines
 
 __all__ = ["WallDirection", "wall_directions", "direction_gap", "largest_gap"]
 
@@ -84,16 +85,9 @@ def _line_directions(xy: np.ndarray, neighbours: int, radius: float, linearity: 
     w = ok.astype(float)
     cnt = np.maximum(w.sum(axis=1), 1.0)
     mean = (pts * w[:, :, None]).sum(axis=1) / cnt[:, None]
-    d = (pts - mean[:, None, :]) * w[:, :, None]
-    sxx = np.einsum("nk,nk->n", d[:, :, 0], d[:, :, 0])
-    syy = np.einsum("nk,nk->n", d[:, :, 1], d[:, :, 1])
-    sxy = np.einsum("nk,nk->n", d[:, :, 0], d[:, :, 1])
-    half_trace = 0.5 * (sxx + syy)
-    root = np.sqrt(np.maximum(0.25 * (sxx - syy) ** 2 + sxy**2, 0.0))
-    major, minor = half_trace + root, half_trace - root
+    phi, major, minor = local_lines((pts - mean[:, None, :]) * w[:, :, None])
     line = enough & (major >= linearity * np.maximum(minor, 1e-12))
-    phi = np.degrees(0.5 * np.arctan2(2.0 * sxy, sxx - syy)) % 90.0   # the major axis
-    out[line] = phi[line]
+    out[line] = np.degrees(phi[line]) % 90.0
     return out
 
 
