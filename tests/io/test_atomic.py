@@ -212,3 +212,85 @@ def test_a_ctrl_c_just_after_the_temporary_file_is_made_leaves_nothing(tmp_path,
     finally:
         signal.signal(signal.SIGINT, previous)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def interactive_sigint_and_a_thread():
+    """SIGINT raising KeyboardInterrupt (a shell's background job starts with it ignored), and
+    a second thread alive, as in every real run (BLAS threads, a sweep worker's parent watch):
+    a signal blocked in the main thread is taken by that thread, and Python still runs the
+    handler in the main thread, so blocking it holds nothing back."""
+    import threading
+
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait, daemon=True)
+    thread.start()
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        stop.set()
+        thread.join()
+
+
+def test_a_ctrl_c_during_the_overwrite_swap_lands_after_it(tmp_path, monkeypatch, interactive_sigint_and_a_thread):
+    """The Ctrl-C arrives just after the old run is moved aside, before the new one is renamed
+    onto ``out``: the KeyboardInterrupt comes once the new run is in place (neither is lost)."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    real = os.rename
+    calls = []
+
+    def rename_then_ctrl_c(src, dst):
+        real(src, dst)
+        calls.append(dst)
+        if len(calls) == 1 and str(dst).endswith("run") and ".old-" in str(dst):  # the old run moved aside
+            os.kill(os.getpid(), signal.SIGINT)
+            sum(range(100_000))  # bytecodes, where Python would run the handler
+
+    monkeypatch.setattr(os, "rename", rename_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt), staged_dir(out, overwrite=True) as stage:
+        (stage / "new.txt").write_text("new")
+    monkeypatch.undo()
+    assert len(calls) == 2, calls  # the first (stage onto out) failed on the full folder: not counted
+    assert _names(tmp_path) == ["run"] and _names(out) == ["new.txt"]
+
+
+def test_a_ctrl_c_as_the_stage_is_made_leaves_nothing(tmp_path, monkeypatch, interactive_sigint_and_a_thread):
+    """The signal arrives as mkdtemp returns (before staged_dir knows the sibling's name): the
+    KeyboardInterrupt still comes, and no hidden sibling is left."""
+    real = tempfile.mkdtemp
+
+    def mkdtemp_then_ctrl_c(*args, **kwargs):
+        out = real(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)
+        sum(range(100_000))
+        return out
+
+    monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt), staged_dir(tmp_path / "run") as stage:
+        (stage / "x").write_text("x")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_second_ctrl_c_while_a_partial_run_is_placed_lands_after_it(tmp_path, monkeypatch,
+                                                                     interactive_sigint_and_a_thread):
+    """A Ctrl-C stops the run; a second one arrives while its folder is marked partial: the
+    partial folder is still put in place, marked."""
+    import slamstop.io.atomic as atomic
+
+    real = atomic.mark_run_json
+
+    def mark_then_ctrl_c(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        sum(range(100_000))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(atomic, "mark_run_json", mark_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt), staged_dir(tmp_path / "run", keep_partial=has_steps) as stage:
+        (stage / "steps.jsonl").write_text('{"step": 0}\n')
+        raise KeyboardInterrupt
+    assert _names(tmp_path) == ["run"] and _names(tmp_path / "run") == ["run.json", "steps.jsonl"]
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["complete"] is False

@@ -291,21 +291,6 @@ def redeliver_lost_interrupts(before: Callable[[], None] | None = None) -> None:
     sys.unraisablehook = hook
 
 
-@contextmanager
-def _no_sigint() -> Iterator[None]:
-    """Hold SIGINT (and SIGTERM, which the CLI turns into a KeyboardInterrupt) back: they are
-    delivered when the block ends."""
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    except (AttributeError, OSError, ValueError):  # no pthread_sigmask (not POSIX)
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 def _reason(exc: BaseException) -> str:
     if isinstance(exc, KeyboardInterrupt):
         return "interrupted (KeyboardInterrupt)"
@@ -371,29 +356,33 @@ def staged_dir(path: str | os.PathLike[str], *, overwrite: bool = False,
     except OSError as exc:
         raise SlamstopError(f"cannot create output folder {shown}: {exc.strerror or exc}") from None
     _remove_stale_siblings(out)
-    try:
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.stage-{os.getpid()}-", dir=out.parent))
-        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would become the run folder's
-    except OSError as exc:
-        raise SlamstopError(f"cannot create output folder {shown}: {exc.strerror or exc}") from None
+    stage: Path | None = None
     kept = False
     try:
+        # a Ctrl-C between creating the sibling and knowing its name would leave it behind
+        with _interrupts_deferred():
+            try:
+                stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.stage-{os.getpid()}-", dir=out.parent))
+                os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would become the run folder's
+            except OSError as exc:
+                raise SlamstopError(f"cannot create output folder {shown}: {exc.strerror or exc}") from None
         try:
             yield stage
         except BaseException as exc:
-            with _no_sigint():
+            with _interrupts_deferred():
                 if keep_partial is not None and keep_partial(stage):
                     mark_run_json(stage, False, _reason(exc), name=marker)
                     _place(stage, out, overwrite)
             raise
-        with _no_sigint():
+        with _interrupts_deferred():
             _place(stage, out, overwrite)
     except _Appeared:
         kept = True  # another run filled ``out`` meanwhile: neither is lost (the message says where)
         raise
     finally:
-        if not kept and stage.exists():
-            shutil.rmtree(stage, ignore_errors=True)
+        if not kept and stage is not None and stage.exists():
+            with _interrupts_deferred():  # a second Ctrl-C must not leave it half removed
+                shutil.rmtree(stage, ignore_errors=True)
 
 
 def set_aside(folder: Path) -> None:
@@ -446,6 +435,6 @@ def resumable_dir(path: str | os.PathLike[str], *, marker: str = "bench.json") -
     try:
         yield out, resumed
     except BaseException as exc:
-        with _no_sigint():
+        with _interrupts_deferred():
             mark_run_json(out, False, _reason(exc), name=marker)
         raise
