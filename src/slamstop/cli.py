@@ -726,9 +726,10 @@ def run() -> None:
     it is ignored (else Python prints an "Exception ignored ... KeyboardInterrupt" traceback
     for a run that is complete).
     """
-    from .io.atomic import redeliver_lost_interrupts
+    from .io.atomic import jit_compiles_whole, redeliver_lost_interrupts
 
     redeliver_lost_interrupts()  # a Ctrl-C that lands in a weakref callback still stops the run
+    jit_compiles_whole()  # a Ctrl-C during a numba compilation lands after it (else a later crash)
     signal.signal(signal.SIGTERM, _terminated)
     code = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)

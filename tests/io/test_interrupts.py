@@ -74,3 +74,70 @@ def test_other_unraisable_exceptions_still_reach_the_previous_hook() -> None:
         del thing
     """)], capture_output=True, text=True, timeout=30)
     assert "Exception ignored" in out.stderr and "ValueError: boom" in out.stderr
+
+
+#: a child that compiles a new numba function with a Ctrl-C arriving in the middle of numba's
+#: compiler (``compile_extra``); it says where the KeyboardInterrupt came: inside the compiler,
+#: or after it (the function ready), and whether the function works afterwards
+JIT_CHILD = textwrap.dedent("""
+    import os, signal
+    import numba
+    from numba.core import compiler
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    {install}
+    real = compiler.compile_extra
+    where = []
+
+    def compile_extra(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100_000):  # bytecodes, where Python runs the handler
+                pass
+        except KeyboardInterrupt:
+            where.append("inside the compiler")
+            raise
+        return real(*args, **kwargs)
+
+    compiler.compile_extra = compile_extra
+
+    @numba.njit
+    def twice(x):
+        return 2 * x
+
+    try:
+        twice(21)
+        print("no interrupt")
+    except KeyboardInterrupt:
+        print("interrupted", where[0] if where else "after the compiler")
+    compiler.compile_extra = real
+    print("then", twice(21))
+""")
+
+
+def _jit_child(install: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", JIT_CHILD.format(install=install)],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_a_ctrl_c_during_a_numba_compilation_lands_after_it() -> None:
+    """``jit_compiles_whole``: the interrupt comes once the function is compiled (so numba's state
+    is whole; an interrupt inside it crashed sweep workers later), and the function works."""
+    done = _jit_child("from slamstop.io.atomic import jit_compiles_whole\njit_compiles_whole()\njit_compiles_whole()")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split("\n")[:2] == ["interrupted after the compiler", "then 42"], done.stdout
+    # without it, the interrupt lands inside numba's compiler (the test sees the difference)
+    plain = _jit_child("")
+    assert plain.stdout.startswith("interrupted inside the compiler"), (plain.stdout, plain.stderr[-2000:])
+
+
+def test_the_cli_and_the_sweep_workers_install_it() -> None:
+    code = ("import numba.core.dispatcher as d, slamstop.cli as c, slamstop.bench.executors as e, os\n"
+            "import slamstop.io.atomic as a\n"
+            "assert not getattr(d.Dispatcher.compile, '_slamstop_whole', False)\n"
+            "e._worker_init(os.getppid())\n"
+            "assert d.Dispatcher.compile._slamstop_whole\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    src = subprocess.run([sys.executable, "-c", "import inspect, slamstop.cli as c; print(inspect.getsource(c.run))"],
+                         capture_output=True, text=True, timeout=60).stdout
+    assert "jit_compiles_whole()" in src

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from ..config import BenchConfig
 from ..errors import ConfigError, SlamstopError
-from ..io.atomic import redeliver_lost_interrupts
+from ..io.atomic import jit_compiles_whole, redeliver_lost_interrupts
 from .run import RunSummary
 from .sweep import RunSpec, run_one
 
@@ -145,6 +145,7 @@ def _worker_init(parent: int) -> None:
     for sig in _RUN_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     redeliver_lost_interrupts(before=_rearm)  # a SIGINT lost in a weakref callback still interrupts the run
+    jit_compiles_whole()  # (inherited from the parent when forked; spawned workers need it)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, set(_RUN_SIGNALS))
 
     def watch() -> None:

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import re
@@ -81,6 +82,34 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     finally:
         if name is not None and os.path.lexists(name):
             os.unlink(name)
+
+
+def jit_compiles_whole() -> None:
+    """Hold a Ctrl-C (SIGINT, SIGTERM) back while numba compiles a function or loads it from
+    its cache (``Dispatcher.compile``, a compiled function's first call in a process): it lands
+    when the function is ready.
+
+    A KeyboardInterrupt raised inside numba's compilation leaves its LLVM state half built, and
+    a later call crashes the process (a segmentation fault in ``codegen.set_env``, or
+    ``AttributeError: 'ValueRef' object has no attribute '_as_parameter_'``): no clean-up runs,
+    so the run's hidden sibling stays and the interrupted run is not marked partial. Found by
+    killing sweeps (``tests/cli/test_cli_sweep_kill.py``: 2 of 300 SIGTERMs, each in a worker's
+    first seconds). Installed once per process (the commands and each sweep worker call it)."""
+    try:
+        from numba.core.dispatcher import Dispatcher
+    except ImportError:  # pragma: no cover (numba is a dependency)
+        return
+    compile_ = Dispatcher.compile
+    if getattr(compile_, "_slamstop_whole", False):
+        return
+
+    @functools.wraps(compile_)
+    def compile(self: Any, sig: Any) -> Any:
+        with _interrupts_deferred():
+            return compile_(self, sig)
+
+    compile._slamstop_whole = True  # type: ignore[attr-defined]
+    Dispatcher.compile = compile  # type: ignore[method-assign]
 
 
 @contextmanager
