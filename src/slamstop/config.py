@@ -274,12 +274,9 @@ def _logs() -> RunConfig:
     # docs/slam.md, "Eleventh round"), and the odometry's rotation is fused where the data show
     # it the more precise (fr-clinic's; docs/slam.md, "Twelfth round"); the informative try
     # stays off: on the four logs it changed little, and mit-csail's east corridor lost
-    # closures (docs/slam.md, "Informative closures"); a sequential match needs a response of
-    # 0.4, not 0.3, else the edge is the odometry's (fr079's east wing, where sparse scans
-    # matched at 0.30-0.39 with optima on the window's border, turned by 12 degrees in 2 of 9
-    # runs with 1 % of the returns dropped; docs/slam.md, "Sixteenth round")
+    # closures (docs/slam.md, "Informative closures")
     return RunConfig(slam=SlamConfig(loop_search="adaptive", local_map_nodes=20, match_max_range=40.0,
-                                     odom_rotation_auto=True, loop_informative_ratio=0.0, seq_min_score=0.4))
+                                     odom_rotation_auto=True, loop_informative_ratio=0.0))
 
 
 #: Named presets: name -> factory (factories, so map paths are looked up when asked for).

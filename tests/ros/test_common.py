@@ -277,7 +277,7 @@ def test_options_from_the_command_line(tmp_path: Path) -> None:
     assert o.slam.max_range == 4.0 and o.slam.loop_min_score == 0.7
     # a real robot's SLAM: the logs preset, as `slamstop slam` (the adaptive loop search)
     assert o.slam.loop_search == "adaptive" and o.slam.local_map_nodes == 20 and o.slam.match_max_range == 40.0
-    assert o.slam.odom_rotation_auto and o.slam.seq_min_score == 0.4  # (docs/slam.md, "Sixteenth round")
+    assert o.slam.odom_rotation_auto
     # a config file's stopping section: its stop and step distance, unless flags say otherwise
     cfg = tmp_path / "config.yaml"
     cfg.write_text("stopping:\n  stop: temporal:limit_s=100\n  step_distance: 3.0\n", encoding="utf-8")
