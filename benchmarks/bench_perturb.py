@@ -1,0 +1,81 @@
+"""How fragile a real log's map is: the same SLAM on the log with a small random part of its
+returns dropped, run after run, and the wall directions of the map's parts each time
+(docs/slam.md, "Sixteenth round").
+
+    .venv/bin/python benchmarks/bench_perturb.py LOG [--runs 9] [--drop 0.01] [--max-range 40]
+        [--split-x X ...] [--split-y Y ...] [--set KEY=VALUE ...] [--out DIR]
+
+Run k (k = 1 .. runs) drops each return with probability ``--drop`` (seeded by k; a dropped
+beam becomes a max-range reading), runs ``slamstop slam``'s pipeline (the ``logs`` preset and
+``--set``) and measures the dominant wall direction of each part of the map
+(:func:`slamstop.slam.wall_directions`, cut at ``--split-x`` / ``--split-y``); run 0 is the log
+as it is. Prints one row per run (closures, the largest gap between parts, each part's
+direction) as a markdown table; ``--out`` keeps each run's folder. A map that is consistent
+only for some draws shows here as a gap that comes and goes (fr079's east wing: 12 degrees in
+2 of 9 runs with 1 % dropped, session 20).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slamstop.config import resolve_config
+from slamstop.io.carmen import CarmenLog, read_carmen
+from slamstop.io.mapserver import read_map_yaml
+from slamstop.slam import largest_gap, wall_directions
+from slamstop.slam.pipeline import slam_to_dir
+
+
+def perturbed(log: CarmenLog, drop: float, seed: int) -> CarmenLog:
+    """``log`` with each return dropped with probability ``drop`` (a max-range reading)."""
+    if drop <= 0:
+        return log
+    lost = (np.random.default_rng(seed).random(log.hits.shape) < drop) & log.hits
+    ranges = log.ranges.copy()
+    ranges[lost] = log.max_range
+    return dataclasses.replace(log, ranges=ranges, hits=log.hits & ~lost)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("log", help="CARMEN log (e.g. ../shared/data/logs/fr079.clf.bz2)")
+    p.add_argument("--runs", type=int, default=9, help="perturbed runs (besides the log as it is)")
+    p.add_argument("--drop", type=float, default=0.01, help="probability that a return is dropped")
+    p.add_argument("--max-range", type=float, default=40.0)
+    p.add_argument("--split-x", type=float, nargs="*", default=[])
+    p.add_argument("--split-y", type=float, nargs="*", default=[])
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", help="keep each run's folder here (default: a temporary folder)")
+    args = p.parse_args()
+    if not 0 <= args.drop < 1 or args.runs < 0:
+        p.error("--drop must be in [0, 1) and --runs >= 0")
+    cfg = resolve_config(config_file=None, preset="logs", flags={"slam.max_range": args.max_range},
+                         overrides=args.overrides)
+    log = read_carmen(args.log, max_range=cfg.slam.max_range)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.out or tmp)
+        print(f"{Path(args.log).name}, {args.drop:.1%} of the returns dropped, cuts x {args.split_x} y {args.split_y}"
+              f"{', ' + ' '.join(args.overrides) if args.overrides else ''}\n")
+        print("| run | closures | largest gap (deg) | part directions (deg mod 90) | s |")
+        print("|---|---|---|---|---|")
+        for k in range(args.runs + 1):
+            t0 = time.perf_counter()
+            out = root / f"run_{k}"
+            result, _ = slam_to_dir(perturbed(log, args.drop if k else 0.0, k), out, cfg.slam,
+                                    step_distance=cfg.stopping.step_distance)
+            m = read_map_yaml(out / "map.yaml")
+            parts = wall_directions(m.occupied, m.resolution, m.origin, x_cuts=args.split_x, y_cuts=args.split_y)
+            gap = largest_gap(parts)
+            dirs = ", ".join("-" if q.direction_deg is None else f"{q.direction_deg:.1f}" for q in parts)
+            print(f"| {k if k else '0 (as logged)'} | {result.loop_closures} | "
+                  f"{'-' if gap is None else f'{gap:.1f}'} | {dirs} | {time.perf_counter() - t0:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
