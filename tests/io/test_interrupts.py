@@ -131,13 +131,15 @@ def test_a_ctrl_c_during_a_numba_compilation_lands_after_it() -> None:
 
 
 def test_the_cli_and_the_sweep_workers_install_it() -> None:
-    code = ("import numba.core.dispatcher as d, slamstop.cli as c, slamstop.bench.executors as e, os\n"
-            "import slamstop.io.atomic as a\n"
-            "assert not getattr(d.Dispatcher.compile, '_slamstop_whole', False)\n"
-            "e._worker_init(os.getppid())\n"
-            "assert d.Dispatcher.compile._slamstop_whole\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr[-2000:]
-    src = subprocess.run([sys.executable, "-c", "import inspect, slamstop.cli as c; print(inspect.getsource(c.run))"],
-                         capture_output=True, text=True, timeout=60).stdout
-    assert "jit_compiles_whole()" in src
+    """The ``slamstop`` program (``cli.run``, here with ``--help``) and a sweep worker's set-up
+    (``_worker_init``) each install the guard in their process."""
+    check = "import numba.core.dispatcher as d\nassert getattr(d.Dispatcher.compile, '_slamstop_whole', False)\n"
+    cli = ("import sys, slamstop.cli as c\nsys.argv = ['slamstop', '--help']\n"
+           "try:\n    c.run()\nexcept SystemExit:\n    pass\n")
+    worker = "import os, slamstop.bench.executors as e\ne._worker_init(os.getppid())\n"
+    for setup in (cli, worker):
+        before = subprocess.run([sys.executable, "-c", "import slamstop.cli\n" + check],
+                                capture_output=True, text=True, timeout=60)
+        assert before.returncode != 0  # not installed by importing alone: the check can fail
+        done = subprocess.run([sys.executable, "-c", setup + check], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr[-2000:]
