@@ -13,6 +13,12 @@ as it is. Prints one row per run (closures, the largest gap between parts, each 
 direction) as a markdown table; ``--out`` keeps each run's folder. A map that is consistent
 only for some draws shows here as a gap that comes and goes (fr079's east wing: 12 degrees in
 2 of 9 runs with 1 % dropped, session 20).
+
+The gap alone can miss a broken map: when a rotated copy of the building dominates every part
+(a doubled map, fr079 in session 21), the parts agree with each other. So each perturbed run is
+also compared with run 0: the largest turn of a part against the same part of run 0, and the
+known (free or occupied) area against run 0's. A doubled map shows as a turn of tens of degrees
+and a larger area.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 from slamstop.config import resolve_config
 from slamstop.io.carmen import CarmenLog, read_carmen
 from slamstop.io.mapserver import read_map_yaml
-from slamstop.slam import largest_gap, wall_directions
+from slamstop.slam import WallDirection, direction_gap, largest_gap, wall_directions
 from slamstop.slam.pipeline import slam_to_dir
 
 
@@ -40,6 +46,16 @@ def perturbed(log: CarmenLog, drop: float, seed: int) -> CarmenLog:
     ranges = log.ranges.copy()
     ranges[lost] = log.max_range
     return dataclasses.replace(log, ranges=ranges, hits=log.hits & ~lost)
+
+
+def turn_from(parts: list[WallDirection], reference: list[WallDirection]) -> float | None:
+    """The largest :func:`direction_gap` between a part and the same part of ``reference``
+    (parts in the same order, the same cuts); None when no part has a direction in both."""
+    if len(parts) != len(reference):
+        raise ValueError(f"{len(parts)} parts against {len(reference)} in the reference")
+    gaps = [direction_gap(a.direction_deg, b.direction_deg) for a, b in zip(parts, reference, strict=True)
+            if a.direction_deg is not None and b.direction_deg is not None]
+    return max(gaps) if gaps else None
 
 
 def main() -> None:
@@ -62,8 +78,11 @@ def main() -> None:
         root = Path(args.out or tmp)
         print(f"{Path(args.log).name}, {args.drop:.1%} of the returns dropped, cuts x {args.split_x} y {args.split_y}"
               f"{', ' + ' '.join(args.overrides) if args.overrides else ''}\n")
-        print("| run | closures | largest gap (deg) | part directions (deg mod 90) | s |")
-        print("|---|---|---|---|---|")
+        print("| run | closures | largest gap (deg) | part directions (deg mod 90) | turn from run 0 (deg) "
+              "| known area (m², vs run 0) | s |")
+        print("|---|---|---|---|---|---|---|")
+        ref: list[WallDirection] = []
+        ref_area = 0.0
         for k in range(args.runs + 1):
             t0 = time.perf_counter()
             out = root / f"run_{k}"
@@ -71,11 +90,14 @@ def main() -> None:
                                     step_distance=cfg.stopping.step_distance)
             m = read_map_yaml(out / "map.yaml")
             parts = wall_directions(m.occupied, m.resolution, m.origin, x_cuts=args.split_x, y_cuts=args.split_y)
-            gap = largest_gap(parts)
+            area = float(np.count_nonzero(~m.unknown)) * m.resolution**2
+            if k == 0:
+                ref, ref_area = parts, area
+            gap, turn = largest_gap(parts), turn_from(parts, ref)
             dirs = ", ".join("-" if q.direction_deg is None else f"{q.direction_deg:.1f}" for q in parts)
             print(f"| {k if k else '0 (as logged)'} | {result.loop_closures} | "
-                  f"{'-' if gap is None else f'{gap:.1f}'} | {dirs} | {time.perf_counter() - t0:.0f} |", flush=True)
-
+                  f"{'-' if gap is None else f'{gap:.1f}'} | {dirs} | {'-' if turn is None else f'{turn:.1f}'} | "
+                  f"{area:.0f} ({area / ref_area:.2f}) | {time.perf_counter() - t0:.0f} |", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -104,3 +104,16 @@ def drive(world: World, truth: np.ndarray, rng: np.random.Generator, scan_every:
 def ate_rmse(est: np.ndarray, truth: np.ndarray) -> float:
     """Absolute trajectory error (RMSE of positions, same frame: both start at the true pose)."""
     return float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
+
+
+def write_flaser_log(path, odometry: np.ndarray, ranges: np.ndarray, t0: float = 1000.0) -> None:
+    """A CARMEN log of a drive: per scan an ``ODOM`` line and a ``FLASER`` line (the first 180
+    beams, laser at the robot's odometry pose), 0.1 s apart from ``t0``."""
+    with open(path, "w") as fh:
+        fh.write("# simulated\nPARAM robot_frontlaser_offset 0.0 nohost 0\n")
+        for k in range(len(odometry)):
+            r = " ".join(f"{v:.3f}" for v in ranges[k, :180])
+            o = odometry[k]
+            fh.write(f"ODOM {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} 0 0 0 {t0 + 0.1 * k - 0.01:.6f} nohost 0\n")
+            fh.write(f"FLASER 180 {r} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} "
+                     f"{t0 + 0.1 * k:.6f} nohost {0.1 * k:.6f}\n")

@@ -21,7 +21,7 @@ from slamstop.slam import SlamConfig, interpolate_trajectory, run_slam, write_ou
 from slamstop.stopping import REQUIRED_KEYS, StepRecord
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _drive import ate_rmse, drive, loop_path, ring_world
+from _drive import ate_rmse, drive, loop_path, ring_world, write_flaser_log
 
 INTEL = Path(__file__).resolve().parents[3] / "shared" / "data" / "logs" / "intel.clf.bz2"
 FR_CLINIC = INTEL.with_name("fr-clinic_robotlaser.clf.bz2")
@@ -33,15 +33,7 @@ def sim_log(tmp_path_factory) -> tuple[Path, np.ndarray]:
     laser = Laser(fov_deg=180.0, beams=181, max_range=5.0, noise_std=0.01)
     T, odo, R, _H, _ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
     path = tmp_path_factory.mktemp("log") / "sim.clf"
-    t0 = 1000.0
-    with open(path, "w") as fh:
-        fh.write("# simulated\nPARAM robot_frontlaser_offset 0.0 nohost 0\n")
-        for k in range(len(T)):
-            r = " ".join(f"{v:.3f}" for v in R[k, :180])
-            o = odo[k]
-            fh.write(f"ODOM {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} 0 0 0 {t0 + 0.1 * k - 0.01:.6f} nohost 0\n")
-            fh.write(f"FLASER 180 {r} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} "
-                     f"{t0 + 0.1 * k:.6f} nohost {0.1 * k:.6f}\n")
+    write_flaser_log(path, odo, R)
     return path, T
 
 
