@@ -152,3 +152,40 @@ def test_scans_are_stored_as_a_laserscan_holds_them(tmp_path: Path) -> None:
     assert a[0] == float(np.float32(-math.pi / 2)) and a[-1] == float(np.float32(math.pi / 4))
     np.testing.assert_allclose(np.diff(a), math.pi / 4, rtol=1e-6)
     np.testing.assert_allclose(a, -math.pi / 2 + math.pi * np.arange(4) / 4, atol=5e-8)
+
+
+@pytest.mark.parametrize("n, fov, first, step", [
+    (180, 180.0, -90.0, 1.0),      # the Intel log: the sweep's last beam (+90) not sent
+    (181, 180.0, -90.0, 1.0),      # both ends
+    (360, 180.0, -90.0, 0.5),      # fr079
+    (361, 180.0, -90.0, 0.5),      # mit-csail
+    (400, 100.0, -50.0, 0.25),
+    (401, 100.0, -50.0, 0.25),
+    (4, 180.0, -90.0, 45.0),       # not a SICK step either way: fov / n, as before
+    (10, 90.0, -45.0, 9.0),
+])
+def test_flaser_beams_are_placed_as_carmens_reader_places_them(n: int, fov: float, first: float, step: float) -> None:
+    """CARMEN's readlog: start -90 deg, 1 deg for 180 or 181 beams, 0.5 deg for 360 or 361."""
+    from slamstop.io.carmen import flaser_angles
+
+    a = flaser_angles(n, fov)
+    assert len(a) == n
+    np.testing.assert_allclose(a, np.radians(first + step * np.arange(n)), rtol=0, atol=5e-8)
+
+
+def test_a_361_beam_flaser_scan_reaches_from_minus_90_to_90_degrees(tmp_path: Path) -> None:
+    p = tmp_path / "361.clf"
+    p.write_text("".join(_flaser([2.0] * 361, (0.1 * k, 0, 0), (0.1 * k, 0, 0), 1.0 + k, 1.0 + k) for k in range(2)))
+    log = read_carmen(p)
+    assert log.n_beams == 361
+    np.testing.assert_allclose(np.degrees(log.angles[[0, 180, 360]]), [-90.0, 0.0, 90.0], atol=3e-6)
+    np.testing.assert_allclose(np.diff(log.angles), math.radians(0.5), rtol=1e-6)
+
+
+def test_the_mit_csail_log_has_361_beams_half_a_degree_apart() -> None:
+    path = INTEL.with_name("mit-csail.clf.bz2")
+    if not path.is_file():
+        pytest.skip(f"{path} not present (the shared real data is beside the repo, not in it)")
+    log = read_carmen(path)
+    assert log.n_beams == 361
+    np.testing.assert_allclose(np.degrees(log.angles[[0, -1]]), [-90.0, 90.0], atol=3e-6)

@@ -43,7 +43,14 @@ input differences of 1e-9 into different matches). The float32 rounding is at mo
 which is below the printed precision of the logs (millimetres); the angles move by less than
 5e-8 rad.
 
-**FLASER** (unchanged): beam i is at ``-fov/2 + i * fov / n`` (``fov_deg``, default 180°),
+**FLASER**: the line does not state its geometry; beam i is at ``-fov/2 + i * step``
+(:func:`flaser_angles`; ``fov_deg``, default 180°). ``step = fov / (n - 1)`` where that is a SICK
+LMS step (1°, 0.5° or 0.25°: both ends of the sweep are in the line, as with mit-csail's 361
+beams at -90°..90°), otherwise ``step = fov / n`` (the Intel log's 180 beams at -90°..89°,
+fr079's 360 at -90°..89.5°: the sweep's last beam is not sent). That is how CARMEN's own log
+reader places them (``readlog.c``: start angle -90°; ``carmen_laser_guess_angle_increment``:
+1° for 180 or 181 beams, 0.5° for 360 or 361). Up to session 21 the step was ``fov / n`` for
+every count, which put a 361-beam scan's beams up to 0.5° short of where they are.
 ``laser_poses`` = ``x y theta``, ``odometry`` = ``odom_x odom_y odom_theta`` as logged,
 ``max_range`` = the argument (default :data:`DEFAULT_LASER_MAX_RANGE`).
 
@@ -95,9 +102,8 @@ import numpy as np
 from ..errors import FormatError
 from .files import open_regular
 
-__all__ = ["CarmenLog", "read_carmen", "laserscan_angles", "laserscan_ranges", "DEFAULT_LASER_MAX_RANGE",
-           "MAX_COORDINATE", "MAX_TIMESTAMP",
-           "MAX_TIME_JITTER_S"]
+__all__ = ["CarmenLog", "read_carmen", "flaser_angles", "laserscan_angles", "laserscan_ranges",
+           "DEFAULT_LASER_MAX_RANGE", "MAX_COORDINATE", "MAX_TIMESTAMP", "MAX_TIME_JITTER_S", "SICK_STEPS_DEG"]
 
 #: Range limit used when none is given: the SICK LMS of the classic CARMEN logs reports
 #: no-return as values just above 80 m (81.83 in the Intel log).
@@ -126,7 +132,7 @@ class CarmenLog:
         path: the file read.
         ranges: (n_scans, n_beams) ranges in m, clipped to ``max_range``.
         hits: (n_scans, n_beams) True where the reading is a real return (< ``max_range``).
-        angles: (n_beams,) beam angles in the laser frame (rad): FLASER ``-fov/2 + i * fov / n``,
+        angles: (n_beams,) beam angles in the laser frame (rad): FLASER :func:`flaser_angles`,
             ROBOTLASER1 ``s0 + i * angular_resolution`` (see the module docstring).
         laser_poses: (n_scans, 3) the logged laser pose (x, y, theta).
         odometry: (n_scans, 3) the odometry (x, y, theta) at scan time of the frame the scan is
@@ -237,6 +243,22 @@ def laserscan_angles(first: float, last: float, n: int) -> np.ndarray:
     both ends rounded to float32 (its ``angle_min`` / ``angle_max`` fields), the beams evenly
     between (what :func:`slamstop.io.read_bag` takes from such a message)."""
     return np.linspace(float(np.float32(first)), float(np.float32(last)), n)
+
+
+#: the angular steps (degrees) of a SICK LMS: a FLASER scan of n beams over fov whose
+#: fov / (n - 1) is one of these holds both ends of the sweep
+SICK_STEPS_DEG = (1.0, 0.5, 0.25)
+
+
+def flaser_angles(n: int, fov_deg: float = 180.0) -> np.ndarray:
+    """The beam angles (rad, as :func:`laserscan_angles` carries them) of a FLASER line of ``n``
+    beams over ``fov_deg``: ``-fov/2 + i * step``, with ``step = fov / (n - 1)`` where that is
+    one of :data:`SICK_STEPS_DEG` and ``fov / n`` otherwise (see the module docstring)."""
+    fov = math.radians(fov_deg)
+    first = -0.5 * fov
+    if n >= 2 and any(abs(fov_deg / (n - 1) - s) <= 1e-9 * s for s in SICK_STEPS_DEG):
+        return laserscan_angles(first, first + fov, n)
+    return laserscan_angles(first, first + fov * (n - 1) / n, n)
 
 
 def laserscan_ranges(raw: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
@@ -373,7 +395,7 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
         max_range: range limit in m (default :data:`DEFAULT_LASER_MAX_RANGE`); readings at or
             beyond it become max-range readings (clipped, ``hits`` False). ROBOTLASER1 lines'
             own ``max_range`` caps it.
-        fov_deg: FLASER only: the laser's field of view; beam i is at ``-fov/2 + i * fov / n``.
+        fov_deg: FLASER only: the laser's field of view (:func:`flaser_angles`).
             (ROBOTLASER1 lines state their own geometry.)
 
     Raises:
@@ -467,8 +489,7 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                     f"FLASER line has {len(s.ranges)} beams, line {scans[0].lineno} has {n_beams}: "
                     "the log holds scans of different lasers", p, s.lineno)
         raw = np.vstack([s.ranges for s in scans])
-        fov = math.radians(fov_deg)
-        angles = laserscan_angles(-0.5 * fov, -0.5 * fov + fov * (n_beams - 1) / n_beams, n_beams)
+        angles = flaser_angles(n_beams, fov_deg)
         odometry = base
         offsets = np.zeros(len(scans))
         mount: tuple[float, float, float] | None = None
