@@ -18,7 +18,9 @@ The gap alone can miss a broken map: when a rotated copy of the building dominat
 (a doubled map, fr079 in session 21), the parts agree with each other. So each perturbed run is
 also compared with run 0: the largest turn of a part against the same part of run 0, and the
 known (free or occupied) area against run 0's. A doubled map shows as a turn of tens of degrees
-and a larger area.
+and a larger area. (A dropped return is a max-range reading, which clears the cells behind the
+wall it missed: on fr079 a perturbed map is about 11 % larger than run 0 by itself, on
+mit-csail 1 %.)
 """
 
 from __future__ import annotations

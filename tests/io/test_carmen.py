@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import bz2
 import math
+import re
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -43,8 +45,12 @@ def clf(tmp_path: Path) -> Path:
 
 
 def test_parses_flaser_and_odom_with_max_range(clf: Path) -> None:
-    with pytest.warns(RuntimeWarning, match=r"skipped 3 malformed line\(s\); first at line 6: FLASER: expected 15"):
+    with pytest.warns(RuntimeWarning) as got:
         log = read_carmen(clf, max_range=5.0)
+    messages = [str(w.message) for w in got]
+    assert any(re.search(r"skipped 3 malformed line\(s\); first at line 6: FLASER: expected 15", m) for m in messages)
+    # (the two lines' laser poses are 0 and 0.1 m off their odometry: no fixed mount)
+    assert any(m.endswith("the odometry is used as the laser's, with no mount") for m in messages)
     assert log.n_scans == 2 and log.n_beams == 4 and log.n_malformed == 3
     np.testing.assert_allclose(log.ranges, [[1.0, 2.0, 5.0, 4.5], [0.5, 5.0, 5.0, 2.5]])
     np.testing.assert_array_equal(log.hits, [[True, True, False, True], [True, False, False, True]])
@@ -189,3 +195,50 @@ def test_the_mit_csail_log_has_361_beams_half_a_degree_apart() -> None:
     log = read_carmen(path)
     assert log.n_beams == 361
     np.testing.assert_allclose(np.degrees(log.angles[[0, -1]]), [-90.0, 90.0], atol=3e-6)
+
+
+def _mounted(mount: tuple[float, float, float], odom: np.ndarray) -> np.ndarray:
+    """``odom ⊕ mount`` row by row (an independent SE(2) composition for the test)."""
+    c, s_ = np.cos(odom[:, 2]), np.sin(odom[:, 2])
+    return np.c_[odom[:, 0] + c * mount[0] - s_ * mount[1], odom[:, 1] + s_ * mount[0] + c * mount[1],
+                 odom[:, 2] + mount[2]]
+
+
+def test_a_flaser_laser_offset_makes_the_odometry_the_lasers(tmp_path: Path) -> None:
+    """FLASER's ``x y theta`` is the odometry ⊕ the front laser's offset (fr079: 0.04 m behind
+    the centre): the reader finds the mount and gives the laser's odometry; while the robot
+    turns on the spot the laser moves, and the robot's odometry alone would not say so."""
+    odom = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.0, 0.0, 1.0], [0.3, 0.1, 1.2], [0.6, 0.3, 1.4]])
+    mount = (-0.04, 0.0, 0.0)
+    laser = _mounted(mount, odom)
+    p = tmp_path / "offset.clf"
+    p.write_text("".join(_flaser([2.0] * 180, [f"{v:.6f}" for v in laser[k]], [f"{v:.6f}" for v in odom[k]],
+                                 10.0 + k, float(k)) for k in range(len(odom))))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        log = read_carmen(p)
+    assert log.laser_mount is not None
+    np.testing.assert_allclose(log.laser_mount, mount, atol=2e-6)
+    np.testing.assert_allclose(log.odometry, laser, atol=2e-6)
+    np.testing.assert_allclose(log.laser_poses, laser, atol=1e-6)
+    turned = np.hypot(*(log.odometry[2, :2] - log.odometry[0, :2]))
+    assert turned == pytest.approx(2 * 0.04 * math.sin(0.5), abs=1e-5)   # the laser moved on the turn
+
+
+def test_a_flaser_log_without_an_offset_keeps_its_odometry_bit_for_bit(tmp_path: Path) -> None:
+    p = tmp_path / "zero.clf"
+    odom = [(0.123456, -1.5, 0.25), (0.2, -1.4, 3.1415), (0.3, -1.3, -3.1415)]
+    p.write_text("".join(_flaser([2.0] * 180, o, o, 10.0 + k, float(k)) for k, o in enumerate(odom)))
+    log = read_carmen(p)
+    assert log.laser_mount == (0.0, 0.0, 0.0)
+    np.testing.assert_array_equal(log.odometry, np.array(odom))
+
+
+def test_the_fr079_log_has_its_laser_4_cm_behind_the_centre() -> None:
+    path = INTEL.with_name("fr079.clf.bz2")
+    if not path.is_file():
+        pytest.skip(f"{path} not present (the shared real data is beside the repo, not in it)")
+    log = read_carmen(path)
+    assert log.laser_mount is not None
+    np.testing.assert_allclose(log.laser_mount, (-0.04, 0.0, 0.0), atol=1e-6)
+    np.testing.assert_allclose(log.odometry, log.laser_poses, atol=2e-6)

@@ -51,7 +51,13 @@ fr079's 360 at -90°..89.5°: the sweep's last beam is not sent). That is how CA
 reader places them (``readlog.c``: start angle -90°; ``carmen_laser_guess_angle_increment``:
 1° for 180 or 181 beams, 0.5° for 360 or 361). Up to session 21 the step was ``fov / n`` for
 every count, which put a 361-beam scan's beams up to 0.5° short of where they are.
-``laser_poses`` = ``x y theta``, ``odometry`` = ``odom_x odom_y odom_theta`` as logged,
+``laser_poses`` = ``x y theta`` (the laser's pose: CARMEN writes the odometry ⊕ the
+``robot_frontlaser_offset``), ``odometry`` = ``odom_x odom_y odom_theta`` ⊕ the laser mount
+(``laser_mount``, the median of ``odom⁻¹ ⊕ laser pose``, as for ROBOTLASER1; where the lines do
+not agree on one mount, a warning, ``odom_*`` as logged and ``laser_mount`` None), so the
+odometry is the laser's: fr079's laser sits 0.04 m behind the robot's centre, and a turn on the spot
+moves it by up to 8 cm (until session 21 the robot's odometry was used as the laser's; a zero
+mount, as in the Intel and mit-csail logs, leaves ``odom_*`` bit for bit as logged).
 ``max_range`` = the argument (default :data:`DEFAULT_LASER_MAX_RANGE`).
 
 **ROBOTLASER1**, field by field:
@@ -136,7 +142,7 @@ class CarmenLog:
             ROBOTLASER1 ``s0 + i * angular_resolution`` (see the module docstring).
         laser_poses: (n_scans, 3) the logged laser pose (x, y, theta).
         odometry: (n_scans, 3) the odometry (x, y, theta) at scan time of the frame the scan is
-            measured in: FLASER the logged ``odom_*``, ROBOTLASER1 robot pose ⊕ laser mount
+            measured in: FLASER ``odom_*`` ⊕ laser mount, ROBOTLASER1 robot pose ⊕ laser mount
             ⊕ (0, 0, ``angle_offsets``).
         timestamps: (n_scans,) the ipc timestamps (s, the first timestamp field).
         logger_timestamps: (n_scans,) the logger timestamps (s since the log began).
@@ -145,8 +151,9 @@ class CarmenLog:
         max_range: the range limit applied (m).
         n_malformed: how many FLASER/ROBOTLASER1/ODOM lines were skipped as malformed.
         scan_type: the line type the scans come from, ``"FLASER"`` or ``"ROBOTLASER1"``.
-        laser_mount: ROBOTLASER1: the laser's pose on the robot (x, y, theta), the median of
-            ``robot_pose⁻¹ ⊕ laser_pose``; FLASER: None (the lines do not say).
+        laser_mount: the laser's pose on the robot (x, y, theta): the median of
+            ``robot_pose⁻¹ ⊕ laser_pose`` (ROBOTLASER1) or ``odom⁻¹ ⊕ laser pose`` (FLASER; None
+            where the FLASER lines do not agree on one).
         angle_offsets: (n_scans,) the rotation (rad) of each scan's frame against the physical
             laser that puts its beams on ``angles`` (ROBOTLASER1 interlaced scans; 0 otherwise).
     """
@@ -337,6 +344,37 @@ def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([c * dx + s * dy, -s * dx + c * dy, th], axis=-1)
 
 
+def _laser_odometry(base: np.ndarray, laser_poses: np.ndarray, scans: list[_Scan], p: Path,
+                    flaser: bool) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+    """The laser's odometry ``base ⊕ mount`` and the mount: the median of ``base⁻¹ ⊕ laser pose``
+    over the lines. A zero mount leaves ``base`` as it is, bit for bit. Where a line's differs
+    from the median by more than ``_MOUNT_TOL`` a warning says so; ROBOTLASER1 then uses the
+    median all the same, FLASER ``base`` and no mount (such a log's ``x y theta`` is not the
+    odometry's laser pose: a corrected pose, say)."""
+    per_line = _between(base, laser_poses)
+    m = np.median(per_line, axis=0)
+    mount = (float(m[0]), float(m[1]), float(m[2]))
+    dev = np.abs(per_line - m)
+    dev[:, 2] = np.abs(np.mod(dev[:, 2] + math.pi, 2 * math.pi) - math.pi)
+    loose = bool(dev[:, :2].max() > _MOUNT_TOL or dev[:, 2].max() > _MOUNT_TOL)
+    if loose:
+        worst = int(np.argmax(dev.max(axis=1)))
+        used = ("the odometry is used as the laser's, with no mount" if flaser
+                else "the odometry uses the median mount")
+        warnings.warn(
+            f"{p}:{scans[worst].lineno}: the laser pose is not a fixed mount on the "
+            f"{'odometry' if flaser else 'robot pose'} (up to {dev[:, :2].max():.4f} m / "
+            f"{math.degrees(dev[:, 2].max()):.3f} deg from the median mount {mount[0]:.4f} {mount[1]:.4f} "
+            f"{mount[2]:.4f}); {used}",
+            RuntimeWarning, stacklevel=3,
+        )
+        if flaser:
+            return base, None
+    if not np.any(m):
+        return base, mount
+    return _compose(base, np.broadcast_to(m, base.shape)), mount
+
+
 def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]:
     """The common beam grid of ROBOTLASER1 scans: (angles, per-scan offsets, beams kept)."""
     first = scans[0]
@@ -490,29 +528,16 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                     "the log holds scans of different lasers", p, s.lineno)
         raw = np.vstack([s.ranges for s in scans])
         angles = flaser_angles(n_beams, fov_deg)
-        odometry = base
         offsets = np.zeros(len(scans))
-        mount: tuple[float, float, float] | None = None
+        odometry, mount = _laser_odometry(base, laser_poses, scans, p, flaser=True)
     else:
         angles, offsets, n_beams = _geometry(scans, p)
         raw = np.vstack([s.ranges[:n_beams] for s in scans])
         limit = min(limit, min(s.max_range for s in scans))
-        per_line = _between(base, laser_poses)
-        m = np.median(per_line, axis=0)
-        mount = (float(m[0]), float(m[1]), float(m[2]))
-        dev = np.abs(per_line - m)
-        dev[:, 2] = np.abs(np.mod(dev[:, 2] + math.pi, 2 * math.pi) - math.pi)
-        if dev[:, :2].max() > _MOUNT_TOL or dev[:, 2].max() > _MOUNT_TOL:
-            worst = int(np.argmax(dev.max(axis=1)))
-            warnings.warn(
-                f"{p}:{scans[worst].lineno}: the laser pose is not a fixed mount on the robot pose "
-                f"(up to {dev[:, :2].max():.4f} m / {math.degrees(dev[:, 2].max()):.3f} deg from the median "
-                f"mount {mount[0]:.4f} {mount[1]:.4f} {mount[2]:.4f}); the odometry uses the median mount",
-                RuntimeWarning, stacklevel=2,
-            )
+        mounted, mount = _laser_odometry(base, laser_poses, scans, p, flaser=False)
         spin = np.zeros((len(scans), 3))
         spin[:, 2] = offsets
-        odometry = _compose(_compose(base, np.broadcast_to(m, base.shape)), spin)
+        odometry = _compose(mounted, spin)
 
     ranges, hits = laserscan_ranges(raw, limit)
     return CarmenLog(
