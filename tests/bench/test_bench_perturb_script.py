@@ -32,6 +32,11 @@ def test_the_turn_from_run_0_is_the_largest_turn_of_a_part_modulo_90() -> None:
         bp.turn_from(ref[:2], ref)
 
 
+def _rows(stdout: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip("|").split("|")] for line in stdout.splitlines()
+            if line.startswith("| ") and not line.startswith("| run")]
+
+
 @pytest.mark.slow
 def test_a_run_prints_one_row_per_run_with_run_0_as_its_own_reference(tmp_path: Path) -> None:
     sys.path.insert(0, str(SLAM_TESTS))
@@ -45,19 +50,27 @@ def test_a_run_prints_one_row_per_run_with_run_0_as_its_own_reference(tmp_path: 
     _T, odo, R, _H, _ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
     log = tmp_path / "sim.clf"
     write_flaser_log(log, odo, R)
-    p = subprocess.run([sys.executable, str(script("bench_perturb")), str(log), "--runs", "1", "--max-range", "5",
-                        "--split-x", "0", "--out", str(tmp_path / "runs")], capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
-    rows = [line for line in p.stdout.splitlines() if line.startswith("| ") and not line.startswith("| run")]
-    assert len(rows) == 2
-    cells = [c.strip() for c in rows[0].strip("|").split("|")]
-    assert cells[0] == "0 (as logged)" and cells[4] == "0.0" and cells[5].endswith("(1.00)")
-    cells1 = [c.strip() for c in rows[1].strip("|").split("|")]
-    assert cells1[0] == "1" and float(cells1[4]) < 5.0         # 1 % dropped: the ring stays a ring
-    assert (tmp_path / "runs" / "run_1" / "map.yaml").is_file()
+    runs = {}
+    for jobs in (1, 2):
+        p = subprocess.run([sys.executable, str(script("bench_perturb")), str(log), "--runs", "2", "--max-range", "5",
+                            "--split-x", "0", "--jobs", str(jobs), "--out", str(tmp_path / f"runs{jobs}")],
+                           capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
+        runs[jobs] = _rows(p.stdout)
+    rows = runs[1]
+    assert [r[0] for r in rows] == ["0 (as logged)", "1", "2"]
+    assert rows[0][4] == "0.0" and rows[0][5].endswith("(1.00)")
+    assert all(float(r[4]) < 5.0 for r in rows[1:])             # 1 % dropped: the ring stays a ring
+    assert (tmp_path / "runs1" / "run_2" / "map.yaml").is_file()
+    assert [r[:-1] for r in runs[2]] == [r[:-1] for r in rows]  # side by side: the same rows (not the times)
 
 
-def test_bad_drop_exits_2() -> None:
-    p = subprocess.run([sys.executable, str(script("bench_perturb")), "x.clf", "--drop", "1.5"],
-                       capture_output=True, text=True)
-    assert p.returncode == 2 and "--drop must be in [0, 1)" in p.stderr
+@pytest.mark.parametrize("opts, message", [
+    (["x.clf", "--drop", "1.5"], "--drop must be in [0, 1), --runs >= 0 and --jobs >= 1"),
+    (["x.clf", "--jobs", "0"], "--drop must be in [0, 1), --runs >= 0 and --jobs >= 1"),
+    (["no-such.clf"], "no such log: no-such.clf"),
+])
+def test_bad_options_exit_2_before_any_run(opts: list[str], message: str, tmp_path: Path) -> None:
+    p = subprocess.run([sys.executable, str(script("bench_perturb")), *opts], capture_output=True, text=True,
+                       cwd=tmp_path)
+    assert p.returncode == 2 and message in p.stderr and "| run |" not in p.stdout
