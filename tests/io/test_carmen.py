@@ -98,7 +98,7 @@ def test_errors(tmp_path: Path) -> None:
         read_carmen(tmp_path / "missing.clf")
     empty = tmp_path / "empty.clf"
     empty.write_text("# nothing\nODOM 0 0 0 0 0 0 1.0 nohost 0\n")
-    with pytest.raises(FormatError, match="no valid FLASER or ROBOTLASER1 line in the log"):
+    with pytest.raises(FormatError, match="no valid FLASER, ROBOTLASER1 or RAWLASER1 line in the log"):
         read_carmen(empty)
     with pytest.raises(FormatError, match="max_range must be a positive number"):
         read_carmen(empty, max_range=-1)

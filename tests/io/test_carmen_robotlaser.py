@@ -220,7 +220,7 @@ def test_the_unused_stream_s_beam_count_does_not_matter(tmp_path: Path) -> None:
 
 def test_no_valid_scan_line_names_both_line_types(tmp_path: Path) -> None:
     with pytest.warns(RuntimeWarning, match="skipped 1 malformed"), \
-            pytest.raises(FormatError, match=r"rl.clf: no valid FLASER or ROBOTLASER1 line in the log"):
+            pytest.raises(FormatError, match=r"rl.clf: no valid FLASER, ROBOTLASER1 or RAWLASER1 line in the log"):
         read_carmen(_write(tmp_path, ["ROBOTLASER1 0 x\n", "ODOM 0 0 0 0 0 0 1.0 nohost 0\n"]))
 
 

@@ -1,5 +1,5 @@
-"""CARMEN log reader (``.clf`` and ``.clf.bz2``): laser scans (FLASER or ROBOTLASER1 lines)
-with the odometry of the laser at scan time, and ODOM lines.
+"""CARMEN log reader (``.clf`` and ``.clf.bz2``): laser scans (FLASER, ROBOTLASER1 or RAWLASER1
+lines) with the odometry of the laser at scan time, and ODOM lines.
 
 Line formats (CARMEN logger)::
 
@@ -7,16 +7,18 @@ Line formats (CARMEN logger)::
     ROBOTLASER1 laser_type start_angle fov angular_resolution max_range accuracy remission_mode
         n r_1 ... r_n n_rem rem_1 ... rem_n_rem laser_x laser_y laser_theta robot_x robot_y robot_theta
         tv rv forward_safety_dist side_safety_dist turn_axis ipc_timestamp ipc_hostname logger_timestamp
+    RAWLASER1 laser_type start_angle fov angular_resolution max_range accuracy remission_mode
+        n r_1 ... r_n n_rem rem_1 ... rem_n_rem ipc_timestamp ipc_hostname logger_timestamp
     ODOM x y theta tv rv accel ipc_timestamp ipc_hostname logger_timestamp
 
 Readings at or beyond the range limit (``max_range``) are *max-range* readings: they are
 clipped to ``max_range`` and flagged as no-return (``hits`` is False), so a map builder uses
-them to clear free space but never as an obstacle. Malformed FLASER/ROBOTLASER1/ODOM lines
+them to clear free space but never as an obstacle. Malformed FLASER/ROBOTLASER1/RAWLASER1/ODOM lines
 (wrong field count, non-numbers, non-finite values, negative ranges, an impossible laser
 geometry) are counted, skipped and reported with one :mod:`warnings` warning; they never stop
 the reader. A log whose scans come from different lasers (different beam counts or angular
-resolutions) is a :class:`~slamstop.errors.FormatError`. Other message types (PARAM, SYNC,
-RLASER, TRUEPOS, ...) are ignored.
+resolutions) is a :class:`~slamstop.errors.FormatError`. Other message types (SYNC, RLASER,
+RAWLASER2-4, TRUEPOS, ..., and PARAM lines other than the front laser's mount) are ignored.
 
 **Limits** (a FormatError naming ``file:line``; the whole log is refused): a pose coordinate or
 heading (laser pose, odometry, ODOM line) beyond :data:`MAX_COORDINATE` (1e6 m or rad: no robot
@@ -59,6 +61,17 @@ odometry is the laser's: fr079's laser sits 0.04 m behind the robot's centre, an
 moves it by up to 8 cm (until session 21 the robot's odometry was used as the laser's; a zero
 mount, as in the Intel and mit-csail logs, leaves ``odom_*`` bit for bit as logged).
 ``max_range`` = the argument (default :data:`DEFAULT_LASER_MAX_RANGE`).
+
+**RAWLASER1** (the laser module's message, used only in a log without FLASER and ROBOTLASER1
+lines, whose scans they repeat): the beams as for ROBOTLASER1 (below). The line has no pose:
+the odometry at its ``ipc_timestamp`` is interpolated from the ODOM lines (:func:`interpolate_odometry`:
+linear, the heading the short way round; held before the first and after the last), and the
+laser sits on it at ``PARAM robot_frontlaser_offset`` / ``_side_offset`` / ``_angular_offset``
+(0 where absent; ``laser_mount``). ``laser_poses`` and ``odometry`` are that laser pose. A log
+with RAWLASER1 lines and no valid ODOM line is refused; scans not between two ODOM lines at most
+0.5 s apart are counted in one warning. Checked on the Intel log with its FLASER lines rewritten
+as RAWLASER1: the same scans, and an odometry within 1 cm of the FLASER lines' (median) where
+the ODOM lines are dense.
 
 **ROBOTLASER1**, field by field:
 
@@ -108,8 +121,9 @@ import numpy as np
 from ..errors import FormatError
 from .files import open_regular
 
-__all__ = ["CarmenLog", "read_carmen", "flaser_angles", "laserscan_angles", "laserscan_ranges",
-           "DEFAULT_LASER_MAX_RANGE", "MAX_COORDINATE", "MAX_TIMESTAMP", "MAX_TIME_JITTER_S", "SICK_STEPS_DEG"]
+__all__ = ["CarmenLog", "read_carmen", "flaser_angles", "interpolate_odometry", "laserscan_angles",
+           "laserscan_ranges", "DEFAULT_LASER_MAX_RANGE", "MAX_COORDINATE", "MAX_TIMESTAMP", "MAX_TIME_JITTER_S",
+           "SICK_STEPS_DEG"]
 
 #: Range limit used when none is given: the SICK LMS of the classic CARMEN logs reports
 #: no-return as values just above 80 m (81.83 in the Intel log).
@@ -122,6 +136,11 @@ _ANGLE_TOL = 1e-5
 _RES_ROUNDING = 1e-6
 #: Spread of the per-line laser mount beyond which it is reported as not constant (m, rad).
 _MOUNT_TOL = 1e-3
+#: the PARAM lines of the front laser's mount on the robot (x, y offsets in m, yaw in rad):
+#: RAWLASER1 lines have no pose, so their laser odometry is the ODOM lines' ⊕ this mount
+_MOUNT_PARAMS = ("robot_frontlaser_offset", "robot_frontlaser_side_offset", "robot_frontlaser_angular_offset")
+#: RAWLASER1: a scan whose ODOM lines before and after are farther apart than this (s) is warned about
+_ODOM_GAP_S = 0.5
 #: Largest |x|, |y| (m) and |theta| (rad) of a pose in a log.
 MAX_COORDINATE = 1e6
 #: Largest |timestamp| (s) in a log (Unix time is 1.7e9 s in 2024).
@@ -150,7 +169,8 @@ class CarmenLog:
         odom_timestamps: (n_odom,) the ODOM lines' ipc timestamps.
         max_range: the range limit applied (m).
         n_malformed: how many FLASER/ROBOTLASER1/ODOM lines were skipped as malformed.
-        scan_type: the line type the scans come from, ``"FLASER"`` or ``"ROBOTLASER1"``.
+        scan_type: the line type the scans come from, ``"FLASER"``, ``"ROBOTLASER1"`` or
+            ``"RAWLASER1"``.
         laser_mount: the laser's pose on the robot (x, y, theta): the median of
             ``robot_pose⁻¹ ⊕ laser_pose`` (ROBOTLASER1) or ``odom⁻¹ ⊕ laser pose`` (FLASER; None
             where the FLASER lines do not agree on one).
@@ -327,6 +347,53 @@ def _parse_robotlaser(f: list[str], lineno: int) -> _Scan:
                  start=start, fov=fov, res=res, max_range=max_range)
 
 
+def _parse_rawlaser(f: list[str], lineno: int) -> _Scan:
+    """A RAWLASER1 line (the laser module's message: geometry and readings, no pose; the pose
+    fields are filled from the ODOM lines later)."""
+    if len(f) < 10:
+        raise ValueError(f"expected at least 13 fields, got {len(f)}")
+    start, fov, res, max_range = (float(v) for v in f[2:6])
+    n = int(f[8])
+    if n <= 0:
+        raise ValueError(f"{n} readings")
+    k = 9 + n
+    if len(f) <= k:
+        raise ValueError(f"expected at least {k + 4} fields, got {len(f)}")
+    n_rem = int(f[k])
+    if n_rem < 0 or len(f) != k + 1 + n_rem + 3:
+        raise ValueError(f"expected {k + 1 + max(n_rem, 0) + 3} fields, got {len(f)}")
+    r = _checked_ranges(f[9:k])
+    np.array(f[k + 1 : k + 1 + n_rem], dtype=float)  # the remissions must be numbers
+    t, lt = float(f[k + 1 + n_rem]), float(f[k + 3 + n_rem])
+    if not all(map(math.isfinite, (start, fov, res, max_range, t, lt))):
+        raise ValueError("non-finite value")
+    if not (res > 0 and 0 < fov <= 2 * math.pi + _ANGLE_TOL and max_range > 0):
+        raise ValueError(f"impossible laser: fov {fov}, resolution {res}, max_range {max_range}")
+    if (n - 1) * res > fov + 0.5 * res:
+        raise ValueError(f"{n} beams every {math.degrees(res):.3f} deg do not fit a {math.degrees(fov):.3f} deg fov")
+    return _Scan(lineno, r, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), t, lt, start=start, fov=fov, res=res,
+                 max_range=max_range)
+
+
+def interpolate_odometry(times: np.ndarray, poses: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The odometry ``(x, y, theta)`` at the times ``at``, linear between the two ODOM poses
+    around each (the heading along the shorter way, wrapped to [-pi, pi)); before the first
+    and after the last ODOM line, that line's pose. ``times`` ascending."""
+    t = np.asarray(times, dtype=float)
+    P = np.asarray(poses, dtype=float).reshape(-1, 3)
+    q = np.asarray(at, dtype=float)
+    if len(t) == 1:
+        return np.repeat(P, len(q), axis=0)
+    j = np.clip(np.searchsorted(t, q, side="right"), 1, len(t) - 1)
+    t0, t1 = t[j - 1], t[j]
+    span = t1 - t0
+    w = np.clip(np.divide(q - t0, span, out=np.zeros_like(q), where=span > 0), 0.0, 1.0)
+    a, b = P[j - 1], P[j]
+    dth = np.mod(b[:, 2] - a[:, 2] + math.pi, 2 * math.pi) - math.pi
+    th = np.mod(a[:, 2] + w * dth + math.pi, 2 * math.pi) - math.pi
+    return np.stack([a[:, 0] + w * (b[:, 0] - a[:, 0]), a[:, 1] + w * (b[:, 1] - a[:, 1]), th], axis=-1)
+
+
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """SE(2) ``a ⊕ b`` row by row ((n, 3) or (3,) each); the heading wrapped to [-pi, pi)."""
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
@@ -375,14 +442,15 @@ def _laser_odometry(base: np.ndarray, laser_poses: np.ndarray, scans: list[_Scan
     return _compose(base, np.broadcast_to(m, base.shape)), mount
 
 
-def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]:
-    """The common beam grid of ROBOTLASER1 scans: (angles, per-scan offsets, beams kept)."""
+def _geometry(scans: list[_Scan], p: Path, kind: str = "ROBOTLASER1") -> tuple[np.ndarray, np.ndarray, int]:
+    """The common beam grid of ROBOTLASER1 (or RAWLASER1) scans: (angles, per-scan offsets,
+    beams kept)."""
     first = scans[0]
     for s in scans:
         for what, mine, theirs in (("angular resolution", s.res, first.res), ("fov", s.fov, first.fov)):
             if abs(mine - theirs) > _ANGLE_TOL:
                 raise FormatError(
-                    f"ROBOTLASER1 {what} {math.degrees(mine):.4f} deg, line {first.lineno} has "
+                    f"{kind} {what} {math.degrees(mine):.4f} deg, line {first.lineno} has "
                     f"{math.degrees(theirs):.4f} deg: the log holds scans of different lasers", p, s.lineno)
     starts = np.array([s.start for s in scans])
     counts = np.array([len(s.ranges) for s in scans])
@@ -390,14 +458,14 @@ def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]
     if starts[hi] - starts[lo] >= first.res - _ANGLE_TOL:
         a, b = sorted((scans[lo], scans[hi]), key=lambda s: s.lineno)
         raise FormatError(
-            f"ROBOTLASER1 start angle {math.degrees(b.start):.4f} deg, line {a.lineno} has "
+            f"{kind} start angle {math.degrees(b.start):.4f} deg, line {a.lineno} has "
             f"{math.degrees(a.start):.4f} deg: a step ({math.degrees(first.res):.4f} deg) or more "
             "apart, the beams do not share one grid", p, b.lineno)
     nlo, nhi = int(np.argmin(counts)), int(np.argmax(counts))
     if counts[nhi] - counts[nlo] > 1:
         a, b = sorted((scans[nlo], scans[nhi]), key=lambda s: s.lineno)
         raise FormatError(
-            f"ROBOTLASER1 line has {len(b.ranges)} beams, line {a.lineno} has {len(a.ranges)}: "
+            f"{kind} line has {len(b.ranges)} beams, line {a.lineno} has {len(a.ranges)}: "
             "the log holds scans of different lasers", p, b.lineno)
     n_beams = int(counts[nlo])
     s0 = float(starts[lo])
@@ -407,6 +475,21 @@ def _geometry(scans: list[_Scan], p: Path) -> tuple[np.ndarray, np.ndarray, int]
         res = first.fov / steps  # 0.017453 logged, 3.141593 / 180 meant
     angles = laserscan_angles(s0, s0 + res * (n_beams - 1), n_beams)
     return angles, starts - angles[0], n_beams
+
+
+def _warn_odometry_gaps(odom_t: np.ndarray, scan_t: np.ndarray, scans: list[_Scan], p: Path) -> None:
+    """Warn where a RAWLASER1 scan's odometry is not between two ODOM lines at most
+    ``_ODOM_GAP_S`` apart (held at the ends, or interpolated over a gap)."""
+    j = np.searchsorted(odom_t, scan_t, side="right")
+    before = np.where(j > 0, odom_t[np.maximum(j - 1, 0)], -np.inf)
+    after = np.where(j < len(odom_t), odom_t[np.minimum(j, len(odom_t) - 1)], np.inf)
+    bad = np.flatnonzero(after - before > _ODOM_GAP_S)
+    if len(bad):
+        warnings.warn(
+            f"{p}:{scans[int(bad[0])].lineno}: {len(bad)} of {len(scans)} RAWLASER1 scans are not between two ODOM "
+            f"lines at most {_ODOM_GAP_S:g} s apart; their odometry is held or interpolated over the gap",
+            RuntimeWarning, stacklevel=3,
+        )
 
 
 def _check_times(kind: str, scans: list[_Scan], p: Path) -> None:
@@ -424,7 +507,7 @@ def _check_times(kind: str, scans: list[_Scan], p: Path) -> None:
 
 
 def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float = 180.0) -> CarmenLog:
-    """Read the scan lines (FLASER or ROBOTLASER1) and ODOM lines of a CARMEN log.
+    """Read the scan lines (FLASER, ROBOTLASER1 or RAWLASER1) and ODOM lines of a CARMEN log.
 
     See the module docstring for how each field of a line maps onto the arrays.
 
@@ -437,10 +520,10 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
             (ROBOTLASER1 lines state their own geometry.)
 
     Raises:
-        FormatError: the file cannot be read or is not a regular file, it holds no valid FLASER
-            or ROBOTLASER1 line, the scans of the stream used come from different lasers (beam
-            counts, angular resolutions), a value is beyond the limits or the timestamps go
-            back (see the module docstring).
+        FormatError: the file cannot be read or is not a regular file, it holds no valid FLASER,
+            ROBOTLASER1 or RAWLASER1 line (or RAWLASER1 lines without ODOM lines), the scans of
+            the stream used come from different lasers (beam counts, angular resolutions), a
+            value is beyond the limits or the timestamps go back (see the module docstring).
     """
     p = Path(path)
     limit = DEFAULT_LASER_MAX_RANGE if max_range is None else float(max_range)
@@ -451,6 +534,8 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
 
     flaser: list[_Scan] = []
     robotlaser: list[_Scan] = []
+    rawlaser: list[_Scan] = []
+    params: dict[str, float] = {}
     odom: list[tuple[float, ...]] = []
     malformed: list[tuple[int, str]] = []
     try:
@@ -470,6 +555,25 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
                         malformed.append((lineno, f"ROBOTLASER1: {exc}"))
                     else:
                         _check_scan("ROBOTLASER1", robotlaser[-1], p)
+                elif line.startswith("RAWLASER1 "):
+                    try:
+                        rawlaser.append(_parse_rawlaser(line.split(), lineno))
+                    except (ValueError, IndexError) as exc:
+                        malformed.append((lineno, f"RAWLASER1: {exc}"))
+                    else:
+                        _check_scan("RAWLASER1", rawlaser[-1], p)
+                elif line.startswith("PARAM robot_frontlaser_"):
+                    f = line.split()
+                    if len(f) >= 3 and f[1] in _MOUNT_PARAMS and f[1] not in params:
+                        try:
+                            v = float(f[2])
+                        except ValueError:
+                            malformed.append((lineno, f"PARAM {f[1]}: not a number"))
+                        else:
+                            if math.isfinite(v) and abs(v) <= MAX_COORDINATE:
+                                params[f[1]] = v
+                            else:
+                                malformed.append((lineno, f"PARAM {f[1]}: {f[2]}"))
                 elif line.startswith("ODOM"):
                     f = line.split()
                     try:
@@ -495,10 +599,16 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
             f"{p}: skipped {len(malformed)} malformed line(s); first at line {first_line}: {why}",
             RuntimeWarning, stacklevel=2,
         )
-    if not (flaser or robotlaser):
-        raise FormatError("no valid FLASER or ROBOTLASER1 line in the log", p)
-    scan_type = "ROBOTLASER1" if len(robotlaser) >= len(flaser) else "FLASER"
-    scans = robotlaser if scan_type == "ROBOTLASER1" else flaser
+    if not (flaser or robotlaser or rawlaser):
+        raise FormatError("no valid FLASER, ROBOTLASER1 or RAWLASER1 line in the log", p)
+    if flaser or robotlaser:  # (their lines carry the pose; a log's RAWLASER1 lines repeat their scans)
+        scan_type = "ROBOTLASER1" if len(robotlaser) >= len(flaser) else "FLASER"
+        scans = robotlaser if scan_type == "ROBOTLASER1" else flaser
+    else:
+        if not odom:
+            raise FormatError(f"{len(rawlaser)} RAWLASER1 lines but no valid ODOM line: a RAWLASER1 line has "
+                              "no pose, its odometry comes from the ODOM lines", p)
+        scan_type, scans = "RAWLASER1", rawlaser
     if flaser and robotlaser:
         other, n_other = ("FLASER", len(flaser)) if scan_type == "ROBOTLASER1" else ("ROBOTLASER1", len(robotlaser))
         warnings.warn(
@@ -530,6 +640,18 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
         angles = flaser_angles(n_beams, fov_deg)
         offsets = np.zeros(len(scans))
         odometry, mount = _laser_odometry(base, laser_poses, scans, p, flaser=True)
+    elif scan_type == "RAWLASER1":
+        angles, offsets, n_beams = _geometry(scans, p, "RAWLASER1")
+        raw = np.vstack([s.ranges[:n_beams] for s in scans])
+        limit = min(limit, min(s.max_range for s in scans))
+        base = interpolate_odometry(odom_a[:, 3], odom_a[:, 0:3], timestamps)
+        _warn_odometry_gaps(odom_a[:, 3], timestamps, scans, p)
+        mount = (params.get("robot_frontlaser_offset", 0.0), params.get("robot_frontlaser_side_offset", 0.0),
+                 params.get("robot_frontlaser_angular_offset", 0.0))
+        laser_poses = base if not any(mount) else _compose(base, np.broadcast_to(np.array(mount), base.shape))
+        spin = np.zeros((len(scans), 3))
+        spin[:, 2] = offsets
+        odometry = _compose(laser_poses, spin)
     else:
         angles, offsets, n_beams = _geometry(scans, p)
         raw = np.vstack([s.ranges[:n_beams] for s in scans])
