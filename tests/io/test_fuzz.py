@@ -147,6 +147,12 @@ CARMEN = (
     + b"ODOM 0 0 0 0 0 0 0.1 host 0.1\nODOM 0.5 0 0 0 0 0 0.9 host 0.9\n"
 )
 ROBOTLASER = b"".join(_robotlaser(k) for k in range(6))
+RAWLASER = (
+    b"PARAM robot_frontlaser_offset 0.1 host 0\n"
+    + b"".join(f"ODOM {0.1 * k} 0 {0.5 * k} 0 0 0 {k * 0.2:.3f} host {k * 0.2:.3f}\n".encode() for k in range(7))
+    + b"".join(f"RAWLASER1 0 -1.570796 3.141593 0.785398 81.9 0.01 0 5 1 1 1 1 1 0 {k * 0.2 + 0.1:.3f} host "
+               f"{k * 0.2 + 0.1:.3f}\n".encode() for k in range(6))
+)
 MAP_YAML = (
     b"image: m.pgm\nresolution: 0.05\norigin: [-1.0, -1.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
 )
@@ -178,7 +184,7 @@ def test_dopt_of_a_parsed_graph_or_refuses(scratch: Path, data: bytes) -> None:
     parses_or_refuses(lambda: optimality_report(str(p), exact=True))
 
 
-@given(data=inputs(CARMEN) | mutated(ROBOTLASER), compressed=st.sampled_from(["", ".gz", ".bz2"]))
+@given(data=inputs(CARMEN) | mutated(ROBOTLASER) | mutated(RAWLASER), compressed=st.sampled_from(["", ".gz", ".bz2"]))
 def test_carmen_parses_or_refuses(scratch: Path, data: bytes, compressed: str) -> None:
     p = scratch / f"log.clf{compressed}"
     if compressed == ".gz":
