@@ -158,24 +158,29 @@ class CarmenLog:
         ranges: (n_scans, n_beams) ranges in m, clipped to ``max_range``.
         hits: (n_scans, n_beams) True where the reading is a real return (< ``max_range``).
         angles: (n_beams,) beam angles in the laser frame (rad): FLASER :func:`flaser_angles`,
-            ROBOTLASER1 ``s0 + i * angular_resolution`` (see the module docstring).
-        laser_poses: (n_scans, 3) the logged laser pose (x, y, theta).
+            ROBOTLASER1 and RAWLASER1 ``s0 + i * angular_resolution`` (see the module docstring).
+        laser_poses: (n_scans, 3) the logged laser pose (x, y, theta); RAWLASER1 (no pose
+            logged): the interpolated odometry ⊕ the mount.
         odometry: (n_scans, 3) the odometry (x, y, theta) at scan time of the frame the scan is
             measured in: FLASER ``odom_*`` ⊕ laser mount, ROBOTLASER1 robot pose ⊕ laser mount
-            ⊕ (0, 0, ``angle_offsets``).
+            ⊕ (0, 0, ``angle_offsets``), RAWLASER1 the ODOM lines interpolated at the scan's time
+            ⊕ laser mount ⊕ (0, 0, ``angle_offsets``).
         timestamps: (n_scans,) the ipc timestamps (s, the first timestamp field).
         logger_timestamps: (n_scans,) the logger timestamps (s since the log began).
         odom_poses: (n_odom, 3) the ODOM lines' (x, y, theta).
         odom_timestamps: (n_odom,) the ODOM lines' ipc timestamps.
         max_range: the range limit applied (m).
-        n_malformed: how many FLASER/ROBOTLASER1/ODOM lines were skipped as malformed.
+        n_malformed: how many FLASER/ROBOTLASER1/RAWLASER1/ODOM (and mount PARAM) lines were
+            skipped as malformed.
         scan_type: the line type the scans come from, ``"FLASER"``, ``"ROBOTLASER1"`` or
             ``"RAWLASER1"``.
         laser_mount: the laser's pose on the robot (x, y, theta): the median of
             ``robot_pose⁻¹ ⊕ laser_pose`` (ROBOTLASER1) or ``odom⁻¹ ⊕ laser pose`` (FLASER; None
-            where the FLASER lines do not agree on one).
+            where the FLASER lines do not agree on one); RAWLASER1 the ``robot_frontlaser_*``
+            PARAM lines (0 where absent).
         angle_offsets: (n_scans,) the rotation (rad) of each scan's frame against the physical
-            laser that puts its beams on ``angles`` (ROBOTLASER1 interlaced scans; 0 otherwise).
+            laser that puts its beams on ``angles`` (ROBOTLASER1 or RAWLASER1 interlaced scans;
+            0 otherwise).
     """
 
     path: str
