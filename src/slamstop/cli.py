@@ -138,6 +138,9 @@ def _add_slam(sub: Subparsers) -> None:
     _add_overwrite(p)
     p.add_argument("--max-range", type=float, default=None,
                    help="laser range limit in m; readings beyond are max-range (default: the log's; slam.max_range)")
+    p.add_argument("--fov", type=float, default=None, metavar="DEG",
+                   help="CARMEN FLASER logs: the laser's field of view in degrees (default 180, the SICK of "
+                   "CARMEN's logs; ROBOTLASER1 and RAWLASER1 lines state their own geometry)")
     b = p.add_argument_group("bags", "where a bag's scans and odometry are (topics found by type when unique)")
     b.add_argument("--scan-topic", default=None, metavar="TOPIC", help="the sensor_msgs/LaserScan topic")
     b.add_argument("--odom-topic", default=None, metavar="TOPIC",
@@ -169,7 +172,12 @@ def _run_slam(args: argparse.Namespace) -> int:
     bag_options = {"scan_topic": args.scan_topic, "odom_topic": args.odom_topic, "laser_frame": args.laser_frame,
                    "base_frame": args.base_frame, "odom_frame": args.odom_frame}
     mount = None if args.laser_mount is None else _floats(args.laser_mount, 3, "--laser-mount X,Y,YAW")
+    if args.fov is not None and not 0 < args.fov <= 360:
+        raise SlamstopError(f"--fov must be in (0, 360] degrees, got {args.fov:g}")
     if is_bag(args.log):
+        if args.fov is not None:
+            raise SlamstopError(f"--fov: for CARMEN FLASER logs only ({args.log} is read as a bag, whose scans "
+                                "state their angles)")
         log = read_bag(args.log, max_range=cfg.slam.max_range, laser_mount=mount, **bag_options)
     else:
         given = [f"--{k.replace('_', '-')}" for k, v in bag_options.items() if v is not None]
@@ -177,7 +185,10 @@ def _run_slam(args: argparse.Namespace) -> int:
             given.append("--laser-mount")
         if given:
             raise SlamstopError(f"{', '.join(given)}: for bags only ({args.log} is read as a CARMEN log)")
-        log = read_carmen(args.log, max_range=cfg.slam.max_range)
+        log = read_carmen(args.log, max_range=cfg.slam.max_range, fov_deg=180.0 if args.fov is None else args.fov)
+        if args.fov is not None and log.scan_type != "FLASER":
+            raise SlamstopError(f"--fov: for FLASER lines only; {args.log}'s {log.scan_type} lines state their own "
+                                "geometry")
     preload_plotting()
     # the run folder is whole or absent (docs/reliability.md): staged, renamed into place at the end
     with (staged_dir(args.out, overwrite=args.overwrite, keep_partial=has_steps) as stage,

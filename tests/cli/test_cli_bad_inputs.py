@@ -298,6 +298,24 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], str]] = {
         r"cannot write .*b\.mcap: it is a FIFO \(named pipe\), not a regular file",
     ),
     "config dump --preset ''": (lambda t: ["config", "dump", "--preset", ""], r"unknown preset ''"),
+    "slam --fov 0": (
+        lambda t: ["slam", _write(t, "a.clf", _flaser(0, 0)), "--fov", "0", "--out", OUT],
+        r"--fov must be in \(0, 360\] degrees, got 0",
+    ),
+    "slam --fov nan": (
+        lambda t: ["slam", _write(t, "a.clf", _flaser(0, 0)), "--fov", "nan", "--out", OUT],
+        r"--fov must be in \(0, 360\] degrees, got nan",
+    ),
+    "slam --fov on a bag": (
+        lambda t: ["slam", _write(t, "a.mcap", "x"), "--fov", "270", "--out", OUT],
+        r"--fov: for CARMEN FLASER logs only \(.*a\.mcap is read as a bag",
+    ),
+    "slam --fov on ROBOTLASER1": (
+        lambda t: ["slam", _write(t, "a.clf", "".join(
+            f"ROBOTLASER1 0 -1.570796 3.141593 0.785398 81.9 0.01 0 5 1 1 1 1 1 0 {0.1 * k} 0 0 {0.1 * k} 0 0 "
+            f"0 0 0.5 0.5 0 {k:.3f} host {k:.3f}\n" for k in range(3))), "--fov", "270", "--out", OUT],
+        r"--fov: for FLASER lines only; .*a\.clf's ROBOTLASER1 lines state their own geometry",
+    ),
     "slam --preset unknown": (
         lambda t: ["slam", _write(t, "a.clf", _flaser(0, 0)), "--preset", "log", "--out", OUT],
         r"unknown preset 'log' \(have: default, paper, paper-all, smoke, study, logs\)",

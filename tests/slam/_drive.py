@@ -106,14 +106,15 @@ def ate_rmse(est: np.ndarray, truth: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
 
 
-def write_flaser_log(path, odometry: np.ndarray, ranges: np.ndarray, t0: float = 1000.0) -> None:
-    """A CARMEN log of a drive: per scan an ``ODOM`` line and a ``FLASER`` line (the first 180
-    beams, laser at the robot's odometry pose), 0.1 s apart from ``t0``."""
+def write_flaser_log(path, odometry: np.ndarray, ranges: np.ndarray, t0: float = 1000.0, beams: int = 180) -> None:
+    """A CARMEN log of a drive: per scan an ``ODOM`` line and a ``FLASER`` line (the first
+    ``beams`` beams, laser at the robot's odometry pose), 0.1 s apart from ``t0``."""
     with open(path, "w") as fh:
         fh.write("# simulated\nPARAM robot_frontlaser_offset 0.0 nohost 0\n")
         for k in range(len(odometry)):
-            r = " ".join(f"{v:.3f}" for v in ranges[k, :180])
+            scan = ranges[k, :beams]
+            r = " ".join(f"{v:.3f}" for v in scan)
             o = odometry[k]
-            fh.write(f"ODOM {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} 0 0 0 {t0 + 0.1 * k - 0.01:.6f} nohost 0\n")
-            fh.write(f"FLASER 180 {r} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} {o[0]:.6f} {o[1]:.6f} {o[2]:.6f} "
-                     f"{t0 + 0.1 * k:.6f} nohost {0.1 * k:.6f}\n")
+            pose = f"{o[0]:.6f} {o[1]:.6f} {o[2]:.6f}"
+            fh.write(f"ODOM {pose} 0 0 0 {t0 + 0.1 * k - 0.01:.6f} nohost 0\n")
+            fh.write(f"FLASER {len(scan)} {r} {pose} {pose} {t0 + 0.1 * k:.6f} nohost {0.1 * k:.6f}\n")

@@ -250,3 +250,22 @@ def test_trajectory_heading_is_the_physical_lasers_for_interlaced_scans(tmp_path
     write_outputs(run_slam(log), tmp_path / "out")
     _, written = read_tum(tmp_path / "out" / "trajectory.tum")
     assert np.ptp(written[:, 2]) < 1e-5
+
+
+def test_cli_slam_fov_places_a_flaser_lasers_beams(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A FLASER log of a 270-degree laser (271 beams, 1 degree apart): with ``--fov 270`` the
+    beams are where the laser measured them and the trajectory follows the truth; read as the
+    default 180-degree laser the scans are squeezed and it does not."""
+    laser = Laser(fov_deg=270.0, beams=271, max_range=5.0, noise_std=0.01)
+    T, odo, R, _H, _ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
+    path = tmp_path / "wide.clf"
+    write_flaser_log(path, odo, R, beams=271)
+    assert np.degrees(read_carmen(path, fov_deg=270.0).angles[[0, -1]]) == pytest.approx([-135.0, 135.0], abs=1e-4)
+    ate = {}
+    for name, extra in (("right", ["--fov", "270"]), ("default", [])):
+        out = tmp_path / name
+        assert main(["slam", str(path), "--max-range", "5", "--out", str(out), *extra]) == 0
+        _, poses = read_tum(out / "trajectory.tum")
+        ate[name] = ate_rmse(poses, T)
+    capsys.readouterr()
+    assert ate["right"] < 0.1 and ate["default"] > 3 * ate["right"], ate
