@@ -113,6 +113,7 @@ import gzip
 import io
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -325,29 +326,40 @@ def _parse_flaser(f: list[str], lineno: int) -> _Scan:
     return _Scan(lineno, r, (meta[0], meta[1], meta[2]), (meta[3], meta[4], meta[5]), meta[6], meta[7])
 
 
-def _parse_robotlaser(f: list[str], lineno: int) -> _Scan:
+_LaserLine = tuple[float, float, float, float, np.ndarray, tuple[float, ...]]
+
+
+def _laser_line(f: list[str], n_tail: int, meta_of: Callable[[list[str]], tuple[float, ...]]) -> _LaserLine:
+    """The fields a ROBOTLASER1 and a RAWLASER1 line share: ``(start, fov, res, max_range, ranges,
+    meta)``, with ``meta_of`` taking the numbers it needs from the ``n_tail`` fields after the
+    remissions; every number finite, the laser's geometry possible."""
     if len(f) < 10:
-        raise ValueError(f"expected at least 24 fields, got {len(f)}")
+        raise ValueError(f"expected at least {10 + n_tail} fields, got {len(f)}")
     start, fov, res, max_range = (float(v) for v in f[2:6])
     n = int(f[8])
     if n <= 0:
         raise ValueError(f"{n} readings")
     k = 9 + n
     if len(f) <= k:
-        raise ValueError(f"expected at least {k + 15} fields, got {len(f)}")
+        raise ValueError(f"expected at least {k + 1 + n_tail} fields, got {len(f)}")
     n_rem = int(f[k])
-    if n_rem < 0 or len(f) != k + 1 + n_rem + 14:
-        raise ValueError(f"expected {k + 1 + max(n_rem, 0) + 14} fields, got {len(f)}")
+    if n_rem < 0 or len(f) != k + 1 + n_rem + n_tail:
+        raise ValueError(f"expected {k + 1 + max(n_rem, 0) + n_tail} fields, got {len(f)}")
     r = _checked_ranges(f[9:k])
     np.array(f[k + 1 : k + 1 + n_rem], dtype=float)  # the remissions must be numbers
-    tail = f[k + 1 + n_rem :]
-    meta = (*(float(v) for v in tail[0:6]), float(tail[11]), float(tail[13]))
+    meta = meta_of(f[k + 1 + n_rem :])
     if not all(map(math.isfinite, (start, fov, res, max_range, *meta))):
         raise ValueError("non-finite value")
     if not (res > 0 and 0 < fov <= 2 * math.pi + _ANGLE_TOL and max_range > 0):
         raise ValueError(f"impossible laser: fov {fov}, resolution {res}, max_range {max_range}")
     if (n - 1) * res > fov + 0.5 * res:
         raise ValueError(f"{n} beams every {math.degrees(res):.3f} deg do not fit a {math.degrees(fov):.3f} deg fov")
+    return start, fov, res, max_range, r, meta
+
+
+def _parse_robotlaser(f: list[str], lineno: int) -> _Scan:
+    start, fov, res, max_range, r, meta = _laser_line(
+        f, 14, lambda tail: (*(float(v) for v in tail[0:6]), float(tail[11]), float(tail[13])))
     return _Scan(lineno, r, (meta[0], meta[1], meta[2]), (meta[3], meta[4], meta[5]), meta[6], meta[7],
                  start=start, fov=fov, res=res, max_range=max_range)
 
@@ -355,28 +367,8 @@ def _parse_robotlaser(f: list[str], lineno: int) -> _Scan:
 def _parse_rawlaser(f: list[str], lineno: int) -> _Scan:
     """A RAWLASER1 line (the laser module's message: geometry and readings, no pose; the pose
     fields are filled from the ODOM lines later)."""
-    if len(f) < 10:
-        raise ValueError(f"expected at least 13 fields, got {len(f)}")
-    start, fov, res, max_range = (float(v) for v in f[2:6])
-    n = int(f[8])
-    if n <= 0:
-        raise ValueError(f"{n} readings")
-    k = 9 + n
-    if len(f) <= k:
-        raise ValueError(f"expected at least {k + 4} fields, got {len(f)}")
-    n_rem = int(f[k])
-    if n_rem < 0 or len(f) != k + 1 + n_rem + 3:
-        raise ValueError(f"expected {k + 1 + max(n_rem, 0) + 3} fields, got {len(f)}")
-    r = _checked_ranges(f[9:k])
-    np.array(f[k + 1 : k + 1 + n_rem], dtype=float)  # the remissions must be numbers
-    t, lt = float(f[k + 1 + n_rem]), float(f[k + 3 + n_rem])
-    if not all(map(math.isfinite, (start, fov, res, max_range, t, lt))):
-        raise ValueError("non-finite value")
-    if not (res > 0 and 0 < fov <= 2 * math.pi + _ANGLE_TOL and max_range > 0):
-        raise ValueError(f"impossible laser: fov {fov}, resolution {res}, max_range {max_range}")
-    if (n - 1) * res > fov + 0.5 * res:
-        raise ValueError(f"{n} beams every {math.degrees(res):.3f} deg do not fit a {math.degrees(fov):.3f} deg fov")
-    return _Scan(lineno, r, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), t, lt, start=start, fov=fov, res=res,
+    start, fov, res, max_range, r, meta = _laser_line(f, 3, lambda tail: (float(tail[0]), float(tail[2])))
+    return _Scan(lineno, r, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), meta[0], meta[1], start=start, fov=fov, res=res,
                  max_range=max_range)
 
 
