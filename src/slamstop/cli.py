@@ -737,11 +737,13 @@ def run() -> None:
     it is ignored (else Python prints an "Exception ignored ... KeyboardInterrupt" traceback
     for a run that is complete).
     """
-    from .io.atomic import jit_compiles_whole, redeliver_lost_interrupts
+    from .io.atomic import outside_numba, redeliver_lost_interrupts
 
     redeliver_lost_interrupts()  # a Ctrl-C that lands in a weakref callback still stops the run
-    jit_compiles_whole()  # a Ctrl-C during a numba compilation lands after it (else a later crash)
-    signal.signal(signal.SIGTERM, _terminated)
+    # a Ctrl-C inside numba's own code (compiling, boxing a result) lands just after it
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # (not ignored, as by `cmd &`)
+        signal.signal(signal.SIGINT, outside_numba(signal.default_int_handler))
+    signal.signal(signal.SIGTERM, outside_numba(_terminated))
     code = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)

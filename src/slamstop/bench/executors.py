@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from ..config import BenchConfig
 from ..errors import ConfigError, SlamstopError
-from ..io.atomic import jit_compiles_whole, redeliver_lost_interrupts
+from ..io.atomic import outside_numba, redeliver_lost_interrupts
 from .run import RunSummary
 from .sweep import RunSpec, run_one
 
@@ -145,7 +145,6 @@ def _worker_init(parent: int) -> None:
     for sig in _RUN_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     redeliver_lost_interrupts(before=_rearm)  # a SIGINT lost in a weakref callback still interrupts the run
-    jit_compiles_whole()  # (inherited from the parent when forked; spawned workers need it)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, set(_RUN_SIGNALS))
 
     def watch() -> None:
@@ -172,6 +171,10 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+#: the handler installed while a run goes: never raising inside numba's code (sent again after)
+_GUARDED_INTERRUPT = outside_numba(_interrupt)
+
+
 def _rearm() -> None:
     """The interrupt was lost (raised where Python cannot raise): the next SIGINT counts."""
     global _interrupted
@@ -183,7 +186,7 @@ def _run_in_worker(spec: RunSpec, folder: Path) -> RunSummary:
     marked partial) only while it goes, once."""
     _rearm()
     for sig in _RUN_SIGNALS:
-        signal.signal(sig, _interrupt)
+        signal.signal(sig, _GUARDED_INTERRUPT)
     try:
         return run_one(spec, folder)
     finally:

@@ -33,7 +33,7 @@ from typing import Any
 from ..errors import SlamstopError
 from .files import _kind
 
-__all__ = ["redeliver_lost_interrupts",
+__all__ = ["redeliver_lost_interrupts", "outside_numba",
            "atomic_path", "write_text_atomic", "save_figure", "output_dir", "staged_dir", "mark_run_json",
            "has_steps", "resumable_dir", "set_aside", "remove_stale_temp_files"]
 
@@ -84,32 +84,52 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             os.unlink(name)
 
 
-def jit_compiles_whole() -> None:
-    """Hold a Ctrl-C (SIGINT, SIGTERM) back while numba compiles a function or loads it from
-    its cache (``Dispatcher.compile``, a compiled function's first call in a process): it lands
-    when the function is ready.
+def _in_numba(frame: Any) -> bool:
+    """Whether ``frame`` or a frame that called it is numba's or llvmlite's own Python code."""
+    while frame is not None:
+        name = frame.f_globals.get("__name__") or ""
+        if name.partition(".")[0] in ("numba", "llvmlite"):
+            return True
+        frame = frame.f_back
+    return False
 
-    A KeyboardInterrupt raised inside numba's compilation leaves its LLVM state half built, and
-    a later call crashes the process (a segmentation fault in ``codegen.set_env``, or
-    ``AttributeError: 'ValueRef' object has no attribute '_as_parameter_'``): no clean-up runs,
-    so the run's hidden sibling stays and the interrupted run is not marked partial. Found by
-    killing sweeps (``tests/cli/test_cli_sweep_kill.py``: 2 of 300 SIGTERMs, each in a worker's
-    first seconds). Installed once per process (the commands and each sweep worker call it)."""
-    try:
-        from numba.core.dispatcher import Dispatcher
-    except ImportError:  # pragma: no cover (numba is a dependency)
-        return
-    compile_ = Dispatcher.compile
-    if getattr(compile_, "_slamstop_whole", False):
-        return
 
-    @functools.wraps(compile_)
-    def compile(self: Any, sig: Any) -> Any:
-        with _interrupts_deferred():
-            return compile_(self, sig)
+def _send_again(signum: int, delay: float = 0.01) -> None:
+    """Send ``signum`` to this process again ``delay`` seconds from now (from a helper thread)."""
+    timer = threading.Timer(delay, os.kill, (os.getpid(), signum))
+    timer.daemon = True
+    timer.start()
 
-    compile._slamstop_whole = True  # type: ignore[attr-defined]
-    Dispatcher.compile = compile  # type: ignore[method-assign]
+
+def outside_numba(handler: Callable[[int, Any], Any]) -> Callable[[int, Any], Any]:
+    """``handler`` (one that raises, e.g. ``signal.default_int_handler``), made to raise only
+    outside numba's Python code: a signal that arrives while numba's or llvmlite's code is on
+    the stack is sent again 10 ms later, until it lands elsewhere.
+
+    numba runs Python code of its own in places where an exception cannot be raised cleanly:
+    while it compiles a function or loads it from its cache (a KeyboardInterrupt there leaves its
+    LLVM state half built, and a later call crashes the process: a segmentation fault in
+    ``codegen.set_env``, or ``AttributeError: 'ValueRef' object has no attribute
+    '_as_parameter_'``), and on every return of an array from compiled code, whose boxing calls
+    ``numba.core.serialize._numba_unpickle`` and then ignores its error (``SystemError:
+    CPUDispatcher(...) returned a result with an exception set``). Neither is the
+    KeyboardInterrupt that marks a run partial: the run's hidden sibling may stay, or the run
+    ends with a traceback. Found by killing runs and sweeps (``tests/cli/test_cli_sweep_kill.py``,
+    ``tests/cli/test_cli_run_folders.py``: a few in a thousand signals, in a process's first
+    seconds). The commands' handlers (:func:`slamstop.cli.run`) and the sweep workers' are
+    wrapped so."""
+    if getattr(handler, "_slamstop_outside_numba", False):
+        return handler
+
+    @functools.wraps(handler)
+    def guarded(signum: int, frame: Any) -> Any:
+        if _in_numba(frame):
+            _send_again(signum)
+            return None
+        return handler(signum, frame)
+
+    guarded._slamstop_outside_numba = True  # type: ignore[attr-defined]
+    return guarded
 
 
 @contextmanager
