@@ -191,8 +191,8 @@ def test_the_cli_and_the_sweep_workers_install_it() -> None:
               f"e.run_one = lambda spec, folder: exec({check!r})\ne._run_in_worker(None, None)\n")
     assert subprocess.run([sys.executable, "-c", "import slamstop.cli\n" + check],
                           capture_output=True, text=True, timeout=60).returncode != 0  # the check can fail
-    for setup in (cli("signal.default_int_handler", check), worker,
-                  cli("signal.SIG_IGN", ignored + check.replace("(signal.SIGINT, signal.SIGTERM)", "(signal.SIGTERM,)"))):
+    sigterm_only = check.replace("(signal.SIGINT, signal.SIGTERM)", "(signal.SIGTERM,)")
+    for setup in (cli("signal.default_int_handler", check), worker, cli("signal.SIG_IGN", ignored + sigterm_only)):
         done = subprocess.run([sys.executable, "-c", setup], capture_output=True, text=True, timeout=60)
         assert done.returncode == 0, done.stderr[-2000:]
 
