@@ -250,8 +250,8 @@ def _run_evaluate_relations(args: argparse.Namespace) -> int:
         print(json.dumps(res.as_dict()))
     else:
         print(f"relations: {res.n_relations} (skipped {res.n_skipped})")
-        print(f"translational error: {res.trans_mean:.4f} +/- {res.trans_std:.4f} m")
-        print(f"rotational error:    {res.rot_mean_deg:.4f} +/- {res.rot_std_deg:.4f} deg")
+        print(f"translational error: {res.trans_mean:.4f} +/- {res.trans_std:.4f} m (max {res.trans_max:.4f})")
+        print(f"rotational error:    {res.rot_mean_deg:.4f} +/- {res.rot_std_deg:.4f} deg (max {res.rot_max_deg:.4f})")
     return 0
 
 

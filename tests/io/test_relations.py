@@ -46,6 +46,8 @@ def test_heading_drift_gives_known_errors() -> None:
     assert r.trans_std == pytest.approx(et.std(), rel=1e-9)
     assert r.rot_mean_deg == pytest.approx(2.0) and r.rot_std_deg == pytest.approx(0.0, abs=1e-9)
     assert r.trans_sq_mean == pytest.approx(np.mean(et**2), rel=1e-9)
+    assert r.trans_max == pytest.approx(et.max(), rel=1e-9) and et.argmax() == n - 2  # the last relation
+    assert r.rot_max_deg == pytest.approx(2.0)
 
 
 def test_timestamps_are_matched_within_tolerance() -> None:
@@ -73,7 +75,7 @@ def test_files_and_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     d = json.loads(out)
     assert d["trans_mean"] == pytest.approx(0.2) and d["n_relations"] == 4
     assert main(["evaluate", "relations", str(tmp_path / "traj.tum"), str(tmp_path / "rel.txt")]) == 0
-    assert "translational error: 0.2000 +/- 0.0000 m" in capsys.readouterr().out
+    assert "translational error: 0.2000 +/- 0.0000 m (max 0.2000)" in capsys.readouterr().out
 
 
 def test_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -6,7 +6,8 @@ A relations file holds one relation per line, ``t1 t2 x y z roll pitch yaw``: th
 the Freiburg SLAM evaluation datasets). For an estimated trajectory, δ_ij = x_i⁻¹ ⊕ x_j, and the
 error of a relation is ε_ij = δ*_ij⁻¹ ⊕ δ_ij; its translational part is ‖(εx, εy)‖ (m) and its
 rotational part |εθ| (reported in degrees). The metric is the mean (and std) of both over all
-relations, as in the paper's tables; the mean squared errors are reported too.
+relations, as in the paper's tables; the mean squared errors and the largest errors are reported
+too.
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ class Relations:
 
 @dataclass(frozen=True)
 class RelationError:
-    """Summary of the relation errors (translations in m, rotations in degrees)."""
+    """Summary of the relation errors (translations in m, rotations in degrees); the largest
+    ones too, since one missed loop closure shows there long before it moves the mean."""
 
     n_relations: int
     n_skipped: int
@@ -46,6 +48,8 @@ class RelationError:
     rot_std_deg: float
     trans_sq_mean: float
     rot_sq_mean_deg2: float
+    trans_max: float
+    rot_max_deg: float
 
     def as_dict(self) -> dict[str, float | int]:
         return asdict(self)
@@ -116,6 +120,7 @@ def relation_error(
         trans_mean=float(et.mean()), trans_std=float(et.std()),
         rot_mean_deg=float(er.mean()), rot_std_deg=float(er.std()),
         trans_sq_mean=float(np.mean(et**2)), rot_sq_mean_deg2=float(np.mean(er**2)),
+        trans_max=float(et.max()), rot_max_deg=float(er.max()),
     )
 
 
