@@ -30,7 +30,8 @@ between the drifted odometry and the logged one. Each perturbed run is also held
 by relations in the manner of Kümmerle et al. 2009 (:func:`slamstop.io.relations.relation_error`)
 taken from run 0's trajectory: one from every 10th scan to the scan 10 later (local), and up to
 1000 loop relations between scans with at least 10 m of driving between them whose run-0
-positions are within 3 m of each other (a random choice, seeded); their mean and largest translational error are printed.
+positions are within 3 m of each other (a random choice, seeded); their mean and largest
+translational error are printed.
 A revisit that the drift keeps from being closed shows as a loop relation metres off.
 """
 
