@@ -26,7 +26,8 @@ mit-csail 1 %.)
 ``--turn DEG`` adds drift: each odometry step's heading gets ``DEG`` degrees per metre driven
 more (run k: to the left for odd k, to the right for even k), so the odometry reaches a place
 it revisits metres off, as a worse robot's would; "odometry off by" is the largest distance
-between the drifted odometry and the logged one. Each perturbed run is also held against run 0
+between the drifted odometry and the logged one. (The drift has no random part: without
+``--drop``, runs k and k + 2 are the same run.) Each perturbed run is also held against run 0
 by relations in the manner of Kümmerle et al. 2009 (:func:`slamstop.io.relations.relation_error`)
 taken from run 0's trajectory: one from every 10th scan to the scan 10 later (local), and up to
 1000 loop relations between scans with at least 10 m of driving between them whose run-0
