@@ -226,6 +226,8 @@ def _add_evaluate(sub: Subparsers) -> None:
     r.add_argument("trajectory", help="TUM trajectory (t x y z qx qy qz qw)")
     r.add_argument("relations", help="relations file (t1 t2 x y z roll pitch yaw)")
     r.add_argument("--tolerance", type=float, default=0.01, help="timestamp matching tolerance in s")
+    r.add_argument("--worst", type=int, default=0, metavar="N",
+                   help="also list the N relations with the largest translational error (where a map fails)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=_run_evaluate_relations)
     w = what.add_parser("walls", help="dominant wall direction (mod 90 deg) of each part of a map: is it rectilinear?")
@@ -243,15 +245,23 @@ def _add_evaluate(sub: Subparsers) -> None:
 def _run_evaluate_relations(args: argparse.Namespace) -> int:
     import json
 
-    from .io.relations import evaluate_relations
+    from .io.relations import evaluate_relation_residuals
 
-    res = evaluate_relations(args.trajectory, args.relations, args.tolerance)
+    if args.worst < 0:
+        raise SlamstopError(f"--worst must be >= 0, got {args.worst}")
+    residuals = evaluate_relation_residuals(args.trajectory, args.relations, args.tolerance)
+    res = residuals.summary()
+    worst = residuals.worst(args.worst)
     if args.json:
-        print(json.dumps(res.as_dict()))
-    else:
-        print(f"relations: {res.n_relations} (skipped {res.n_skipped})")
-        print(f"translational error: {res.trans_mean:.4f} +/- {res.trans_std:.4f} m (max {res.trans_max:.4f})")
-        print(f"rotational error:    {res.rot_mean_deg:.4f} +/- {res.rot_std_deg:.4f} deg (max {res.rot_max_deg:.4f})")
+        print(json.dumps({**res.as_dict(), **({"worst": worst} if args.worst else {})}))
+        return 0
+    print(f"relations: {res.n_relations} (skipped {res.n_skipped})")
+    print(f"translational error: {res.trans_mean:.4f} +/- {res.trans_std:.4f} m (max {res.trans_max:.4f})")
+    print(f"rotational error:    {res.rot_mean_deg:.4f} +/- {res.rot_std_deg:.4f} deg (max {res.rot_max_deg:.4f})")
+    if worst:
+        print(f"the {len(worst)} largest (t1 t2: translational m, rotational deg):")
+        for w in worst:
+            print(f"  {w['t1']:.6f} {w['t2']:.6f}: {w['trans']:.4f} m, {w['rot_deg']:.3f} deg")
     return 0
 
 

@@ -92,3 +92,35 @@ def test_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "error: " in capsys.readouterr().err
     with pytest.raises(SlamstopError, match="trajectory needs"):
         relation_error(np.zeros(0), np.zeros((0, 3)), Relations(np.zeros(1), np.ones(1), np.zeros((1, 3))))
+
+
+def test_residuals_and_the_worst_relations(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Per-relation errors: one relation across a 'missed loop' (its truth says the robot is
+    back at the start, the estimate 3 m away) stands out; ``--worst`` lists it first."""
+    from slamstop.io.relations import relation_residuals
+
+    t = np.arange(6.0)
+    est = np.column_stack([t, np.zeros(6), np.zeros(6)])  # a straight drive, 1 m per second
+    rel = Relations(np.array([0.0, 1.0, 2.0, 0.0]), np.array([1.0, 2.0, 3.0, 3.0]),
+                    np.array([[1.0, 0, 0], [1.0, 0, 0], [1.02, 0, 0], [0.0, 0, 0]]))
+    r = relation_residuals(t, est, rel)
+    assert np.allclose(r.trans, [0.0, 0.0, 0.02, 3.0]) and np.allclose(r.rot_deg, 0.0) and r.n_skipped == 0
+    assert [w["t2"] for w in r.worst(2)] == [3.0, 3.0] and r.worst(2)[0]["t1"] == 0.0
+    assert r.worst(0) == [] and len(r.worst(10)) == 4
+    s = r.summary()
+    assert s == relation_error(t, est, rel) and s.trans_max == pytest.approx(3.0)
+    assert s.trans_mean == pytest.approx(np.mean([0, 0, 0.02, 3.0]))
+    write_tum(tmp_path / "traj.tum", t, est)
+    _relations_file(tmp_path / "rel.txt", rel.t1, rel.t2, rel.motion)
+    args = ["evaluate", "relations", str(tmp_path / "traj.tum"), str(tmp_path / "rel.txt")]
+    assert main([*args, "--worst", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "the 1 largest" in out and "  0.000000 3.000000: 3.0000 m, 0.000 deg" in out
+    assert main([*args, "--worst", "2", "--json"]) == 0
+    import json
+
+    d = json.loads(capsys.readouterr().out)
+    assert [w["trans"] for w in d["worst"]] == pytest.approx([3.0, 0.02]) and d["trans_max"] == pytest.approx(3.0)
+    assert main([*args, "--json"]) == 0 and "worst" not in json.loads(capsys.readouterr().out)
+    assert main([*args, "--worst", "-1"]) == 2
+    assert "--worst must be >= 0" in capsys.readouterr().err

@@ -20,7 +20,8 @@ import numpy as np
 from ..errors import FormatError, SlamstopError
 from .table import check_magnitude, read_numeric_rows
 
-__all__ = ["Relations", "RelationError", "read_relations", "relation_error", "evaluate_relations"]
+__all__ = ["Relations", "RelationError", "RelationResiduals", "read_relations", "relation_residuals", "relation_error",
+           "evaluate_relations", "evaluate_relation_residuals"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,35 @@ class RelationError:
 
     def as_dict(self) -> dict[str, float | int]:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class RelationResiduals:
+    """The error of each relation that matched the trajectory (k,) arrays: its times, its
+    translational error (m) and its rotational error (degrees); and how many were skipped."""
+
+    t1: np.ndarray
+    t2: np.ndarray
+    trans: np.ndarray
+    rot_deg: np.ndarray
+    n_skipped: int
+
+    def summary(self) -> RelationError:
+        """The mean, std, mean square and largest of the errors (:class:`RelationError`)."""
+        et, er = self.trans, self.rot_deg
+        return RelationError(
+            n_relations=len(et), n_skipped=self.n_skipped,
+            trans_mean=float(et.mean()), trans_std=float(et.std()),
+            rot_mean_deg=float(er.mean()), rot_std_deg=float(er.std()),
+            trans_sq_mean=float(np.mean(et**2)), rot_sq_mean_deg2=float(np.mean(er**2)),
+            trans_max=float(et.max()), rot_max_deg=float(er.max()),
+        )
+
+    def worst(self, n: int) -> list[dict[str, float]]:
+        """The ``n`` relations with the largest translational error, largest first."""
+        order = np.argsort(-self.trans, kind="stable")[: max(int(n), 0)]
+        return [{"t1": float(self.t1[q]), "t2": float(self.t2[q]), "trans": float(self.trans[q]),
+                 "rot_deg": float(self.rot_deg[q])} for q in order]
 
 
 def read_relations(path: str | Path) -> Relations:
@@ -88,10 +118,10 @@ def _lookup(times: np.ndarray, query: np.ndarray, tol: float) -> np.ndarray:
     return np.where(np.abs(times[idx] - query) <= tol, idx, -1)
 
 
-def relation_error(
+def relation_residuals(
     timestamps: np.ndarray, poses: np.ndarray, relations: Relations, time_tolerance: float = 0.01
-) -> RelationError:
-    """Kümmerle relation error of a trajectory ((n,) times, (n, 3) poses) on the relations.
+) -> RelationResiduals:
+    """Kümmerle relation error of each relation against a trajectory ((n,) times, (n, 3) poses).
 
     Each relation time is matched to the nearest trajectory time; relations with an end
     farther than ``time_tolerance`` (s) from every trajectory time are skipped (counted).
@@ -113,20 +143,30 @@ def relation_error(
         )
     est = _between(p[i[ok]], p[j[ok]])
     err = _between(relations.motion[ok], est)
-    et = np.hypot(err[:, 0], err[:, 1])
-    er = np.degrees(np.abs(err[:, 2]))
-    return RelationError(
-        n_relations=int(ok.sum()), n_skipped=int((~ok).sum()),
-        trans_mean=float(et.mean()), trans_std=float(et.std()),
-        rot_mean_deg=float(er.mean()), rot_std_deg=float(er.std()),
-        trans_sq_mean=float(np.mean(et**2)), rot_sq_mean_deg2=float(np.mean(er**2)),
-        trans_max=float(et.max()), rot_max_deg=float(er.max()),
-    )
+    return RelationResiduals(relations.t1[ok].copy(), relations.t2[ok].copy(), np.hypot(err[:, 0], err[:, 1]),
+                             np.degrees(np.abs(err[:, 2])), int((~ok).sum()))
+
+
+def relation_error(
+    timestamps: np.ndarray, poses: np.ndarray, relations: Relations, time_tolerance: float = 0.01
+) -> RelationError:
+    """The summary of :func:`relation_residuals` (same arguments and errors)."""
+    return relation_residuals(timestamps, poses, relations, time_tolerance).summary()
 
 
 def evaluate_relations(trajectory: str | Path, relations: str | Path, time_tolerance: float = 0.01) -> RelationError:
     """Read a TUM trajectory and a relations file and compute :func:`relation_error`."""
+    return relation_error(*_read_both(trajectory, relations), time_tolerance)
+
+
+def evaluate_relation_residuals(trajectory: str | Path, relations: str | Path,
+                                time_tolerance: float = 0.01) -> RelationResiduals:
+    """Read a TUM trajectory and a relations file and compute :func:`relation_residuals`."""
+    return relation_residuals(*_read_both(trajectory, relations), time_tolerance)
+
+
+def _read_both(trajectory: str | Path, relations: str | Path) -> tuple[np.ndarray, np.ndarray, Relations]:
     from .tum import read_tum
 
     t, p = read_tum(trajectory)
-    return relation_error(t, p, read_relations(relations), time_tolerance)
+    return t, p, read_relations(relations)
