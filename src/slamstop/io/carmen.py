@@ -503,6 +503,18 @@ def _check_times(kind: str, scans: list[_Scan], p: Path) -> None:
             "out of order", p, scans[k].lineno)
 
 
+def _read_scan(kind: str, parse: Callable[[list[str], int], _Scan], line: str, lineno: int, out: list[_Scan],
+               malformed: list[tuple[int, str]], path: Path) -> None:
+    """One scan line: parsed and checked onto ``out``, or counted in ``malformed`` (with why)."""
+    try:
+        scan = parse(line.split(), lineno)
+    except (ValueError, IndexError) as exc:
+        malformed.append((lineno, f"{kind}: {exc}"))
+        return
+    out.append(scan)
+    _check_scan(kind, scan, path)
+
+
 def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float = 180.0) -> CarmenLog:
     """Read the scan lines (FLASER, ROBOTLASER1 or RAWLASER1) and ODOM lines of a CARMEN log.
 
@@ -539,26 +551,11 @@ def read_carmen(path: str | Path, max_range: float | None = None, fov_deg: float
         with _open_text(p) as fh:
             for lineno, line in enumerate(fh, start=1):
                 if line.startswith("FLASER"):
-                    try:
-                        flaser.append(_parse_flaser(line.split(), lineno))
-                    except (ValueError, IndexError) as exc:
-                        malformed.append((lineno, f"FLASER: {exc}"))
-                    else:
-                        _check_scan("FLASER", flaser[-1], p)
+                    _read_scan("FLASER", _parse_flaser, line, lineno, flaser, malformed, p)
                 elif line.startswith("ROBOTLASER1"):
-                    try:
-                        robotlaser.append(_parse_robotlaser(line.split(), lineno))
-                    except (ValueError, IndexError) as exc:
-                        malformed.append((lineno, f"ROBOTLASER1: {exc}"))
-                    else:
-                        _check_scan("ROBOTLASER1", robotlaser[-1], p)
+                    _read_scan("ROBOTLASER1", _parse_robotlaser, line, lineno, robotlaser, malformed, p)
                 elif line.startswith("RAWLASER1 "):
-                    try:
-                        rawlaser.append(_parse_rawlaser(line.split(), lineno))
-                    except (ValueError, IndexError) as exc:
-                        malformed.append((lineno, f"RAWLASER1: {exc}"))
-                    else:
-                        _check_scan("RAWLASER1", rawlaser[-1], p)
+                    _read_scan("RAWLASER1", _parse_rawlaser, line, lineno, rawlaser, malformed, p)
                 elif line.startswith("PARAM robot_frontlaser_"):
                     f = line.split()
                     if len(f) >= 3 and f[1] in _MOUNT_PARAMS and f[1] not in params:
