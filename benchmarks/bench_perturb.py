@@ -147,6 +147,14 @@ def one_run(log_path: str, max_range: float, overrides: list[str], drop: float, 
     return Run(k, result.loop_closures, parts, area, off, out, time.perf_counter() - t0)
 
 
+def _relations_text(t: np.ndarray, poses: np.ndarray, rel: Relations, part: slice) -> str:
+    """``mean / max`` translational error of the relations ``rel[part]`` ("-" when there are none)."""
+    if not len(rel.t1[part]):
+        return "-"
+    e = relation_error(t, poses, Relations(rel.t1[part], rel.t2[part], rel.motion[part]))
+    return f"{e.trans_mean:.3f} / {e.trans_max:.2f}"
+
+
 def row(run: Run, ref: Run, relations: tuple[Relations, int] | None) -> str:
     """One markdown row of the table (``ref``: run 0; ``relations``: run 0's, None for run 0)."""
     gap, turn = largest_gap(run.parts), turn_from(run.parts, ref.parts)
@@ -155,12 +163,7 @@ def row(run: Run, ref: Run, relations: tuple[Relations, int] | None) -> str:
     if relations is not None:
         rel, n_local = relations
         t, poses = read_tum(Path(run.folder) / "trajectory.tum")
-        for name, sl in (("local", slice(0, n_local)), ("loops", slice(n_local, None))):
-            part = Relations(rel.t1[sl], rel.t2[sl], rel.motion[sl])
-            if len(part):
-                e = relation_error(t, poses, part)
-                text = f"{e.trans_mean:.3f} / {e.trans_max:.2f}"
-                local, loops = (text, loops) if name == "local" else (local, text)
+        local, loops = (_relations_text(t, poses, rel, sl) for sl in (slice(0, n_local), slice(n_local, None)))
     return (f"| {run.k if run.k else '0 (as logged)'} | {run.closures} | {'-' if gap is None else f'{gap:.1f}'} | "
             f"{dirs} | {'-' if turn is None else f'{turn:.1f}'} | {run.area:.0f} ({run.area / ref.area:.2f}) | "
             f"{run.odometry_off:.1f} | {local} | {loops} | {run.seconds:.0f} |")
