@@ -72,29 +72,37 @@ def test_without_loop_closures_the_drift_stays(loop_drive) -> None:
     assert np.hypot(*(est_lc[-1, :2] - T[-1, :2])) < 0.5 * np.hypot(*(est[-1, :2] - T[-1, :2]))
 
 
-def test_cached_world_points_and_node_distances_equal_a_fresh_computation(loop_drive) -> None:
-    """The world points of a node are reused while its estimate is bit for bit the same: after
-    every scan (optimisations move part of the graph) they equal a fresh transform of the
-    node's points at its current pose, and ``node_distances`` lists ``nodes[k].distance``."""
-    from slamstop.slam.frontend import _transform_with_normals
-
+def test_world_points_and_node_distances_equal_a_fresh_computation(loop_drive) -> None:
+    """After every scan (optimisations move part of the graph) the world points and normals of
+    any set of nodes, in the order asked, equal each node's own points and normals moved to its
+    current pose by numpy, and ``node_distances`` lists ``nodes[k].distance``; the flat store
+    grows past its first size."""
     T, odom, R, H, ang = loop_drive
     s = GraphSlam(ang, SlamConfig())
-    kept = moved = 0
-    before = np.zeros((0, 3))
+    rng = np.random.default_rng(0)
     for k in range(0, len(T), 2):
         s.add_scan(odom[k], R[k], H[k], time=0.1 * k)
         P = s.graph.poses
-        n = min(len(before), s.n_nodes)
-        same = np.all(P[:n] == before[:n], axis=1)
-        kept, moved = kept + int(same.sum()), moved + int((~same).sum())
+        want_p, want_n = [], []
         for i in range(s.n_nodes):
-            want, want_n = _transform_with_normals(s.nodes[i].points, s.nodes[i].normals, *map(float, P[i]))
-            got, got_n = s._world(i)
-            assert np.array_equal(got, want) and np.array_equal(got_n, want_n)
-            assert np.array_equal(s.node_points_world(i), want)
-        before = P.copy()
-    assert s.n_optimizations >= 3 and kept > 0 and moved > 0  # both paths of the cache were taken
+            c, sn = math.cos(P[i, 2]), math.sin(P[i, 2])
+            p, n = s.node_points(i), s.node_normals(i)
+            assert p.shape == n.shape and not p.flags.writeable and not n.flags.writeable
+            want_p.append(np.column_stack([P[i, 0] + c * p[:, 0] - sn * p[:, 1], P[i, 1] + sn * p[:, 0] + c * p[:, 1]]))
+            want_n.append(np.column_stack([c * n[:, 0] - sn * n[:, 1], sn * n[:, 0] + c * n[:, 1]]))
+            assert np.array_equal(s.node_points_world(i), want_p[i])
+        some = rng.permutation(s.n_nodes)[: rng.integers(1, s.n_nodes + 1)]
+        got_p, got_n = s._reference(some)
+        assert np.array_equal(got_p, np.vstack([want_p[i] for i in some]))
+        assert np.array_equal(got_n, np.vstack([want_n[i] for i in some]))
+        got_p, _ = s._reference(range(max(0, s.n_nodes - 3), s.n_nodes))
+        assert np.array_equal(got_p, np.vstack(want_p[-3:]))
+    assert s.n_optimizations >= 3
+    assert len(s._scans._points) > 4096 and len(s._scans._starts) > 65  # (grown)
+    with pytest.raises(IndexError):
+        s.node_points(s.n_nodes)
+    with pytest.raises(IndexError):
+        s._reference(np.array([0, s.n_nodes]))
     np.testing.assert_array_equal(s.node_distances, [nd.distance for nd in s.nodes])
     assert len(s.node_distances) == s.n_nodes > 64 and not s.node_distances.flags.writeable
 

@@ -800,7 +800,7 @@ def test_refinement_measures_from_the_anchors_own_scans(ring_drive) -> None:
     s.graph.set_poses(bent)
     cfg = s.config
     ref, nrm = s._reference(chain)
-    m = s.matcher.match(ref, s.nodes[k].points, bent[k], cfg.loop_window_xy, cfg.loop_window_theta,
+    m = s.matcher.match(ref, s.node_points(k), bent[k], cfg.loop_window_xy, cfg.loop_window_theta,
                         min_score=cfg.loop_min_score, reference_normals=nrm)
     assert m is not None
     refined = s._refine(chain, i, k, m.pose)

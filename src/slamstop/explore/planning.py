@@ -205,7 +205,7 @@ def moves_box(traversable: np.ndarray, start: tuple[int, int], depth: int) -> tu
 
 @nb.njit(cache=True)
 def _buckets(cost: np.ndarray, start: int, width: float, nb_: int,
-             limit: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+             limit: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_search` without a goal, by a bucket queue (Dial's algorithm), bit for bit.
 
     Bucket ``b`` holds the cells reached with ``floor(g / width) = b``; ``width`` is at most the

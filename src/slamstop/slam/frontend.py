@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numba as nb
@@ -121,8 +120,6 @@ class _Hypothesis:
 @dataclass
 class _Node:
     odom: np.ndarray
-    points: np.ndarray           # decimated hit points, laser frame
-    normals: np.ndarray          # their line normals, laser frame
     ranges: np.ndarray
     hits: np.ndarray
     distance: float               # odometry path length at the node
@@ -176,10 +173,7 @@ class GraphSlam:
         self._wide_matcher = self.config.matcher(levels=_WIDE_LEVELS)
         self._gate = chi2_quantile(self.config.loop_gate_confidence, 3)
         self.poses_version = 0      # bumps whenever existing node poses change (optimisation)
-        # node k's scan points and normals in the world frame, and the pose (its bytes) they
-        # were transformed at: reused while the node's estimate is bit for bit the same (an
-        # optimisation moves only part of the graph)
-        self._world_pts: dict[int, tuple[bytes, np.ndarray, np.ndarray]] = {}
+        self._scans = _NodeScans()  # every node's decimated scan points and their normals
         self._distances = np.zeros(64)  # odometry path length at each node (first n_nodes entries)
         self._distance = 0.0
         self._last_odom: np.ndarray | None = None
@@ -223,24 +217,26 @@ class GraphSlam:
     def node_odometry(self) -> np.ndarray:
         return np.array([n.odom for n in self.nodes]).reshape(-1, 3)
 
+    def node_points(self, k: int) -> np.ndarray:
+        """The decimated scan points of node k in its laser frame (read-only)."""
+        return self._scans.points(k)
+
+    def node_normals(self, k: int) -> np.ndarray:
+        """The unit line normals of :meth:`node_points` (laser frame, read-only)."""
+        return self._scans.normals(k)
+
     def node_points_world(self, k: int) -> np.ndarray:
         """The decimated scan points of node k in the world frame (current estimate)."""
-        return self._world(k)[0]
+        return self._reference(np.array([k]))[0]
 
-    def _world(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        pose = self.graph.poses[k]
-        key = pose.tobytes()
-        cached = self._world_pts.get(k)
-        if cached is not None and cached[0] == key:
-            return cached[1], cached[2]
-        pts, nrm = _transform_with_normals(self.nodes[k].points, self.nodes[k].normals,
-                                           float(pose[0]), float(pose[1]), float(pose[2]))
-        self._world_pts[k] = (key, pts, nrm)
-        return pts, nrm
-
-    def _reference(self, nodes: Iterable[int]) -> tuple[np.ndarray, np.ndarray]:
-        parts = [self._world(int(k)) for k in nodes]
-        return np.vstack([p[0] for p in parts]), np.vstack([p[1] for p in parts])
+    def _reference(self, nodes: range | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The scan points and normals of ``nodes`` (in that order) in the world frame at
+        their current estimates."""
+        if isinstance(nodes, range):
+            idx = np.arange(nodes.start, nodes.stop, nodes.step, dtype=np.int64)
+        else:
+            idx = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        return self._scans.world(idx, self.graph.poses)
 
     def _chain_reference(self, chain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A loop chain's reference points and normals, thinned to the first point per grid
@@ -342,7 +338,8 @@ class GraphSlam:
             pts = self._points(r, h)
         k = self.graph.add_node(pose)
         self.backend.add_node(pose)
-        self.nodes.append(_Node(odom.copy(), pts, point_normals(pts), r.copy(), h.copy(), self._distance, float(time)))
+        self._scans.add(pts, point_normals(pts))
+        self.nodes.append(_Node(odom.copy(), r.copy(), h.copy(), self._distance, float(time)))
         if k >= len(self._distances):
             self._distances = np.concatenate([self._distances, np.zeros(len(self._distances))])
         self._distances[k] = self._distance
@@ -428,7 +425,7 @@ class GraphSlam:
         j = int(np.searchsorted(chain, i))
         n = cfg.loop_refine_nodes
         ref, nrm = self._reference(chain[max(j - n, 0): j + n + 1])
-        return self.matcher.match(ref, self.nodes[k].points, pose, cfg.loop_near_window_xy,
+        return self.matcher.match(ref, self.node_points(k), pose, cfg.loop_near_window_xy,
                                   cfg.loop_near_window_theta, min_score=cfg.loop_min_score, reference_normals=nrm)
 
     def _close_loops(self, k: int, consistent: bool = False) -> None:
@@ -452,10 +449,10 @@ class GraphSlam:
         factor = None  # the graph's information factor, for the prior gate (the graph is that of node k)
         for chain in chains:
             ref, nrm = self._chain_reference(chain)
-            m = self._near_match(ref, nrm, self.nodes[k].points, pose_k)
+            m = self._near_match(ref, nrm, self.node_points(k), pose_k)
             wide = m is None
             if m is None:
-                m = self.matcher.match(ref, self.nodes[k].points, pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
+                m = self.matcher.match(ref, self.node_points(k), pose_k, cfg.loop_window_xy, cfg.loop_window_theta,
                                        min_score=cfg.loop_min_score, reference_normals=nrm)
             if m is None:
                 continue
@@ -583,7 +580,7 @@ class GraphSlam:
             if extra is not None:
                 chains.append(extra)
         pose_k = self.graph.poses[k].copy()
-        pts = self.nodes[k].points
+        pts = self.node_points(k)
         new: list[_Hypothesis] = []
         for chain in chains:
             P = self.graph.poses
@@ -761,24 +758,79 @@ class GraphSlam:
             self.poses_version += 1
 
 
+class _NodeScans:
+    """Every node's decimated scan points and their line normals (laser frame), in two flat
+    arrays (grown by doubling) with each node's offset, so that the reference of any set of
+    nodes is put together in the world frame in one compiled pass (:func:`_gather_world`;
+    this runs for every local map and loop chain)."""
+
+    def __init__(self) -> None:
+        self._points = np.empty((4096, 2))
+        self._normals = np.empty((4096, 2))
+        self._starts = np.zeros(65, dtype=np.int64)  # node k: rows starts[k]:starts[k + 1]
+        self._n = 0
+
+    def add(self, points: np.ndarray, normals: np.ndarray) -> None:
+        start = int(self._starts[self._n])
+        end = start + len(points)
+        if end > len(self._points):
+            size = max(end, 2 * len(self._points))
+            self._points = np.concatenate([self._points[:start], np.empty((size - start, 2))])
+            self._normals = np.concatenate([self._normals[:start], np.empty((size - start, 2))])
+        if self._n + 2 > len(self._starts):
+            self._starts = np.concatenate([self._starts, np.zeros(len(self._starts), dtype=np.int64)])
+        self._points[start:end] = points
+        self._normals[start:end] = normals
+        self._n += 1
+        self._starts[self._n] = end
+
+    def _rows(self, k: int) -> slice:
+        if not 0 <= k < self._n:
+            raise IndexError(f"node {k} of {self._n}")
+        return slice(int(self._starts[k]), int(self._starts[k + 1]))
+
+    def points(self, k: int) -> np.ndarray:
+        view = self._points[self._rows(k)]
+        view.flags.writeable = False
+        return view
+
+    def normals(self, k: int) -> np.ndarray:
+        view = self._normals[self._rows(k)]
+        view.flags.writeable = False
+        return view
+
+    def world(self, nodes: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The points and normals of ``nodes`` at ``poses[nodes]`` (world frame), stacked."""
+        if len(nodes) and (int(nodes.min()) < 0 or int(nodes.max()) >= self._n):
+            raise IndexError(f"nodes {nodes.min()}..{nodes.max()} of {self._n}")
+        return _gather_world(self._points, self._normals, self._starts, nodes, poses)
+
+
 @nb.njit(cache=True)
-def _transform_with_normals(
-    points: np.ndarray, normals: np.ndarray, x: float, y: float, th: float
+def _gather_world(
+    points: np.ndarray, normals: np.ndarray, starts: np.ndarray, nodes: np.ndarray, poses: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Points (n, 2) and their unit normals of a frame at pose (x, y, th), in the world frame
-    (one compiled loop: this runs for every scan of every local map and loop chain)."""
-    c = math.cos(th)
-    s = math.sin(th)
-    n = points.shape[0]
-    pts = np.empty((n, 2))
-    nrm = np.empty((n, 2))
-    for i in range(n):
-        px, py = points[i, 0], points[i, 1]
-        pts[i, 0] = x + c * px - s * py
-        pts[i, 1] = y + s * px + c * py
-        ux, uy = normals[i, 0], normals[i, 1]
-        nrm[i, 0] = c * ux - s * uy
-        nrm[i, 1] = s * ux + c * uy
+    """The points and normals of ``nodes`` (node k: rows ``starts[k]:starts[k + 1]``), each
+    node's moved to its pose ``poses[k]``, stacked in the order of ``nodes``."""
+    total = 0
+    for k in nodes:
+        total += starts[k + 1] - starts[k]
+    pts = np.empty((total, 2))
+    nrm = np.empty((total, 2))
+    o = 0
+    for k in nodes:
+        x = poses[k, 0]
+        y = poses[k, 1]
+        c = math.cos(poses[k, 2])
+        s = math.sin(poses[k, 2])
+        for i in range(starts[k], starts[k + 1]):
+            px, py = points[i, 0], points[i, 1]
+            pts[o, 0] = x + c * px - s * py
+            pts[o, 1] = y + s * px + c * py
+            ux, uy = normals[i, 0], normals[i, 1]
+            nrm[o, 0] = c * ux - s * uy
+            nrm[o, 1] = s * ux + c * uy
+            o += 1
     return pts, nrm
 
 

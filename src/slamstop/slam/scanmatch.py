@@ -143,25 +143,32 @@ def _stamp_grid(
     cells_x: np.ndarray, cells_y: np.ndarray, sub: np.ndarray, nx: int, ny: int, kernels: np.ndarray
 ) -> np.ndarray:
     """Max-composite of precomputed kernels: reference point k lies in cell (cells_x[k],
-    cells_y[k]) at sub-cell position ``sub[k]`` (index into ``kernels``)."""
-    grid = np.zeros((nx, ny), dtype=np.float32)
-    r = (kernels.shape[1] - 1) // 2
+    cells_y[k]) at sub-cell position ``sub[k]`` (index into ``kernels``). Each kernel row is
+    cut to the grid first, so the inner loop is a plain running max over contiguous memory
+    (unsigned offsets: no bounds or wraparound tests), which the compiler vectorises."""
+    grid = np.zeros(nx * ny, dtype=np.float32)
+    w = kernels.shape[1]
+    r = (w - 1) // 2
+    flat = kernels.reshape(-1)
     for k in range(cells_x.shape[0]):
         cx = cells_x[k]
         cy = cells_y[k]
-        ker = kernels[sub[k]]
-        for u in range(-r, r + 1):
-            i = cx + u
-            if i < 0 or i >= nx:
-                continue
-            for v in range(-r, r + 1):
-                j = cy + v
-                if j < 0 or j >= ny:
-                    continue
-                val = ker[u + r, v + r]
-                if val > grid[i, j]:
-                    grid[i, j] = val
-    return grid
+        u0 = max(-r, -cx)
+        u1 = min(r, nx - 1 - cx)
+        v0 = max(-r, -cy)
+        v1 = min(r, ny - 1 - cy)
+        if v1 < v0:
+            continue
+        n = np.uint64(v1 - v0 + 1)
+        base = sub[k] * w * w + v0 + r
+        for u in range(u0, u1 + 1):
+            go = np.uint64((cx + u) * ny + cy + v0)
+            ko = np.uint64(base + (u + r) * w)
+            for t in range(n):
+                val = flat[ko + t]
+                old = grid[go + t]
+                grid[go + t] = val if val > old else old
+    return grid.reshape(nx, ny)
 
 
 @nb.njit(cache=True)
@@ -238,14 +245,16 @@ _ALIAS_ANGLES = 2
 @nb.njit(cache=True)
 def _branch_and_bound(
     levels: np.ndarray, ixs: np.ndarray, iys: np.ndarray, wx: int, wy: int, min_score: float, ang_pen: np.ndarray,
-    k_xy: float, p_min: float, ex_x: int = 0, ex_y: int = 0, ex_r: int = -1,
+    k_xy: float, p_min: float, ex_x: int, ex_y: int, ex_r: int,
 ) -> tuple[int, int, int, float]:
     """Best (angle index, sx, sy, score) over shifts [-wx, wx] x [-wy, wy] of every angle.
 
     Scores are multiplied by ``ang_pen[a]`` and by the distance penalty (see ``_penalty``),
     which is what makes a flat response (a corridor) prefer the initial guess. With
     ``ex_r >= 0`` the shifts within ``ex_r`` cells of (``ex_x``, ``ex_y``) along both axes are
-    excluded (blocks entirely inside are not visited): the best pose away from a given one.
+    excluded (blocks entirely inside are not visited): the best pose away from a given one;
+    ``ex_r = -1`` excludes nothing. (No defaults: numba dispatches a call that omits an argument
+    through its Python fallback, about 0.5 ms a call here.)
 """
     H = levels.shape[0] - 1
     n_ang = ixs.shape[0]
@@ -650,7 +659,7 @@ class CorrelativeScanMatcher:
             k_xy, p_min = 0.0, 1.0
         floor = float(min_score) * (p_min if penalize else 1.0)
         pyramid = _pyramid(grid, H)
-        a, sx, sy, _ = _branch_and_bound(pyramid, ixs, iys, wx_c, wy_c, floor, ang_pen, k_xy, p_min)
+        a, sx, sy, _ = _branch_and_bound(pyramid, ixs, iys, wx_c, wy_c, floor, ang_pen, k_xy, p_min, 0, 0, -1)
         if a < 0:
             return None
         pose = np.array([g[0] + sx * res, g[1] + sy * res, g[2] + dth[a]])
