@@ -227,7 +227,7 @@ class GraphSlam:
 
     def node_points_world(self, k: int) -> np.ndarray:
         """The decimated scan points of node k in the world frame (current estimate)."""
-        return self._reference(np.array([k]))[0]
+        return self._scans.world_of(k, self.graph.poses)
 
     def _reference(self, nodes: range | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The scan points and normals of ``nodes`` (in that order) in the world frame at
@@ -798,6 +798,11 @@ class _NodeScans:
         view = self._normals[self._rows(k)]
         view.flags.writeable = False
         return view
+
+    def world_of(self, k: int, poses: np.ndarray) -> np.ndarray:
+        """Node k's points at ``poses[k]`` (world frame; the planner asks for many, one by one)."""
+        self._rows(k)
+        return _gather_world(self._points, self._normals, self._starts, np.array([k], dtype=np.int64), poses)[0]
 
     def world(self, nodes: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The points and normals of ``nodes`` at ``poses[nodes]`` (world frame), stacked."""
