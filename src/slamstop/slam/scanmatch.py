@@ -175,43 +175,51 @@ def _stamp_grid(
 def _pyramid(grid: np.ndarray, n_levels: int) -> np.ndarray:
     """(n_levels + 1, nx, ny): level h holds the max over the 2^h x 2^h block starting at a cell
     (cut at the grid's edge). Level h is the max of four cells of level h - 1, 2^(h-1) apart,
-    in one pass over the level (the pyramid of a wide loop search's grid is memory bound)."""
+    in one pass over the level (the pyramid of a wide loop search's grid is memory bound; flat
+    unsigned offsets, so the inner loops have no wraparound tests and are vectorised)."""
     nx, ny = grid.shape
     out = np.empty((n_levels + 1, nx, ny), dtype=np.float32)
     out[0] = grid
+    flat = out.reshape(-1)
+    plane = nx * ny
+    n_row = np.uint64(ny)
     for h in range(1, n_levels + 1):
         s = 1 << (h - 1)
-        prev = out[h - 1]
-        cur = out[h]
-        j_tail = max(ny - s, 0)
+        us = np.uint64(s)
+        tail = np.uint64(max(ny - s, 0))
         for i in range(nx):
-            r0 = prev[i]
-            c = cur[i]
+            r0 = np.uint64((h - 1) * plane + i * ny)   # row i of level h - 1
+            c = np.uint64(h * plane + i * ny)          # row i of level h
             if i + s < nx:
-                r1 = prev[i + s]
-                for j in range(j_tail):
-                    a = max(r0[j], r1[j])
-                    b = max(r0[j + s], r1[j + s])
-                    c[j] = max(a, b)
-                for j in range(j_tail, ny):
-                    c[j] = max(r0[j], r1[j])
+                r1 = r0 + np.uint64(s * ny)            # row i + s of level h - 1
+                for j in range(tail):
+                    a = max(flat[r0 + j], flat[r1 + j])
+                    b = max(flat[r0 + j + us], flat[r1 + j + us])
+                    flat[c + j] = max(a, b)
+                for j in range(tail, n_row):
+                    flat[c + j] = max(flat[r0 + j], flat[r1 + j])
             else:
-                for j in range(j_tail):
-                    c[j] = max(r0[j], r0[j + s])
-                for j in range(j_tail, ny):
-                    c[j] = r0[j]
+                for j in range(tail):
+                    flat[c + j] = max(flat[r0 + j], flat[r0 + j + us])
+                for j in range(tail, n_row):
+                    flat[c + j] = flat[r0 + j]
     return out
 
 
 @nb.njit(cache=True)
 def _score(grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, sx: int, sy: int) -> float:
+    """Sum of ``grid`` at the cells (ix + sx, iy + sy) inside it (in the points' order; one
+    unsigned comparison per axis tests both of its bounds)."""
     nx, ny = grid.shape
+    unx = np.uint64(nx)
+    uny = np.uint64(ny)
+    flat = grid.reshape(-1)
     s = 0.0
     for p in range(ix.shape[0]):
-        i = ix[p] + sx
-        j = iy[p] + sy
-        if i >= 0 and i < nx and j >= 0 and j < ny:
-            s += grid[i, j]
+        i = np.uint64(ix[p] + sx)
+        j = np.uint64(iy[p] + sy)
+        if i < unx and j < uny:
+            s += flat[i * uny + j]
     return s
 
 
