@@ -2,14 +2,15 @@
 returns dropped, run after run, and the wall directions of the map's parts each time
 (docs/slam.md, "Sixteenth round").
 
-    .venv/bin/python benchmarks/bench_perturb.py LOG [--runs 9] [--drop 0.01] [--turn 0]
+    .venv/bin/python benchmarks/bench_perturb.py LOG [--runs 9] [--first 1] [--drop 0.01] [--turn 0]
         [--max-range 40] [--split-x X ...] [--split-y Y ...] [--set KEY=VALUE ...] [--jobs 1]
-        [--out DIR]
+        [--broken 1.0] [--out DIR]
 
-Run k (k = 1 .. runs) drops each return with probability ``--drop`` (seeded by k; a dropped
-beam becomes a max-range reading), runs ``slamstop slam``'s pipeline (the ``logs`` preset and
-``--set``) and measures the dominant wall direction of each part of the map
-(:func:`slamstop.slam.wall_directions`, cut at ``--split-x`` / ``--split-y``); run 0 is the log
+Run k (k = first .. first + runs - 1; ``--first`` draws other runs than the last call's) drops
+each return with probability ``--drop`` (seeded by k; a dropped beam becomes a max-range
+reading), runs ``slamstop slam``'s pipeline (the ``logs`` preset and ``--set``) and measures
+the dominant wall direction of each part of the map (:func:`slamstop.slam.wall_directions`, cut
+at ``--split-x`` / ``--split-y``); run 0 is the log
 as it is. Prints one row per run (closures, the largest gap between parts, each part's
 direction) as a markdown table; ``--out`` keeps each run's folder. A map that is consistent
 only for some draws shows here as a gap that comes and goes (fr079's east wing: 12 degrees in
@@ -34,6 +35,10 @@ taken from run 0's trajectory: one from every 10th scan to the scan 10 later (lo
 positions are within 3 m of each other (a random choice, seeded); their mean and largest
 translational error are printed.
 A revisit that the drift keeps from being closed shows as a loop relation metres off.
+
+The last line counts the broken runs: those with a loop relation more than ``--broken`` m off
+run 0's (a doubled or bent map; fr079's outcome is a draw, so a change is judged by the broken
+fraction over many runs, docs/slam.md "Nineteenth round").
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ from slamstop.config import resolve_config
 from slamstop.graph.se2 import between, wrap_angle
 from slamstop.io.carmen import CarmenLog, read_carmen
 from slamstop.io.mapserver import read_map_yaml
-from slamstop.io.relations import Relations, relation_error
+from slamstop.io.relations import RelationError, Relations, relation_error
 from slamstop.io.tum import read_tum
 from slamstop.slam import WallDirection, direction_gap, largest_gap, wall_directions
 from slamstop.slam.pipeline import slam_to_dir
@@ -147,23 +152,26 @@ def one_run(log_path: str, max_range: float, overrides: list[str], drop: float, 
     return Run(k, result.loop_closures, parts, area, off, out, time.perf_counter() - t0)
 
 
-def _relations_text(t: np.ndarray, poses: np.ndarray, rel: Relations, part: slice) -> str:
-    """``mean / max`` translational error of the relations ``rel[part]`` ("-" when there are none)."""
-    if not len(rel.t1[part]):
-        return "-"
-    e = relation_error(t, poses, Relations(rel.t1[part], rel.t2[part], rel.motion[part]))
-    return f"{e.trans_mean:.3f} / {e.trans_max:.2f}"
+def against_run_0(run: Run, relations: tuple[Relations, int]) -> tuple[RelationError | None, RelationError | None]:
+    """The errors of ``run``'s trajectory on run 0's local and loop relations (None: there are none)."""
+    rel, n_local = relations
+    t, poses = read_tum(Path(run.folder) / "trajectory.tum")
+    out: list[RelationError | None] = []
+    for part in (slice(0, n_local), slice(n_local, None)):
+        some = Relations(rel.t1[part], rel.t2[part], rel.motion[part])
+        out.append(relation_error(t, poses, some) if len(some.t1) else None)
+    return out[0], out[1]
 
 
-def row(run: Run, ref: Run, relations: tuple[Relations, int] | None) -> str:
-    """One markdown row of the table (``ref``: run 0; ``relations``: run 0's, None for run 0)."""
+def _text(e: RelationError | None) -> str:
+    return "-" if e is None else f"{e.trans_mean:.3f} / {e.trans_max:.2f}"
+
+
+def row(run: Run, ref: Run, errors: tuple[RelationError | None, RelationError | None] | None) -> str:
+    """One markdown row of the table (``ref``: run 0; ``errors``: :func:`against_run_0`, None for run 0)."""
     gap, turn = largest_gap(run.parts), turn_from(run.parts, ref.parts)
     dirs = ", ".join("-" if q.direction_deg is None else f"{q.direction_deg:.1f}" for q in run.parts)
-    local = loops = "-"
-    if relations is not None:
-        rel, n_local = relations
-        t, poses = read_tum(Path(run.folder) / "trajectory.tum")
-        local, loops = (_relations_text(t, poses, rel, sl) for sl in (slice(0, n_local), slice(n_local, None)))
+    local, loops = ("-", "-") if errors is None else (_text(errors[0]), _text(errors[1]))
     return (f"| {run.k if run.k else '0 (as logged)'} | {run.closures} | {'-' if gap is None else f'{gap:.1f}'} | "
             f"{dirs} | {'-' if turn is None else f'{turn:.1f}'} | {run.area:.0f} ({run.area / ref.area:.2f}) | "
             f"{run.odometry_off:.1f} | {local} | {loops} | {run.seconds:.0f} |")
@@ -173,6 +181,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("log", help="CARMEN log (e.g. ../shared/data/logs/fr079.clf.bz2)")
     p.add_argument("--runs", type=int, default=9, help="perturbed runs (besides the log as it is)")
+    p.add_argument("--first", type=int, default=1, help="the first perturbed run's number (its seed)")
     p.add_argument("--drop", type=float, default=0.01, help="probability that a return is dropped")
     p.add_argument("--turn", type=float, default=0.0, metavar="DEG",
                    help="odometry drift: degrees of heading added per metre driven (alternating sides)")
@@ -181,10 +190,14 @@ def main() -> None:
     p.add_argument("--split-y", type=float, nargs="*", default=[])
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--jobs", type=int, default=1, help="runs side by side (processes; the times are then not alone)")
+    p.add_argument("--broken", type=float, default=1.0, metavar="M",
+                   help="a run is broken when a loop relation is more than M metres off run 0's")
     p.add_argument("--out", help="keep each run's folder here (default: a temporary folder)")
     args = p.parse_args()
     if not 0 <= args.drop < 1 or args.runs < 0 or args.jobs < 1 or not np.isfinite(args.turn):
         p.error("--drop must be in [0, 1), --runs >= 0, --jobs >= 1 and --turn finite")
+    if args.first < 1 or not (np.isfinite(args.broken) and args.broken >= 0):
+        p.error("--first must be >= 1 and --broken a finite number >= 0")
     if not Path(args.log).is_file():
         p.error(f"no such log: {args.log}")
     # the settings are checked here, before any run (a bad --set: one error, not one per run)
@@ -198,25 +211,35 @@ def main() -> None:
               "| loop relations vs run 0 (mean / max m) | s |")
         print("|---|---|---|---|---|---|---|---|---|---|", flush=True)
         jobs = [(str(args.log), args.max_range, args.overrides, args.drop, args.turn, k, str(root / f"run_{k}"),
-                 args.split_x, args.split_y) for k in range(args.runs + 1)]
+                 args.split_x, args.split_y) for k in [0, *range(args.first, args.first + args.runs)]]
         if args.jobs == 1:
-            _print_rows(one_run(*j) for j in jobs)
+            _print_rows((one_run(*j) for j in jobs), args.broken)
             return
         with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            _print_rows(pool.map(one_run, *zip(*jobs, strict=True)))
+            _print_rows(pool.map(one_run, *zip(*jobs, strict=True)), args.broken)
 
 
-def _print_rows(results: Iterable[Run]) -> None:
-    """The rows in run order (run 0 first: the reference of the others)."""
+def _print_rows(results: Iterable[Run], broken: float) -> None:
+    """The rows in run order (run 0 first: the reference of the others), then the count of
+    the runs with a loop relation more than ``broken`` m off run 0's."""
     ref: Run | None = None
     relations: tuple[Relations, int] | None = None
+    bad: list[int] = []
+    n = 0
     for run in results:
         if ref is None:
             ref = run
             print(row(run, ref, None), flush=True)
             relations = reference_relations(*read_tum(Path(run.folder) / "trajectory.tum"))
             continue
-        print(row(run, ref, relations), flush=True)
+        assert relations is not None
+        errors = against_run_0(run, relations)
+        n += 1
+        if errors[1] is not None and errors[1].trans_max > broken:
+            bad.append(run.k)
+        print(row(run, ref, errors), flush=True)
+    print(f"\nbroken (a loop relation more than {broken:g} m off run 0's): {len(bad)} of {n} runs"
+          + (f" ({', '.join(map(str, bad))})" if bad else ""))
 
 
 if __name__ == "__main__":

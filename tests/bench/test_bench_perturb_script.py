@@ -100,14 +100,18 @@ def test_a_run_prints_one_row_per_run_with_run_0_as_its_own_reference(tmp_path: 
     _T, odo, R, _H, _ang = drive(ring_world(), loop_path(1.15), np.random.default_rng(5), laser=laser)
     log = tmp_path / "sim.clf"
     write_flaser_log(log, odo, R)
-    runs = {}
-    for jobs in (1, 2):
+    runs, last = {}, {}
+    for jobs, more in ((1, []), (2, ["--broken", "0"])):
         p = subprocess.run([sys.executable, str(script("bench_perturb")), str(log), "--runs", "2", "--max-range", "5",
-                            "--turn", "1",
+                            "--turn", "1", *more,
                             "--split-x", "0", "--jobs", str(jobs), "--out", str(tmp_path / f"runs{jobs}")],
                            capture_output=True, text=True)
         assert p.returncode == 0, p.stderr
         runs[jobs] = _rows(p.stdout)
+        last[jobs] = p.stdout.strip().splitlines()[-1]
+    # the ring holds (below), so no run is broken at 1 m, and every one at 0 m
+    assert last[1] == "broken (a loop relation more than 1 m off run 0's): 0 of 2 runs"
+    assert last[2] == "broken (a loop relation more than 0 m off run 0's): 2 of 2 runs (1, 2)"
     rows = runs[1]
     assert [r[0] for r in rows] == ["0 (as logged)", "1", "2"]
     assert rows[0][4] == "0.0" and rows[0][5].endswith("(1.00)")
@@ -117,12 +121,23 @@ def test_a_run_prints_one_row_per_run_with_run_0_as_its_own_reference(tmp_path: 
         assert all(float(r[c].split(" / ")[1]) < 0.3 for c in (7, 8)), r
     assert (tmp_path / "runs1" / "run_2" / "map.yaml").is_file()
     assert [r[:-1] for r in runs[2]] == [r[:-1] for r in rows]  # side by side: the same rows (not the times)
+    # --first: other draws; run 3 drifts to the left as run 1 does, so without --drop it is run 1
+    p = subprocess.run([sys.executable, str(script("bench_perturb")), str(log), "--runs", "1", "--first", "3",
+                        "--max-range", "5", "--turn", "1", "--drop", "0", "--split-x", "0"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    again = _rows(p.stdout)
+    assert [r[0] for r in again] == ["0 (as logged)", "3"]
+    assert again[1][6] == rows[1][6]  # (the same drift: the same odometry error)
 
 
 @pytest.mark.parametrize("opts, message", [
     (["x.clf", "--drop", "1.5"], "--drop must be in [0, 1), --runs >= 0, --jobs >= 1 and --turn finite"),
     (["x.clf", "--jobs", "0"], "--drop must be in [0, 1), --runs >= 0, --jobs >= 1 and --turn finite"),
     (["x.clf", "--turn", "nan"], "--drop must be in [0, 1), --runs >= 0, --jobs >= 1 and --turn finite"),
+    (["x.clf", "--first", "0"], "--first must be >= 1 and --broken a finite number >= 0"),
+    (["x.clf", "--broken", "-1"], "--first must be >= 1 and --broken a finite number >= 0"),
+    (["x.clf", "--broken", "inf"], "--first must be >= 1 and --broken a finite number >= 0"),
     (["no-such.clf"], "no such log: no-such.clf"),
 ])
 def test_bad_options_exit_2_before_any_run(opts: list[str], message: str, tmp_path: Path) -> None:
