@@ -4,7 +4,7 @@ returns dropped, run after run, and the wall directions of the map's parts each 
 
     .venv/bin/python benchmarks/bench_perturb.py LOG [--runs 9] [--first 1] [--drop 0.01] [--turn 0]
         [--max-range 40] [--split-x X ...] [--split-y Y ...] [--set KEY=VALUE ...] [--jobs 1]
-        [--broken 1.0] [--out DIR]
+        [--broken 1.0] [--reference TRAJ.tum] [--out DIR]
 
 Run k (k = first .. first + runs - 1; ``--first`` draws other runs than the last call's) drops
 each return with probability ``--drop`` (seeded by k; a dropped beam becomes a max-range
@@ -38,7 +38,10 @@ A revisit that the drift keeps from being closed shows as a loop relation metres
 
 The last line counts the broken runs: those with a loop relation more than ``--broken`` m off
 run 0's (a doubled or bent map; fr079's outcome is a draw, so a change is judged by the broken
-fraction over many runs, docs/slam.md "Nineteenth round").
+fraction over many runs, docs/slam.md "Nineteenth round"). ``--reference TRAJ.tum`` takes the
+relations from that trajectory instead of run 0's, and holds run 0 against it too: variants of
+the code are then judged against one map (e.g. the default code's as-logged run, ``slamstop
+slam LOG --out DIR --max-range 40``), not each against its own run 0.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from slamstop.config import resolve_config
+from slamstop.errors import SlamstopError
 from slamstop.graph.se2 import between, wrap_angle
 from slamstop.io.carmen import CarmenLog, read_carmen
 from slamstop.io.mapserver import read_map_yaml
@@ -192,6 +196,7 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=1, help="runs side by side (processes; the times are then not alone)")
     p.add_argument("--broken", type=float, default=1.0, metavar="M",
                    help="a run is broken when a loop relation is more than M metres off run 0's")
+    p.add_argument("--reference", help="TUM trajectory to take the relations from (default: run 0's)")
     p.add_argument("--out", help="keep each run's folder here (default: a temporary folder)")
     args = p.parse_args()
     if not 0 <= args.drop < 1 or args.runs < 0 or args.jobs < 1 or not np.isfinite(args.turn):
@@ -200,6 +205,12 @@ def main() -> None:
         p.error("--first must be >= 1 and --broken a finite number >= 0")
     if not Path(args.log).is_file():
         p.error(f"no such log: {args.log}")
+    reference = None
+    if args.reference is not None:
+        try:
+            reference = reference_relations(*read_tum(args.reference))
+        except (OSError, SlamstopError) as e:
+            p.error(f"--reference {args.reference}: {e}")
     # the settings are checked here, before any run (a bad --set: one error, not one per run)
     resolve_config(config_file=None, preset="logs", flags={"slam.max_range": args.max_range}, overrides=args.overrides)
     with tempfile.TemporaryDirectory() as tmp:
@@ -213,32 +224,35 @@ def main() -> None:
         jobs = [(str(args.log), args.max_range, args.overrides, args.drop, args.turn, k, str(root / f"run_{k}"),
                  args.split_x, args.split_y) for k in [0, *range(args.first, args.first + args.runs)]]
         if args.jobs == 1:
-            _print_rows((one_run(*j) for j in jobs), args.broken)
+            _print_rows((one_run(*j) for j in jobs), args.broken, reference)
             return
         with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            _print_rows(pool.map(one_run, *zip(*jobs, strict=True)), args.broken)
+            _print_rows(pool.map(one_run, *zip(*jobs, strict=True)), args.broken, reference)
 
 
-def _print_rows(results: Iterable[Run], broken: float) -> None:
-    """The rows in run order (run 0 first: the reference of the others), then the count of
-    the runs with a loop relation more than ``broken`` m off run 0's."""
+def _print_rows(results: Iterable[Run], broken: float, reference: tuple[Relations, int] | None = None) -> None:
+    """The rows in run order (run 0 first: the reference of the others unless ``reference``
+    relations are given), then the count of the runs with a loop relation more than
+    ``broken`` m off."""
     ref: Run | None = None
-    relations: tuple[Relations, int] | None = None
+    relations = reference
     bad: list[int] = []
     n = 0
     for run in results:
         if ref is None:
             ref = run
-            print(row(run, ref, None), flush=True)
-            relations = reference_relations(*read_tum(Path(run.folder) / "trajectory.tum"))
-            continue
+            if reference is None:
+                print(row(run, ref, None), flush=True)
+                relations = reference_relations(*read_tum(Path(run.folder) / "trajectory.tum"))
+                continue
         assert relations is not None
         errors = against_run_0(run, relations)
         n += 1
         if errors[1] is not None and errors[1].trans_max > broken:
             bad.append(run.k)
         print(row(run, ref, errors), flush=True)
-    print(f"\nbroken (a loop relation more than {broken:g} m off run 0's): {len(bad)} of {n} runs"
+    whose = "run 0's" if reference is None else "the reference's"
+    print(f"\nbroken (a loop relation more than {broken:g} m off {whose}): {len(bad)} of {n} runs"
           + (f" ({', '.join(map(str, bad))})" if bad else ""))
 
 

@@ -129,6 +129,17 @@ def test_a_run_prints_one_row_per_run_with_run_0_as_its_own_reference(tmp_path: 
     again = _rows(p.stdout)
     assert [r[0] for r in again] == ["0 (as logged)", "3"]
     assert again[1][6] == rows[1][6]  # (the same drift: the same odometry error)
+    # --reference: run 0's own trajectory as the reference gives the same rows, and run 0 is held
+    # against it too (the same code: the same trajectory, no error)
+    p = subprocess.run([sys.executable, str(script("bench_perturb")), str(log), "--runs", "2", "--max-range", "5",
+                        "--turn", "1", "--split-x", "0", "--reference",
+                        str(tmp_path / "runs1" / "run_0" / "trajectory.tum")], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    ref_rows = _rows(p.stdout)
+    assert ref_rows[0][7:9] == ["0.000 / 0.00", "0.000 / 0.00"]
+    assert [r[:-1] for r in ref_rows[1:]] == [r[:-1] for r in rows[1:]]
+    assert p.stdout.strip().splitlines()[-1] == (
+        "broken (a loop relation more than 1 m off the reference's): 0 of 3 runs")
 
 
 @pytest.mark.parametrize("opts, message", [
@@ -139,8 +150,10 @@ def test_a_run_prints_one_row_per_run_with_run_0_as_its_own_reference(tmp_path: 
     (["x.clf", "--broken", "-1"], "--first must be >= 1 and --broken a finite number >= 0"),
     (["x.clf", "--broken", "inf"], "--first must be >= 1 and --broken a finite number >= 0"),
     (["no-such.clf"], "no such log: no-such.clf"),
+    (["x.clf", "--reference", "none.tum"], "--reference none.tum: "),
 ])
 def test_bad_options_exit_2_before_any_run(opts: list[str], message: str, tmp_path: Path) -> None:
+    (tmp_path / "x.clf").write_text("")  # (a log that is there: the options are checked first)
     p = subprocess.run([sys.executable, str(script("bench_perturb")), *opts], capture_output=True, text=True,
                        cwd=tmp_path)
     assert p.returncode == 2 and message in p.stderr and "| run |" not in p.stdout
