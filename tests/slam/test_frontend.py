@@ -99,9 +99,9 @@ def test_world_points_and_node_distances_equal_a_fresh_computation(loop_drive) -
         assert np.array_equal(got_p, np.vstack(want_p[-3:]))
     assert s.n_optimizations >= 3
     assert len(s._scans._points) > 4096 and len(s._scans._starts) > 65  # (grown)
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match=rf"^node {s.n_nodes} of {s.n_nodes}$"):
         s.node_points(s.n_nodes)
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match=rf"^nodes 0\.\.{s.n_nodes} of {s.n_nodes}$"):
         s._reference(np.array([0, s.n_nodes]))
     np.testing.assert_array_equal(s.node_distances, [nd.distance for nd in s.nodes])
     assert len(s.node_distances) == s.n_nodes > 64 and not s.node_distances.flags.writeable
